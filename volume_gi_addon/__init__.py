@@ -1,0 +1,8 @@
+"""Volume GI engine: numpy + pyopencl, no bpy. See README.md for the techniques."""
+
+from .engine import BakeResult, Engine
+from .errors import VolumeGIError
+from .scene import Light, SceneData
+from .settings import METHODS, BakeSettings
+
+__all__ = ['BakeResult', 'BakeSettings', 'Engine', 'Light', 'METHODS', 'SceneData', 'VolumeGIError']

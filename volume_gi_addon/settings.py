@@ -1,0 +1,61 @@
+"""Frozen bake settings, built by the operator from ``scene.volume_gi`` (or by hand)."""
+
+from dataclasses import dataclass, fields, replace
+
+from .errors import VolumeGIError
+
+METHODS = ('SKY',)
+
+
+@dataclass(frozen=True)
+class BakeSettings:
+    """All knobs of a bake. Distances marked 'voxels' are in units of the finest voxel size.
+
+    method:         'SKY' (SDF sky light); 'SLICES' and 'VIEW_VOLUME' come later
+    resolution:     voxels along the longest axis of the occluders' bounds
+    k:              extinction per voxel of summed (SDF + d), the talk's k
+    d0:             first sample distance along the skewed normal, voxels; then doubles
+    steps:          samples per cone; sample i reads pyramid level i
+    sky_skew:       0 traces along N, 1 straight up (+Z); N' = normalize(lerp(N, Z, skew))
+    cones:          1 traces N' only; more spread cones over the hemisphere around N'
+    cone_angle:     angle between N' and the outer cones, degrees
+    normal_offset:  start each trace this far along N, voxels, against self-occlusion
+    bleeding:       per-channel SDFs offset by albedo (fake bounce light)
+    bleed_strength: SDF offset per unit albedo, voxels
+    memory_mb:      refuse volumes whose estimated memory exceeds this
+    device:         '' for PoCL's CPU device, else a substring of an OpenCL device name
+    """
+
+    method: str = 'SKY'
+    resolution: int = 128
+    k: float = 0.125
+    d0: float = 1.0
+    steps: int = 5
+    sky_skew: float = 0.5
+    cones: int = 1
+    cone_angle: float = 45.0
+    normal_offset: float = 0.5
+    bleeding: bool = False
+    bleed_strength: float = 1.0
+    memory_mb: int = 2048
+    device: str = ''
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise VolumeGIError(f"Unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
+        if not 8 <= self.resolution <= 1024:
+            raise VolumeGIError(f"Resolution {self.resolution} is outside 8..1024")
+        if not 1 <= self.steps <= 10:
+            raise VolumeGIError(f"Step count {self.steps} is outside 1..10")
+        if self.cones < 1:
+            raise VolumeGIError("At least one cone is needed")
+        if self.d0 <= 0 or self.k < 0 or self.normal_offset < 0:
+            raise VolumeGIError("d0 must be positive; k and the normal offset must not be negative")
+
+    def replace(self, **changes):
+        return replace(self, **changes)
+
+    @classmethod
+    def from_object(cls, props):
+        """Copy every same-named attribute of ``props`` (e.g. a Blender PropertyGroup)."""
+        return cls(**{f.name: getattr(props, f.name) for f in fields(cls) if hasattr(props, f.name)})
