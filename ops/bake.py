@@ -1,0 +1,91 @@
+"""The Bake operator: settings -> capture -> engine -> write back, all or nothing."""
+
+import time
+
+import bpy
+
+from ..volume_gi_addon import BakeSettings, Engine, VolumeGIError
+from .capture import capture
+from .writeback import check_target, write_colors
+
+# One engine for the session: it keeps the OpenCL context, compiled programs and the last
+# volumes, so a second bake of an unchanged scene skips voxelisation.
+_engine = None
+
+
+def get_engine(device):
+    global _engine
+    if _engine is None or _engine.device != device:
+        _engine = Engine(device=device)
+    return _engine
+
+
+class _Progress:
+    """Engine progress callback: the window manager's progress cursor, or stdout when headless."""
+
+    def __init__(self, context):
+        self.wm = context.window_manager if context.window is not None else None
+
+    def __enter__(self):
+        if self.wm is not None:
+            self.wm.progress_begin(0, 1000)
+        return self
+
+    def __call__(self, fraction, text):
+        if self.wm is not None:
+            self.wm.progress_update(int(round(fraction * 1000)))
+        else:
+            print(f"Volume GI: {fraction:4.0%} {text}", flush=True)
+
+    def __exit__(self, *exc):
+        if self.wm is not None:
+            self.wm.progress_end()
+
+
+def _format_timings(timings):
+    return ", ".join(f"{stage} {seconds:.2f} s" for stage, seconds in timings.items())
+
+
+class VOLUME_GI_OT_bake(bpy.types.Operator):
+    """Bake global illumination into a colour attribute of the visible (or selected) meshes"""
+
+    bl_idname = "volume_gi.bake"
+    bl_label = "Bake Volume GI"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        if context.mode == 'EDIT_MESH':
+            cls.poll_message_set("Leave Edit Mode to bake")
+            return False
+        return context.scene is not None
+
+    def execute(self, context):
+        props = context.scene.volume_gi
+        try:
+            settings = BakeSettings.from_object(props)
+            start = time.perf_counter()
+            captured = capture(context.evaluated_depsgraph_get(), only_selected=props.only_selected)
+            capture_s = time.perf_counter() - start
+            for receiver in captured.receivers:
+                check_target(receiver.object.data, props.attribute_name)
+            with _Progress(context) as progress:
+                result = get_engine(settings.device).bake(captured.scene, settings, progress)
+            colors = result.colors.reshape(-1, 3)
+            if len(colors) != len(captured.scene.receiver_points):
+                raise VolumeGIError(f"The engine returned {len(colors)} colours for "
+                                    f"{len(captured.scene.receiver_points)} vertices")
+        except VolumeGIError as error:
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
+
+        start = time.perf_counter()
+        for receiver in captured.receivers:
+            write_colors(receiver.object.data, props.attribute_name,
+                         colors[receiver.start:receiver.start + receiver.count])
+        timings = {'capture': capture_s, **result.timings, 'write': time.perf_counter() - start}
+        for warning in captured.warnings + list(result.warnings):
+            self.report({'WARNING'}, warning)
+        self.report({'INFO'}, f"Volume GI: baked {len(colors)} vertices of "
+                              f"{len(captured.receivers)} objects ({_format_timings(timings)})")
+        return {'FINISHED'}

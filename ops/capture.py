@@ -1,0 +1,207 @@
+"""Evaluated Blender scene -> volume_gi_addon.SceneData (plain numpy arrays, world space)."""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..volume_gi_addon import Light, SceneData, VolumeGIError
+
+# Object types whose evaluated geometry converts to a mesh, so they occlude light.
+MESH_LIKE = {'MESH', 'CURVE', 'SURFACE', 'META', 'FONT'}
+NO_MATERIAL_ALBEDO = (0.8, 0.8, 0.8)
+
+
+class ReceiverSlice(NamedTuple):
+    """Rows ``start:start+count`` of the receiver arrays are the vertices of ``object.data``."""
+
+    object: object  # original (not evaluated) bpy Object
+    start: int
+    count: int
+
+
+class Capture(NamedTuple):
+    scene: SceneData
+    receivers: list  # of ReceiverSlice
+    warnings: list  # of str, for the operator's report
+
+
+def _matrix(m):
+    return np.array(m, dtype=np.float64).reshape(4, 4)
+
+
+def _to_world(points, matrix):
+    return points @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def _normals_to_world(normals, matrix):
+    # Normals follow the inverse-transpose so non-uniform scale keeps them perpendicular;
+    # row vectors times inv(M) is (inv(M)^T n)^T.
+    world = normals @ np.linalg.inv(matrix[:3, :3])
+    length = np.linalg.norm(world, axis=1, keepdims=True)
+    return world / np.maximum(length, 1e-30)
+
+
+def _vertex_arrays(mesh):
+    n = len(mesh.vertices)
+    co = np.empty(n * 3, dtype=np.float32)
+    normal = np.empty(n * 3, dtype=np.float32)
+    mesh.vertices.foreach_get('co', co)
+    mesh.vertex_normals.foreach_get('vector', normal)
+    return co.reshape(n, 3).astype(np.float64), normal.reshape(n, 3).astype(np.float64)
+
+
+def _principled_base_color(tree):
+    output = tree.get_output_node('ALL')
+    candidates = []
+    if output is not None and output.inputs['Surface'].is_linked:
+        candidates.append(output.inputs['Surface'].links[0].from_node)
+    candidates.extend(tree.nodes)
+    for node in candidates:
+        if node.bl_idname == 'ShaderNodeBsdfPrincipled':
+            base = node.inputs['Base Color']
+            return None if base.is_linked else tuple(base.default_value[:3])
+    return None
+
+
+def material_albedo(material):
+    """Linear RGB albedo: the Principled BSDF's unlinked Base Color, else the viewport colour."""
+    if material is None:
+        return NO_MATERIAL_ALBEDO
+    if material.node_tree is not None:
+        color = _principled_base_color(material.node_tree)
+        if color is not None:
+            return color
+    return tuple(material.diffuse_color[:3])
+
+
+def _triangles(obj, mesh, co):
+    """Triangle corners (T, 3, 3) in the space of ``co`` and per-triangle albedo (T, 3)."""
+    mesh.calc_loop_triangles()
+    t = len(mesh.loop_triangles)
+    corners = np.empty(t * 3, dtype=np.int32)
+    mat_index = np.empty(t, dtype=np.int32)
+    mesh.loop_triangles.foreach_get('vertices', corners)
+    mesh.loop_triangles.foreach_get('material_index', mat_index)
+    # Slots of the evaluated object resolve object- versus data-linked materials.
+    materials = [slot.material for slot in obj.material_slots] or list(mesh.materials)
+    table = np.array([material_albedo(m) for m in materials] or [NO_MATERIAL_ALBEDO],
+                     dtype=np.float32)
+    albedo = table[np.clip(mat_index, 0, len(table) - 1)]
+    return co[corners].reshape(t, 3, 3), albedo
+
+
+def _light(obj, matrix):
+    data = obj.data
+    kwargs = dict(kind=data.type, matrix=matrix, color=tuple(data.color), power=float(data.energy),
+                  name=obj.original.name)
+    if data.type in {'POINT', 'SPOT', 'AREA'}:
+        kwargs['radius'] = float(data.shadow_soft_size)
+    if data.type == 'AREA':
+        size_y = data.size_y if data.shape in {'RECTANGLE', 'ELLIPSE'} else data.size
+        kwargs.update(size=(float(data.size), float(size_y)), shape=data.shape)
+    if data.type == 'SPOT':
+        kwargs.update(spot_size=float(data.spot_size), spot_blend=float(data.spot_blend))
+    return Light(**kwargs)
+
+
+def _world(world, warnings):
+    """(colour, strength) of a uniform world: the Background node feeding the output, else world.color."""
+    if world is None:
+        return (0.0, 0.0, 0.0), 0.0
+    tree = world.node_tree
+    if tree is not None:
+        output = tree.get_output_node('ALL')
+        if output is not None and output.inputs['Surface'].is_linked:
+            node = output.inputs['Surface'].links[0].from_node
+            if node.bl_idname == 'ShaderNodeBackground':
+                color, strength = node.inputs['Color'], node.inputs['Strength']
+                if strength.is_linked:
+                    warnings.append(f"World '{world.name}': linked Strength is read as 1")
+                if color.is_linked:
+                    warnings.append(f"World '{world.name}': a textured world is baked as its "
+                                    "viewport colour")
+                    rgb = tuple(world.color)
+                else:
+                    rgb = tuple(color.default_value[:3])
+                return rgb, 1.0 if strength.is_linked else float(strength.default_value)
+            warnings.append(f"World '{world.name}': '{node.name}' is not a Background node; "
+                            "baked as the world's viewport colour")
+    return tuple(world.color), 1.0
+
+
+def _receiver(original, co, normal, matrix, warnings):
+    """World-space points and normals of the original mesh's vertices, where colours are written.
+
+    ``co``/``normal`` are the evaluated mesh's; they are used when they map one to one.
+    """
+    base = original.data
+    if len(co) != len(base.vertices):
+        warnings.append(f"'{original.name}': modifiers change the vertex count "
+                        f"({len(base.vertices)} -> {len(co)}), so the undeformed mesh is baked")
+        co, normal = _vertex_arrays(base)
+    return _to_world(co, matrix), _normals_to_world(normal, matrix)
+
+
+def capture(depsgraph, only_selected=False):
+    """Gather occluders, lights, world and receivers from an evaluated depsgraph.
+
+    Every visible mesh-like object and instance occludes. Receivers are the vertices of visible
+    mesh objects (only the selected ones with ``only_selected``); each original mesh is baked once.
+    Raises VolumeGIError when there is nothing to bake.
+    """
+    view_layer = depsgraph.view_layer
+    warnings = []
+    tris, albedo, lights = [], [], []
+    points, normals, receivers = [], [], []
+    baked_meshes = {}
+    start = 0
+    for inst in depsgraph.object_instances:
+        if not inst.show_self:
+            continue
+        obj = inst.object
+        matrix = _matrix(inst.matrix_world)
+        if obj.type == 'LIGHT':
+            lights.append(_light(obj, matrix))
+            continue
+        if obj.type not in MESH_LIKE:
+            continue
+        original = obj.original
+        receives = (not inst.is_instance and obj.type == 'MESH' and len(original.data.vertices)
+                    and (not only_selected or original.select_get(view_layer=view_layer)))
+        mesh = obj.to_mesh()
+        if mesh is None:
+            continue
+        try:
+            co, normal = _vertex_arrays(mesh)
+            local, face_albedo = _triangles(obj, mesh, co)
+        finally:
+            obj.to_mesh_clear()
+        tris.append(_to_world(local.reshape(-1, 3), matrix).reshape(-1, 3, 3))
+        albedo.append(face_albedo)
+        if not receives:
+            continue
+        if original.data in baked_meshes:
+            warnings.append(f"'{original.name}' shares its mesh with "
+                            f"'{baked_meshes[original.data]}', which alone is baked")
+            continue
+        baked_meshes[original.data] = original.name
+        p, n = _receiver(original, co, normal, matrix, warnings)
+        points.append(p)
+        normals.append(n)
+        receivers.append(ReceiverSlice(original, start, len(p)))
+        start += len(p)
+
+    if not receivers:
+        which = "selected" if only_selected else "visible"
+        raise VolumeGIError(f"Nothing to bake: no {which} mesh objects with vertices")
+    world_color, world_strength = _world(depsgraph.scene.world, warnings)
+    scene = SceneData(
+        triangles=np.concatenate(tris).astype(np.float32),
+        triangle_albedo=np.concatenate(albedo).astype(np.float32),
+        receiver_points=np.concatenate(points).astype(np.float32),
+        receiver_normals=np.concatenate(normals).astype(np.float32),
+        lights=tuple(lights),
+        world_color=world_color,
+        world_strength=world_strength,
+    )
+    return Capture(scene, receivers, warnings)

@@ -1,0 +1,90 @@
+"""Scene-level bake settings; names match volume_gi_addon.settings.BakeSettings field for field."""
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+
+
+class VolumeGISceneSettings(bpy.types.PropertyGroup):
+    method: EnumProperty(
+        name="Method",
+        description="How light is gathered",
+        items=[('SKY', "Sky light (SDF)",
+                "Occlusion of the world light traced through a signed distance volume")],
+        default='SKY',
+    )
+    resolution: IntProperty(
+        name="Resolution",
+        description="Voxels along the longest side of the scene's bounds",
+        default=128, min=8, max=1024, soft_min=32, soft_max=256,
+    )
+    k: FloatProperty(
+        name="k",
+        description="Extinction per voxel of the summed distances: higher gives darker, "
+                    "tighter occlusion",
+        default=0.125, min=0.0, soft_max=1.0, step=1, precision=3,
+    )
+    d0: FloatProperty(
+        name="First Distance",
+        description="First sample distance along the normal, in voxels; each later sample "
+                    "doubles it",
+        default=1.0, min=0.01, soft_min=0.25, soft_max=4.0,
+    )
+    steps: IntProperty(
+        name="Steps",
+        description="Samples per cone; sample i reads blur level i, so more steps see "
+                    "farther occluders",
+        default=5, min=1, max=10,
+    )
+    sky_skew: FloatProperty(
+        name="Sky Skew",
+        description="Bend traces from the surface normal (0) toward straight up (1), "
+                    "where the sky is",
+        default=0.5, min=0.0, max=1.0, subtype='FACTOR',
+    )
+    cones: IntProperty(
+        name="Cones",
+        description="1 traces along the skewed normal only; more spread cones over "
+                    "the hemisphere for smoother, more accurate occlusion",
+        default=1, min=1, soft_max=16, max=64,
+    )
+    cone_angle: FloatProperty(
+        name="Cone Angle",
+        description="Angle between the skewed normal and the outer cones, in degrees",
+        default=45.0, min=0.0, max=90.0,
+    )
+    normal_offset: FloatProperty(
+        name="Normal Offset",
+        description="Start each trace this far along the normal, in voxels, so that a "
+                    "surface does not shadow itself",
+        default=0.5, min=0.0, soft_max=4.0,
+    )
+    bleeding: BoolProperty(
+        name="Colour Bleeding",
+        description="Tint occlusion by the albedo of nearby surfaces (fake bounce light)",
+        default=False,
+    )
+    bleed_strength: FloatProperty(
+        name="Bleed Strength",
+        description="Distance offset per unit albedo, in voxels",
+        default=1.0, min=0.0, soft_max=4.0,
+    )
+    memory_mb: IntProperty(
+        name="Memory Limit (MB)",
+        description="Refuse to bake when the volumes would need more memory than this",
+        default=2048, min=64, soft_max=16384,
+    )
+    device: StringProperty(
+        name="OpenCL Device",
+        description="Part of an OpenCL device name; empty uses PoCL's CPU device",
+        default="",
+    )
+    attribute_name: StringProperty(
+        name="Attribute",
+        description="Colour attribute (per vertex) that receives the baked light",
+        default="VolumeGI",
+    )
+    only_selected: BoolProperty(
+        name="Only Selected",
+        description="Bake only the selected meshes; every visible object still occludes",
+        default=False,
+    )
