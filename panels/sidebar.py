@@ -1,0 +1,61 @@
+"""The Volume GI tab of the 3D View sidebar."""
+
+import bpy
+
+
+class VolumeGIPanelMixin:
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = 'Volume GI'
+
+
+class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
+    bl_label = "Volume GI"
+
+    def draw(self, context):
+        props = context.scene.volume_gi
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+
+        layout.prop(props, "method")
+        layout.prop(props, "resolution")
+
+        col = layout.column(heading="Sky Light")
+        col.prop(props, "k")
+        col.prop(props, "d0")
+        col.prop(props, "steps")
+        col.prop(props, "sky_skew")
+        col.prop(props, "cones")
+        sub = col.column()
+        sub.active = props.cones > 1
+        sub.prop(props, "cone_angle")
+        col.prop(props, "normal_offset")
+
+        col = layout.column(heading="Bleeding")
+        col.prop(props, "bleeding", text="Colour")
+        sub = col.column()
+        sub.active = props.bleeding
+        sub.prop(props, "bleed_strength", text="Strength")
+
+        col = layout.column()
+        col.prop(props, "attribute_name")
+        col.prop(props, "only_selected")
+
+        layout.use_property_split = False
+        layout.operator("volume_gi.bake", icon='RENDER_STILL')
+        layout.operator("volume_gi.demo_scene", icon='SCENE_DATA')
+
+
+class VIEW3D_PT_volume_gi_advanced(VolumeGIPanelMixin, bpy.types.Panel):
+    bl_label = "Advanced"
+    bl_parent_id = "VIEW3D_PT_volume_gi"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        props = context.scene.volume_gi
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(props, "memory_mb")
+        layout.prop(props, "device")
