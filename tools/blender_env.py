@@ -1,0 +1,39 @@
+"""Blender in an isolated user dir with the freshly built extension installed and enabled.
+
+Shared by tools/demo.py and the Blender tests. Call ``install()`` before anything imports bpy:
+Blender fixes its user resource dir when bpy is first imported.
+"""
+
+import importlib
+import os
+import shutil
+import sys
+from pathlib import Path
+
+from .build_extension import ROOT, build
+
+MODULE = 'bl_ext.user_default.volume_gi'
+REPO = 'user_default'
+
+
+def install(user_dir, build_dir=ROOT / 'build'):
+    """Build the zip, start bpy on an empty ``user_dir``, install and enable; return the module.
+
+    A fresh user dir already has the 'user_default' local repository. Enabled state lives in
+    preferences that are not saved, so every process installs (or enables) again.
+    """
+    user_dir = Path(user_dir).resolve()
+    if 'bpy' in sys.modules:
+        raise RuntimeError("bpy was imported before install(); its user dir can no longer change")
+    shutil.rmtree(user_dir, ignore_errors=True)
+    user_dir.mkdir(parents=True)
+    os.environ['BLENDER_USER_RESOURCES'] = str(user_dir)
+    zip_path = build(build_dir)
+
+    import bpy
+
+    if REPO not in {repo.module for repo in bpy.context.preferences.extensions.repos}:
+        raise RuntimeError(f"No '{REPO}' extension repository in {user_dir}")
+    bpy.ops.extensions.package_install_files(filepath=str(zip_path), repo=REPO,
+                                             enable_on_install=True)
+    return importlib.import_module(MODULE)
