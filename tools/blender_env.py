@@ -19,8 +19,9 @@ REPO = 'user_default'
 def install(user_dir, build_dir=ROOT / 'build'):
     """Build the zip, start bpy on an empty ``user_dir``, install and enable; return the module.
 
-    A fresh user dir already has the 'user_default' local repository. Enabled state lives in
-    preferences that are not saved, so every process installs (or enables) again.
+    Leaves bpy with the empty factory scene. A fresh user dir already has the 'user_default'
+    local repository. Enabled state lives in preferences, which are not saved, so every process
+    installs again; and after this no read_factory_settings(), which would disable it.
     """
     user_dir = Path(user_dir).resolve()
     if 'bpy' in sys.modules:
@@ -32,6 +33,7 @@ def install(user_dir, build_dir=ROOT / 'build'):
 
     import bpy
 
+    bpy.ops.wm.read_factory_settings(use_empty=True)
     if REPO not in {repo.module for repo in bpy.context.preferences.extensions.repos}:
         raise RuntimeError(f"No '{REPO}' extension repository in {user_dir}")
     bpy.ops.extensions.package_install_files(filepath=str(zip_path), repo=REPO,

@@ -1,0 +1,72 @@
+"""Packaging and registration of the extension as Blender installs it."""
+
+import re
+import subprocess
+import sys
+import zipfile
+from dataclasses import fields
+from pathlib import Path
+
+import pytest
+
+from tools.build_extension import ROOT, build, extension_cli
+from volume_gi_addon import BakeSettings
+
+UI_ONLY_PROPS = {'attribute_name', 'only_selected'}
+
+
+def test_manifest_validates_with_blender_cli():
+    result = subprocess.run([sys.executable, str(extension_cli()), 'validate', str(ROOT)],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_validation_rejects_a_bad_manifest(tmp_path):
+    # The check above must be able to fail: Blender refuses a tagline ending in a period.
+    text = (ROOT / 'blender_manifest.toml').read_text(encoding='utf-8')
+    text = re.sub(r'^tagline = "(.*)"$', r'tagline = "\1."', text, count=1, flags=re.M)
+    (tmp_path / 'blender_manifest.toml').write_text(text, encoding='utf-8')
+    (tmp_path / '__init__.py').write_text('')
+    result = subprocess.run([sys.executable, str(extension_cli()), 'validate', str(tmp_path)],
+                            capture_output=True, text=True)
+    assert result.returncode != 0
+    assert 'tagline' in result.stdout + result.stderr
+
+
+def test_zip_holds_the_addon_and_nothing_else(tmp_path):
+    names = zipfile.ZipFile(build(tmp_path)).namelist()
+    tops = {Path(name).parts[0] for name in names}
+    assert {'__init__.py', 'blender_manifest.toml', 'ops', 'panels', 'volume_gi_addon'} <= tops
+    assert not tops & {'tests', 'tools', 'bench', 'build', 'out', '.venv', '.git', '.ci',
+                       'pytest.ini', 'README.md'}
+    assert not [n for n in names if '__pycache__' in n or n.endswith(('.pyc', '.whl'))]
+    assert any(n.startswith('volume_gi_addon/cl/') and n.endswith('.cl') for n in names)
+
+
+def test_registration_exposes_settings_and_operators(bpy, volume_gi):
+    assert volume_gi.__name__ == 'bl_ext.user_default.volume_gi'
+    props = bpy.context.scene.volume_gi
+    names = set(props.bl_rna.properties.keys()) - {'rna_type', 'name'}
+    assert names == {f.name for f in fields(BakeSettings)} | UI_ONLY_PROPS
+    # Blender's defaults are the engine's defaults, so an untouched scene bakes as documented.
+    assert BakeSettings.from_object(props) == BakeSettings()
+    assert props.attribute_name == 'VolumeGI' and props.only_selected is False
+    assert [item.identifier for item in props.bl_rna.properties['method'].enum_items] == ['SKY']
+    for op in (bpy.ops.volume_gi.bake, bpy.ops.volume_gi.demo_scene):
+        op.get_rna_type()  # KeyError when the operator is not registered
+    assert bpy.ops.volume_gi.bake.get_rna_type().bl_rna.identifier == 'VOLUME_GI_OT_bake'
+    assert bpy.types.VIEW3D_PT_volume_gi_advanced.bl_parent_id == 'VIEW3D_PT_volume_gi'
+
+
+def test_unregister_removes_everything_and_register_restores(bpy, volume_gi):
+    module = volume_gi.__name__
+    bpy.ops.preferences.addon_disable(module=module)
+    try:
+        assert not hasattr(bpy.types.Scene, 'volume_gi')
+        assert not hasattr(bpy.types, 'VIEW3D_PT_volume_gi')
+        with pytest.raises(KeyError):
+            bpy.ops.volume_gi.bake.get_rna_type()
+    finally:
+        bpy.ops.preferences.addon_enable(module=module)
+    assert hasattr(bpy.types.Scene, 'volume_gi')
+    bpy.ops.volume_gi.bake.get_rna_type()
