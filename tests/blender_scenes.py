@@ -1,0 +1,40 @@
+"""Small scenes built with the bpy data API for the Blender tests (not a test module)."""
+
+import numpy as np
+
+CUBE_VERTS = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
+# Outward-wound quads over CUBE_VERTS (index = 4x + 2y + z with x, y, z in {0, 1}).
+CUBE_FACES = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+PLANE_VERTS = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], dtype=float)
+
+
+def mesh_object(bpy, name, verts=CUBE_VERTS, faces=CUBE_FACES, location=(0, 0, 0),
+                rotation=(0, 0, 0), scale=(1, 1, 1), collection=None):
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(np.asarray(verts, dtype=float).tolist(), [], [list(f) for f in faces])
+    obj = bpy.data.objects.new(name, mesh)
+    (collection or bpy.context.scene.collection).objects.link(obj)
+    obj.location, obj.rotation_euler, obj.scale = location, rotation, scale
+    return obj
+
+
+def plane(bpy, name='Plane', size=1.0, location=(0, 0, 0)):
+    return mesh_object(bpy, name, PLANE_VERTS * size, [(0, 1, 2, 3)], location=location)
+
+
+def uniform_world(bpy, rgb=(1.0, 1.0, 1.0), strength=1.0):
+    world = bpy.data.worlds.new('World')
+    if world.node_tree is None:  # Blender 4.x
+        world.use_nodes = True
+    background = world.node_tree.nodes['Background']
+    background.inputs['Color'].default_value = (*rgb, 1.0)
+    background.inputs['Strength'].default_value = strength
+    bpy.context.scene.world = world
+    return world
+
+
+def read_color(mesh, name):
+    attr = mesh.attributes[name]
+    rgba = np.empty(len(mesh.vertices) * 4, dtype=np.float32)
+    attr.data.foreach_get('color', rgba)
+    return rgba.reshape(-1, 4)

@@ -1,0 +1,212 @@
+"""ops.capture: evaluated Blender scene -> world-space arrays."""
+
+import math
+
+import numpy as np
+import pytest
+
+from blender_scenes import CUBE_VERTS, mesh_object, plane, uniform_world
+
+
+@pytest.fixture
+def capture(volume_gi, bpy):
+    def run(only_selected=False):
+        return volume_gi.ops.capture.capture(bpy.context.evaluated_depsgraph_get(), only_selected)
+    return run
+
+
+def _matrix(obj):
+    return np.array(obj.matrix_world, dtype=float)
+
+
+def _rows(a):
+    """Rows sorted lexicographically, to compare point sets regardless of order."""
+    a = np.round(np.asarray(a, dtype=float).reshape(-1, 3), 5)
+    return a[np.lexsort(a.T[::-1])]
+
+
+def test_transformed_object_triangles_and_receivers_are_in_world_space(bpy, capture):
+    obj = mesh_object(bpy, 'Box', location=(1.0, 2.0, 3.0), rotation=(0.3, 0.2, 0.1),
+                      scale=(2.0, 1.0, 0.5))
+    # matrix_world set through the data API is stale until evaluation; capture must not care.
+    got = capture()
+    bpy.context.view_layer.update()
+    m = _matrix(obj)
+    world = CUBE_VERTS @ m[:3, :3].T + m[:3, 3]
+    assert not np.allclose(world, CUBE_VERTS)
+
+    assert got.scene.triangles.shape == (12, 3, 3)
+    assert np.allclose(np.unique(_rows(got.scene.triangles), axis=0), _rows(world), atol=1e-5)
+    assert [(r.object.name, r.start, r.count) for r in got.receivers] == [('Box', 0, 8)]
+    assert np.allclose(got.scene.receiver_points, world, atol=1e-5)
+
+    local_n = np.empty(24, dtype=np.float32)
+    obj.data.vertex_normals.foreach_get('vector', local_n)
+    local_n = local_n.reshape(8, 3)
+    expected = local_n @ np.linalg.inv(m[:3, :3])  # rows: (M^-T n)^T
+    expected /= np.linalg.norm(expected, axis=1, keepdims=True)
+    naive = local_n @ m[:3, :3].T
+    naive /= np.linalg.norm(naive, axis=1, keepdims=True)
+    assert np.allclose(got.scene.receiver_normals, expected, atol=1e-5)
+    assert not np.allclose(got.scene.receiver_normals, naive, atol=1e-3)  # scale is non-uniform
+
+
+def test_collection_instances_occlude_but_do_not_receive(bpy, capture):
+    source = bpy.data.collections.new('Source')  # not linked to the scene: seen only via instances
+    mesh_object(bpy, 'Instanced Box', collection=source)
+    for x in (-5.0, 5.0):
+        empty = bpy.data.objects.new(f'Instance {x}', None)
+        empty.instance_type = 'COLLECTION'
+        empty.instance_collection = source
+        empty.location = (x, 0.0, 0.0)
+        bpy.context.scene.collection.objects.link(empty)
+    plane(bpy, 'Floor')
+    got = capture()
+    assert len(got.scene.triangles) == 12 + 12 + 2
+    centres = got.scene.triangles.mean(axis=1)
+    assert np.sum(centres[:, 0] < -4) == 12 and np.sum(centres[:, 0] > 4) == 12
+    assert [r.object.name for r in got.receivers] == ['Floor']
+    assert len(got.scene.receiver_points) == 4
+
+
+def test_albedo_from_principled_base_colour_and_fallbacks(bpy, capture):
+    principled = bpy.data.materials.new('Principled')
+    if principled.node_tree is None:  # Blender 4.x
+        principled.use_nodes = True
+    principled.node_tree.nodes['Principled BSDF'].inputs['Base Color'].default_value = (0.2, 0.4, 0.6, 1)
+    principled.diffuse_color = (0.9, 0.9, 0.9, 1)  # must be ignored: the node wins
+
+    linked = bpy.data.materials.new('Linked')
+    if linked.node_tree is None:
+        linked.use_nodes = True
+    tree = linked.node_tree
+    rgb = tree.nodes.new('ShaderNodeRGB')
+    tree.links.new(rgb.outputs[0], tree.nodes['Principled BSDF'].inputs['Base Color'])
+    linked.diffuse_color = (0.1, 0.9, 0.3, 1)
+
+    box = mesh_object(bpy, 'Two Materials')
+    box.data.materials.append(principled)
+    box.data.materials.append(linked)
+    box.data.polygons.foreach_set('material_index', [0, 1, 0, 1, 0, 0])
+    mesh_object(bpy, 'No Material', location=(3, 0, 0))
+
+    got = capture()
+    albedo = got.scene.triangle_albedo
+    first, second = albedo[:12], albedo[12:]
+    assert np.sum(np.all(np.isclose(first, (0.2, 0.4, 0.6)), axis=1)) == 8
+    assert np.sum(np.all(np.isclose(first, (0.1, 0.9, 0.3)), axis=1)) == 4
+    assert np.allclose(second, 0.8)
+
+
+def test_object_linked_material_slot_wins_over_mesh_material(bpy, capture):
+    on_mesh, on_object = bpy.data.materials.new('On Mesh'), bpy.data.materials.new('On Object')
+    on_mesh.diffuse_color, on_object.diffuse_color = (1, 0, 0, 1), (0, 0, 1, 1)
+    for material in (on_mesh, on_object):
+        if material.node_tree is not None:  # Blender 5 gives every new material a Principled
+            material.node_tree.nodes.remove(material.node_tree.nodes['Principled BSDF'])
+    box = mesh_object(bpy, 'Box')
+    box.data.materials.append(on_mesh)
+    box.material_slots[0].link = 'OBJECT'
+    box.material_slots[0].material = on_object
+    assert np.allclose(capture().scene.triangle_albedo, (0, 0, 1))
+
+
+def test_modifiers_changing_vertex_count_fall_back_to_base_mesh(bpy, capture):
+    box = mesh_object(bpy, 'Subdivided')
+    box.modifiers.new('Subdivision', 'SUBSURF').levels = 1
+    got = capture()
+    assert len(got.scene.triangles) == 48  # modifiers apply to occluders
+    assert len(got.scene.receiver_points) == 8  # but colours live on the 8 base vertices
+    assert np.allclose(_rows(got.scene.receiver_points), _rows(CUBE_VERTS))
+    assert any("vertex count" in w and 'Subdivided' in w for w in got.warnings)
+
+
+def test_deforming_modifiers_move_receivers(bpy, capture):
+    box = mesh_object(bpy, 'Displaced')
+    displace = box.modifiers.new('Displace', 'DISPLACE')
+    displace.strength, displace.mid_level = 1.0, 0.0  # no texture: every vertex moves 1 m out
+    got = capture()
+    radius = np.linalg.norm(got.scene.receiver_points, axis=1)
+    assert np.allclose(radius, math.sqrt(0.75) + 1.0, atol=1e-4)
+    assert not got.warnings
+
+
+def test_only_selected_limits_receivers_not_occluders(bpy, capture):
+    chosen = mesh_object(bpy, 'Chosen')
+    mesh_object(bpy, 'Other', location=(3, 0, 0))
+    chosen.select_set(True)
+    got = capture(only_selected=True)
+    assert [r.object.name for r in got.receivers] == ['Chosen']
+    assert len(got.scene.triangles) == 24
+    assert len(capture().receivers) == 2
+
+
+@pytest.mark.parametrize('hide', ['hide_viewport', 'eye icon'])
+def test_hidden_objects_are_ignored(bpy, capture, hide):
+    mesh_object(bpy, 'Shown')
+    hidden = mesh_object(bpy, 'Hidden', location=(3, 0, 0))
+    if hide == 'hide_viewport':
+        hidden.hide_viewport = True
+    else:
+        hidden.hide_set(True)
+    got = capture()
+    assert len(got.scene.triangles) == 12
+    assert [r.object.name for r in got.receivers] == ['Shown']
+
+
+def test_linked_duplicates_are_baked_once(bpy, capture):
+    first = mesh_object(bpy, 'First')
+    twin = bpy.data.objects.new('Twin', first.data)
+    bpy.context.scene.collection.objects.link(twin)
+    twin.location = (3, 0, 0)
+    got = capture()
+    assert len(got.scene.triangles) == 24
+    assert len(got.receivers) == 1
+    assert any('shares its mesh' in w for w in got.warnings)
+
+
+def test_lights_are_read_after_evaluation(bpy, capture):
+    mesh_object(bpy, 'Box')
+    point = bpy.data.lights.new('Point', 'POINT')
+    point.energy, point.color, point.shadow_soft_size = 100.0, (1.0, 0.5, 0.25), 0.3
+    point_obj = bpy.data.objects.new('Point', point)
+    bpy.context.scene.collection.objects.link(point_obj)
+    point_obj.location = (1.0, 2.0, 3.0)  # moved after linking: stale until evaluated
+    area = bpy.data.lights.new('Area', 'AREA')
+    area.shape, area.size, area.size_y = 'RECTANGLE', 2.0, 3.0
+    bpy.context.scene.collection.objects.link(bpy.data.objects.new('Area', area))
+    spot = bpy.data.lights.new('Spot', 'SPOT')
+    spot.spot_size, spot.spot_blend = 0.8, 0.25
+    bpy.context.scene.collection.objects.link(bpy.data.objects.new('Spot', spot))
+
+    lights = {light.name: light for light in capture().scene.lights}
+    assert set(lights) == {'Point', 'Area', 'Spot'}
+    p = lights['Point']
+    assert p.kind == 'POINT' and p.power == 100.0 and np.allclose(p.color, (1.0, 0.5, 0.25))
+    assert np.allclose(p.matrix[:3, 3], (1.0, 2.0, 3.0)) and p.radius == pytest.approx(0.3)
+    assert lights['Area'].kind == 'AREA' and lights['Area'].shape == 'RECTANGLE'
+    assert lights['Area'].size == (2.0, 3.0)
+    assert lights['Spot'].spot_size == pytest.approx(0.8)
+    assert lights['Spot'].spot_blend == pytest.approx(0.25)
+
+
+def test_world_colour_and_strength(bpy, capture):
+    mesh_object(bpy, 'Box')
+    got = capture()
+    assert got.scene.world_color == (0.0, 0.0, 0.0) and got.scene.world_strength == 0.0
+    uniform_world(bpy, (0.2, 0.3, 0.4), 2.5)
+    got = capture()
+    assert np.allclose(got.scene.world_color, (0.2, 0.3, 0.4))
+    assert got.scene.world_strength == pytest.approx(2.5)
+
+
+@pytest.mark.parametrize('only_selected', [False, True])
+def test_nothing_to_bake_raises(bpy, volume_gi, capture, only_selected):
+    light = bpy.data.objects.new('Light', bpy.data.lights.new('Light', 'POINT'))
+    bpy.context.scene.collection.objects.link(light)
+    if only_selected:
+        mesh_object(bpy, 'Unselected')
+    # The installed extension's own copy of the engine, not the checkout's volume_gi_addon.
+    with pytest.raises(volume_gi.volume_gi_addon.VolumeGIError, match="Nothing to bake"):
+        capture(only_selected)
+
