@@ -1,0 +1,96 @@
+"""The volume_gi.bake operator end to end, with the real engine."""
+
+import sys
+
+import numpy as np
+import pytest
+
+from blender_scenes import CUBE_VERTS, mesh_object, plane, read_color, uniform_world
+
+NAME = 'VolumeGI'
+
+
+def _box_on_floor(bpy):
+    floor = plane(bpy, 'Floor', size=3.0)
+    floor.modifiers.new('Solidify', 'SOLIDIFY').thickness = 0.1  # a closed slab for the SDF
+    box = mesh_object(bpy, 'Box', location=(0.0, 0.0, 0.5))
+    uniform_world(bpy)
+    return floor, box
+
+
+def _bake_module(volume_gi):
+    # Re-enabling the add-on (the registration test does) may re-import its modules.
+    return sys.modules[volume_gi.__name__ + '.ops.bake']
+
+
+def test_bake_without_meshes_is_cancelled_with_an_error(bpy):
+    # An operator that reports an ERROR and returns CANCELLED makes bpy.ops raise RuntimeError.
+    with pytest.raises(RuntimeError, match="Nothing to bake"):
+        bpy.ops.volume_gi.bake()
+
+
+def test_bake_writes_plausible_sky_light(bpy, volume_gi):
+    floor, box = _box_on_floor(bpy)
+    assert bpy.ops.volume_gi.bake() == {'FINISHED'}
+    box_rgb = read_color(box.data, NAME)[:, :3]
+    floor_rgb = read_color(floor.data, NAME)[:, :3]
+    assert np.isfinite(box_rgb).all() and np.isfinite(floor_rgb).all()
+    assert (box_rgb >= 0).all() and (box_rgb <= 1.05).all()
+    # White world: the three channels match. Open top corners see most of the sky; the
+    # box's bottom corners sit on the floor and see far less.
+    assert np.allclose(box_rgb, box_rgb[:, :1], atol=1e-4)
+    top = CUBE_VERTS[:, 2] > 0
+    assert box_rgb[top, 0].min() > box_rgb[~top, 0].max()
+    assert floor.data.color_attributes.active_color_name == NAME
+
+
+def test_bake_scales_with_world_strength(bpy):
+    _, box = _box_on_floor(bpy)
+    bpy.ops.volume_gi.bake()
+    once = read_color(box.data, NAME)[:, :3]
+    bpy.context.scene.world.node_tree.nodes['Background'].inputs['Strength'].default_value = 0.5
+    bpy.ops.volume_gi.bake()
+    assert np.allclose(read_color(box.data, NAME)[:, :3], once * 0.5, rtol=1e-4, atol=1e-6)
+
+
+def test_engine_is_kept_between_bakes_and_replaced_for_another_device(bpy, volume_gi):
+    _box_on_floor(bpy)
+    bake = _bake_module(volume_gi)
+    bpy.ops.volume_gi.bake()
+    first = bake._engine
+    bpy.ops.volume_gi.bake()
+    assert bake._engine is first
+    bpy.context.scene.volume_gi.device = 'no such device anywhere'
+    with pytest.raises(RuntimeError, match="No OpenCL device"):
+        bpy.ops.volume_gi.bake()
+    assert bake._engine is not first and bake._engine.device == 'no such device anywhere'
+
+
+def _existing_colors(mesh):
+    colors = np.random.default_rng(3).random((len(mesh.vertices), 4), dtype=np.float32)
+    mesh.attributes.new(NAME, 'FLOAT_COLOR', 'POINT').data.foreach_set('color', colors.ravel())
+    return colors
+
+
+def test_engine_failure_writes_nothing(bpy):
+    floor, box = _box_on_floor(bpy)
+    before = _existing_colors(box.data)
+    co = np.empty(len(floor.data.vertices) * 3, dtype=np.float32)
+    floor.data.vertices.foreach_get('co', co)
+    co[0] = np.nan  # capture passes it on; the engine's validation refuses it
+    floor.data.vertices.foreach_set('co', co)
+    floor.data.update()
+    with pytest.raises(RuntimeError, match="NaN"):
+        bpy.ops.volume_gi.bake()
+    assert np.array_equal(read_color(box.data, NAME), before)
+    assert NAME not in floor.data.attributes
+
+
+def test_unusable_attribute_name_is_refused_before_baking(bpy):
+    floor, box = _box_on_floor(bpy)
+    before = _existing_colors(box.data)
+    bpy.context.scene.volume_gi.attribute_name = 'position'
+    with pytest.raises(RuntimeError, match="built-in attribute"):
+        bpy.ops.volume_gi.bake()
+    assert np.array_equal(read_color(box.data, NAME), before)
+    assert NAME not in floor.data.attributes
