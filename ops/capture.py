@@ -35,8 +35,9 @@ def _to_world(points, matrix):
 
 def _normals_to_world(normals, matrix):
     # Normals follow the inverse-transpose so non-uniform scale keeps them perpendicular;
-    # row vectors times inv(M) is (inv(M)^T n)^T.
-    world = normals @ np.linalg.inv(matrix[:3, :3])
+    # row vectors times inv(M) is (inv(M)^T n)^T. pinv, because an object scaled to zero on
+    # one axis must not stop the bake.
+    world = normals @ np.linalg.pinv(matrix[:3, :3])
     length = np.linalg.norm(world, axis=1, keepdims=True)
     return world / np.maximum(length, 1e-30)
 

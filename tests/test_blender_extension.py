@@ -70,3 +70,33 @@ def test_unregister_removes_everything_and_register_restores(bpy, volume_gi):
         bpy.ops.preferences.addon_enable(module=module)
     assert hasattr(bpy.types.Scene, 'volume_gi')
     bpy.ops.volume_gi.bake.get_rna_type()
+
+
+class _LayoutRecorder:
+    """Stands in for a UILayout (none exists headless) and records what a panel draws."""
+
+    def __init__(self, log):
+        self.log = log
+
+    def prop(self, data, name, **kwargs):
+        assert name in data.bl_rna.properties, name
+        self.log.append(('prop', name))
+
+    def operator(self, idname, **kwargs):
+        self.log.append(('operator', idname))
+
+    def column(self, **kwargs):
+        return _LayoutRecorder(self.log)
+
+
+def test_panels_draw_every_setting_once_and_both_operators(bpy):
+    log = []
+    for panel in (bpy.types.VIEW3D_PT_volume_gi, bpy.types.VIEW3D_PT_volume_gi_advanced):
+        assert (panel.bl_space_type, panel.bl_region_type, panel.bl_category) == \
+            ('VIEW_3D', 'UI', 'Volume GI')
+        stand_in = type('Panel', (), {'layout': _LayoutRecorder(log)})()
+        panel.draw(stand_in, bpy.context)
+    drawn = [name for kind, name in log if kind == 'prop']
+    assert sorted(drawn) == sorted({f.name for f in fields(BakeSettings)} | UI_ONLY_PROPS)
+    assert [name for kind, name in log if kind == 'operator'] == ['volume_gi.bake',
+                                                                  'volume_gi.demo_scene']
