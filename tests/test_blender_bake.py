@@ -1,6 +1,7 @@
 """The volume_gi.bake operator end to end, with the real engine."""
 
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -27,6 +28,30 @@ def test_bake_without_meshes_is_cancelled_with_an_error(bpy):
     # An operator that reports an ERROR and returns CANCELLED makes bpy.ops raise RuntimeError.
     with pytest.raises(RuntimeError, match="Nothing to bake"):
         bpy.ops.volume_gi.bake()
+
+
+def _execute(volume_gi, bpy):
+    """Run the operator's execute() with a stand-in self, to see its return value and reports."""
+    reports = []
+    stand_in = SimpleNamespace(report=lambda kinds, text: reports.append((kinds, text)))
+    return _bake_module(volume_gi).VOLUME_GI_OT_bake.execute(stand_in, bpy.context), reports
+
+
+def test_error_is_reported_and_cancels(bpy, volume_gi):
+    result, reports = _execute(volume_gi, bpy)
+    assert result == {'CANCELLED'}
+    assert len(reports) == 1 and reports[0][0] == {'ERROR'} and 'Nothing to bake' in reports[0][1]
+
+
+def test_warnings_and_timings_are_reported(bpy, volume_gi):
+    _, box = _box_on_floor(bpy)
+    box.modifiers.new('Subdivision', 'SUBSURF')
+    result, reports = _execute(volume_gi, bpy)
+    assert result == {'FINISHED'}
+    assert any(kinds == {'WARNING'} and "vertex count" in text for kinds, text in reports)
+    kinds, text = reports[-1]
+    assert kinds == {'INFO'} and 'capture' in text and 'total' in text
+    assert NAME in box.data.attributes
 
 
 def test_bake_writes_plausible_sky_light(bpy, volume_gi):

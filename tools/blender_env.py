@@ -14,6 +14,7 @@ from .build_extension import ROOT, build
 
 MODULE = 'bl_ext.user_default.volume_gi'
 REPO = 'user_default'
+MARKER = '.volume_gi_isolated_user_dir'
 
 
 def install(user_dir, build_dir=ROOT / 'build'):
@@ -26,8 +27,13 @@ def install(user_dir, build_dir=ROOT / 'build'):
     user_dir = Path(user_dir).resolve()
     if 'bpy' in sys.modules:
         raise RuntimeError("bpy was imported before install(); its user dir can no longer change")
-    shutil.rmtree(user_dir, ignore_errors=True)
-    user_dir.mkdir(parents=True)
+    # Wipe only dirs made here: a mistaken path must never cost someone their Blender config.
+    if (user_dir / MARKER).exists():
+        shutil.rmtree(user_dir)
+    elif user_dir.exists() and any(user_dir.iterdir()):
+        raise RuntimeError(f"{user_dir} is not empty and was not made by install(); not using it")
+    user_dir.mkdir(parents=True, exist_ok=True)
+    (user_dir / MARKER).touch()
     os.environ['BLENDER_USER_RESOURCES'] = str(user_dir)
     zip_path = build(build_dir)
 

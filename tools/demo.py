@@ -49,7 +49,7 @@ def main():
     timings['render (subprocess)'] = time.perf_counter() - start
 
     print(f"\n{len(meshes)} meshes, {len(colors)} vertices baked into '{name}'; "
-          f"luminance min {colors.mean(axis=1).min():.3f} mean {colors.mean():.3f} "
+          f"RGB mean per vertex: min {colors.mean(axis=1).min():.3f} mean {colors.mean():.3f} "
           f"max {colors.mean(axis=1).max():.3f}")
     for stage, seconds in timings.items():
         print(f"{stage:>20}: {seconds:6.2f} s")
