@@ -1,9 +1,12 @@
-"""Engine facade: owns the OpenCL context, caches volumes between bakes."""
+"""Engine facade: owns the OpenCL context and programs, caches the last volume."""
 
+import hashlib
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import clctx, grid as gridmod
 from .errors import VolumeGIError
 
 
@@ -26,7 +29,76 @@ class Engine:
 
     def __init__(self, device=''):
         self.device = device
+        self._queue = None
+        self._programs = {}
+        self._volume_key = None
+        self._volume = None
+
+    @property
+    def queue(self):
+        if self._queue is None:
+            import pyopencl as cl  # clctx.create_context has checked it imports
+            self._queue = cl.CommandQueue(clctx.create_context(self.device))
+        return self._queue
+
+    def program(self, name):
+        """The built ``cl/<name>.cl``, memoised for this engine's context."""
+        if name not in self._programs:
+            self._programs[name] = clctx.build_program(self.queue.context, name)
+        return self._programs[name]
 
     def bake(self, scene, settings, progress=None):
-        """Light ``scene.receiver_points``; ``progress(fraction, text)`` is called between stages."""
-        raise VolumeGIError("engine not implemented yet")
+        """Light ``scene.receiver_points`` with ``settings``; ``progress(fraction, text)`` is
+        called between stages. Raises VolumeGIError; returns a BakeResult."""
+        report = progress or (lambda fraction, text: None)
+        timings, warnings, info = {}, [], {}
+        t0 = time.perf_counter()
+        scene = scene.validated()
+        if scene.extra['dropped_faces']:
+            warnings.append(f"{scene.extra['dropped_faces']} zero-area faces were ignored")
+        report(0.05, 'Fitting the volume')
+        from . import sdf, sky  # need pyopencl: imported once a device is known to exist
+        self.queue
+        reach = sky.trace_reach(settings)
+        lo, hi = scene.triangles.min(axis=(0, 1)), scene.triangles.max(axis=(0, 1))
+        grid = gridmod.check_memory(lo, hi, settings.resolution,
+                                    lambda r: gridmod.margin_voxels(r, reach),
+                                    settings.memory_mb, extra_bytes=60 * len(scene.triangles))
+        bleed = settings.bleed_strength * grid.h if settings.bleeding else 0.0
+        key = self._key(scene, grid, bleed)
+        timings['prepare'] = time.perf_counter() - t0
+        info.update(dims=grid.dims, voxel_size=grid.h, cached=key == self._volume_key)
+        if key != self._volume_key:
+            report(0.15, f"Voxelising {len(scene.triangles)} triangles into "
+                         f"{'x'.join(map(str, grid.dims))}")
+            self._drop_volume()
+            self._volume = sdf.build_pyramid(self.queue, self.program('sdf'), scene.triangles,
+                                             scene.triangle_albedo, grid, bleed, timings)
+            self._volume_key = key
+        report(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
+        t1 = time.perf_counter()
+        visibility = sky.sky_visibility(self.queue, self.program('sky'), self._volume,
+                                        scene.receiver_points, scene.receiver_normals, settings)
+        timings['trace'] = time.perf_counter() - t1
+        sky_rgb = np.asarray(scene.world_color, np.float32) * np.float32(scene.world_strength)
+        outside = ~np.all((scene.receiver_points >= grid.origin) &
+                          (scene.receiver_points <= grid.upper), axis=1)
+        if outside.any():
+            warnings.append(f"{int(outside.sum())} receivers lie outside the volume; "
+                            "they see empty space around it")
+        timings['total'] = time.perf_counter() - t0
+        report(1.0, 'Done')
+        return BakeResult(visibility * sky_rgb, timings, warnings, info)
+
+    @staticmethod
+    def _key(scene, grid, bleed):
+        digest = hashlib.blake2b(scene.triangles.tobytes(), digest_size=16)
+        if bleed:
+            digest.update(scene.triangle_albedo.tobytes())
+        return digest.hexdigest(), grid, bleed
+
+    def _drop_volume(self):
+        if self._volume is not None:
+            self._volume.buffer.release()
+            self._volume.levels_buffer.release()
+        self._volume, self._volume_key = None, None

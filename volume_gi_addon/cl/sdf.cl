@@ -1,0 +1,173 @@
+/* Signed distance volume from triangles: exact distances in a narrow band, closest points
+ * swept outward, sign from a flood fill from the border. Positive inside, negative outside,
+ * as in the talk. */
+#include "common.h"
+
+/* One work-item per voxel: exact closest point among the triangles binned to its brick
+ * (bricks are B^3 voxels; the host lists every triangle within `band` of each brick).
+ * seed.xyz = closest surface point, seed.w = distance, FAR_AWAY outside the band. */
+__kernel void band_distance(__global const float *tris, __global const int *brick_start,
+                            __global const int *brick_tris, int4 dims, int4 bdims, int brick,
+                            float4 origin_h, float band, __global float4 *seed,
+                            __global int *seed_tri)
+{
+    int idx = get_global_id(0);
+    if (idx >= dims.x * dims.y * dims.z) return;
+    int3 v = (int3)(idx % dims.x, (idx / dims.x) % dims.y, idx / (dims.x * dims.y));
+    int3 b = v / brick;
+    int bi = b.x + bdims.x * (b.y + bdims.y * b.z);
+    float3 p = voxel_centre(v, origin_h);
+    float best = band * band;
+    float3 best_q = p;
+    int best_t = -1;
+    for (int i = brick_start[bi]; i < brick_start[bi + 1]; ++i) {
+        int t = brick_tris[i];
+        float3 q = closest_on_triangle(p, triangle_corner(tris, t, 0), triangle_corner(tris, t, 1),
+                                       triangle_corner(tris, t, 2));
+        float3 e = p - q;
+        float d2 = dot(e, e);
+        if (d2 < best) { best = d2; best_q = q; best_t = t; }
+    }
+    seed[idx] = best_t >= 0 ? (float4)(best_q, sqrt(best)) : (float4)(p, FAR_AWAY);
+    seed_tri[idx] = best_t;
+}
+
+/* Walk voxel `t` of a line along `axis`; lines are numbered over the other two axes. */
+inline int line_voxel(int line, int t, int axis, int4 dims)
+{
+    int3 v;
+    if (axis == 0)      v = (int3)(t, line % dims.y, line / dims.y);
+    else if (axis == 1) v = (int3)(line % dims.x, t, line / dims.x);
+    else                v = (int3)(line % dims.x, line / dims.x, t);
+    return voxel_index(v, dims);
+}
+
+inline int axis_length(int axis, int4 dims) { return axis == 0 ? dims.x : (axis == 1 ? dims.y : dims.z); }
+
+/* Danielsson-style vector propagation: each voxel along a line offers its closest surface
+ * point to the next one. Six passes (x+, x-, y+, y-, z+, z-) carry closest points across the
+ * grid in O(voxels); candidate distances are exact, only the choice can be suboptimal. */
+__kernel void sweep_closest(__global float4 *seed, __global int *seed_tri, int4 dims,
+                            float4 origin_h, int axis, int dir, int lines)
+{
+    int line = get_global_id(0);
+    if (line >= lines) return;
+    int n = axis_length(axis, dims);
+    float4 prev = (float4)(0.0f, 0.0f, 0.0f, FAR_AWAY);
+    int prev_tri = -1;
+    for (int s = 0; s < n; ++s) {
+        int t = dir > 0 ? s : n - 1 - s;
+        int idx = line_voxel(line, t, axis, dims);
+        float4 cur = seed[idx];
+        if (prev_tri >= 0) {
+            int3 v = (int3)(idx % dims.x, (idx / dims.x) % dims.y, idx / (dims.x * dims.y));
+            float d = distance(voxel_centre(v, origin_h), prev.xyz);
+            if (d < cur.w) {
+                cur = (float4)(prev.xyz, d);
+                seed[idx] = cur;
+                seed_tri[idx] = prev_tri;
+            }
+        }
+        prev = cur;
+        prev_tri = seed_tri[idx];
+    }
+}
+
+#define UNKNOWN 0
+#define BLOCKED 1
+#define OUTSIDE 2
+
+/* Voxels within half a voxel of a surface block the flood: a segment between two
+ * neighbouring centres that crosses a surface has one end within h/2 of it. */
+__kernel void flood_init(__global const float4 *seed, int4 dims, float half_h,
+                         __global uchar *label)
+{
+    int idx = get_global_id(0);
+    if (idx >= dims.x * dims.y * dims.z) return;
+    int3 v = (int3)(idx % dims.x, (idx / dims.x) % dims.y, idx / (dims.x * dims.y));
+    bool border = v.x == 0 || v.y == 0 || v.z == 0 || v.x == dims.x - 1 ||
+                  v.y == dims.y - 1 || v.z == dims.z - 1;
+    uchar l = seed[idx].w <= half_h ? BLOCKED : UNKNOWN;
+    label[idx] = (l == UNKNOWN && border) ? OUTSIDE : l;
+}
+
+/* Outside spreads along a line through unknown voxels; the host repeats the six sweeps
+ * until a round changes nothing (a few rounds, however concave the scene). */
+__kernel void flood_sweep(__global uchar *label, int4 dims, int axis, int dir, int lines,
+                          __global int *changed)
+{
+    int line = get_global_id(0);
+    if (line >= lines) return;
+    int n = axis_length(axis, dims);
+    bool outside = false;
+    int any = 0;
+    for (int s = 0; s < n; ++s) {
+        int idx = line_voxel(line, dir > 0 ? s : n - 1 - s, axis, dims);
+        uchar l = label[idx];
+        if (l == UNKNOWN && outside) { label[idx] = OUTSIDE; l = OUTSIDE; any = 1; }
+        outside = l == OUTSIDE;
+    }
+    if (any) *changed = 1;
+}
+
+/* Sign and colour channels. Unknown voxels the flood never reached are inside. A blocked
+ * voxel (within h/2 of a surface) is inside when it lies behind its closest face and touches
+ * (26-neighbourhood) an enclosed voxel: so open sheets and slabs thinner than a voxel, which
+ * enclose nothing, stay unsigned (negative on both sides) instead of growing a false interior.
+ * out = (SDF - bleed*albedo.rgb, SDF), in metres. */
+__kernel void finalize_sdf(__global const float4 *seed, __global const int *seed_tri,
+                           __global const uchar *label, __global const float *tris,
+                           __global const float *albedo, int4 dims, float4 origin_h,
+                           float bleed, __global float4 *out)
+{
+    int idx = get_global_id(0);
+    if (idx >= dims.x * dims.y * dims.z) return;
+    int3 v = (int3)(idx % dims.x, (idx / dims.x) % dims.y, idx / (dims.x * dims.y));
+    float4 s = seed[idx];
+    int t = seed_tri[idx];
+    uchar l = label[idx];
+    bool inside = l == UNKNOWN;
+    if (l == BLOCKED && t >= 0) {
+        float3 a = triangle_corner(tris, t, 0);
+        float3 n = cross(triangle_corner(tris, t, 1) - a, triangle_corner(tris, t, 2) - a);
+        if (dot(voxel_centre(v, origin_h) - s.xyz, n) < 0.0f) {
+            int3 lo = max(v - 1, (int3)(0)), hi = min(v + 1, dims.xyz - 1);
+            for (int z = lo.z; z <= hi.z; ++z)
+                for (int y = lo.y; y <= hi.y; ++y)
+                    for (int x = lo.x; x <= hi.x; ++x)
+                        inside |= label[voxel_index((int3)(x, y, z), dims)] == UNKNOWN;
+        }
+    }
+    float d = inside ? s.w : -s.w;
+    float3 rgb = t >= 0 ? vload3(t, albedo) : (float3)(0.0f);
+    out[idx] = (float4)(d - bleed * rgb, d);
+}
+
+/* One level of the blurred pyramid: coarse voxel j averages fine voxels 2j-1 .. 2j+2 with
+ * weights 1 3 3 1 per axis (a tent the width of two coarse voxels, centred on j). Each level
+ * is both half the resolution and blurrier, as the talk's mips. Taps beyond the grid read
+ * empty space, as the sky trace does: the edge value minus the distance past the edge
+ * (replicating the edge instead would make the coarse levels see a wall at the border). */
+__kernel void downsample(__global float4 *pyramid, int fine_offset, int4 fdims, float fine_h,
+                         int coarse_offset, int4 cdims)
+{
+    int idx = get_global_id(0);
+    if (idx >= cdims.x * cdims.y * cdims.z) return;
+    int3 c = (int3)(idx % cdims.x, (idx / cdims.x) % cdims.y, idx / (cdims.x * cdims.y));
+    __global const float4 *fine = pyramid + fine_offset;
+    const float w[4] = {1.0f, 3.0f, 3.0f, 1.0f};
+    float4 sum = (float4)(0.0f);
+    for (int k = 0; k < 4; ++k) {
+        int z = 2 * c.z - 1 + k, zc = clamp(z, 0, fdims.z - 1);
+        for (int j = 0; j < 4; ++j) {
+            int y = 2 * c.y - 1 + j, yc = clamp(y, 0, fdims.y - 1);
+            float wzy = w[k] * w[j];
+            for (int i = 0; i < 4; ++i) {
+                int x = 2 * c.x - 1 + i, xc = clamp(x, 0, fdims.x - 1);
+                float past = fine_h * length(convert_float3((int3)(x - xc, y - yc, z - zc)));
+                sum += (wzy * w[i]) * (fine[voxel_index((int3)(xc, yc, zc), fdims)] - past);
+            }
+        }
+    }
+    pyramid[coarse_offset + idx] = sum * (1.0f / 512.0f);
+}

@@ -1,0 +1,98 @@
+"""OpenCL context selection and program building. Nothing here runs at import time."""
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .errors import VolumeGIError
+
+CL_DIR = Path(__file__).with_name('cl')
+LOCAL_SIZE = 64  # PoCL compiles one work-group function per local size: always use this one
+NO_OPENCL = ("No OpenCL device found. Volume GI runs its kernels on PoCL's CPU device: "
+             "install it into Blender's Python with "
+             "'python -m pip install pyopencl pocl-binary-distribution'")
+
+
+def _cl():
+    try:
+        import pyopencl
+    except ImportError as exc:
+        raise VolumeGIError(NO_OPENCL) from exc
+    return pyopencl
+
+
+def create_context(device=''):
+    """Return a pyopencl Context on one device.
+
+    ``device`` (or, when empty, the environment variable VOLUME_GI_CL_DEVICE) is a
+    case-insensitive substring of the device or platform name; empty picks PoCL's CPU device,
+    else the first device found.
+    """
+    cl = _cl()
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error:
+        platforms = []
+    devices = []
+    for platform in platforms:
+        try:
+            devices += [(platform, d) for d in platform.get_devices()]
+        except cl.Error:
+            continue
+    if not devices:
+        raise VolumeGIError(NO_OPENCL)
+    wanted = (device or os.environ.get('VOLUME_GI_CL_DEVICE', '')).strip().lower()
+    if wanted:
+        chosen = [d for p, d in devices if wanted in d.name.lower() or wanted in p.name.lower()]
+        if not chosen:
+            names = ', '.join(f"'{d.name}' ({p.name})" for p, d in devices)
+            raise VolumeGIError(f"No OpenCL device matches '{wanted}'; found {names}")
+    else:
+        chosen = [d for p, d in devices if 'portable computing language' in p.name.lower()]
+        chosen = chosen or [d for _, d in devices]
+    return cl.Context([chosen[0]])
+
+
+class Kernels:
+    """A built program whose kernels are fetched once: ``kernels.name(queue, ...)``."""
+
+    def __init__(self, program):
+        self._program = program
+        self._kernels = {}
+
+    def __getattr__(self, name):
+        if name.startswith('_'):
+            raise AttributeError(name)
+        if name not in self._kernels:
+            self._kernels[name] = _cl().Kernel(self._program, name)
+        return self._kernels[name]
+
+
+def build_program(ctx, name):
+    """Build ``cl/<name>.cl`` for ``ctx`` with ``cl/`` on the include path; returns Kernels."""
+    cl = _cl()
+    source = (CL_DIR / f'{name}.cl').read_text()
+    try:
+        program = cl.Program(ctx, source).build(options=['-I', str(CL_DIR),
+                                                         '-cl-fast-relaxed-math'])
+    except cl.Error as exc:
+        raise VolumeGIError(f"OpenCL kernels '{name}.cl' failed to build: {exc}") from exc
+    return Kernels(program)
+
+
+def padded(n):
+    """Global size for ``n`` work-items: a multiple of LOCAL_SIZE (kernels bound-check)."""
+    return (max(1, -(-int(n) // LOCAL_SIZE)) * LOCAL_SIZE,)
+
+
+def int4(*values):
+    v = np.zeros(4, np.int32)
+    v[:len(values)] = values
+    return v
+
+
+def float4(*values):
+    v = np.zeros(4, np.float32)
+    v[:len(values)] = values
+    return v

@@ -1,0 +1,79 @@
+"""The voxel grid that holds a scene: fitted to the occluders, cubic voxels."""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import VolumeGIError
+
+# Device bytes per finest voxel: seed float4 + triangle id + flood label + SDF float4, plus
+# the coarser pyramid levels (1/8 + 1/64 + ... of a float4).
+BYTES_PER_VOXEL = 16 + 4 + 1 + 16 + 16 / 7
+
+
+@dataclass(frozen=True)
+class Grid:
+    """origin: (3,) world position of the grid's min corner, metres; h: voxel edge, metres;
+    dims: voxel counts (nx, ny, nz). Voxel (i, j, k) is centred at origin + (i+.5, j+.5, k+.5) h."""
+
+    origin: tuple
+    h: float
+    dims: tuple
+
+    @property
+    def voxels(self):
+        return int(np.prod(self.dims))
+
+    @property
+    def upper(self):
+        return tuple(o + n * self.h for o, n in zip(self.origin, self.dims))
+
+    def centres(self):
+        """(nz, ny, nx, 3) float64 voxel centres; for tests and references."""
+        axes = [o + (np.arange(n) + 0.5) * self.h for o, n in zip(self.origin, self.dims)]
+        z, y, x = np.meshgrid(axes[2], axes[1], axes[0], indexing='ij')
+        return np.stack([x, y, z], axis=-1)
+
+
+def margin_voxels(resolution, reach_voxels):
+    """Empty voxels kept around the occluders: as far as a trace reaches, at most 1/16 of the
+    resolution (samples beyond the grid are extrapolated as empty space), never under 2 (the
+    flood fill starts from an empty border)."""
+    return int(max(2, math.ceil(min(reach_voxels, resolution / 16))))
+
+
+def fit_grid(lo, hi, resolution, margin):
+    """Grid over the box [lo, hi] (metres) plus ``margin`` voxels on every side, with
+    ``resolution`` voxels along the longest axis; shorter axes get only what they need."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    extent = hi - lo
+    longest = float(extent.max())
+    inner = resolution - 2 * margin
+    if inner < 4:
+        raise VolumeGIError(f"Resolution {resolution} leaves no room inside a {margin}-voxel margin")
+    if not longest > 0:
+        raise VolumeGIError("The occluders have no extent (all geometry is in one point)")
+    h = longest / inner
+    dims = np.minimum(np.ceil(extent / h - 1e-9).astype(int), inner) + 2 * margin
+    dims = np.maximum(dims, 2 * margin + 1)
+    origin = (lo + hi) / 2 - dims * h / 2
+    return Grid(tuple(float(o) for o in origin), float(h), tuple(int(n) for n in dims))
+
+
+def check_memory(lo, hi, resolution, margin_of, budget_mb, extra_bytes=0):
+    """Fit a grid and refuse it when its estimated memory passes ``budget_mb``, naming the
+    largest resolution that fits. ``margin_of(resolution)`` gives the margin in voxels."""
+    grid = fit_grid(lo, hi, resolution, margin_of(resolution))
+    need = estimate_bytes(grid, extra_bytes)
+    if need <= budget_mb * 2**20:
+        return grid
+    fits = [r for r in range(resolution - 1, 7, -1)
+            if estimate_bytes(fit_grid(lo, hi, r, margin_of(r)), extra_bytes) <= budget_mb * 2**20]
+    hint = f"resolution {fits[0]} fits" if fits else "no resolution fits"
+    raise VolumeGIError(f"A {'x'.join(map(str, grid.dims))} volume needs about "
+                        f"{need / 2**20:.0f} MB, over the {budget_mb} MB budget; {hint}")
+
+
+def estimate_bytes(grid, extra_bytes=0):
+    return int(grid.voxels * BYTES_PER_VOXEL + extra_bytes)
