@@ -1,0 +1,148 @@
+"""Sky light: the trace kernel against numpy, and what a bake must get right."""
+
+import numpy as np
+import pytest
+
+from volume_gi_addon import BakeSettings, Engine, SceneData, VolumeGIError, primitives, sdf, sky
+from volume_gi_addon.grid import fit_grid
+
+import reference as ref
+
+
+def face_points(tris):
+    """Centroids and unit normals of triangles."""
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    return tris.mean(axis=1), n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def bake(tris, points, normals, albedo=None, world=(1, 1, 1), strength=1.0, **settings):
+    albedo = np.full((len(tris), 3), 0.8) if albedo is None else albedo
+    scene = SceneData(tris, albedo, points, normals, world_color=world, world_strength=strength)
+    return ref.engine().bake(scene, BakeSettings(**settings))
+
+
+def box_on_floor():
+    return np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)),
+                           primitives.box((-0.5, -0.5, 0), (0.5, 0.5, 1), 4)])
+
+
+@pytest.mark.parametrize('cones,bleed,skew', [(1, False, 0.5), (5, True, 0.3), (9, False, 0.0)])
+def test_trace_kernel_matches_numpy(cones, bleed, skew):
+    tris = box_on_floor()
+    albedo = np.where(np.arange(len(tris))[:, None] < 128, [0.9, 0.9, 0.9], [0.8, 0.1, 0.1])
+    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 48, 3)
+    e = ref.engine()
+    pyr = sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
+                            albedo.astype(np.float32), grid, bleed * grid.h)
+    levels = [pyr.level_array(e.queue, lv).astype(np.float64) for lv in range(len(pyr.levels))]
+    rng = np.random.default_rng(3)
+    pts, nrm = face_points(tris)
+    pick = rng.choice(len(pts), 300)
+    # Jitter the normals so cone frames of every orientation are exercised, some facing down.
+    nrm = nrm[pick] + rng.normal(0, 0.4, (300, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    s = BakeSettings(cones=cones, bleeding=bleed, sky_skew=skew, steps=6, k=0.2)
+    got = sky.sky_visibility(e.queue, e.program('sky'), pyr, pts[pick].astype(np.float32),
+                             nrm.astype(np.float32), s)
+    expected = ref.sky_visibility(levels, grid, pts[pick], nrm, s)
+    # float32 and -cl-fast-relaxed-math against float64 numpy: measured max 1e-6.
+    ref.compare(f'sky_trace_{cones}', got, expected, max_abs=1e-4)
+    assert expected.min() < 0.7 and expected.max() > 0.99  # the points see both shade and sky
+
+
+def test_open_plane_bakes_to_the_world_colour():
+    tris = primitives.plane((0, 0, 0), (3, 2), (6, 4))
+    pts = np.random.default_rng(0).uniform([-1.5, -1, 0], [1.5, 1, 0], (500, 3))
+    nrm = np.tile([0.0, 0, 1], (500, 1))
+    r = bake(tris, pts, nrm, cones=9)
+    ref.compare('plane_white', r.colors, np.ones((500, 3)), max_abs=1e-5)
+    r = bake(tris, pts, nrm, world=(0.2, 0.5, 1.0), strength=2.0)
+    ref.compare('plane_blue', r.colors, np.tile([0.4, 1.0, 2.0], (500, 1)), max_abs=1e-5)
+    assert r.info['dims'][2] < 20, "a flat scene gets a flat grid"
+
+
+def test_crease_is_darker_than_open_floor():
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)),
+                           primitives.box((-2, -2, 0), (2, -1.8, 1.5), 4)])  # a wall along y=-1.8
+    pts = np.array([[0, -1.78, 0.0], [0, -1.5, 0.0], [0, -1.0, 0], [0, 1.5, 0.0]])
+    nrm = np.tile([0.0, 0, 1], (4, 1))
+    c = bake(tris, pts, nrm, cones=9).colors[:, 0]
+    assert c[0] < c[1] < c[2] <= c[3] + 1e-6, c
+    assert c[0] < 0.75 * c[3]
+    assert c[3] > 0.98
+
+
+def red_and_white_walls():
+    floor = primitives.plane((0, 0, 0), (4, 4), (8, 8))
+    red = primitives.box((-0.1, -2, 0), (0.1, 2, 2), 4) + [-1.0, 0, 0]
+    tris = np.concatenate([floor, red])
+    albedo = np.concatenate([np.full((len(floor), 3), 0.9), np.tile([0.9, 0.05, 0.05], (len(red), 1))])
+    pts = np.array([[-0.85, 0, 0.0], [-0.6, 0, 0.0], [1.5, 0, 0.0]])
+    return tris, albedo, pts, np.tile([0.0, 0, 1], (3, 1))
+
+
+def test_white_floor_beside_red_wall_turns_red_with_bleeding():
+    tris, albedo, pts, nrm = red_and_white_walls()
+    plain = bake(tris, pts, nrm, albedo, cones=5).colors
+    assert np.allclose(plain[:, 0], plain[:, 1]) and np.allclose(plain[:, 1], plain[:, 2])
+    bled = bake(tris, pts, nrm, albedo, cones=5, bleeding=True).colors
+    near = bled[0]
+    assert near[0] > near[1] + 0.05 and near[0] > near[2] + 0.05, near
+    assert near[0] - near[1] > bled[1, 0] - bled[1, 1] >= 0, "the tint fades away from the wall"
+    assert abs(bled[2, 0] - bled[2, 1]) < 1e-3, "far from the red wall there is no tint"
+
+
+def test_changing_trace_settings_reuses_the_volume():
+    tris = box_on_floor()
+    pts, nrm = face_points(tris)
+    e = Engine()
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, nrm)
+    first = e.bake(scene, BakeSettings(resolution=40))
+    assert not first.info['cached'] and 'voxelise' in first.timings
+    for change in (dict(k=0.3), dict(sky_skew=0.1), dict(steps=4), dict(cones=9)):
+        again = e.bake(scene, BakeSettings(resolution=40, **change))
+        assert again.info['cached'] and 'voxelise' not in again.timings, change
+        assert not np.allclose(again.colors, first.colors), change
+    moved = SceneData(tris + [0, 0, 0.01], scene.triangle_albedo, pts, nrm)
+    assert not e.bake(moved, BakeSettings(resolution=40)).info['cached']
+
+
+def test_bad_input_gets_a_clear_error():
+    tris = box_on_floor()
+    pts, nrm = face_points(tris)
+    albedo = np.full((len(tris), 3), 0.8)
+    e = ref.engine()
+    with pytest.raises(VolumeGIError, match='no mesh vertices'):
+        e.bake(SceneData(tris, albedo, pts[:0], nrm[:0]), BakeSettings())
+    with pytest.raises(VolumeGIError, match='no mesh faces'):
+        e.bake(SceneData(tris[:0], albedo[:0], pts, nrm), BakeSettings())
+    bad = tris.copy()
+    bad[3, 1, 2] = np.nan
+    with pytest.raises(VolumeGIError, match='1 triangles have NaN'):
+        e.bake(SceneData(bad, albedo, pts, nrm), BakeSettings())
+    with pytest.raises(VolumeGIError, match=r'over the 64 MB budget; resolution \d+ fits'):
+        e.bake(SceneData(tris, albedo, pts, nrm), BakeSettings(resolution=512, memory_mb=64))
+    with pytest.raises(VolumeGIError, match='No OpenCL device matches'):
+        Engine(device='no such device').bake(SceneData(tris, albedo, pts, nrm), BakeSettings())
+    with pytest.raises(VolumeGIError, match='Resolution 4 is outside'):
+        BakeSettings(resolution=4)
+
+
+def test_memory_refusal_names_a_resolution_that_fits():
+    tris = box_on_floor()
+    pts, nrm = face_points(tris)
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, nrm)
+    with pytest.raises(VolumeGIError) as err:
+        ref.engine().bake(scene, BakeSettings(resolution=512, memory_mb=64))
+    fits = int(str(err.value).split('resolution ')[1].split()[0])
+    r = ref.engine().bake(scene, BakeSettings(resolution=fits, memory_mb=64))
+    assert fits >= 100 and np.prod(r.info['dims']) * 39 < 64 * 2**20
+
+
+def test_zero_area_faces_are_dropped_with_a_warning():
+    tris = box_on_floor()
+    degenerate = np.repeat(tris[:5, :1], 3, axis=1)
+    pts, nrm = face_points(tris)
+    r = bake(np.concatenate([tris, degenerate]), pts, nrm, resolution=32)
+    assert any('5 zero-area faces' in w for w in r.warnings)
+    assert np.isfinite(r.colors).all()
