@@ -3,6 +3,11 @@
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
+from ..volume_gi_addon import BakeSettings
+
+# The engine's defaults are the one source: a property here only adds UI limits and text.
+DEFAULT = BakeSettings()
+
 
 class VolumeGISceneSettings(bpy.types.PropertyGroup):
     method: EnumProperty(
@@ -10,73 +15,73 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         description="How light is gathered",
         items=[('SKY', "Sky light (SDF)",
                 "Occlusion of the world light traced through a signed distance volume")],
-        default='SKY',
+        default=DEFAULT.method,
     )
     resolution: IntProperty(
         name="Resolution",
         description="Voxels along the longest side of the scene's bounds",
-        default=128, min=8, max=1024, soft_min=32, soft_max=256,
+        default=DEFAULT.resolution, min=8, max=1024, soft_min=32, soft_max=256,
     )
     k: FloatProperty(
         name="k",
         description="Extinction per voxel of the summed distances: higher gives darker, "
                     "tighter occlusion",
-        default=0.125, min=0.0, soft_max=1.0, step=1, precision=3,
+        default=DEFAULT.k, min=0.0, soft_max=1.0, step=1, precision=3,
     )
     d0: FloatProperty(
         name="First Distance",
         description="First sample distance along the normal, in voxels; each later sample "
                     "doubles it",
-        default=1.0, min=0.01, soft_min=0.25, soft_max=4.0,
+        default=DEFAULT.d0, min=0.01, soft_min=0.25, soft_max=4.0,
     )
     steps: IntProperty(
         name="Steps",
         description="Samples per cone; sample i reads blur level i, so more steps see "
                     "farther occluders",
-        default=5, min=1, max=10,
+        default=DEFAULT.steps, min=1, max=10,
     )
     sky_skew: FloatProperty(
         name="Sky Skew",
         description="Bend traces from the surface normal (0) toward straight up (1), "
                     "where the sky is",
-        default=0.5, min=0.0, max=1.0, subtype='FACTOR',
+        default=DEFAULT.sky_skew, min=0.0, max=1.0, subtype='FACTOR',
     )
     cones: IntProperty(
         name="Cones",
         description="1 traces along the skewed normal only; more spread cones over "
                     "the hemisphere for smoother, more accurate occlusion",
-        default=1, min=1, soft_max=16, max=64,
+        default=DEFAULT.cones, min=1, soft_max=16, max=64,
     )
     cone_angle: FloatProperty(
         name="Cone Angle",
         description="Angle between the skewed normal and the outer cones, in degrees",
-        default=45.0, min=0.0, max=90.0,
+        default=DEFAULT.cone_angle, min=0.0, max=90.0,
     )
     normal_offset: FloatProperty(
         name="Normal Offset",
         description="Start each trace this far along the normal, in voxels, so that a "
                     "surface does not shadow itself",
-        default=0.5, min=0.0, soft_max=4.0,
+        default=DEFAULT.normal_offset, min=0.0, soft_max=4.0,
     )
     bleeding: BoolProperty(
         name="Colour Bleeding",
         description="Tint occlusion by the albedo of nearby surfaces (fake bounce light)",
-        default=False,
+        default=DEFAULT.bleeding,
     )
     bleed_strength: FloatProperty(
         name="Bleed Strength",
         description="Distance offset per unit albedo, in voxels",
-        default=1.0, min=0.0, soft_max=4.0,
+        default=DEFAULT.bleed_strength, min=0.0, soft_max=4.0,
     )
     memory_mb: IntProperty(
         name="Memory Limit (MB)",
         description="Refuse to bake when the volumes would need more memory than this",
-        default=2048, min=64, soft_max=16384,
+        default=DEFAULT.memory_mb, min=64, soft_max=16384,
     )
     device: StringProperty(
         name="OpenCL Device",
         description="Part of an OpenCL device name; empty uses PoCL's CPU device",
-        default="",
+        default=DEFAULT.device,
     )
     attribute_name: StringProperty(
         name="Attribute",

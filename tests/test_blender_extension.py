@@ -49,7 +49,12 @@ def test_registration_exposes_settings_and_operators(bpy, volume_gi):
     names = set(props.bl_rna.properties.keys()) - {'rna_type', 'name'}
     assert names == {f.name for f in fields(BakeSettings)} | UI_ONLY_PROPS
     # Blender's defaults are the engine's defaults, so an untouched scene bakes as documented.
-    assert BakeSettings.from_object(props) == BakeSettings()
+    # (Float properties hold float32, so compare those to float32 precision.)
+    got, want = BakeSettings.from_object(props), BakeSettings()
+    for f in fields(BakeSettings):
+        value = getattr(want, f.name)
+        expected = pytest.approx(value, rel=1e-6) if isinstance(value, float) else value
+        assert getattr(got, f.name) == expected, f.name
     assert props.attribute_name == 'VolumeGI' and props.only_selected is False
     assert [item.identifier for item in props.bl_rna.properties['method'].enum_items] == ['SKY']
     for op in (bpy.ops.volume_gi.bake, bpy.ops.volume_gi.demo_scene):

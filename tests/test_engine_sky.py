@@ -66,7 +66,8 @@ def test_crease_is_darker_than_open_floor():
                            primitives.box((-2, -2, 0), (2, -1.8, 1.5), 4)])  # a wall along y=-1.8
     pts = np.array([[0, -1.78, 0.0], [0, -1.5, 0.0], [0, -1.0, 0], [0, 1.5, 0.0]])
     nrm = np.tile([0.0, 0, 1], (4, 1))
-    c = bake(tris, pts, nrm, cones=9).colors[:, 0]
+    # Five steps reach 16 voxels: the crease is inside that reach, the open point outside it.
+    c = bake(tris, pts, nrm, steps=5).colors[:, 0]
     assert c[0] < c[1] < c[2] <= c[3] + 1e-6, c
     assert c[0] < 0.75 * c[3]
     assert c[3] > 0.98
@@ -99,7 +100,7 @@ def test_changing_trace_settings_reuses_the_volume():
     scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, nrm)
     first = e.bake(scene, BakeSettings(resolution=40))
     assert not first.info['cached'] and 'voxelise' in first.timings
-    for change in (dict(k=0.3), dict(sky_skew=0.1), dict(steps=4), dict(cones=9)):
+    for change in (dict(k=0.3), dict(sky_skew=0.1), dict(steps=4), dict(cones=1)):
         again = e.bake(scene, BakeSettings(resolution=40, **change))
         assert again.info['cached'] and 'voxelise' not in again.timings, change
         assert not np.allclose(again.colors, first.colors), change

@@ -28,15 +28,15 @@ class BakeSettings:
 
     method: str = 'SKY'
     resolution: int = 128
-    k: float = 0.125
+    k: float = 0.06
     d0: float = 1.0
-    steps: int = 5
-    sky_skew: float = 0.5
-    cones: int = 1
+    steps: int = 7
+    sky_skew: float = 0.3
+    cones: int = 9
     cone_angle: float = 45.0
     normal_offset: float = 0.5
     bleeding: bool = False
-    bleed_strength: float = 1.0
+    bleed_strength: float = 2.0
     memory_mb: int = 2048
     device: str = ''
 
