@@ -71,7 +71,7 @@ class Engine:
         if key != self._volume_key:
             report(0.15, f"Voxelising {len(scene.triangles)} triangles into "
                          f"{'x'.join(map(str, grid.dims))}")
-            self._drop_volume()
+            self.clear_cache()
             self._volume = sdf.build_pyramid(self.queue, self.program('sdf'), scene.triangles,
                                              scene.triangle_albedo, grid, bleed, timings)
             self._volume_key = key
@@ -97,7 +97,8 @@ class Engine:
             digest.update(scene.triangle_albedo.tobytes())
         return digest.hexdigest(), grid, bleed
 
-    def _drop_volume(self):
+    def clear_cache(self):
+        """Forget the cached volume: the next bake voxelises again."""
         if self._volume is not None:
             self._volume.buffer.release()
             self._volume.levels_buffer.release()
