@@ -147,3 +147,16 @@ def test_zero_area_faces_are_dropped_with_a_warning():
     r = bake(np.concatenate([tris, degenerate]), pts, nrm, resolution=32)
     assert any('5 zero-area faces' in w for w in r.warnings)
     assert np.isfinite(r.colors).all()
+
+
+def test_no_opencl_device_says_how_to_get_pocl(monkeypatch):
+    import pyopencl
+    tris = box_on_floor()
+    pts, nrm = face_points(tris)
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, nrm)
+    monkeypatch.setattr(pyopencl, 'get_platforms', lambda: [])
+    with pytest.raises(VolumeGIError, match='pip install pyopencl pocl-binary-distribution'):
+        Engine().bake(scene, BakeSettings())
+    monkeypatch.setitem(__import__('sys').modules, 'pyopencl', None)  # not installed at all
+    with pytest.raises(VolumeGIError, match='pip install pyopencl pocl-binary-distribution'):
+        Engine().bake(scene, BakeSettings())

@@ -57,8 +57,8 @@ class Engine:
         if scene.extra['dropped_faces']:
             warnings.append(f"{scene.extra['dropped_faces']} zero-area faces were ignored")
         report(0.05, 'Fitting the volume')
-        from . import sdf, sky  # need pyopencl: imported once a device is known to exist
-        self.queue
+        self.queue  # first, so a missing OpenCL gets its VolumeGIError before any import
+        from . import sdf, sky
         reach = sky.trace_reach(settings)
         lo, hi = scene.triangles.min(axis=(0, 1)), scene.triangles.max(axis=(0, 1))
         grid = gridmod.check_memory(lo, hi, settings.resolution,
