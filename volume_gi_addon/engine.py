@@ -37,8 +37,9 @@ class Engine:
     @property
     def queue(self):
         if self._queue is None:
-            import pyopencl as cl  # clctx.create_context has checked it imports
-            self._queue = cl.CommandQueue(clctx.create_context(self.device))
+            context = clctx.create_context(self.device)  # raises VolumeGIError without OpenCL
+            import pyopencl as cl
+            self._queue = cl.CommandQueue(context)
         return self._queue
 
     def program(self, name):
