@@ -32,15 +32,16 @@ __kernel void band_distance(__global const float *tris, __global const int *bric
     seed_tri[idx] = best_t;
 }
 
-/* Walk voxel `t` of a line along `axis`; lines are numbered over the other two axes. */
-inline int line_voxel(int line, int t, int axis, int4 dims)
+/* First voxel of line `line` along `axis` (lines are numbered over the other two axes),
+ * and the index stride between neighbours along it. */
+inline int3 line_start(int line, int axis, int4 dims)
 {
-    int3 v;
-    if (axis == 0)      v = (int3)(t, line % dims.y, line / dims.y);
-    else if (axis == 1) v = (int3)(line % dims.x, t, line / dims.x);
-    else                v = (int3)(line % dims.x, line / dims.x, t);
-    return voxel_index(v, dims);
+    if (axis == 0) return (int3)(0, line % dims.y, line / dims.y);
+    if (axis == 1) return (int3)(line % dims.x, 0, line / dims.x);
+    return (int3)(line % dims.x, line / dims.x, 0);
 }
+
+inline int axis_stride(int axis, int4 dims) { return axis == 0 ? 1 : (axis == 1 ? dims.x : dims.x * dims.y); }
 
 inline int axis_length(int axis, int4 dims) { return axis == 0 ? dims.x : (axis == 1 ? dims.y : dims.z); }
 
@@ -52,24 +53,29 @@ __kernel void sweep_closest(__global float4 *seed, __global int *seed_tri, int4 
 {
     int line = get_global_id(0);
     if (line >= lines) return;
-    int n = axis_length(axis, dims);
+    int n = axis_length(axis, dims), stride = axis_stride(axis, dims);
+    int3 v0 = line_start(line, axis, dims);
+    int base = voxel_index(v0, dims);
+    float3 p0 = voxel_centre(v0, origin_h);
+    float3 along = (float3)(axis == 0, axis == 1, axis == 2) * origin_h.w;
     float4 prev = (float4)(0.0f, 0.0f, 0.0f, FAR_AWAY);
     int prev_tri = -1;
     for (int s = 0; s < n; ++s) {
         int t = dir > 0 ? s : n - 1 - s;
-        int idx = line_voxel(line, t, axis, dims);
+        int idx = base + t * stride;
         float4 cur = seed[idx];
+        int cur_tri = seed_tri[idx];
         if (prev_tri >= 0) {
-            int3 v = (int3)(idx % dims.x, (idx / dims.x) % dims.y, idx / (dims.x * dims.y));
-            float d = distance(voxel_centre(v, origin_h), prev.xyz);
+            float d = distance(p0 + (float)t * along, prev.xyz);
             if (d < cur.w) {
                 cur = (float4)(prev.xyz, d);
+                cur_tri = prev_tri;
                 seed[idx] = cur;
-                seed_tri[idx] = prev_tri;
+                seed_tri[idx] = cur_tri;
             }
         }
         prev = cur;
-        prev_tri = seed_tri[idx];
+        prev_tri = cur_tri;
     }
 }
 
@@ -98,11 +104,12 @@ __kernel void flood_sweep(__global uchar *label, int4 dims, int axis, int dir, i
 {
     int line = get_global_id(0);
     if (line >= lines) return;
-    int n = axis_length(axis, dims);
+    int n = axis_length(axis, dims), stride = axis_stride(axis, dims);
+    int base = voxel_index(line_start(line, axis, dims), dims);
     bool outside = false;
     int any = 0;
     for (int s = 0; s < n; ++s) {
-        int idx = line_voxel(line, dir > 0 ? s : n - 1 - s, axis, dims);
+        int idx = base + (dir > 0 ? s : n - 1 - s) * stride;
         uchar l = label[idx];
         if (l == UNKNOWN && outside) { label[idx] = OUTSIDE; l = OUTSIDE; any = 1; }
         outside = l == OUTSIDE;
