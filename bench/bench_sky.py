@@ -56,6 +56,18 @@ def rebake_median(engine, scene, settings, runs):
     return median(totals)
 
 
+def operator_rebake_median(bpy, runs):
+    """Median wall time of bpy.ops.volume_gi.bake() when only k changes: capture, cached
+    volume, trace and write-back, as an artist dragging the k slider gets it."""
+    props = bpy.context.scene.volume_gi
+    bpy.ops.volume_gi.bake()
+    times = []
+    for i in range(runs):
+        props.k = 0.05 + 0.01 * (i % 3)
+        times.append(timed(bpy.ops.volume_gi.bake)[1])
+    return median(times)
+
+
 def relative_rmse(values, reference):
     import numpy as np
     return float(np.sqrt(np.mean((values - reference) ** 2)) / reference.mean())
@@ -94,6 +106,7 @@ def main():
             row[f'res{res}'] = stage_medians(engine, scene, settings, args.runs)
             row[f'res{res}']['rebake'] = rebake_median(engine, scene, settings, args.runs)
             row[f'res{res}']['dims'] = list(engine.bake(scene, settings).info['dims'])
+        row['operator_rebake'] = operator_rebake_median(bpy, args.runs)
         if name != 'dense':
             row['accuracy'] = accuracy_sweep(bpy, objects, scene, capture, engine, default,
                                              engine_mod, args.runs)

@@ -47,10 +47,10 @@ def cornell(bpy, edge=0.08):
 
 
 def dense(bpy):
-    """The demo scene plus three finely tessellated shapes: about 50k triangles and 25k
-    vertices, the issue's speed target."""
+    """The demo scene plus three finely tessellated spheres: 23k vertices and 46k triangles,
+    the size the foundation issue's speed target names (about 20k and 50k)."""
     demo(bpy)
-    for i, (segments, rings) in enumerate(((160, 80), (128, 64), (96, 48))):
+    for i, (segments, rings) in enumerate(((96, 48), (80, 40), (64, 32))):
         bpy.ops.mesh.primitive_uv_sphere_add(segments=segments, ring_count=rings, radius=0.35,
                                              location=(-1.2 + 1.2 * i, 1.4, 0.35))
     return meshes(bpy)

@@ -168,4 +168,6 @@ def sky_visibility(levels, grid, points, normals, s):
         use = facing > 0
         total += np.where(use, facing * np.exp(-s.k * excess), 0)
         weight += np.where(use, facing, 0)
-    return np.where(weight > 0, total / np.maximum(weight, 1e-30), 0)
+    start = sample_level(levels[0], grid, 0, P)[:, :3]
+    contact = np.exp(-4.0 * np.maximum(start / h + s.normal_offset, 0))
+    return np.where(weight > 0, contact * total / np.maximum(weight, 1e-30), 0)

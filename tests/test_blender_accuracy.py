@@ -6,9 +6,9 @@ import numpy as np
 from tools.cycles import bake_diffuse_direct
 from blender_scenes import read_color
 
-# Measured on this scene (2026-12, defaults, Cycles at 512 samples): relative RMSE 0.29.
-# The bound leaves room for the reference's own noise at the 128 samples used here.
-RELATIVE_RMSE_BOUND = 0.33
+# Measured on this scene (2026-12, defaults): relative RMSE 0.259 against Cycles at 128 and
+# at 512 samples alike. The bound leaves room for the reference's own noise.
+RELATIVE_RMSE_BOUND = 0.29
 
 
 def test_demo_scene_matches_cycles_within_measured_bound(bpy):

@@ -73,6 +73,17 @@ def test_crease_is_darker_than_open_floor():
     assert c[3] > 0.98
 
 
+def test_faces_pressed_onto_another_object_see_no_sky():
+    floor = primitives.box((-2, -2, -0.3), (2, 2, 0), 6)  # a slab, so its top is a thin wall
+    cube = primitives.box((-0.5, -0.5, 0), (0.5, 0.5, 1), 4)
+    tris = np.concatenate([floor, cube])
+    pts = np.array([[0.0, 0, 0], [0.25, 0.25, 0], [0, 0, 1.0]])  # cube bottom x2, cube top
+    nrm = np.array([[0.0, 0, -1], [0, 0, -1], [0, 0, 1]])
+    c = bake(tris, pts, nrm).colors[:, 0]
+    assert c[0] < 0.02 and c[1] < 0.02, c
+    assert c[2] > 0.9, c
+
+
 def red_and_white_walls():
     floor = primitives.plane((0, 0, 0), (4, 4), (8, 8))
     red = primitives.box((-0.1, -2, 0), (0.1, 2, 2), 4) + [-1.0, 0, 0]
