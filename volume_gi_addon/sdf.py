@@ -12,7 +12,6 @@ import pyopencl as cl
 from .clctx import float4, int4, padded, LOCAL_SIZE
 from .errors import VolumeGIError
 
-BRICK = 4  # voxels per brick edge for binning triangles
 BAND = 1.5  # exact distances within this many voxels of a surface; swept beyond
 MAX_LEVELS = 10
 # A line sweep hands each voxel only its neighbour's pick, so one round can miss the closest
@@ -20,7 +19,6 @@ MAX_LEVELS = 10
 # voxel (measured in the tests) at a fraction of the cost of jump flooding.
 SWEEP_ROUNDS = 3
 MAX_FLOOD_ROUNDS = 64
-PAIR_CHUNK = 4_000_000  # triangle-brick pairs expanded at once, bounds host memory
 
 
 @dataclass
@@ -42,47 +40,6 @@ class Pyramid:
         return out
 
 
-def bin_triangles(tris, grid, band=BAND, brick=BRICK):
-    """CSR lists of the triangles within ``band`` voxels of each brick.
-
-    tris: (T, 3, 3) float32 world corners. Returns (brick_start (B+1,) int32,
-    brick_tris (P,) int32, brick_dims (3,) ints), bricks x-fastest.
-    """
-    dims = np.array(grid.dims)
-    bdims = -(-dims // brick)
-    origin, h = np.array(grid.origin), grid.h
-    u = (tris.astype(np.float64) - origin) / h  # continuous voxel coordinates
-    first = np.clip(np.ceil(u.min(axis=1) - band - 0.5), 0, dims - 1).astype(np.int64) // brick
-    last = np.clip(np.floor(u.max(axis=1) + band - 0.5), 0, dims - 1).astype(np.int64) // brick
-    span = last - first + 1
-    counts = span.prod(axis=1)
-    normal = np.cross(u[:, 1] - u[:, 0], u[:, 2] - u[:, 0])
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    reach = band + brick * np.sqrt(3.0) / 2  # a brick's half diagonal plus the band
-    ends = np.cumsum(counts)
-    bricks, owners = [], []
-    start = 0
-    while start < len(tris):
-        stop = int(np.searchsorted(ends, ends[start] - counts[start] + PAIR_CHUNK, 'right'))
-        stop = max(stop, start + 1)
-        c = counts[start:stop]
-        tri = np.repeat(np.arange(start, stop), c)
-        local = np.arange(int(c.sum())) - np.repeat(np.cumsum(c) - c, c)
-        sx, sy = span[tri, 0], span[tri, 1]
-        b = first[tri] + np.stack([local % sx, (local // sx) % sy, local // (sx * sy)], axis=1)
-        centre = (b + 0.5) * brick
-        near = np.abs(np.einsum('ij,ij->i', centre - u[tri, 0], normal[tri])) <= reach
-        b, tri = b[near], tri[near]
-        bricks.append(b[:, 0] + bdims[0] * (b[:, 1] + bdims[1] * b[:, 2]))
-        owners.append(tri)
-        start = stop
-    bricks, owners = np.concatenate(bricks), np.concatenate(owners)
-    order = np.argsort(bricks, kind='stable')
-    brick_start = np.zeros(int(bdims.prod()) + 1, np.int64)
-    np.cumsum(np.bincount(bricks, minlength=int(bdims.prod())), out=brick_start[1:])
-    return brick_start.astype(np.int32), owners[order].astype(np.int32), bdims
-
-
 def _upload(ctx, array):
     return cl.Buffer(ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                      hostbuf=np.ascontiguousarray(array))
@@ -97,21 +54,22 @@ def _lines(grid):
 def narrow_band(queue, program, tris_buf, tris, grid):
     """Exact closest surface points of the voxels within BAND voxels of a triangle.
 
-    Returns device buffers (seed, seed_tri): seed float4 per voxel = (closest point xyz,
-    distance) with distance 1e30 outside the band; seed_tri int32 = that triangle, or -1.
+    tris_buf holds ``tris`` ((T, 3, 3) float32) on the device. Returns device buffers
+    (seed, seed_tri): seed float4 per voxel = (closest point xyz, distance) with distance
+    1e30 outside the band; seed_tri int32 = that triangle, or -1.
     """
     ctx = queue.context
-    brick_start, brick_tris, bdims = bin_triangles(tris, grid)
-    start_buf = _upload(ctx, brick_start)
-    list_buf = _upload(ctx, brick_tris if len(brick_tris) else np.zeros(1, np.int32))
+    key = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 8 * grid.voxels)
+    cl.enqueue_fill_buffer(queue, key, np.uint64(np.iinfo(np.uint64).max), 0, 8 * grid.voxels)
+    program.band_scatter(queue, padded(len(tris)), (LOCAL_SIZE,), tris_buf, np.int32(len(tris)),
+                         int4(*grid.dims), float4(*grid.origin, grid.h),
+                         np.float32(BAND * grid.h), key)
     seed = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 16 * grid.voxels)
     seed_tri = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * grid.voxels)
-    program.band_distance(queue, padded(grid.voxels), (LOCAL_SIZE,), tris_buf, start_buf,
-                          list_buf, int4(*grid.dims), int4(*bdims), np.int32(BRICK),
-                          float4(*grid.origin, grid.h), np.float32(BAND * grid.h), seed, seed_tri)
+    program.band_resolve(queue, padded(grid.voxels), (LOCAL_SIZE,), key, tris_buf,
+                         int4(*grid.dims), float4(*grid.origin, grid.h), seed, seed_tri)
     queue.finish()
-    start_buf.release()
-    list_buf.release()
+    key.release()
     return seed, seed_tri
 
 

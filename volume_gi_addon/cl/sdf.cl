@@ -1,35 +1,73 @@
 /* Signed distance volume from triangles: exact distances in a narrow band, closest points
  * swept outward, sign from a flood fill from the border. Positive inside, negative outside,
  * as in the talk. */
+#pragma OPENCL EXTENSION cl_khr_int64_base_atomics : enable
+#pragma OPENCL EXTENSION cl_khr_int64_extended_atomics : enable
+
 #include "common.h"
 
-/* One work-item per voxel: exact closest point among the triangles binned to its brick
- * (bricks are B^3 voxels; the host lists every triangle within `band` of each brick).
- * seed.xyz = closest surface point, seed.w = distance, FAR_AWAY outside the band. */
-__kernel void band_distance(__global const float *tris, __global const int *brick_start,
-                            __global const int *brick_tris, int4 dims, int4 bdims, int brick,
-                            float4 origin_h, float band, __global float4 *seed,
-                            __global int *seed_tri)
+/* Narrow band, pass 1 of 2: one work-item per triangle visits the voxels whose centres lie
+ * within `band` of it (per row of its bounding box, only the x-range that the plane allows)
+ * and keeps, per voxel, the least (distance, triangle) as one 64-bit key: the float bits of
+ * a non-negative distance order like the float, so atom_min picks the closest triangle, the
+ * lowest index on a tie, whatever order the work-items run in. No host-side binning. */
+__kernel void band_scatter(__global const float *tris, int tri_count, int4 dims,
+                           float4 origin_h, float band, __global ulong *key)
+{
+    int t = get_global_id(0);
+    if (t >= tri_count) return;
+    float3 a = triangle_corner(tris, t, 0), b = triangle_corner(tris, t, 1),
+           c = triangle_corner(tris, t, 2);
+    float h = origin_h.w;
+    float3 lo = (fmin(a, fmin(b, c)) - band - origin_h.xyz) / h - 0.5f;
+    float3 hi = (fmax(a, fmax(b, c)) + band - origin_h.xyz) / h - 0.5f;
+    int3 i0 = max(convert_int3_rtp(lo), (int3)(0));
+    int3 i1 = min(convert_int3_rtn(hi), dims.xyz - 1);
+    float3 n = normalize(cross(b - a, c - a));
+    for (int z = i0.z; z <= i1.z; ++z) {
+        for (int y = i0.y; y <= i1.y; ++y) {
+            /* |n . (p(x) - a)| <= band is an interval of x along this row. */
+            float c0 = dot(voxel_centre((int3)(0, y, z), origin_h) - a, n);
+            int x0 = i0.x, x1 = i1.x;
+            if (fabs(n.x) > 1e-6f) {
+                float u = (-band - c0) / (n.x * h), w = (band - c0) / (n.x * h);
+                x0 = max(x0, convert_int_rtp(fmin(u, w)));
+                x1 = min(x1, convert_int_rtn(fmax(u, w)));
+            } else if (fabs(c0) > band) {
+                continue;
+            }
+            for (int x = x0; x <= x1; ++x) {
+                int3 v = (int3)(x, y, z);
+                float3 p = voxel_centre(v, origin_h);
+                float d = distance(p, closest_on_triangle(p, a, b, c));
+                if (d <= band)
+                    atom_min(&key[voxel_index(v, dims)], ((ulong)as_uint(d) << 32) | (ulong)t);
+            }
+        }
+    }
+}
+
+/* Narrow band, pass 2: unpack each voxel's key into its closest point and distance.
+ * seed.xyz = closest surface point, seed.w = distance (FAR_AWAY beyond the band);
+ * seed_tri = that triangle or -1. */
+__kernel void band_resolve(__global const ulong *key, __global const float *tris, int4 dims,
+                           float4 origin_h, __global float4 *seed, __global int *seed_tri)
 {
     int idx = get_global_id(0);
     if (idx >= dims.x * dims.y * dims.z) return;
     int3 v = (int3)(idx % dims.x, (idx / dims.x) % dims.y, idx / (dims.x * dims.y));
-    int3 b = v / brick;
-    int bi = b.x + bdims.x * (b.y + bdims.y * b.z);
     float3 p = voxel_centre(v, origin_h);
-    float best = band * band;
-    float3 best_q = p;
-    int best_t = -1;
-    for (int i = brick_start[bi]; i < brick_start[bi + 1]; ++i) {
-        int t = brick_tris[i];
-        float3 q = closest_on_triangle(p, triangle_corner(tris, t, 0), triangle_corner(tris, t, 1),
-                                       triangle_corner(tris, t, 2));
-        float3 e = p - q;
-        float d2 = dot(e, e);
-        if (d2 < best) { best = d2; best_q = q; best_t = t; }
+    ulong k = key[idx];
+    if (k == ULONG_MAX) {
+        seed[idx] = (float4)(p, FAR_AWAY);
+        seed_tri[idx] = -1;
+        return;
     }
-    seed[idx] = best_t >= 0 ? (float4)(best_q, sqrt(best)) : (float4)(p, FAR_AWAY);
-    seed_tri[idx] = best_t;
+    int t = (int)(k & 0xffffffffUL);
+    float3 q = closest_on_triangle(p, triangle_corner(tris, t, 0), triangle_corner(tris, t, 1),
+                                   triangle_corner(tris, t, 2));
+    seed[idx] = (float4)(q, as_float((uint)(k >> 32)));
+    seed_tri[idx] = t;
 }
 
 /* First voxel of line `line` along `axis` (lines are numbered over the other two axes),
