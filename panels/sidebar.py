@@ -8,16 +8,19 @@ class VolumeGIPanelMixin:
     bl_region_type = 'UI'
     bl_category = 'Volume GI'
 
+    def split_layout(self, context):
+        """(scene.volume_gi, layout) with labels split from values, as every panel here draws."""
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        return context.scene.volume_gi, layout
+
 
 class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
     bl_label = "Volume GI"
 
     def draw(self, context):
-        props = context.scene.volume_gi
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-
+        props, layout = self.split_layout(context)
         layout.prop(props, "method")
         layout.prop(props, "resolution")
 
@@ -53,9 +56,6 @@ class VIEW3D_PT_volume_gi_advanced(VolumeGIPanelMixin, bpy.types.Panel):
     bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context):
-        props = context.scene.volume_gi
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        props, layout = self.split_layout(context)
         layout.prop(props, "memory_mb")
         layout.prop(props, "device")

@@ -99,7 +99,8 @@ def test_panels_draw_every_setting_once_and_both_operators(bpy):
     for panel in (bpy.types.VIEW3D_PT_volume_gi, bpy.types.VIEW3D_PT_volume_gi_advanced):
         assert (panel.bl_space_type, panel.bl_region_type, panel.bl_category) == \
             ('VIEW_3D', 'UI', 'Volume GI')
-        stand_in = type('Panel', (), {'layout': _LayoutRecorder(log)})()
+        stand_in = type('Panel', (), {'layout': _LayoutRecorder(log),
+                                      'split_layout': panel.split_layout})()
         panel.draw(stand_in, bpy.context)
     drawn = [name for kind, name in log if kind == 'prop']
     assert sorted(drawn) == sorted({f.name for f in fields(BakeSettings)} | UI_ONLY_PROPS)
