@@ -171,3 +171,58 @@ def sky_visibility(levels, grid, points, normals, s):
     start = sample_level(levels[0], grid, 0, P)[:, :3]
     contact = np.exp(-4.0 * np.maximum(start / h + s.normal_offset, 0))
     return np.where(weight > 0, contact * total / np.maximum(weight, 1e-30), 0)
+
+
+def slice_bilinear(plane, g):
+    """The slices kernel's bilinear read: plane (ny, nx), g (P, 2) centre-based texel coords,
+    clamped to the edge."""
+    ny, nx = plane.shape
+    g = np.clip(g, 0, [nx - 1, ny - 1])
+    i0 = np.minimum(g.astype(int), [nx - 1, ny - 1])
+    i1 = np.minimum(i0 + 1, [nx - 1, ny - 1])
+    f = g - i0
+    a, b = plane[i0[:, 1], i0[:, 0]], plane[i0[:, 1], i1[:, 0]]
+    c, d = plane[i1[:, 1], i0[:, 0]], plane[i1[:, 1], i1[:, 0]]
+    return (a * (1 - f[:, 0]) + b * f[:, 0]) * (1 - f[:, 1]) + (c * (1 - f[:, 0]) + d * f[:, 0]) * f[:, 1]
+
+
+def propagate_slice(prev, zrange, samples, w_s, delta, max_march):
+    """One slice of the propagate kernel in numpy. prev: (C, ny, nx) visibility of slice s-1;
+    zrange: (ny, nx, 2) slab s; samples: (C, R, 2) light points in texel units (region-major).
+    Marches every ray (no bounding-box skip, which must not change the result)."""
+    channels, ny, nx = prev.shape
+    j, i = np.mgrid[0:ny, 0:nx]
+    a = np.stack([i.ravel() + 0.5, j.ravel() + 0.5], axis=1)
+    f = delta / w_s
+    out = np.zeros((channels, ny * nx))
+    for c in range(channels):
+        for y in samples[c]:
+            b = a + (y - a) * f
+            n = np.clip(np.ceil(2 * np.linalg.norm(b - a, axis=1)).astype(int) + 1, 2, max_march)
+            blocked = np.zeros(len(a), bool)
+            for k in range(int(n.max())):
+                live = k < n
+                t = np.where(live, k / (n - 1), 0.0)
+                p = np.floor(a + (b - a) * t[:, None]).astype(int)
+                inside = live & (p[:, 0] >= 0) & (p[:, 1] >= 0) & (p[:, 0] < nx) & (p[:, 1] < ny)
+                pc = np.clip(p, 0, [nx - 1, ny - 1])
+                z = zrange[pc[:, 1], pc[:, 0]]
+                d = w_s - delta * t
+                tol = 0.5 * delta / (n - 1)
+                blocked |= inside & (d >= z[:, 0] - tol) & (d <= z[:, 1] + tol)
+            out[c] += np.where(blocked, 0.0, slice_bilinear(prev[c], b - 0.5))
+    return (out / samples.shape[1]).reshape(channels, ny, nx)
+
+
+def stack_lookup(vis, coords):
+    """The lookup kernel in numpy: vis (S, C, ny, nx), coords (P, 3) (x, y, slice)."""
+    s_count = vis.shape[0]
+    z = np.clip(coords[:, 2], 0, s_count - 1)
+    s0 = np.minimum(z.astype(int), s_count - 1)
+    s1 = np.minimum(s0 + 1, s_count - 1)
+    total = np.zeros(len(coords))
+    for c in range(vis.shape[1]):
+        a = np.array([slice_bilinear(vis[s, c], coords[k:k + 1, :2])[0] for k, s in enumerate(s0)])
+        b = np.array([slice_bilinear(vis[s, c], coords[k:k + 1, :2])[0] for k, s in enumerate(s1)])
+        total += a + (b - a) * (z - s0)
+    return total / vis.shape[1]

@@ -1,0 +1,291 @@
+"""Irradiance slices: the analytic irradiance, the slab rasteriser, the kernels against numpy,
+and the shadows a box casts on a floor against their geometric widths."""
+
+import math
+
+import numpy as np
+import pytest
+
+from volume_gi_addon import primitives, slices
+from volume_gi_addon.scene import Light
+
+import reference as ref
+
+
+def area_light(size=(1.0, 1.0), location=(0, 0, 2.0), power=100.0, shape='RECTANGLE',
+               rotation=None, color=(1.0, 1.0, 1.0), name='Area'):
+    m = np.eye(4)
+    if rotation is not None:
+        m[:3, :3] = rotation
+    m[:3, 3] = location
+    return Light('AREA', m, color, power, size=size, shape=shape, name=name)
+
+
+def rot_x(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def program():
+    return ref.engine().program('slices')
+
+
+def brute_force(points, normals, frame, cells=300):
+    """Midpoint rule over the light's parallelogram: (1/pi) sum L cos cos / r^2 dA."""
+    g = (np.arange(cells) + 0.5) / cells * 2 - 1
+    a, b = np.meshgrid(g, g)
+    y = frame.centre + a.reshape(-1, 1) * frame.axes[0] + b.reshape(-1, 1) * frame.axes[1]
+    d_a = frame.area / cells ** 2
+    out = []
+    for p, n in zip(points, normals):
+        d = y - p
+        r2 = np.einsum('ij,ij->i', d, d)
+        cos_r = np.clip(d @ n, 0, None) / np.sqrt(r2)
+        cos_l = np.clip(-(d @ frame.n), 0, None) / np.sqrt(r2)
+        out.append(frame.radiance * (cos_r * cos_l / r2).sum() * d_a / math.pi)
+    return np.array(out)
+
+
+def test_polygon_formula_matches_numerical_integration():
+    # A tilted rectangle, receivers all around, some normals tipping the light below their
+    # horizon, some behind the light's plane (they must get 0).
+    light = area_light((1.2, 0.6), (0.2, -0.1, 1.0), 40.0, rotation=rot_x(0.6))
+    frame = slices.light_frame(light)
+    rng = np.random.default_rng(1)
+    pts = rng.uniform([-2, -2, -0.5], [2, 2, 0.8], (60, 3))
+    nrm = rng.normal(0, 1, (60, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    got = slices.rect_irradiance(pts, nrm, light)
+    expected = brute_force(pts, nrm, frame)
+    # 300^2 midpoint cells: discretisation error about 1e-4 of the peak at these distances.
+    ref.compare('slices_polygon_formula', got, expected, max_abs=2e-3 * expected.max())
+    assert (got == 0).sum() >= 5 and (got > 0).sum() >= 20  # both cases exercised
+    assert np.all(got[(pts - frame.centre) @ frame.n <= 0] == 0)
+
+
+def test_units_match_cycles_far_field_and_disk_axis():
+    # Far away a Blender area light of power P facing a surface is a point of intensity P/pi:
+    # bake = P / (pi^2 r^2) (Cycles measured in slices.py; DESIGN.md's units).
+    light = area_light((0.02, 0.02), (0, 0, 3.0), 50.0)
+    got = slices.rect_irradiance([[0, 0, 0]], [[0, 0, 1]], light)[0]
+    assert got == pytest.approx(50.0 / (math.pi ** 2 * 9.0), rel=1e-4)
+    # A disk of radius R at height h on its axis: form factor R^2 / (R^2 + h^2) exactly; the
+    # area-preserving 16-gon is within 0.5 %.
+    disk = area_light((1.0, 1.0), (0, 0, 0.8), 30.0, shape='DISK')
+    got = slices.rect_irradiance([[0, 0, 0]], [[0, 0, 1]], disk)[0]
+    exact = 30.0 / (math.pi * math.pi * 0.25) * 0.25 / (0.25 + 0.64)
+    assert got == pytest.approx(exact, rel=5e-3)
+    assert slices.light_frame(disk).area == pytest.approx(math.pi * 0.25)
+
+
+def test_rasterised_slabs_hold_every_surface_point():
+    # Conservative: every point of every triangle lies within its texel's [zmin, zmax] of the
+    # slab it is in; and a triangle facing the light gets exactly its own depth.
+    rng = np.random.default_rng(4)
+    tris = rng.uniform([-1, -1, 0.3], [1, 1, 1.7], (12, 3, 3))
+    tris = np.concatenate([tris, [[[-0.5, -0.5, 1.0], [0.5, -0.5, 1.0], [0, 0.5, 1.0]]],
+                           # seen edge-on from the light: covers no area, must still block
+                           [[[0.2, -0.9, 0.4], [0.2, -0.3, 0.4], [0.2, -0.6, 1.5]]]])
+    depths = np.linspace(0.2, 1.8, 9)
+    origin, texel, dims = np.array([-1.1, -1.1]), 2.2 / 24, (24, 24)
+    zrange, _ = slices.rasterise_slabs(tris, depths, origin, texel, dims)
+    w = rng.dirichlet([1, 1, 1], (len(tris), 4000))
+    p = np.einsum('tnc,tcd->tnd', w, tris).reshape(-1, 3)
+    ti = np.floor((p[:, 0] - origin[0]) / texel).astype(int)
+    tj = np.floor((p[:, 1] - origin[1]) / texel).astype(int)
+    # A point on a slice plane belongs to the slab before it, as in the rasteriser.
+    k = np.clip(np.ceil((p[:, 2] - depths[0]) / (depths[1] - depths[0]) - 1e-9), 1, 8).astype(int)
+    z = zrange[k, tj, ti]
+    assert np.all(z[:, 0] <= p[:, 2] + 1e-5) and np.all(p[:, 2] <= z[:, 1] + 1e-5)
+    # The flat triangle alone, at w = 1.0 = a slice plane: in the slabs on both sides, exactly.
+    zrange, _ = slices.rasterise_slabs(tris[12:13], depths, origin, texel, dims)
+    assert np.all(zrange[4:6, 12, 12] == np.float32(1.0))
+    assert np.all(zrange[[3, 6], 12, 12, 0] > zrange[[3, 6], 12, 12, 1])
+    assert np.all(zrange[0, ..., 0] > zrange[0, ..., 1])  # slab 0 is always empty
+
+
+def test_slices_inside_a_solid_block_and_open_planes_do_not():
+    # A thick closed box spans many slabs with no surface inside them: its interior texels
+    # must be fully blocked there. An open plane must not make what is beyond it solid.
+    box = primitives.box((-0.5, -0.5, 0.5), (0.5, 0.5, 1.5), 2)[:, :, [0, 1, 2]]
+    box[..., 2] = 2.0 - box[..., 2]  # world z up -> depth from a light at z = 2 (w = 2 - z)
+    box = box[:, ::-1]  # mirroring z flips the winding: keep the normals pointing out
+    plane = primitives.plane((0, 0, 0), (3, 3), (2, 2))
+    plane[..., 2] = 0.3
+    plane = plane[:, ::-1]  # faces the light (its normal points toward w = 0)
+    tris = np.concatenate([box, plane])
+    depths = np.linspace(0.3, 1.5, 13)
+    zrange, inside = slices.rasterise_slabs(tris, depths, np.array([-1.0, -1.0]), 2 / 32, (32, 32))
+    centre = zrange[:, 16, 16]
+    for s in range(3, 12):  # slabs strictly inside the box (0.5 < w < 1.5)
+        assert centre[s, 0] == pytest.approx(depths[s - 1]) and centre[s, 1] == pytest.approx(depths[s])
+    assert inside[5, 16, 16] and not inside[5, 2, 2]  # beyond the open plane: not solid
+    assert np.all(zrange[3:, 2, 2, 0] > zrange[3:, 2, 2, 1])
+
+
+def test_propagate_kernel_matches_numpy():
+    e = ref.engine()
+    rng = np.random.default_rng(7)
+    light = area_light((0.8, 0.5), (0, 0, 1.0), 10.0)
+    frame = slices.light_frame(light)
+    nx, ny, s_count = 20, 14, 6
+    depths = np.linspace(0.3, 0.9, s_count)
+    zr = np.full((s_count, ny, nx, 2), [slices.EMPTY, -slices.EMPTY], np.float32)
+    occupied = rng.random((s_count, ny, nx)) < 0.15
+    lo = rng.uniform(depths[:-1, None, None], depths[1:, None, None], (s_count - 1, ny, nx))
+    hi = lo + rng.uniform(0, 0.05, lo.shape)
+    zr[1:, ..., 0] = np.where(occupied[1:], lo, slices.EMPTY)
+    zr[1:, ..., 1] = np.where(occupied[1:], hi, -slices.EMPTY)
+    stack = slices.SliceStack(frame, depths, np.array([-1.0, -0.7]), 0.1, (nx, ny), zr,
+                              slices.slab_bounds(zr))
+    slices.propagate(e.queue, program(), stack, rays=8, regions=2, max_march=6)
+    got = slices.stack_array(e.queue, stack)
+    expected = np.ones_like(got, np.float64)
+    for s in range(1, s_count):
+        samples = slices.light_samples(frame, stack, 2, 2, s).reshape(4, 2, 2)
+        expected[s] = ref.propagate_slice(got[s - 1].astype(np.float64), zr[s], samples,
+                                          depths[s], depths[1] - depths[0], 6)
+    # Fed the kernel's own previous slice, so only one slice's float32 rounding shows: 1e-6.
+    ref.compare('slices_propagate', got, expected, max_abs=1e-4, mean_abs=1e-6)
+    assert 0.2 < got[-1].mean() < 0.95  # the random slabs do block some rays
+    coords = np.column_stack([rng.uniform(-1, nx, 50), rng.uniform(-1, ny, 50),
+                              rng.uniform(-0.5, s_count, 50)]).astype(np.float32)
+    looked = slices.stack_visibility(e.queue, program(), stack, coords)
+    ref.compare('slices_lookup', looked, ref.stack_lookup(got.astype(np.float64), coords),
+                max_abs=1e-5)
+    stack.release()
+
+
+def bake(tris, pts, nrm, lights, **kw):
+    e = ref.engine()
+    kw = dict(dict(slice_count=32, slice_res=128), **kw)
+    return slices.bake_slices(e.queue, program(), tris, pts, nrm, lights, **kw)
+
+
+def floor_points(n=400, half=1.5):
+    rng = np.random.default_rng(2)
+    pts = np.column_stack([rng.uniform(-half, half, (n, 2)), np.zeros(n)])
+    return pts, np.tile([0.0, 0.0, 1.0], (n, 1))
+
+
+def test_without_occluders_the_bake_is_the_analytic_irradiance():
+    pts, nrm = floor_points()
+    light = area_light((1.0, 0.5), (0.3, 0, 1.5), 80.0, rotation=rot_x(0.3), color=(1, 0.5, 0.25))
+    expected = slices.rect_irradiance(pts, nrm, light)[:, None] * [1, 0.5, 0.25]
+    colors, warnings = bake(np.zeros((0, 3, 3)), pts, nrm, [light])
+    ref.compare('slices_unoccluded', colors, expected, max_abs=1e-6 * expected.max())
+    # The floor itself is an occluder: receivers on it must not shadow themselves.
+    floor = primitives.plane((0, 0, 0), (3.2, 3.2), (4, 4))
+    colors, warnings = bake(floor, pts, nrm, [light])
+    ref.compare('slices_floor_only', colors, expected, max_abs=1e-6 * expected.max())
+    assert warnings == []
+
+
+BOX, HEIGHT, LIGHT_Z = 0.5, 0.5, 2.0
+
+
+def box_profile(size, regions, slice_count=32, slice_res=128):
+    """Visibility along the floor away from a box's wall under a square light centred above,
+    and the geometric profile: a floor point q from the wall sees the light points x_l beyond
+    s/2 - q K, K = (H - h) / h (similar triangles through the box's top edge)."""
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (4, 4)),
+                           primitives.box((-BOX / 2, -BOX / 2, 0), (BOX / 2, BOX / 2, HEIGHT), 2)])
+    light = area_light((size, size), (0, 0, LIGHT_Z), 100.0)
+    q = np.linspace(0, 0.6, 241)
+    pts = np.column_stack([BOX / 2 + q, np.zeros_like(q), np.zeros_like(q)])
+    nrm = np.tile([0.0, 0.0, 1.0], (len(q), 1))
+    colors, warnings = bake(tris, pts, nrm, [light], slice_count=slice_count, regions=regions,
+                            rays=16, slice_res=slice_res)
+    assert warnings == []
+    vis = colors[:, 0] / slices.rect_irradiance(pts, nrm, light)
+    k = (LIGHT_Z - HEIGHT) / HEIGHT
+    geometric = np.clip((size / 2 - (BOX / 2 - q * k)) / size, 0, 1)
+    umbra = max(0.0, (BOX - size) / (2 * k))  # fully dark up to here
+    lit = (BOX + size) / (2 * k)  # fully lit from here
+    return q, vis, geometric, umbra, lit
+
+
+def edges(q, vis):
+    return q[vis < 0.05].max(initial=0.0), q[vis < 0.95].max(initial=0.0)
+
+
+def test_small_light_gives_a_sharp_contact_shadow():
+    # The grid spans the receivers' line and the light: 256 texels over 0.7 m, 3 mm each.
+    q, vis, geometric, umbra, lit = box_profile(0.1, regions=2, slice_res=256)
+    dark, bright = edges(q, vis)
+    # Geometric: umbra 0.067 m, penumbra 0.033 m. Measured: dark to 0.0625, lit from 0.100.
+    # Each slice resamples the previous one bilinearly, which blurs by about a texel per
+    # sqrt(slice count); so edges stay within a few texels.
+    assert umbra == pytest.approx(0.0667, abs=1e-3) and lit == pytest.approx(0.1, abs=1e-3)
+    assert abs(dark - umbra) <= 0.008 and abs(bright - lit) <= 0.008
+    assert np.all(vis[q < 0.05] < 0.02) and np.all(vis[q > 0.11] > 0.98)
+    ref.compare('slices_sharp_profile', vis, geometric, max_abs=0.2, mean_abs=0.008)
+
+
+@pytest.mark.parametrize('regions,lit_bound,mean_bound', [(4, 0.06, 0.02), (2, 0.11, 0.045)])
+def test_large_light_gives_a_soft_shadow_of_geometric_width(regions, lit_bound, mean_bound):
+    q, vis, geometric, umbra, lit = box_profile(1.5, regions=regions)
+    dark, bright = edges(q, vis)
+    # Geometric: no umbra (a third of the light is seen at the wall's foot), lit from 0.333 m.
+    assert umbra == 0 and lit == pytest.approx(1 / 3)
+    assert dark <= 0.01 and abs(bright - lit) <= lit_bound
+    assert 0.2 < vis[np.searchsorted(q, 0.1)] < 0.8  # soft: half-lit 10 cm from the wall
+    # Measured (32 slices of 128^2, 16 rays): mean |V - geometric| 0.014 with 4x4 regions,
+    # 0.04 with 2x2; the worst is at the wall's foot, where the receivers read one slice up.
+    ref.compare(f'slices_soft_profile_{regions}', vis, geometric, max_abs=0.4, mean_abs=mean_bound)
+
+
+def test_one_channel_narrows_the_penumbra():
+    # The talk's single channel averages each ray's continuation over the whole light: the
+    # penumbra comes out too narrow. Regions fix that; this pins the reason they exist.
+    q, one, geometric, _, lit = box_profile(1.5, regions=1)
+    _, split, _, _, _ = box_profile(1.5, regions=4)
+    assert edges(q, one)[1] < 0.6 * lit
+    assert np.abs(split - geometric).mean() < 0.5 * np.abs(one - geometric).mean()
+
+
+def test_partial_update_refreshes_only_its_slices():
+    e = ref.engine()
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (2, 2)),
+                           primitives.box((-0.3, -0.3, 0), (0.3, 0.3, 0.6))])
+    pts, nrm = floor_points(200)
+    light = area_light((0.6, 0.6), (0, 0, 2.0), 100.0)
+    moved = area_light((0.6, 0.6), (0.4, 0, 2.0), 100.0)
+    cache = {}
+    bake(tris, pts, nrm, [light], cache=cache, slice_count=12)
+    before = slices.stack_array(e.queue, cache[0])
+    bake(tris, pts, nrm, [moved], cache=cache, phase=1, stride=4, slice_count=12)
+    after = slices.stack_array(e.queue, cache[0])
+    changed = np.abs(after - before).reshape(len(before), -1).max(axis=1) > 0
+    assert changed[1::4].all() and not changed[0::4].any() and not changed[2::4].any()
+    # Four phases later the stack is a full update of the moved light, up to stale inputs that
+    # the next round replaces: a second round of four makes it exact.
+    # Each round of four phases brings at least four more slices up to date (slice s reads
+    # s-1, refreshed this round only if its phase came first), so 12 slices need 3 rounds.
+    for phase in [2, 3, 0] + [1, 2, 3, 0] * 2:
+        bake(tris, pts, nrm, [moved], cache=cache, phase=phase, stride=4, slice_count=12)
+    fresh, _ = bake(tris, pts, nrm, [moved], slice_count=12)
+    result, _ = bake(tris, pts, nrm, [moved], cache=cache, phase=1, stride=4, slice_count=12)
+    ref.compare('slices_partial', result, fresh, max_abs=1e-6)
+    cache[0].release()
+
+
+def test_lights_add_up_and_bad_lights_are_reported():
+    tris = primitives.plane((0, 0, 0), (4, 4))
+    pts, nrm = floor_points(100)
+    a = area_light((0.5, 0.5), (0.5, 0, 1.0), 50.0, name='A')
+    b = area_light((1.0, 0.3), (-0.5, 0.2, 1.5), 20.0, shape='ELLIPSE', color=(0.2, 1, 0.5), name='B')
+    up = area_light((0.5, 0.5), (0, 0, 1.0), 50.0, rotation=rot_x(math.pi), name='Up')
+    dark = area_light((0.5, 0.5), (0, 0, 1.0), 0.0, name='Dark')
+    flat = area_light((0.0, 0.5), (0, 0, 1.0), 10.0, name='Flat')
+    point = Light('POINT', np.eye(4), (1, 1, 1), 100.0, name='P')
+    both, warnings = bake(tris, pts, nrm, [a, b, up, dark, flat, point])
+    only_a, _ = bake(tris, pts, nrm, [a])
+    only_b, _ = bake(tris, pts, nrm, [b])
+    ref.compare('slices_additive', both, only_a + only_b, max_abs=1e-6 * both.max())
+    text = ' | '.join(warnings)
+    assert "'Up' faces away from every receiver" in text
+    assert "'Dark' has no area or no power" in text and "'Flat' has no area or no power" in text
+    assert "1 point light(s) ignored" in text
+    colors, warnings = bake(tris, pts, nrm, [up])
+    assert np.all(colors == 0) and len(warnings) == 1

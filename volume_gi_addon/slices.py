@@ -1,0 +1,679 @@
+"""Irradiance slices: direct light of planar area lights with soft shadows (technique 1 of the
+talk, "repeated zoom and blur").
+
+Per area light:
+  1. ``light_frame``: an orthonormal light space (u, v along the light, w = distance in front
+     of it along its emission normal) and the light's polygon.
+  2. ``build_stack``: ``slice_count`` planes w_0 < ... < w_{S-1} parallel to the light over the
+     occluders' (and receivers') depth range, each an nx x ny grid of square texels over the
+     receivers' and the light's footprint; per texel of slab s (between slice s-1 and s) the
+     front and back depth [zmin, zmax] of the occluders in it, rasterised from the triangles.
+  3. ``propagate`` (OpenCL): slice 0 sees the whole light; slice s traces ``rays`` rays per
+     texel toward points on the light, only as far as slice s-1; a ray is blocked where it
+     passes through a texel's [zmin, zmax] in slab s, else it takes slice s-1's visibility
+     where it lands (bilinear). Visibility in [0, 1] per texel per slice.
+  4. ``shade``: trilinear lookup of that visibility times the exact unoccluded irradiance of
+     the light (``rect_irradiance``, Lambert's polygon formula).
+
+Units (DESIGN.md): values are what Cycles' DIFFUSE direct bake with colour off gives, i.e.
+irradiance / pi: a white upward surface under a uniform world of strength s bakes to s.
+"""
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+import pyopencl as cl
+
+from .clctx import padded, LOCAL_SIZE
+
+# Blender's area light of power P watts and area A has radiance L = P / (pi A) per unit
+# colour in Cycles (a one-sided Lambertian emitter giving out all P watts), and the DIFFUSE
+# direct bake with colour off gives L / pi * integral cos dOmega = L * (Lambert form factor).
+# Measured against Cycles 5.0.1 DIFFUSE direct bakes (1024 samples) of a 13x13-vertex floor
+# under five lights (square 1 m at 1 m; tilted 2 x 0.5 rectangle; 1.2 m disk; a vertical square
+# half below the floor's horizon; a tilted 1.5 x 0.6 ellipse): summed ratio Cycles / ours
+# 0.9998 to 1.0001, worst vertex off by 0.31 % of the peak (the disk and ellipse as 16-gons).
+AREA_RADIANCE_PER_WATT = 1.0 / math.pi  # times 1/A
+DISK_SIDES = 16  # disk and ellipse lights become area-preserving 16-gons (see light_frame)
+EMPTY = 1e30  # zmin of a texel with nothing in its slab (zmax is -EMPTY)
+MAX_MARCH = 24  # samples per ray per slab at most (longer segments are sampled sparser)
+PAIR_CHUNK = 400_000  # triangle-texel pairs handled at once by the rasteriser
+
+
+@dataclass(frozen=True)
+class LightFrame:
+    """A planar light in its own orthonormal frame.
+
+    centre: (3,) world position of the light's centre, metres
+    u, v:   (3,) unit world vectors in the light's plane (u along the light's local X)
+    n:      (3,) unit emission normal (the light's local -Z); w = (p - centre) . n >= 0 in front
+    polygon:(K, 3) world corners of the emitting polygon, counter-clockwise about n
+    area:   true area of the light in m^2 (for disks pi/4 * a * b, which the polygon keeps)
+    radiance: emitted radiance per unit colour, W / (m^2 sr): P / (pi A) as Cycles has it; the
+            baked value is radiance * (1/pi) * integral of cos over the light's solid angle
+    """
+
+    centre: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    n: np.ndarray
+    polygon: np.ndarray
+    area: float
+    radiance: float
+    disk: bool = False
+    axes: np.ndarray = None  # (2, 3) world half-extent vectors of the light (local X, Y)
+
+    def to_light(self, points):
+        """(..., 3) world points -> (..., 3) light-space (u, v, w), metres."""
+        d = np.asarray(points, np.float64) - self.centre
+        return np.stack([d @ self.u, d @ self.v, d @ self.n], axis=-1)
+
+
+def light_frame(light, sides=DISK_SIDES):
+    """The LightFrame of an AREA ``scene.Light``, or None when the light has no area or power.
+
+    The light's world matrix may scale (Blender scales an area light's extent with its object)
+    and shear; the polygon follows it. SQUARE/RECTANGLE give 4 corners; DISK/ELLIPSE give a
+    ``sides``-gon whose area equals the ellipse's, so the emitted power is kept exactly and
+    irradiance differs from the true disk only near its rim.
+    """
+    m = np.asarray(light.matrix, np.float64)
+    sx, sy = (float(s) for s in light.size)
+    half_x, half_y = m[:3, 0] * sx / 2, m[:3, 1] * sy / 2
+    normal = np.cross(half_x, half_y)
+    length = float(np.linalg.norm(normal))
+    disk = light.shape in ('DISK', 'ELLIPSE')
+    area = 4.0 * length * (math.pi / 4 if disk else 1.0)
+    if not (area > 1e-12 and light.power > 0 and np.isfinite(m).all()):
+        return None
+    n = normal / length
+    if np.dot(n, -m[:3, 2]) < 0:  # emission is along local -Z, whatever the handedness
+        n = -n
+    u = half_x / np.linalg.norm(half_x)
+    v = np.cross(n, u)
+    if disk:
+        a = 2 * math.pi * (np.arange(sides) + 0.5) / sides
+        # An inscribed k-gon of radius r has area k/2 r^2 sin(2 pi / k): scale to the ellipse's.
+        grow = math.sqrt(math.pi / (sides / 2 * math.sin(2 * math.pi / sides)))
+        local = grow * np.stack([np.cos(a), np.sin(a)], axis=1)
+    else:
+        local = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    polygon = m[:3, 3] + local[:, :1] * half_x + local[:, 1:] * half_y
+    if np.dot(np.cross(polygon[1] - polygon[0], polygon[2] - polygon[0]), n) < 0:
+        polygon = polygon[::-1]
+    radiance = float(light.power) * AREA_RADIANCE_PER_WATT / area
+    return LightFrame(m[:3, 3].copy(), u, v, n, np.ascontiguousarray(polygon), area, radiance,
+                      disk, np.stack([half_x, half_y]))
+
+
+def polygon_form_factor(points, normals, polygon):
+    """Lambert's polygon formula: (1/pi) * integral of cos(theta) over the solid angle of
+    ``polygon`` seen from each point, with the polygon first clipped to the point's upper
+    hemisphere (so polygons partly below the horizon are exact).
+
+    points, normals: (N, 3); polygon: (K, 3) world corners, counter-clockwise seen from the
+    points (any other winding gives the negative). Returns (N,) float64 in [0, 1].
+    """
+    p = np.asarray(points, np.float64)
+    nrm = np.asarray(normals, np.float64)
+    r = np.asarray(polygon, np.float64)[None, :, :] - p[:, None, :]  # (N, K, 3)
+    k = r.shape[1]
+    d = np.einsum('nkc,nc->nk', r, nrm)
+    r1, d1 = np.roll(r, -1, axis=1), np.roll(d, -1, axis=1)
+    inside, inside1 = d >= 0, d1 >= 0
+    cross = inside != inside1
+    t = np.where(cross, d / np.where(cross, d - d1, 1.0), 0.0)
+    # Sutherland-Hodgman against the tangent plane in fixed slots: slot 2i the corner i (if
+    # above), slot 2i+1 where edge i crosses the plane. Empty slots repeat the previous kept
+    # vertex, so they add zero-length edges, which contribute nothing.
+    slots = np.empty((len(p), 2 * k, 3))
+    slots[:, 0::2] = r
+    slots[:, 1::2] = r + t[..., None] * (r1 - r)
+    keep = np.empty((len(p), 2 * k), bool)
+    keep[:, 0::2], keep[:, 1::2] = inside, cross
+    idx = np.where(keep, np.arange(2 * k), -1)
+    idx = np.maximum.accumulate(idx, axis=1)
+    idx = np.where(idx < 0, idx[:, -1:], idx)  # leading empties repeat the last kept vertex
+    none = idx[:, -1] < 0
+    idx = np.maximum(idx, 0)
+    a = np.take_along_axis(slots, idx[..., None], axis=1)
+    b = np.roll(a, -1, axis=1)
+    c = np.cross(a, b)
+    sin = np.linalg.norm(c, axis=-1)
+    theta = np.arctan2(sin, np.einsum('nkc,nkc->nk', a, b))
+    term = np.where(sin > 0, theta * np.einsum('nkc,nc->nk', c, nrm) / np.where(sin > 0, sin, 1), 0)
+    # Counter-clockwise about the emission normal n means clockwise seen from in front, hence -.
+    ff = -term.sum(axis=1) / (2 * math.pi)
+    return np.where(none, 0.0, np.clip(ff, 0.0, 1.0))
+
+
+def rect_irradiance(points, normals, light):
+    """Exact unoccluded irradiance of a one-sided Lambertian area light, in DESIGN.md units
+    (what Cycles' DIFFUSE direct bake with colour off gives for a white light of colour 1).
+
+    points, normals: (N, 3) world positions (metres) and unit normals; light: a scene.Light of
+    kind 'AREA' (or a LightFrame). Rectangles are exact; disks and ellipses use the 16-gon of
+    ``light_frame``. Points behind the light's plane get 0. Returns (N,) float32; multiply by
+    the light's colour.
+    """
+    frame = light if isinstance(light, LightFrame) else light_frame(light)
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    if frame is None:
+        return np.zeros(len(points), np.float32)
+    front = (points - frame.centre) @ frame.n > 0
+    ff = polygon_form_factor(points[front], np.asarray(normals, np.float64).reshape(-1, 3)[front],
+                             frame.polygon)
+    out = np.zeros(len(points), np.float32)
+    out[front] = frame.radiance * ff
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# The slice stack: light-space grid and per-slab depth intervals of the occluders
+# ----------------------------------------------------------------------------------------
+
+@dataclass
+class SliceStack:
+    """One light's slices. Light space is ``frame``'s (u, v, w); the grid is square texels.
+
+    depths:  (S,) float64 light-space depth w_s of each slice, metres, increasing; slab s
+             (s >= 1) is [w_{s-1}, w_s]; slice 0 sees the whole light (nothing lies before it)
+    origin:  (2,) light-space (u, v) of texel (0, 0)'s low corner, metres
+    texel:   texel edge, metres; dims: (nx, ny)
+    zrange:  (S, ny, nx, 2) float32 (zmin, zmax) of the occluders in each slab, (EMPTY, -EMPTY)
+             where there are none; slab 0 is always empty
+    bounds:  (S, 4) int32 occupied texel box (i0, j0, i1, j1) per slab; i0 > i1 when empty
+    vis:     device buffer of S*C*ny*nx float32 visibility in [0, 1] (C = regions^2 channels,
+             one per part of the light), or None before propagate
+    """
+
+    frame: LightFrame
+    depths: np.ndarray
+    origin: np.ndarray
+    texel: float
+    dims: tuple
+    zrange: np.ndarray
+    bounds: np.ndarray
+    vis: object = None
+    crosses_light: bool = False  # some occluder pierces the light's plane inside its footprint
+    regions: int = 1  # the light is split into regions x regions parts, a channel each
+
+    @property
+    def delta(self):
+        return float(self.depths[1] - self.depths[0])
+
+    def texel_coords(self, light_points):
+        """(N, 3) light-space points -> (N, 3) float32 (x, y, slice) as the lookup kernel reads
+        them: centre-based texel coordinates and a fractional slice index."""
+        q = np.asarray(light_points, np.float64)
+        x = (q[:, 0] - self.origin[0]) / self.texel - 0.5
+        y = (q[:, 1] - self.origin[1]) / self.texel - 0.5
+        z = (q[:, 2] - self.depths[0]) / self.delta
+        return np.stack([x, y, z], axis=1).astype(np.float32)
+
+    def release(self):
+        if self.vis is not None:
+            self.vis.release()
+            self.vis = None
+
+
+def lookup_points(frame, points, normals, texel, delta, normal_bias=2.0, depth_bias=1.0):
+    """Where each receiver reads the stack, in light space (N, 3) float64.
+
+    A receiver's own surface lies in the slab it sits in, so the slice just behind it is dark;
+    read ``normal_bias`` texels out along the normal (clear of the conservatively rasterised
+    texel of its own surface) and then ``depth_bias`` slice spacings back along the line to the
+    light's centre (clear of its own slab). This ignores occluders nearer than about that to the
+    receiver: contact shadows start a slice or two from the contact.
+    """
+    q = frame.to_light(np.asarray(points, np.float64) +
+                       normal_bias * texel * np.asarray(normals, np.float64))
+    alpha = np.clip(depth_bias * delta / np.maximum(q[:, 2], 1e-12), 0.0, 1.0)
+    return q * (1.0 - alpha)[:, None]
+
+
+def fit_stack(frame, light_tris, lit_points, slice_count, slice_res):
+    """Depths and grid of a stack. light_tris: (T, 3, 3) light-space occluder corners;
+    lit_points: (M, 3) light-space points that must lie inside (lookups of lit receivers).
+    Returns (depths (S,), origin (2,), texel, (nx, ny)).
+
+    Laterally the grid covers the lit points and the light itself: every ray from a receiver
+    to the light stays within their convex hull, so that is all the occluders that matter, and
+    the widest penumbra is inside it. In depth the slices run from the nearest occluder (there
+    is nothing to trace before it) to the farthest occluder or lit point.
+    """
+    poly = frame.to_light(frame.polygon)
+    uv = np.concatenate([lit_points[:, :2], poly[:, :2]])
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    extent = float((hi - lo).max())
+    scale = max(extent, float(np.abs(lit_points[:, 2]).max(initial=0.0)), 1e-6)
+    texel = max(extent, 1e-6 * scale) / (slice_res - 2)  # one texel of margin on each side
+    dims = np.minimum(np.ceil((hi - lo) / texel - 1e-9).astype(int) + 2, slice_res)
+    dims = np.maximum(dims, 2)
+    origin = (lo + hi) / 2 - dims * texel / 2
+    w = light_tris[..., 2].reshape(-1)
+    in_front = light_tris[..., 2].max(axis=1) > 0
+    w0 = max(0.0, float(light_tris[in_front][..., 2].min(initial=np.inf))) if in_front.any() else 0.0
+    w1 = max(float(w.max(initial=0.0)), float(lit_points[:, 2].max(initial=0.0)))
+    w0 = min(w0, w1)
+    span = max(w1 - w0, 1e-6 * scale)
+    depths = w0 + span * np.arange(slice_count) / (slice_count - 1)
+    return depths, origin, float(texel), (int(dims[0]), int(dims[1]))
+
+
+def _depth_range_in_texels(tri, ti, tj, origin, texel):
+    """For pairs (triangle, texel): (lo, hi) light-space depth of triangle ∩ texel square, or
+    lo > hi where they miss. tri: (P, 3, 3) (u, v, w); ti, tj: (P,) texel indices.
+
+    Depth is linear on a triangle, so its extremes over the (convex) clipped polygon are at that
+    polygon's vertices: triangle corners inside the square, square corners inside the triangle,
+    and triangle edges crossing the square's sides. Checking all 19 candidates handles triangles
+    seen edge-on (walls parallel to the light's normal), which cover no area but do block.
+    """
+    eps = 1e-7 * texel
+    ul = origin[0] + ti * texel
+    vl = origin[1] + tj * texel
+    uh, vh = ul + texel, vl + texel
+    cands, valid = [], []
+    for c in range(3):  # triangle corners in the square
+        u, v = tri[:, c, 0], tri[:, c, 1]
+        cands.append(tri[:, c, 2])
+        valid.append((u >= ul - eps) & (u <= uh + eps) & (v >= vl - eps) & (v <= vh + eps))
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    ok = np.abs(area) > 1e-12 * texel * texel
+    inv = np.where(ok, 1.0 / np.where(ok, area, 1.0), 0.0)
+    for su, sv in ((ul, vl), (uh, vl), (ul, vh), (uh, vh)):  # square corners in the triangle
+        l1 = ((b[:, 0] - su) * (c[:, 1] - sv) - (b[:, 1] - sv) * (c[:, 0] - su)) * inv
+        l2 = ((c[:, 0] - su) * (a[:, 1] - sv) - (c[:, 1] - sv) * (a[:, 0] - su)) * inv
+        l3 = 1.0 - l1 - l2
+        cands.append(l1 * a[:, 2] + l2 * b[:, 2] + l3 * c[:, 2])
+        valid.append(ok & (l1 >= -1e-9) & (l2 >= -1e-9) & (l3 >= -1e-9))
+    for e0, e1 in ((a, b), (b, c), (c, a)):  # triangle edges crossing the square's sides
+        d = e1 - e0
+        for axis, other, lo_side, hi_side in ((0, 1, vl, vh), (1, 0, ul, uh)):
+            for side in ((ul, uh) if axis == 0 else (vl, vh)):
+                moving = np.abs(d[:, axis]) > 0
+                t = np.where(moving, (side - e0[:, axis]) / np.where(moving, d[:, axis], 1.0), -1.0)
+                o = e0[:, other] + t * d[:, other]
+                cands.append(e0[:, 2] + t * d[:, 2])
+                valid.append(moving & (t >= 0) & (t <= 1) & (o >= lo_side - eps) & (o <= hi_side + eps))
+    cands, valid = np.stack(cands, axis=1), np.stack(valid, axis=1)
+    lo = np.where(valid, cands, np.inf).min(axis=1)
+    hi = np.where(valid, cands, -np.inf).max(axis=1)
+    return lo, hi
+
+
+def _texel_pairs(light_tris, origin, texel, dims):
+    """Yield chunks (tri index (P,), ti (P,), tj (P,)) of every texel in each triangle's
+    bounding box (clipped to the grid)."""
+    nx, ny = dims
+    uv = light_tris[..., :2]
+    first = np.floor((uv.min(axis=1) - origin) / texel).astype(np.int64)
+    last = np.floor((uv.max(axis=1) - origin) / texel).astype(np.int64)
+    keep = (last[:, 0] >= 0) & (last[:, 1] >= 0) & (first[:, 0] < nx) & (first[:, 1] < ny)
+    first = np.maximum(first, 0)
+    last = np.minimum(last, [nx - 1, ny - 1])
+    tris = np.nonzero(keep)[0]
+    first, last = first[tris], last[tris]
+    span = last - first + 1
+    counts = span[:, 0] * span[:, 1]
+    ends = np.cumsum(counts)
+    start = 0
+    while start < len(tris):
+        stop = max(int(np.searchsorted(ends, ends[start] - counts[start] + PAIR_CHUNK, 'right')),
+                   start + 1)
+        c = counts[start:stop]
+        owner = np.repeat(np.arange(start, stop), c)
+        local = np.arange(int(c.sum())) - np.repeat(np.cumsum(c) - c, c)
+        yield (tris[owner], first[owner, 0] + local % span[owner, 0],
+               first[owner, 1] + local // span[owner, 0])
+        start = stop
+
+
+def rasterise_slabs(light_tris, depths, origin, texel, dims):
+    """Front and back depth of the occluders in every slab, per texel, from the triangles.
+
+    light_tris: (T, 3, 3) light-space corners (u, v, w). Returns (zrange (S, ny, nx, 2)
+    float32, inside (S, ny, nx) bool: texel centre of slice s inside a solid).
+
+    Why triangles and not the SDF volume: slices are aligned to the light, not the world grid,
+    and a 128^3 voxel volume is 2-4x coarser than a 256^2 slice, which would blur exactly the
+    sharp contact shadows this technique is for; triangles give every slice its own exact,
+    conservative footprint (a triangle touching a texel anywhere counts there), edge-on walls
+    and occluders thinner than a slab included.
+
+    Slices inside geometry (the talk's warning): a slab wholly inside a solid has no surface in
+    it, so surfaces alone would let light through. Each texel column's crossings (at texel
+    centres) are sorted by depth; a slice plane is inside when the nearest crossing before it
+    faces the light (an entry) and the nearest after it faces away (an exit). Unlike a winding
+    count this stays right with open meshes (a floor plane, a table top) in the column; a slab
+    that starts or ends inside then extends its interval to that slice.
+    """
+    s_count = len(depths)
+    nx, ny = dims
+    w0, delta = float(depths[0]), float(depths[1] - depths[0])
+    zmin = np.full(s_count * ny * nx, np.inf)
+    zmax = np.full(s_count * ny * nx, -np.inf)
+    # Crossings per column, bucketed by the first slice after them (0 .. S; S = after all):
+    # keep per bucket the latest crossing's facing (for "before") and the earliest's (after).
+    buckets = (s_count + 1) * ny * nx
+    last_d = np.full(buckets, -np.inf)
+    first_d = np.full(buckets, np.inf)
+    last_sign = np.zeros(buckets, np.int8)
+    first_sign = np.zeros(buckets, np.int8)
+    e1 = light_tris[:, 1] - light_tris[:, 0]
+    e2 = light_tris[:, 2] - light_tris[:, 0]
+    facing = np.where(np.cross(e1, e2)[:, 2] < 0, 1, -1).astype(np.int8)  # +1: faces the light
+    for tri_idx, ti, tj in _texel_pairs(light_tris, origin, texel, dims):
+        tri = light_tris[tri_idx]
+        lo, hi = _depth_range_in_texels(tri, ti, tj, origin, texel)
+        lo, hi = np.maximum(lo, w0), np.minimum(hi, depths[-1])
+        hit = lo <= hi
+        lo, hi, ti_h, tj_h = lo[hit], hi[hit], ti[hit], tj[hit]
+        # A surface exactly on a slice plane goes into the slabs on both sides of it.
+        ka = np.clip(np.ceil((lo - w0) / delta - 1e-9), 1, s_count - 1).astype(np.int64)
+        kb = np.clip(np.floor((hi - w0) / delta + 1e-9) + 1, 1, s_count - 1).astype(np.int64)
+        kb = np.maximum(kb, ka)
+        n = kb - ka + 1
+        rep = np.repeat(np.arange(len(lo)), n)
+        k = ka[rep] + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+        idx = ti_h[rep] + nx * (tj_h[rep] + ny * k)
+        z0, z1 = np.maximum(lo[rep], depths[k - 1]), np.minimum(hi[rep], depths[k])
+        fits = z0 <= z1
+        np.minimum.at(zmin, idx[fits], z0[fits])
+        np.maximum.at(zmax, idx[fits], z1[fits])
+        # Crossings of the texel centre's column, for inside/outside.
+        cu = origin[0] + (ti + 0.5) * texel
+        cv = origin[1] + (tj + 0.5) * texel
+        a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+        area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+        ok = np.abs(area) > 1e-12 * texel * texel
+        inv = np.where(ok, 1.0 / np.where(ok, area, 1.0), 0.0)
+        l1 = ((b[:, 0] - cu) * (c[:, 1] - cv) - (b[:, 1] - cv) * (c[:, 0] - cu)) * inv
+        l2 = ((c[:, 0] - cu) * (a[:, 1] - cv) - (c[:, 1] - cv) * (a[:, 0] - cu)) * inv
+        l3 = 1.0 - l1 - l2
+        cover = ok & (l1 >= 0) & (l2 >= 0) & (l3 >= 0)
+        d = (l1 * a[:, 2] + l2 * b[:, 2] + l3 * c[:, 2])[cover]
+        sign = facing[tri_idx[cover]]
+        m = np.clip(np.floor((d - w0) / delta) + 1, 0, s_count).astype(np.int64)
+        col = (ti[cover] + nx * tj[cover])
+        cell = col + nx * ny * m
+        np.maximum.at(last_d, cell, d)
+        np.minimum.at(first_d, cell, d)
+        last_sign[cell[d >= last_d[cell]]] = sign[d >= last_d[cell]]
+        first_sign[cell[d <= first_d[cell]]] = sign[d <= first_d[cell]]
+    last_sign = last_sign.reshape(s_count + 1, ny, nx)
+    first_sign = first_sign.reshape(s_count + 1, ny, nx)
+    inside = np.zeros((s_count, ny, nx), bool)
+    before = np.zeros((ny, nx), np.int8)
+    after = np.zeros((s_count + 1, ny, nx), np.int8)
+    running = np.zeros((ny, nx), np.int8)
+    for m in range(s_count, 0, -1):  # nearest crossing at or after bucket m
+        running = np.where(first_sign[m] != 0, first_sign[m], running)
+        after[m] = running
+    for s in range(s_count):  # slice s: crossings before it are buckets 0..s
+        before = np.where(last_sign[s] != 0, last_sign[s], before)
+        inside[s] = (before == 1) & (after[s + 1] == -1)
+    zmin = zmin.reshape(s_count, ny, nx)
+    zmax = zmax.reshape(s_count, ny, nx)
+    w = depths[:, None, None]
+    zmin[1:] = np.where(inside[:-1], np.minimum(zmin[1:], w[:-1]), zmin[1:])
+    zmax[1:] = np.where(inside[1:], np.maximum(zmax[1:], w[1:]), zmax[1:])
+    zmin[0], zmax[0] = np.inf, -np.inf
+    empty = ~(zmin <= zmax)
+    zrange = np.stack([np.where(empty, EMPTY, zmin), np.where(empty, -EMPTY, zmax)], axis=-1)
+    return zrange.astype(np.float32), inside
+
+
+def slab_bounds(zrange):
+    """(S, 4) int32 (i0, j0, i1, j1) box of the texels with anything in each slab."""
+    occupied = zrange[..., 0] <= zrange[..., 1]
+    out = np.tile(np.array([1, 1, 0, 0], np.int32), (len(zrange), 1))
+    for s, occ in enumerate(occupied):
+        cols, rows = np.nonzero(occ.any(axis=0))[0], np.nonzero(occ.any(axis=1))[0]
+        if len(cols):
+            out[s] = (cols[0], rows[0], cols[-1], rows[-1])
+    return out
+
+
+def build_stack(frame, triangles, lit_points, slice_count=64, slice_res=256):
+    """The geometry of one light's stack (host arrays only; ``propagate`` makes ``vis``).
+
+    frame: LightFrame; triangles: (T, 3, 3) world occluder corners (T may be 0);
+    lit_points: (M, 3) light-space lookup points of the receivers the light reaches.
+    """
+    if slice_count < 2 or slice_res < 4:
+        raise ValueError("Irradiance slices need at least 2 slices of 4 x 4 texels")
+    tris = frame.to_light(np.asarray(triangles, np.float64).reshape(-1, 3, 3))
+    depths, origin, texel, dims = fit_stack(frame, tris, lit_points, slice_count, slice_res)
+    # Only triangles in front of the light and within the grid can block a ray to it.
+    w_lo, w_hi = tris[..., 2].min(axis=1), tris[..., 2].max(axis=1)
+    uv_lo, uv_hi = tris[..., :2].min(axis=1), tris[..., :2].max(axis=1)
+    grid_hi = origin + np.array(dims) * texel
+    near = (w_hi >= depths[0]) & (w_lo <= depths[-1]) & \
+        np.all(uv_hi >= origin, axis=1) & np.all(uv_lo <= grid_hi, axis=1)
+    tris = tris[near]
+    poly = frame.to_light(frame.polygon)[:, :2]
+    pierce = (tris[..., 2].min(axis=1) < 0) & (tris[..., 2].max(axis=1) > 0) & \
+        np.all(tris[..., :2].max(axis=1) >= poly.min(axis=0), axis=1) & \
+        np.all(tris[..., :2].min(axis=1) <= poly.max(axis=0), axis=1)
+    zrange, _ = rasterise_slabs(tris, depths, origin, texel, dims)
+    return SliceStack(frame, depths, origin, texel, dims, zrange, slab_bounds(zrange),
+                      crosses_light=bool(pierce.any()))
+
+
+def light_samples(frame, stack, per_region, grid, slice_index):
+    """(grid*grid*per_region, 2) float32 stratified points on the light, in the stack's texel
+    units, region-major: region (gx, gy) of a grid x grid split of the light's parameter
+    square gets per_region points.
+
+    Within a region: Hammersley points ((k + 1/2)/R, radical inverse of k), shifted per slice
+    by a fixed irrational step (toroidally within the region), so successive slices use
+    different but fixed points: deterministic (no flicker), and the slices' blurs do not stack
+    up aligned. The square maps to the parallelogram of the light's axes; disks go through
+    Shirley's concentric map, which keeps areas, so regions stay equal in area.
+    """
+    k = np.arange(per_region)
+    bits = k.astype(np.uint32)
+    rad = np.zeros(per_region)
+    scale = 0.5
+    while bits.any():
+        rad += scale * (bits & 1)
+        bits >>= 1
+        scale *= 0.5
+    xi = np.stack([(k + 0.5) / per_region, rad + 0.5 / per_region], axis=1)
+    xi = (xi + slice_index * np.array([0.7548776662466927, 0.5698402909980532])) % 1.0
+    gy, gx = np.divmod(np.arange(grid * grid), grid)
+    cell = np.stack([gx, gy], axis=1)[:, None, :]
+    p = 2 * ((cell + xi[None]) / grid).reshape(-1, 2) - 1
+    if frame.disk:
+        a, b = p[:, 0], p[:, 1]
+        big = np.abs(a) > np.abs(b)
+        r = np.where(big, a, b)
+        phi = np.where(big, (np.pi / 4) * b / np.where(a == 0, 1, a),
+                       np.pi / 2 - (np.pi / 4) * a / np.where(b == 0, 1, b))
+        p = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
+    world = frame.centre + p[:, :1] * frame.axes[0] + p[:, 1:] * frame.axes[1]
+    uv = frame.to_light(world)[:, :2]
+    return ((uv - stack.origin) / stack.texel).astype(np.float32)
+
+
+def _upload(ctx, array):
+    return cl.Buffer(ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                     hostbuf=np.ascontiguousarray(array))
+
+
+def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_MARCH,
+              regions=2):
+    """Carry visibility through ``stack`` from the light outward, on the device.
+
+    rays: rays per texel, spread over regions x regions equal parts of the light (rounded up
+    to a multiple of their count); each part keeps its own visibility channel, because
+    averaging a ray's continuation over the whole light ("zoom and blur" with one channel)
+    turns each penumbra's linear ramp into a narrower bell-shaped one (it convolves many small
+    boxes, whose widths add only in quadrature); per-part channels keep which side of the light
+    a ray came from. regions=1 is the talk's single channel.
+
+    Refreshes slices s >= 1 with s % stride == phase % stride (stride 1: all), in order, each
+    reading slice s-1 as it is now; a stale stack (another light position) can thus be brought
+    up to date a fraction per call, as the talk's demo does a quarter per frame. A stack with
+    no ``vis`` of this shape gets one (all ones) and a full update. Returns the stack.
+    """
+    ctx = queue.context
+    nx, ny = stack.dims
+    s_count = len(stack.depths)
+    plane = nx * ny
+    channels = regions * regions
+    per_region = max(1, -(-int(rays) // channels))
+    size = 4 * s_count * channels * plane
+    if stack.vis is None or stack.vis.size != size or stack.regions != regions:
+        stack.release()
+        stack.vis = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, size)
+        cl.enqueue_fill_buffer(queue, stack.vis, np.float32(1.0), 0, size)
+        stride, phase = 1, 0
+    stack.regions = regions
+    stride = max(1, int(stride))
+    todo = [s for s in range(1, s_count) if s % stride == phase % stride]
+    if not todo:
+        return stack
+    zr_buf = _upload(ctx, stack.zrange)
+    bounds_buf = _upload(ctx, stack.bounds)
+    samples = np.stack([light_samples(stack.frame, stack, per_region, regions, s) for s in todo])
+    samples_buf = _upload(ctx, samples)
+    for n, s in enumerate(todo):
+        program.propagate(queue, padded(plane), (LOCAL_SIZE,), stack.vis, zr_buf, bounds_buf,
+                          samples_buf, np.int32(channels), np.int32(per_region),
+                          np.int32(n * channels * per_region), np.int32(s), np.int32(nx),
+                          np.int32(ny), np.float32(stack.depths[s]), np.float32(stack.delta),
+                          np.int32(max_march))
+    queue.finish()
+    for buf in (zr_buf, bounds_buf, samples_buf):
+        buf.release()
+    return stack
+
+
+def stack_visibility(queue, program, stack, coords):
+    """Trilinear visibility of the stack at (N, 3) float32 ``coords`` (from texel_coords);
+    returns (N,) float32 in [0, 1]."""
+    ctx = queue.context
+    n = len(coords)
+    nx, ny = stack.dims
+    coords_buf = _upload(ctx, np.pad(np.asarray(coords, np.float32), ((0, 0), (0, 1))))
+    out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n, 1))
+    program.lookup(queue, padded(n), (LOCAL_SIZE,), stack.vis, coords_buf, np.int32(n),
+                   np.int32(nx), np.int32(ny), np.int32(len(stack.depths)),
+                   np.int32(stack.regions ** 2), out_buf)
+    out = np.empty(n, np.float32)
+    cl.enqueue_copy(queue, out, out_buf)
+    coords_buf.release()
+    out_buf.release()
+    return out
+
+
+def stack_array(queue, stack):
+    """The stack's visibility as an (S, C, ny, nx) float32 host array, C = regions^2
+    channels (tests, debugging)."""
+    nx, ny = stack.dims
+    out = np.empty((len(stack.depths), stack.regions ** 2, ny, nx), np.float32)
+    cl.enqueue_copy(queue, out, stack.vis)
+    return out
+
+
+def _light_name(light, index):
+    return f"'{light.name}'" if light.name else f"#{index + 1}"
+
+
+def bake_slices(queue, program, triangles, points, normals, lights, slice_count=64,
+                slice_res=256, rays=16, phase=0, stride=1, cache=None, normal_bias=2.0,
+                depth_bias=1.0, max_march=MAX_MARCH, regions=2, timings=None):
+    """Direct light of every area light in ``lights`` with irradiance-slice shadows.
+
+    queue: pyopencl CommandQueue; program: ``clctx.build_program(ctx, 'slices')``;
+    triangles: (T, 3, 3) world occluder corners, metres (T may be 0); points, normals: (N, 3)
+    receivers and their unit normals; lights: scene.Light objects (only kind 'AREA' is used).
+    slice_count slices of at most slice_res x slice_res texels per light, ``rays`` rays per
+    texel. phase/stride: refresh only slices s % stride == phase (needs ``cache``, a dict the
+    caller keeps between calls; it maps light index -> SliceStack; a stack whose shape changed
+    is rebuilt in full). regions: the light is split into regions x regions parts with a
+    visibility channel each (see propagate). normal_bias (texels), depth_bias (slices): see
+    lookup_points.
+    ``timings`` (a dict) gets 'slices_geometry', 'slices_propagate', 'slices_shade' seconds.
+
+    Returns (colors (N, 3) float32 in DESIGN.md units: sum over lights of visibility x
+    rect_irradiance x colour; warnings: list of strings for the operator's report). Cost is
+    linear in the number of area lights.
+    """
+    timings = {} if timings is None else timings
+    for key in ('slices_geometry', 'slices_propagate', 'slices_shade'):
+        timings.setdefault(key, 0.0)
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    normals = np.asarray(normals, np.float64).reshape(-1, 3)
+    triangles = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
+    colors = np.zeros((len(points), 3), np.float32)
+    warnings = []
+    others = [light for light in lights if light.kind != 'AREA']
+    if others:
+        kinds = sorted({light.kind.lower() for light in others})
+        warnings.append(f"{len(others)} {'/'.join(kinds)} light(s) ignored: irradiance slices "
+                        "only handle area lights")
+    for index, light in enumerate(lights):
+        if light.kind != 'AREA':
+            continue
+        name = _light_name(light, index)
+        t0 = time.perf_counter()
+        frame = light_frame(light)
+        if frame is None:
+            warnings.append(f"Area light {name} has no area or no power; it adds no light")
+            continue
+        irradiance = rect_irradiance(points, normals, frame)
+        lit = irradiance > 0
+        if not lit.any():
+            warnings.append(f"Area light {name} faces away from every receiver; it adds no light")
+            continue
+        # The stack's texel and slice spacing depend on the fit; fit once without the biases
+        # to learn them, then fit to the biased lookup points.
+        probe = frame.to_light(points[lit])
+        tris_l = frame.to_light(triangles)
+        depths, _, texel, _ = fit_stack(frame, tris_l, probe, slice_count, slice_res)
+        delta = float(depths[1] - depths[0])
+        look = lookup_points(frame, points[lit], normals[lit], texel, delta, normal_bias,
+                             depth_bias)
+        stack = build_stack(frame, triangles, np.concatenate([probe, look]), slice_count,
+                            slice_res)
+        if stack.crosses_light:
+            warnings.append(f"Area light {name} intersects geometry: shadows near it are "
+                            "approximate")
+        old = cache.get(index) if cache is not None else None
+        if old is not None and old.dims == stack.dims and len(old.depths) == len(stack.depths):
+            stack.vis, stack.regions, old.vis = old.vis, old.regions, None
+        elif old is not None:
+            old.release()
+        t1 = time.perf_counter()
+        propagate(queue, program, stack, rays, phase, stride, max_march, regions)
+        t2 = time.perf_counter()
+        # Recompute the lookups against the final stack (its texel/delta may differ slightly
+        # from the probe fit because the lookup points widened it).
+        look = lookup_points(frame, points[lit], normals[lit], stack.texel, stack.delta,
+                             normal_bias, depth_bias)
+        coords = stack.texel_coords(look)
+        nx, ny = stack.dims
+        outside = ((coords[:, 0] < -0.5) | (coords[:, 0] > nx - 0.5) | (coords[:, 1] < -0.5) |
+                   (coords[:, 1] > ny - 0.5) | (coords[:, 2] > len(stack.depths) - 1 + 1e-3))
+        if outside.any():
+            warnings.append(f"{int(outside.sum())} receivers lie outside area light {name}'s "
+                            "slices; they read its nearest edge")
+        vis = stack_visibility(queue, program, stack, coords)
+        colors[lit] += (vis * irradiance[lit])[:, None] * np.asarray(light.color, np.float32)
+        t3 = time.perf_counter()
+        timings['slices_geometry'] += t1 - t0
+        timings['slices_propagate'] += t2 - t1
+        timings['slices_shade'] += t3 - t2
+        if cache is not None:
+            cache[index] = stack
+        else:
+            stack.release()
+    return colors, warnings
