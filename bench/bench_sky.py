@@ -149,7 +149,8 @@ def accuracy_sweep(bpy, objects, scene, capture, engine, default, engine_mod, ru
 def print_scene(name, row):
     print(f"\n{name}: {row['triangles']} triangles, {row['receivers']} receivers; "
           f"capture {row['capture'] * 1e3:.1f} ms; first bake incl. kernel compile "
-          f"{row['first_bake_with_compile']:.2f} s")
+          f"{row['first_bake_with_compile']:.2f} s; operator re-bake (k changed) "
+          f"{row['operator_rebake'] * 1e3:.1f} ms")
     for res in (64, 128):
         r = row[f'res{res}']
         stages = '  '.join(f"{s} {r[s] * 1e3:7.1f}" for s in STAGES)
