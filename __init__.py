@@ -16,9 +16,11 @@ def register():
         for cls in package.CLASSES:
             bpy.utils.register_class(cls)
     bpy.types.Scene.volume_gi = bpy.props.PointerProperty(type=ops.VolumeGISceneSettings)
+    bpy.types.Object.volume_gi = bpy.props.PointerProperty(type=ops.VolumeGILightSettings)
 
 
 def unregister():
+    del bpy.types.Object.volume_gi
     del bpy.types.Scene.volume_gi
     for package in reversed(_PACKAGES):
         for cls in reversed(package.CLASSES):

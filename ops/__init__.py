@@ -2,10 +2,11 @@
 
 from .bake import VOLUME_GI_OT_bake
 from .demo import VOLUME_GI_OT_demo_scene
-from .props import VolumeGISceneSettings
+from .props import VolumeGILightSettings, VolumeGISceneSettings
 
-# The PropertyGroup first: Scene.volume_gi points at it once everything is registered.
+# The PropertyGroups first: Scene.volume_gi and Object.volume_gi point at them.
 CLASSES = (
+    VolumeGILightSettings,
     VolumeGISceneSettings,
     VOLUME_GI_OT_bake,
     VOLUME_GI_OT_demo_scene,

@@ -65,7 +65,8 @@ class VOLUME_GI_OT_bake(bpy.types.Operator):
         try:
             settings = BakeSettings.from_object(props)
             start = time.perf_counter()
-            captured = capture(context.evaluated_depsgraph_get(), only_selected=props.only_selected)
+            captured = capture(context.evaluated_depsgraph_get(), props.only_selected,
+                               props.only_selected_lights)
             capture_s = time.perf_counter() - start
             for receiver in captured.receivers:
                 check_target(receiver.object.data, props.attribute_name)

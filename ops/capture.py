@@ -143,12 +143,13 @@ def _receiver(original, co, normal, matrix, warnings):
     return _to_world(co, matrix), _normals_to_world(normal, matrix)
 
 
-def capture(depsgraph, only_selected=False):
+def capture(depsgraph, only_selected=False, only_selected_lights=False):
     """Gather occluders, lights, world and receivers from an evaluated depsgraph.
 
     Every visible mesh-like object and instance occludes. Receivers are the vertices of visible
     mesh objects (only the selected ones with ``only_selected``); each original mesh is baked once.
-    Raises VolumeGIError when there is nothing to bake.
+    Lights are the visible ones whose ``volume_gi.use`` is on (and, with
+    ``only_selected_lights``, that are selected). Raises VolumeGIError when there is nothing to bake.
     """
     view_layer = depsgraph.view_layer
     warnings = []
@@ -162,7 +163,10 @@ def capture(depsgraph, only_selected=False):
         obj = inst.object
         matrix = _matrix(inst.matrix_world)
         if obj.type == 'LIGHT':
-            lights.append(_light(obj, matrix))
+            chosen = obj.original.volume_gi.use and (
+                not only_selected_lights or obj.original.select_get(view_layer=view_layer))
+            if chosen:
+                lights.append(_light(obj, matrix))
             continue
         if obj.type not in MESH_LIKE:
             continue

@@ -9,12 +9,25 @@ from ..volume_gi_addon import BakeSettings
 DEFAULT = BakeSettings()
 
 
+class VolumeGILightSettings(bpy.types.PropertyGroup):
+    """Hung on every Object as ``Object.volume_gi``; only lights read it."""
+
+    use: BoolProperty(
+        name="Use in Volume GI",
+        description="Let this light contribute to Volume GI bakes that use lights",
+        default=True,
+    )
+
+
 class VolumeGISceneSettings(bpy.types.PropertyGroup):
     method: EnumProperty(
         name="Method",
         description="How light is gathered",
         items=[('SKY', "Sky light (SDF)",
-                "Occlusion of the world light traced through a signed distance volume")],
+                "Occlusion of the world light traced through a signed distance volume"),
+               ('SLICES', "Irradiance slices",
+                "Direct light of area lights, with sharp and soft shadows from slices "
+                "parallel to each light")],
         default=DEFAULT.method,
     )
     resolution: IntProperty(
@@ -73,6 +86,22 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         description="Distance offset per unit albedo, in voxels",
         default=DEFAULT.bleed_strength, min=0.0, soft_max=4.0,
     )
+    slice_count: IntProperty(
+        name="Slices",
+        description="Slices per area light, parallel to it: more resolve thinner occluders "
+                    "along the light's axis",
+        default=DEFAULT.slice_count, min=2, max=512, soft_max=128,
+    )
+    slice_resolution: IntProperty(
+        name="Slice Resolution",
+        description="Texels along each slice's longer side: more give sharper contact shadows",
+        default=DEFAULT.slice_resolution, min=8, max=2048, soft_min=32, soft_max=512,
+    )
+    rays: IntProperty(
+        name="Rays",
+        description="Rays per texel toward the light, per slice: more give smoother penumbrae",
+        default=DEFAULT.rays, min=1, max=256, soft_max=64,
+    )
     memory_mb: IntProperty(
         name="Memory Limit (MB)",
         description="Refuse to bake when the volumes would need more memory than this",
@@ -87,6 +116,11 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         name="Attribute",
         description="Colour attribute (per vertex) that receives the baked light",
         default="VolumeGI",
+    )
+    only_selected_lights: BoolProperty(
+        name="Only Selected Lights",
+        description="Use only the selected lights (that are also enabled for Volume GI)",
+        default=False,
     )
     only_selected: BoolProperty(
         name="Only Selected",

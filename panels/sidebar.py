@@ -22,9 +22,33 @@ class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
     def draw(self, context):
         props, layout = self.split_layout(context)
         layout.prop(props, "method")
-        layout.prop(props, "resolution")
+        col = layout.column()
+        col.prop(props, "attribute_name")
+        col.prop(props, "only_selected")
+        layout.use_property_split = False
+        layout.operator("volume_gi.bake", icon='RENDER_STILL')
+        layout.operator("volume_gi.demo_scene", icon='SCENE_DATA')
 
-        col = layout.column(heading="Sky Light")
+
+class _MethodPanel(VolumeGIPanelMixin):
+    """A sub-panel shown only for the methods in ``methods``."""
+
+    bl_parent_id = "VIEW3D_PT_volume_gi"
+    methods = ()
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene.volume_gi.method in cls.methods
+
+
+class VIEW3D_PT_volume_gi_sky(_MethodPanel, bpy.types.Panel):
+    bl_label = "Sky Light"
+    methods = ('SKY',)
+
+    def draw(self, context):
+        props, layout = self.split_layout(context)
+        layout.prop(props, "resolution")
+        col = layout.column()
         col.prop(props, "k")
         col.prop(props, "d0")
         col.prop(props, "steps")
@@ -34,20 +58,39 @@ class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
         sub.active = props.cones > 1
         sub.prop(props, "cone_angle")
         col.prop(props, "normal_offset")
-
         col = layout.column(heading="Bleeding")
         col.prop(props, "bleeding", text="Colour")
         sub = col.column()
         sub.active = props.bleeding
         sub.prop(props, "bleed_strength", text="Strength")
 
-        col = layout.column()
-        col.prop(props, "attribute_name")
-        col.prop(props, "only_selected")
 
-        layout.use_property_split = False
-        layout.operator("volume_gi.bake", icon='RENDER_STILL')
-        layout.operator("volume_gi.demo_scene", icon='SCENE_DATA')
+class VIEW3D_PT_volume_gi_slices(_MethodPanel, bpy.types.Panel):
+    bl_label = "Slices"
+    methods = ('SLICES',)
+
+    def draw(self, context):
+        props, layout = self.split_layout(context)
+        layout.prop(props, "slice_count")
+        layout.prop(props, "slice_resolution")
+        layout.prop(props, "rays")
+
+
+class VIEW3D_PT_volume_gi_lights(_MethodPanel, bpy.types.Panel):
+    bl_label = "Lights"
+    methods = ('SLICES',)
+
+    def draw(self, context):
+        props, layout = self.split_layout(context)
+        layout.prop(props, "only_selected_lights")
+        lights = [obj for obj in context.scene.objects if obj.type == 'LIGHT']
+        col = layout.column(align=True)
+        for obj in lights:
+            col.prop(obj.volume_gi, "use", text=obj.name, icon=f"LIGHT_{obj.data.type}")
+        chosen = [obj for obj in lights if obj.volume_gi.use]
+        if not any(obj.data.type == 'AREA' for obj in chosen):
+            # Slices model planar lights only; say so before the bake refuses.
+            layout.label(text="Slices use area lights: none is chosen", icon='ERROR')
 
 
 class VIEW3D_PT_volume_gi_advanced(VolumeGIPanelMixin, bpy.types.Panel):

@@ -210,3 +210,22 @@ def test_nothing_to_bake_raises(bpy, volume_gi, capture, only_selected):
     with pytest.raises(volume_gi.volume_gi_addon.VolumeGIError, match="Nothing to bake"):
         capture(only_selected)
 
+
+
+def test_only_chosen_lights_are_captured(bpy, capture, volume_gi):
+    mesh_object(bpy, 'Box')
+    names = ('Key', 'Fill', 'Rim')
+    objs = {}
+    for name in names:
+        obj = bpy.data.objects.new(name, bpy.data.lights.new(name, 'AREA'))
+        bpy.context.scene.collection.objects.link(obj)
+        objs[name] = obj
+    assert all(obj.volume_gi.use for obj in objs.values()), "lights are used by default"
+    objs['Fill'].volume_gi.use = False
+    got = volume_gi.ops.capture.capture(bpy.context.evaluated_depsgraph_get())
+    assert {light.name for light in got.scene.lights} == {'Key', 'Rim'}
+    objs['Key'].select_set(True)
+    objs['Fill'].select_set(True)  # selected but switched off: still out
+    got = volume_gi.ops.capture.capture(bpy.context.evaluated_depsgraph_get(),
+                                        only_selected_lights=True)
+    assert {light.name for light in got.scene.lights} == {'Key'}

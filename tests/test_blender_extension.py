@@ -12,7 +12,7 @@ import pytest
 from tools.build_extension import ROOT, build, extension_cli
 from volume_gi_addon import BakeSettings
 
-UI_ONLY_PROPS = {'attribute_name', 'only_selected'}
+UI_ONLY_PROPS = {'attribute_name', 'only_selected', 'only_selected_lights'}
 
 
 def test_manifest_validates_with_blender_cli():
@@ -56,7 +56,8 @@ def test_registration_exposes_settings_and_operators(bpy, volume_gi):
         expected = pytest.approx(value, rel=1e-6) if isinstance(value, float) else value
         assert getattr(got, f.name) == expected, f.name
     assert props.attribute_name == 'VolumeGI' and props.only_selected is False
-    assert [item.identifier for item in props.bl_rna.properties['method'].enum_items] == ['SKY']
+    assert [item.identifier for item in props.bl_rna.properties['method'].enum_items] == \
+        ['SKY', 'SLICES']
     for op in (bpy.ops.volume_gi.bake, bpy.ops.volume_gi.demo_scene):
         op.get_rna_type()  # KeyError when the operator is not registered
     assert bpy.ops.volume_gi.bake.get_rna_type().bl_rna.identifier == 'VOLUME_GI_OT_bake'
@@ -93,10 +94,15 @@ class _LayoutRecorder:
     def column(self, **kwargs):
         return _LayoutRecorder(self.log)
 
+    def label(self, text='', **kwargs):
+        self.log.append(('label', text))
+
 
 def test_panels_draw_every_setting_once_and_both_operators(bpy):
     log = []
-    for panel in (bpy.types.VIEW3D_PT_volume_gi, bpy.types.VIEW3D_PT_volume_gi_advanced):
+    panels = ('VIEW3D_PT_volume_gi', 'VIEW3D_PT_volume_gi_sky', 'VIEW3D_PT_volume_gi_slices',
+              'VIEW3D_PT_volume_gi_lights', 'VIEW3D_PT_volume_gi_advanced')
+    for panel in (getattr(bpy.types, name) for name in panels):
         assert (panel.bl_space_type, panel.bl_region_type, panel.bl_category) == \
             ('VIEW_3D', 'UI', 'Volume GI')
         stand_in = type('Panel', (), {'layout': _LayoutRecorder(log),
@@ -106,3 +112,25 @@ def test_panels_draw_every_setting_once_and_both_operators(bpy):
     assert sorted(drawn) == sorted({f.name for f in fields(BakeSettings)} | UI_ONLY_PROPS)
     assert [name for kind, name in log if kind == 'operator'] == ['volume_gi.bake',
                                                                   'volume_gi.demo_scene']
+
+
+def test_method_panels_follow_the_method_and_lights_list_each_light(bpy):
+    scene = bpy.context.scene
+    for name, kind in (('Key', 'AREA'), ('Bulb', 'POINT')):
+        scene.collection.objects.link(bpy.data.objects.new(name, bpy.data.lights.new(name, kind)))
+    sky, slices, lights = (getattr(bpy.types, f'VIEW3D_PT_volume_gi_{n}')
+                           for n in ('sky', 'slices', 'lights'))
+    assert sky.poll(bpy.context) and not slices.poll(bpy.context) and not lights.poll(bpy.context)
+    scene.volume_gi.method = 'SLICES'
+    assert not sky.poll(bpy.context) and slices.poll(bpy.context) and lights.poll(bpy.context)
+
+    def draw():
+        log = []
+        lights.draw(type('Panel', (), {'layout': _LayoutRecorder(log),
+                                       'split_layout': lights.split_layout})(), bpy.context)
+        return log
+    log = draw()
+    assert [entry for entry in log if entry[1] == 'use'] == [('prop', 'use')] * 2
+    assert not [entry for entry in log if entry[0] == 'label']
+    scene.objects['Key'].volume_gi.use = False
+    assert any('none is chosen' in text for kind, text in draw() if kind == 'label')

@@ -52,14 +52,22 @@ class Engine:
         """Light ``scene.receiver_points`` with ``settings``; ``progress(fraction, text)`` is
         called between stages. Raises VolumeGIError; returns a BakeResult."""
         report = progress or (lambda fraction, text: None)
-        timings, warnings, info = {}, [], {}
         t0 = time.perf_counter()
         scene = scene.validated()
+        result = BakeResult(None)
         if scene.extra['dropped_faces']:
-            warnings.append(f"{scene.extra['dropped_faces']} zero-area faces were ignored")
-        report(0.05, 'Fitting the volume')
+            result.warnings.append(f"{scene.extra['dropped_faces']} zero-area faces were ignored")
         self.queue  # first, so a missing OpenCL gets its VolumeGIError before any import
+        bake_method = {'SKY': self._bake_sky, 'SLICES': self._bake_slices}[settings.method]
+        result.colors = bake_method(scene, settings, report, result)
+        result.timings['total'] = time.perf_counter() - t0
+        report(1.0, 'Done')
+        return result
+
+    def _bake_sky(self, scene, settings, report, result):
         from . import sdf, sky
+        t0 = time.perf_counter()
+        report(0.05, 'Fitting the volume')
         reach = sky.trace_reach(settings)
         lo, hi = scene.triangles.min(axis=(0, 1)), scene.triangles.max(axis=(0, 1))
         grid = gridmod.check_memory(lo, hi, settings.resolution,
@@ -67,29 +75,41 @@ class Engine:
                                     settings.memory_mb, extra_bytes=60 * len(scene.triangles))
         bleed = settings.bleed_strength * grid.h if settings.bleeding else 0.0
         key = self._key(scene, grid, bleed)
-        timings['prepare'] = time.perf_counter() - t0
-        info.update(dims=grid.dims, voxel_size=grid.h, cached=key == self._volume_key)
+        result.timings['prepare'] = time.perf_counter() - t0
+        result.info.update(dims=grid.dims, voxel_size=grid.h, cached=key == self._volume_key)
         if key != self._volume_key:
             report(0.15, f"Voxelising {len(scene.triangles)} triangles into "
                          f"{'x'.join(map(str, grid.dims))}")
             self.clear_cache()
             self._volume = sdf.build_pyramid(self.queue, self.program('sdf'), scene.triangles,
-                                             scene.triangle_albedo, grid, bleed, timings)
+                                             scene.triangle_albedo, grid, bleed, result.timings)
             self._volume_key = key
         report(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
         t1 = time.perf_counter()
         visibility = sky.sky_visibility(self.queue, self.program('sky'), self._volume,
                                         scene.receiver_points, scene.receiver_normals, settings)
-        timings['trace'] = time.perf_counter() - t1
-        sky_rgb = np.asarray(scene.world_color, np.float32) * np.float32(scene.world_strength)
+        result.timings['trace'] = time.perf_counter() - t1
         outside = ~np.all((scene.receiver_points >= grid.origin) &
                           (scene.receiver_points <= grid.upper), axis=1)
         if outside.any():
-            warnings.append(f"{int(outside.sum())} receivers lie outside the volume; "
-                            "they see empty space around it")
-        timings['total'] = time.perf_counter() - t0
-        report(1.0, 'Done')
-        return BakeResult(visibility * sky_rgb, timings, warnings, info)
+            result.warnings.append(f"{int(outside.sum())} receivers lie outside the volume; "
+                                   "they see empty space around it")
+        sky_rgb = np.asarray(scene.world_color, np.float32) * np.float32(scene.world_strength)
+        return visibility * sky_rgb
+
+    def _bake_slices(self, scene, settings, report, result):
+        from . import slices
+        areas = sum(light.kind == 'AREA' for light in scene.lights)
+        if not areas:
+            raise VolumeGIError("Irradiance slices light a scene with area lights, and none "
+                                "is chosen; add one, or switch it on under Lights")
+        report(0.1, f"Slicing {len(scene.triangles)} triangles for {areas} area light(s)")
+        colors, warnings = slices.bake_slices(
+            self.queue, self.program('slices'), scene.triangles, scene.receiver_points,
+            scene.receiver_normals, scene.lights, slice_count=settings.slice_count,
+            slice_res=settings.slice_resolution, rays=settings.rays, timings=result.timings)
+        result.warnings.extend(warnings)
+        return colors
 
     @staticmethod
     def _key(scene, grid, bleed):

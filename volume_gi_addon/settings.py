@@ -4,14 +4,15 @@ from dataclasses import dataclass, fields, replace
 
 from .errors import VolumeGIError
 
-METHODS = ('SKY',)
+METHODS = ('SKY', 'SLICES')
 
 
 @dataclass(frozen=True)
 class BakeSettings:
     """All knobs of a bake. Distances marked 'voxels' are in units of the finest voxel size.
 
-    method:         'SKY' (SDF sky light); 'SLICES' and 'VIEW_VOLUME' come later
+    method:         'SKY' (SDF sky light from the world) or 'SLICES' (irradiance slices:
+                    area lights with soft shadows); 'VIEW_VOLUME' comes later
     resolution:     voxels along the longest axis of the occluders' bounds
     k:              extinction per voxel of summed (SDF + d), the talk's k
     d0:             first sample distance along the skewed normal, voxels; then doubles
@@ -22,6 +23,9 @@ class BakeSettings:
     normal_offset:  start each trace this far along N, voxels, against self-occlusion
     bleeding:       per-channel SDFs offset by albedo (fake bounce light)
     bleed_strength: SDF offset per unit albedo, voxels
+    slice_count:    SLICES: slices per area light, parallel to it
+    slice_resolution: SLICES: texels along the longer side of each slice
+    rays:           SLICES: rays per texel toward the light, per slice
     memory_mb:      refuse volumes whose estimated memory exceeds this
     device:         '' for PoCL's CPU device, else a substring of an OpenCL device name
     """
@@ -37,6 +41,9 @@ class BakeSettings:
     normal_offset: float = 0.5
     bleeding: bool = False
     bleed_strength: float = 2.0
+    slice_count: int = 32
+    slice_resolution: int = 128
+    rays: int = 16
     memory_mb: int = 2048
     device: str = ''
 
@@ -47,6 +54,10 @@ class BakeSettings:
             raise VolumeGIError(f"Resolution {self.resolution} is outside 8..1024")
         if not 1 <= self.steps <= 10:
             raise VolumeGIError(f"Step count {self.steps} is outside 1..10")
+        if not 2 <= self.slice_count <= 512 or not 8 <= self.slice_resolution <= 2048:
+            raise VolumeGIError("Slices need 2..512 slices of 8..2048 texels")
+        if self.rays < 1:
+            raise VolumeGIError("At least one ray per texel is needed")
         if self.cones < 1:
             raise VolumeGIError("At least one cone is needed")
         if self.d0 <= 0 or self.k < 0 or self.normal_offset < 0:
