@@ -113,10 +113,21 @@ def _camera(scene, collection):
     return camera
 
 
-def build_demo_scene(scene):
-    """Add the demo objects to ``scene`` in a new collection; set its world and camera.
+def _key_light(collection):
+    """A 1.5 m square area light over the room, facing down: what the SLICES method bakes."""
+    light = bpy.data.lights.new("Volume GI Demo Key Light", 'AREA')
+    light.size, light.energy = 1.5, 100.0  # about 0.8 on the floor below: no clipping
+    obj = bpy.data.objects.new(light.name, light)
+    obj.location = (0.6, -0.4, 3.6)
+    collection.objects.link(obj)
+    return obj
 
-    Returns the collection. Uniform white sky, strength 1: meant for the SKY method.
+
+def build_demo_scene(scene):
+    """Add the demo objects to ``scene`` in a new collection; set its world, camera and light.
+
+    Returns the collection. A uniform white sky of strength 1 for the SKY method, and one
+    area light for the SLICES method.
     """
     collection = bpy.data.collections.new(COLLECTION_NAME)
     scene.collection.children.link(collection)
@@ -137,11 +148,12 @@ def build_demo_scene(scene):
         _object(collection, mesh, material, location, rotation_z)
     _world(scene)
     _camera(scene, collection)
+    _key_light(collection)
     return collection
 
 
 class VOLUME_GI_OT_demo_scene(bpy.types.Operator):
-    """Add a demo room (coloured wall, boxes, sphere, torus) under a white sky, ready to bake"""
+    """Add a demo room (coloured wall, boxes, sphere, torus) under a white sky and an area light, ready to bake"""
 
     bl_idname = "volume_gi.demo_scene"
     bl_label = "Add Demo Scene"

@@ -13,6 +13,7 @@ def test_demo_scene_is_ready_to_bake(bpy, volume_gi):
     captured = volume_gi.ops.capture.capture(bpy.context.evaluated_depsgraph_get())
     assert captured.scene.world_color == (1.0, 1.0, 1.0) and captured.scene.world_strength == 1.0
     assert not captured.warnings
+    assert [light.kind for light in captured.scene.lights] == ['AREA']
     # A red wall next to white ones, for colour bleeding.
     albedo = np.unique(captured.scene.triangle_albedo.round(3), axis=0)
     assert len(albedo) == 2 and any(a[0] > 0.5 and a[1] < 0.1 for a in albedo)
