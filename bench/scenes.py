@@ -12,10 +12,14 @@ def meshes(bpy):
     return [obj for obj in bpy.context.scene.objects if obj.type == 'MESH']
 
 
-def demo(bpy):
-    """The built-in demo scene (13.7k vertices, 23.6k triangles)."""
+def demo(bpy, keep_lights=False):
+    """The built-in demo scene (13.7k vertices, 27.5k triangles); without its area light
+    unless ``keep_lights``, so a Cycles bake sees the uniform sky alone."""
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.volume_gi.demo_scene()
+    if not keep_lights:
+        for obj in [obj for obj in bpy.context.scene.objects if obj.type == 'LIGHT']:
+            bpy.data.objects.remove(obj)
     return meshes(bpy)
 
 

@@ -13,6 +13,9 @@ RELATIVE_RMSE_BOUND = 0.29
 
 def test_demo_scene_matches_cycles_within_measured_bound(bpy):
     bpy.ops.volume_gi.demo_scene()
+    # The sky light is compared with the sky alone: the demo's area light is for SLICES.
+    for obj in [obj for obj in bpy.context.scene.objects if obj.type == 'LIGHT']:
+        bpy.data.objects.remove(obj)
     meshes = [obj for obj in bpy.context.scene.objects if obj.type == 'MESH']
     assert bpy.ops.volume_gi.bake() == {'FINISHED'}
     name = bpy.context.scene.volume_gi.attribute_name
