@@ -1,0 +1,346 @@
+"""View-aligned irradiance volume: kernels against numpy, and the lighting against the exact
+unshadowed per-light sum (DESIGN.md units)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from volume_gi_addon import VolumeGIError, clctx, viewvol as vv
+from volume_gi_addon.scene import Light
+
+import reference as ref
+
+CAMERA = vv.ViewCamera.look_at((0.0, -8.0, 3.0), (0.0, 0.0, 0.5), fov=math.radians(60))
+
+
+@pytest.fixture(scope='module')
+def cl():
+    e = ref.engine()
+    return e.queue, clctx.build_program(e.queue.context, 'viewvol')
+
+
+def light(kind, pos, power=100.0, color=(1.0, 1.0, 1.0), aim=None, **kw):
+    """A light at ``pos`` shining toward ``aim`` (its local -Z)."""
+    m = np.eye(4)
+    m[:3, 3] = pos
+    if aim is not None:
+        back = np.asarray(pos, float) - np.asarray(aim, float)
+        back /= np.linalg.norm(back)
+        side = np.cross((0.0, 1.0, 0.0) if abs(back[2]) > 0.9 else (0.0, 0.0, 1.0), back)
+        side /= np.linalg.norm(side)
+        m[:3, 0], m[:3, 1], m[:3, 2] = side, np.cross(back, side), back
+    return Light(kind, m, color, power, **kw)
+
+
+def floor(n=6000, seed=0, tilt=0.0):
+    """Receivers on the floor z = 0 in view, normals up (optionally jittered by ``tilt``)."""
+    rng = np.random.default_rng(seed)
+    pts = np.c_[rng.uniform(-3, 3, n), rng.uniform(-2, 4, n), np.zeros(n)]
+    nrm = np.tile([0.0, 0.0, 1.0], (n, 1)) + rng.normal(0, tilt, (n, 3)) * (tilt > 0)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    _, u, v = CAMERA.project(pts)
+    keep = (np.abs(u) < 0.98) & (np.abs(v) < 0.98)
+    return pts[keep].astype(np.float32), nrm[keep].astype(np.float32)
+
+
+def random_lights(n, seed=1):
+    rng = np.random.default_rng(seed)
+    kinds = rng.choice(['POINT', 'POINT', 'SPOT', 'AREA'], n)
+    out = []
+    for i, kind in enumerate(kinds):
+        pos = (rng.uniform(-3, 3), rng.uniform(-2, 4), rng.uniform(0.6, 2.0))
+        aim = (pos[0] + rng.uniform(-1, 1), pos[1] + rng.uniform(-1, 1), 0.0)
+        out.append(light(kind, pos, rng.uniform(10, 100), tuple(rng.uniform(0.3, 1.0, 3)), aim,
+                         spot_size=rng.uniform(0.6, 2.0), spot_blend=rng.uniform(0, 0.5)))
+    return out
+
+
+# ----- numpy references of the kernels -----
+
+def field_ref(records, points):
+    """splat's field at camera-space points (P, 3) from camera-space records: (P, 4)."""
+    r = records.astype(np.float64)
+    d = points[:, None, :] - r[None, :, 0, :3]
+    r2 = np.sum(d * d, axis=2)
+    t = np.maximum(1 - (r2 * r[None, :, 0, 3]) ** 2, 0)
+    rr = np.maximum(r2, r[None, :, 3, 2])
+    inv_r = 1 / np.sqrt(rr)
+    c = np.einsum('plk,lk->pl', d, r[:, 2, :3]) * inv_r
+    f = np.clip((c - r[None, :, 2, 3]) * r[None, :, 3, 0], 0, 1)
+    f = f * f * (3 - 2 * f) * (1 - r[None, :, 3, 1] + r[None, :, 3, 1] * np.maximum(c, 0))
+    a = t * t * f * inv_r * inv_r
+    return np.concatenate([a @ r[:, 1, :3], (a * inv_r) @ r[:, 1, 3:4]], axis=1)
+
+
+def splat_ref(vol):
+    """(nz, ny, nx, 4) expected voxels: the field box-filtered over vol.taps depths."""
+    nx, ny, nz = vol.dims
+    tx, ty = vol.camera.tangents
+    u = (np.arange(nx) + 0.5) * 2 / nx - 1
+    v = (np.arange(ny) + 0.5) * 2 / ny - 1
+    out = 0
+    for s in range(vol.taps):
+        w = vol.w_near + np.arange(nz) * vol.dw + vol.dw * ((s + 0.5) / vol.taps - 0.5)
+        z = (1 / w)[:, None, None]
+        p = np.stack(np.broadcast_arrays(u[None, None, :] * tx * z, v[None, :, None] * ty * z,
+                                         -z), axis=-1).reshape(-1, 3)
+        out = out + field_ref(vol.records, p)
+    return (out / vol.taps).reshape(nz, ny, nx, 4)
+
+
+def trilinear(arr, f):
+    nz, ny, nx = arr.shape[:3]
+    hi = np.array([nx - 1, ny - 1, nz - 1])
+    f = np.clip(f, 0, hi)
+    i0 = np.minimum(np.floor(f).astype(int), hi)
+    i1, t = np.minimum(i0 + 1, hi), f - np.minimum(np.floor(f), hi)
+    out = 0
+    for cz in (0, 1):
+        for cy in (0, 1):
+            for cx in (0, 1):
+                w = ((t[:, 0] if cx else 1 - t[:, 0]) * (t[:, 1] if cy else 1 - t[:, 1])
+                     * (t[:, 2] if cz else 1 - t[:, 2]))
+                ix = np.where([cx, cy, cz], i1, i0)
+                out = out + w[:, None] * arr[ix[:, 2], ix[:, 1], ix[:, 0]]
+    return out
+
+
+def shade_ref(vol, arr, points, normals, mode='coherence', taps=1):
+    """The shade kernel in numpy: (E (N, 3), outside (N,) bool)."""
+    v = vol.camera.view_matrix()
+    P, N = points @ v[:3, :3].T + v[:3, 3], normals @ v[:3, :3].T
+    tx, ty = vol.camera.tangents
+    nx, ny, nz = vol.dims
+    z = np.maximum(-P[:, 2], 1e-6)
+    w = 1 / z
+    u, vv_ = P[:, 0] * w / tx, P[:, 1] * w / ty
+    A, G = 0, 0
+    for s in range(taps):
+        ws = w + vol.dw * ((s + 0.5) / taps - 0.5)
+        f = np.stack([(u + 1) * nx / 2 - 0.5, (vv_ + 1) * ny / 2 - 0.5, (ws - vol.w_near) / vol.dw], 1)
+        A = A + trilinear(arr, f)
+        g = np.zeros((len(P), 3))
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = 0.5
+            g[:, k] = (trilinear(arr, f + e)[:, :3] - trilinear(arr, f - e)[:, :3]).mean(1)
+        G = G + np.stack([g[:, 0] * nx / 2 * ws / tx, g[:, 1] * ny / 2 * ws / ty,
+                          (g[:, 0] * nx / 2 * u + g[:, 1] * ny / 2 * vv_) * ws
+                          + g[:, 2] * ws * ws / vol.dw], 1)
+    A, G = A / taps, G / taps
+    gl = np.linalg.norm(G, axis=1)
+    c = np.where(gl > 0, np.sum(N * G, 1) / np.maximum(gl, 1e-30), 0)
+    if mode == 'gradient':
+        s = np.ones(len(P))
+    else:
+        s = np.where(A[:, 3] > 0, np.clip(gl / (2 * np.maximum(A[:, 3], 1e-30)), 0, 1), 0)
+    E = np.maximum(A[:, :3], 0) * (4 * s * np.maximum(c, 0) + (1 - s) * (1 - s * np.abs(c)))[:, None]
+    outside = (P[:, 2] >= 0) | (w < (1 / vol.far) * (1 - 1e-4)) | (w > vol.w_near * (1 + 1e-4)) \
+        | (np.abs(u) > 1) | (np.abs(vv_) > 1)
+    return E, outside
+
+
+def rel_errors(got, exact):
+    """(max error / peak, mean error / mean) of (N, 3) values."""
+    err = np.abs(np.asarray(got, np.float64) - exact)
+    return float(err.max() / exact.max()), float(err.mean() / exact.mean())
+
+
+# ----- kernels against numpy -----
+
+@pytest.mark.parametrize('cutoff,taps', [(0.0, 1), (0.05, 1), (0.2, 3)])
+def test_splat_kernel_matches_numpy(cl, cutoff, taps):
+    queue, prog = cl
+    lights = random_lights(40)
+    near, far, _ = vv.fit_depth_range(CAMERA, floor()[0])
+    vol = vv.build_volume(queue, prog, lights, CAMERA, near, far, slice_count=8, res=(48, 27),
+                          cutoff=cutoff, splat_taps=taps)
+    got = vol.array(queue)
+    vol.release()
+    expected = splat_ref(vol)
+    # float32 with rsqrt under -cl-fast-relaxed-math against float64: measured 2e-6 of the
+    # peak; a light missing from a bin costs more than the bound (checked: binning with
+    # radii 10% short fails it, 2.8e-5).
+    scale = np.abs(expected).max(axis=(0, 1, 2))
+    ref.compare(f'viewvol_splat_{cutoff}_{taps}', got / scale, expected / scale, max_abs=2e-5)
+    assert (expected[..., 0] == 0).mean() < 0.9  # the lights do reach the volume
+
+
+@pytest.mark.parametrize('mode,taps', [('coherence', 1), ('gradient', 1), ('coherence', 3)])
+def test_shade_kernel_matches_numpy(cl, mode, taps):
+    queue, prog = cl
+    pts, nrm = floor(3000, tilt=0.5)
+    # Some receivers beyond the volume (behind the camera, outside the image): flagged alike.
+    near, far, _ = vv.fit_depth_range(CAMERA, pts)
+    # ... and beyond the far plane fitted to the others.
+    pts = np.concatenate([pts, [[0, -9, 3], [40, 0, 0], [0, 60, 0]]]).astype(np.float32)
+    nrm = np.concatenate([nrm, [[0, 0, 1]] * 3]).astype(np.float32)
+    vol = vv.build_volume(queue, prog, random_lights(30), CAMERA, near, far, slice_count=12,
+                          res=96)
+    arr = vol.array(queue).astype(np.float64)
+    got, outside = vv.shade(queue, prog, vol, pts, nrm, mode, taps)
+    vol.release()
+    expected, expected_out = shade_ref(vol, arr, pts.astype(np.float64), nrm.astype(np.float64),
+                                       mode, taps)
+    # Measured 3e-6 of the peak (float32 against float64).
+    ref.compare(f'viewvol_shade_{mode}_{taps}', got / expected.max(), expected / expected.max(),
+                max_abs=1e-4)
+    assert (outside == expected_out).all() and outside[-3:].all() and not outside[:-3].any()
+
+
+def test_exact_kernel_and_numpy_sum_agree(cl):
+    queue, prog = cl
+    pts, nrm = floor(2000, tilt=0.7)
+    lights = random_lights(50)
+    expected = vv.exact_irradiance(pts, nrm, lights)
+    got = vv.exact_cl(queue, prog, pts, nrm, vv.pack_lights(lights)[0])
+    ref.compare('viewvol_exact', got / expected.max(), expected / expected.max(), max_abs=1e-5)
+
+
+def test_exact_sum_is_design_units():
+    # A 100 W point light 2 m above an upward surface: P / (4 pi^2 r^2); tilted 60 deg: half.
+    lights = [light('POINT', (0, 0, 2), 100.0)]
+    got = vv.exact_irradiance([[0, 0, 0], [0, 0, 0]], [[0, 0, 1], [0, math.sin(math.pi / 3), 0.5]],
+                              lights)
+    expected = 100 / (4 * math.pi ** 2 * 4)
+    assert np.allclose(got, [[expected] * 3, [expected / 2] * 3], rtol=1e-5)
+    # An area light of power P facing the point, as a point: P / (pi^2 r^2) (radiance P/(pi A)).
+    got = vv.exact_irradiance([[0, 0, 0]], [[0, 0, 1]], [light('AREA', (0, 0, 2), 100.0)])
+    assert np.allclose(got, 100 / (math.pi ** 2 * 4), rtol=1e-5)
+    # A sun of 3 W/m^2 straight down: 3 / pi.
+    got = vv.exact_irradiance([[0, 0, 0]], [[0, 0, 1]], [light('SUN', (0, 0, 5), 3.0)])
+    assert np.allclose(got, 3 / math.pi, rtol=1e-5)
+
+
+# ----- the lighting against the exact sum -----
+
+def test_single_point_light_equals_exact(cl):
+    queue, prog = cl
+    pts, nrm = floor(8000, tilt=0.4)
+    lights = [light('POINT', (0.4, 0.7, 1.2), 80.0, (1.0, 0.6, 0.3))]
+    got, warnings, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA)
+    exact = vv.exact_irradiance(pts, nrm, lights)
+    worst, mean = rel_errors(got, exact)
+    # Discretisation only (160x90x16, the light between slices): measured max 4.8% of the
+    # peak, mean 1.6% of the mean. Formulas (1) and (2) agree for one light.
+    assert worst < 0.07 and mean < 0.025, (worst, mean)
+    talk, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, mode='gradient')
+    assert rel_errors(talk, exact)[1] < 0.02
+    assert warnings == []
+
+
+def test_many_lights_against_exact_sum(cl):
+    lights = random_lights(100)
+    pts, nrm = floor(8000, tilt=0.4)
+    exact = vv.exact_irradiance(pts, nrm, lights)
+    errors = {}
+    for mode in ('coherence', 'gradient'):
+        got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, mode=mode, cutoff=0.0)
+        errors[mode] = float(np.sqrt(np.mean((got - exact) ** 2)) / exact.mean())
+    # Relative RMSE, measured: 0.18 with formula (2), 0.43 with the talk's (1). Many lights
+    # from many directions are where the gradient is an approximation.
+    assert errors['coherence'] < 0.25 and errors['gradient'] > 1.5 * errors['coherence'], errors
+    got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA)
+    # The default cut-off drops each light's tail below 5% of the view's level: measured 0.26.
+    assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.35
+
+
+def test_error_falls_with_slices_and_resolution(cl):
+    pts, nrm = floor(6000, tilt=0.3)
+    lights = [light('POINT', (0.3, 0.5, 0.8), 50.0)]  # one light: discretisation error only
+    exact = vv.exact_irradiance(pts, nrm, lights)
+    errors = []
+    for slices, res in ((4, 40), (8, 80), (16, 160), (32, 320)):
+        got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, slice_count=slices,
+                                        res=res, cutoff=0.0)
+        errors.append(rel_errors(got, exact)[1])
+    # Mean relative error measured 0.47, 0.11, 0.028, 0.0064 at 4/40, 8/80, 16/160, 32/320.
+    assert all(b < 0.7 * a for a, b in zip(errors, errors[1:])), errors
+    # Slices alone (resolution fixed) also matter.
+    few, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, slice_count=4, cutoff=0.0)
+    many, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, slice_count=32, cutoff=0.0)
+    assert rel_errors(many, exact)[1] < 0.5 * rel_errors(few, exact)[1]
+
+
+def test_spot_cone_is_respected(cl):
+    pts, nrm = floor(8000)
+    spot = light('SPOT', (0.0, 1.0, 2.0), 200.0, aim=(0.0, 1.0, 0.0), spot_size=math.radians(50),
+                 spot_blend=0.1)
+    got, _, _ = vv.bake_view_volume(*cl, pts, nrm, [spot], CAMERA)
+    exact = vv.exact_irradiance(pts, nrm, [spot])
+    radial = np.hypot(pts[:, 0], pts[:, 1] - 1.0) / 2.0  # tan of the angle off the axis
+    inside, outside = radial < math.tan(math.radians(15)), radial > math.tan(math.radians(28))
+    assert inside.sum() > 100 and outside.sum() > 1000
+    assert np.abs(exact[outside]).max() == 0
+    # Outside the cone (beyond a voxel of blur): dark. Inside, away from the edge (whose
+    # field enters the gradient stencil, a slice deep): near the exact value.
+    assert got[outside & (radial > math.tan(math.radians(32)))].max() < 0.01 * exact.max()
+    assert rel_errors(got[inside], exact[inside])[1] < 0.08
+
+
+@pytest.mark.parametrize('policy', ['exact', 'clamp'])
+def test_receivers_outside_the_view(cl, policy):
+    pts, nrm = floor(2000)
+    # Receivers behind the camera and far off to the side.
+    extra = np.array([[0, -10, 1], [8, 0, 0], [-9, 3, 0.5]], np.float32)
+    all_pts = np.concatenate([pts, extra])
+    all_nrm = np.concatenate([nrm, [[0, 0, 1]] * 3]).astype(np.float32)
+    lights = [l for l in random_lights(20) if l.kind != 'AREA']
+    got, warnings, timings = vv.bake_view_volume(*cl, all_pts, all_nrm, lights, CAMERA,
+                                                 outside=policy)
+    exact = vv.exact_irradiance(all_pts, all_nrm, lights)
+    assert len(warnings) == 1 and '3 receivers' in warnings[0] and 'outside' in warnings[0]
+    assert np.isfinite(got).all() and (got >= 0).all()
+    if policy == 'exact':
+        assert 'exactly' in warnings[0] and 'outside' in timings
+        ref.compare('viewvol_outside_exact', got[-3:] / exact.max(), exact[-3:] / exact.max(),
+                    max_abs=1e-5)
+    else:
+        assert 'nearest point' in warnings[0]
+        # Clamped: bounded by what the volume holds, never garbage.
+        assert got[-3:].max() <= 4 * got[:-3].max()
+
+
+def test_filters_run_and_stay_close(cl):
+    pts, nrm = floor(4000)
+    lights = random_lights(20)
+    exact = vv.exact_irradiance(pts, nrm, lights)
+    for f in vv.FILTERS:
+        got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, filter=f, cutoff=0.0)
+        assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.35, f
+    with pytest.raises(VolumeGIError):
+        vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, filter='gauss')
+
+
+def test_splat_filter_steadies_a_light_moving_in_depth(cl):
+    """The talk's aliasing: a light sliding through 8 slices makes the baked total flicker.
+    Box-filtering along the view ray at splat time steadies it (at some cost in error)."""
+    pts, nrm = floor(3000)
+    near, far, _ = vv.fit_depth_range(CAMERA, pts)
+    flicker = {}
+    for f in ('none', 'splat'):
+        ratio = []
+        for y in np.linspace(0.0, 2.0, 17):
+            lights = [light('POINT', (0.2, y, 0.6), 30.0)]
+            got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, slice_count=8,
+                                            filter=f, near_far=(near, far))
+            ratio.append(got.sum() / vv.exact_irradiance(pts, nrm, lights).sum())
+        flicker[f] = float(np.abs(np.diff(ratio)).max())
+    # Largest step of baked/exact total between positions: measured 0.086 -> 0.040.
+    assert flicker['splat'] < 0.7 * flicker['none'], flicker
+
+
+def test_camera_and_depth_fit():
+    cam = vv.ViewCamera.look_at((0, -5, 0), (0, 0, 0), fov=math.radians(90), aspect=2.0)
+    # Looking down -Z: a point 5 m ahead has depth 5 and sits at the image centre.
+    z, u, v = cam.project([[0, 0, 0], [5, 0, 0], [0, 0, 2.5], [0, -6, 0]])
+    assert np.allclose(z[:3], 5) and np.allclose(u[:3], [0, 1, 0]) and np.allclose(v[:3], [0, 0, 1])
+    assert z[3] < 0
+    near, far, visible = vv.fit_depth_range(cam, [[0, 0, 0], [0, 5, 0], [0, -6, 0], [50, 0, 0]],
+                                            margin=0.0)
+    assert (near, far) == (5.0, 10.0) and visible.tolist() == [True, True, False, False]
+    assert vv.resolution(cam) == (160, 80) and vv.resolution(cam, (64, 48)) == (64, 48)
+    assert math.isclose(vv.ViewCamera.from_lens(np.eye(4), 18.0, 36.0).fov, math.pi / 2)
+    with pytest.raises(VolumeGIError):
+        vv.fit_depth_range(cam, [[0, -9, 0]])

@@ -1,0 +1,204 @@
+/* View-aligned irradiance volume (technique 3 of the talk). See viewvol.py for the units and
+ * the derivation of the shading formula.
+ *
+ * The volume is nz slices of nx*ny voxels, x-fastest: index = i + nx*(j + ny*k). Voxel (i,j,k)
+ * sits on the view ray through pixel centre (i+0.5, j+0.5) at depth z_k = 1/w_k, where
+ * w_k = w_near + k*dw (evenly spaced in 1/z, slice 0 at the near plane). Everything here is
+ * in camera space: the camera at the origin looking down -Z, +Y up; depth z = -Z.
+ *
+ * A light is 4 float4s (see pack_lights in viewvol.py):
+ *   p0 = (position xyz, 1/R^2)          R = cut-off radius, metres
+ *   p1 = (avg intensity r, g, b, mean)  average irradiance at 1 m (bake units * m^2)
+ *   p2 = (emission axis xyz, cos_half)  spot: cosine of half the cone; others -2
+ *   p3 = (inv_spread, lobe, r_min^2, 0) spot blend 1/((1-cos_half)*blend); lobe 1 = area
+ *                                       light's cosine lobe; r_min = the light's radius floor
+ */
+#include "common.h"
+
+#define TILE 8 /* a work-group of LOCAL_SIZE = 64 items is one 8x8 tile of one slice */
+
+inline float smooth01(float x)
+{
+    float t = clamp(x, 0.0f, 1.0f);
+    return t * t * (3.0f - 2.0f * t);
+}
+
+/* The emission factor of a light toward direction d/|d| (d from the light, inv_r = 1/|d|):
+ * 1 for a point light, Cycles' smoothstep cone for a spot, max(0, cos) for an area light. */
+inline float emission(float3 d, float inv_r, float4 p2, float4 p3)
+{
+    float c = dot(d, p2.xyz) * inv_r;
+    return smooth01((c - p2.w) * p3.x) * (1.0f - p3.y + p3.y * fmax(c, 0.0f));
+}
+
+/* Splat by gather: each voxel sums the lights binned (on the host) to its 8x8 tile of one
+ * slice. Scatter-per-light would need float atomics, which PoCL's CPU device emulates with
+ * compare-and-swap loops, or a pass per light; gather writes each voxel once and its cost is
+ * bounded by the bin's list length, which the cut-off radius keeps short.
+ * Each light adds, per voxel, a = window * emission / max(r, r_min)^2 with the window
+ * (1 - q^2)^2, q = r^2 / R^2 (continuous slope at the cut-off radius R): xyz += a * rgb,
+ * w += a * mean / r (the B term of viewvol.py).
+ * One work-item computes a row of 8 voxels of its tile with float8 arithmetic: PoCL runs
+ * work-items one after another on a core and does not vectorise across them while each
+ * walks a light loop, so the vector width is written into the kernel (4x faster, measured).
+ * Work-item gid handles row gid % 8 of bin gid / 8. taps > 1 box-filters along the view ray
+ * over one slice spacing ("blur at splat time").
+ * frustum = (tan half fov x, tan half fov y, w_near, dw); dims = (nx, ny, nz, tiles_x). */
+__kernel void splat(__global const float4 *lights, __global const int *bin_start,
+                     __global const int *bin_lights, int4 dims, int tiles_y, float4 frustum,
+                     int taps, __global float4 *volume)
+{
+    int gid = get_global_id(0);
+    int g = gid / TILE, row = gid % TILE;
+    int tiles_x = dims.w;
+    int k = g / (tiles_x * tiles_y);
+    if (k >= dims.z) return;
+    int rem = g - k * tiles_x * tiles_y;
+    int i0 = (rem % tiles_x) * TILE, j = (rem / tiles_x) * TILE + row;
+    if (j >= dims.y) return;
+    float8 lane = (float8)(0.0f, 1.0f, 2.0f, 3.0f, 4.0f, 5.0f, 6.0f, 7.0f);
+    float8 u = ((float)i0 + 0.5f + lane) * (2.0f / (float)dims.x) - 1.0f;
+    float v = ((float)j + 0.5f) * 2.0f / (float)dims.y - 1.0f;
+    float8 rx = u * frustum.x;
+    float ry = v * frustum.y;
+    int start = bin_start[g], end = bin_start[g + 1];
+    float8 ar = 0.0f, ag = 0.0f, ab = 0.0f, bb = 0.0f;
+    float wk = frustum.z + (float)k * frustum.w;
+    for (int s = 0; s < taps; ++s) {
+        float z = 1.0f / (wk + frustum.w * (((float)s + 0.5f) / (float)taps - 0.5f));
+        float8 px = rx * z;
+        float py = ry * z, pz = -z;
+        for (int e = start; e < end; ++e) {
+            __global const float4 *L = lights + 4 * bin_lights[e];
+            float4 p0 = L[0], p1 = L[1], p2 = L[2], p3 = L[3];
+            float8 dx = px - p0.x;
+            float dy = py - p0.y, dz = pz - p0.z;
+            float8 r2 = dx * dx + (dy * dy + dz * dz);
+            float8 q = r2 * p0.w;
+            float8 t = fmax(1.0f - q * q, 0.0f);
+            float8 inv_r = rsqrt(fmax(r2, p3.z));
+            float8 c = (dx * p2.x + (dy * p2.y + dz * p2.z)) * inv_r;
+            float8 f = clamp((c - p2.w) * p3.x, 0.0f, 1.0f);
+            f = f * f * (3.0f - 2.0f * f) * (1.0f - p3.y + p3.y * fmax(c, 0.0f));
+            float8 a = t * t * f * inv_r * inv_r;
+            ar += a * p1.x;
+            ag += a * p1.y;
+            ab += a * p1.z;
+            bb += a * inv_r * p1.w;
+        }
+    }
+    float scale = 1.0f / (float)taps;
+    int base = i0 + dims.x * (j + dims.y * k);
+    float r_[8], g_[8], b_[8], w_[8];
+    vstore8(ar * scale, 0, r_);
+    vstore8(ag * scale, 0, g_);
+    vstore8(ab * scale, 0, b_);
+    vstore8(bb * scale, 0, w_);
+    for (int x = 0; x < TILE && i0 + x < dims.x; ++x)
+        volume[base + x] = (float4)(r_[x], g_[x], b_[x], w_[x]);
+}
+
+/* Trilinear read at continuous voxel coordinates f (voxel centres at integers), clamped to
+ * the volume (edge voxels extend half a voxel past the outermost centres). */
+inline float4 sample_volume(__global const float4 *vol, int4 dims, float3 f)
+{
+    float3 hi = convert_float3(dims.xyz - 1);
+    f = clamp(f, (float3)(0.0f), hi);
+    int3 i0 = min(convert_int3(f), dims.xyz - 1);
+    int3 i1 = min(i0 + 1, dims.xyz - 1);
+    float3 t = f - convert_float3(i0);
+    int sy = dims.x, sz = dims.x * dims.y;
+    int b = i0.x + sy * i0.y + sz * i0.z;
+    int dx = i1.x - i0.x, dy = (i1.y - i0.y) * sy, dz = (i1.z - i0.z) * sz;
+    float4 c00 = mix(vol[b], vol[b + dx], t.x);
+    float4 c10 = mix(vol[b + dy], vol[b + dy + dx], t.x);
+    float4 c01 = mix(vol[b + dz], vol[b + dz + dx], t.x);
+    float4 c11 = mix(vol[b + dz + dy], vol[b + dz + dy + dx], t.x);
+    return mix(mix(c00, c10, t.y), mix(c01, c11, t.y), t.z);
+}
+
+/* Shade receivers from the volume. view = rows 0..2 of the world->camera matrix (rigid).
+ * frustum as in splat, range = (w_far, margin, 0, 0): a receiver is inside when its depth is
+ * within [near, far] widened by the fraction `margin` and |u|, |v| <= 1.
+ * mode 0: the talk's formula E = 4 A max(0, N.G^); mode 1 (default) formula (2) of
+ * viewvol.py with coherence s = |grad A| / (2 B). taps > 1 supersamples the lookup
+ * along the view ray over one slice spacing.
+ * out.xyz = baked value per channel, out.w = 1 if the receiver lies outside the volume
+ * (its value is then the clamped lookup; the host applies the out-of-frustum policy). */
+__kernel void shade(__global const float4 *points, __global const float4 *normals, int n,
+                    float4 view0, float4 view1, float4 view2, __global const float4 *vol,
+                    int4 dims, float4 frustum, float4 range, int mode, int taps,
+                    __global float4 *out)
+{
+    int gid = get_global_id(0);
+    if (gid >= n) return;
+    float4 p = (float4)(points[gid].xyz, 1.0f);
+    float3 P = (float3)(dot(view0, p), dot(view1, p), dot(view2, p));
+    float4 nw = (float4)(normals[gid].xyz, 0.0f);
+    float3 N = (float3)(dot(view0, nw), dot(view1, nw), dot(view2, nw));
+    float z = fmax(-P.z, 1e-6f);
+    float w = 1.0f / z;
+    float u = P.x * w / frustum.x, v = P.y * w / frustum.y;
+    float w_near = frustum.z, w_far = range.x, dw = frustum.w;
+    float lo = w_far * (1.0f - range.y), hi = w_near * (1.0f + range.y);
+    int outside = P.z >= 0.0f || w < lo || w > hi || fabs(u) > 1.0f || fabs(v) > 1.0f;
+    float3 sx = (float3)(0.5f * dims.x, 0.5f * dims.y, 1.0f / dw);
+    float4 A = (float4)(0.0f);
+    float3 grad = (float3)(0.0f);
+    for (int s = 0; s < taps; ++s) {
+        /* Supersample along the view ray: same u, v; depth spread over one slice. */
+        float ws = w + dw * (((float)s + 0.5f) / (float)taps - 0.5f);
+        float3 f = (float3)((u + 1.0f) * sx.x - 0.5f, (v + 1.0f) * sx.y - 0.5f,
+                            (ws - w_near) * sx.z);
+        A += sample_volume(vol, dims, f);
+        /* Central differences over one voxel (+-0.5) in index space: the slope of the
+         * trilinear interpolant, continuous across voxels. Mean channel only. */
+        float3 g;
+        float4 a, b;
+        a = sample_volume(vol, dims, f + (float3)(0.5f, 0.0f, 0.0f));
+        b = sample_volume(vol, dims, f - (float3)(0.5f, 0.0f, 0.0f));
+        g.x = dot(a.xyz - b.xyz, (float3)(1.0f / 3.0f));
+        a = sample_volume(vol, dims, f + (float3)(0.0f, 0.5f, 0.0f));
+        b = sample_volume(vol, dims, f - (float3)(0.0f, 0.5f, 0.0f));
+        g.y = dot(a.xyz - b.xyz, (float3)(1.0f / 3.0f));
+        a = sample_volume(vol, dims, f + (float3)(0.0f, 0.0f, 0.5f));
+        b = sample_volume(vol, dims, f - (float3)(0.0f, 0.0f, 0.5f));
+        g.z = dot(a.xyz - b.xyz, (float3)(1.0f / 3.0f));
+        /* Chain rule from index space (fx, fy, fz) to camera space (X, Y, Z), z = -Z:
+         * fx = (X/(z tx) + 1) nx/2 - 1/2  -> dfx/dX = nx/(2 tx z), dfx/dZ = (nx/2) u / z
+         * fy likewise; fz = (1/z - w_near)/dw -> dfz/dZ = w^2 / dw. */
+        grad += (float3)(g.x * sx.x * ws / frustum.x, g.y * sx.y * ws / frustum.y,
+                         (g.x * sx.x * u + g.y * sx.y * v) * ws + g.z * ws * ws * sx.z);
+    }
+    A /= (float)taps;
+    grad /= (float)taps;
+    float glen = length(grad);
+    float mean = dot(A.xyz, (float3)(1.0f / 3.0f));
+    float c = glen > 0.0f ? dot(N, grad) / glen : 0.0f;
+    float s = mode == 0 ? 1.0f : (A.w > 0.0f ? clamp(glen / (2.0f * A.w), 0.0f, 1.0f) : 0.0f);
+    float3 E = fmax(A.xyz, 0.0f) * (4.0f * s * fmax(c, 0.0f) + (1.0f - s) * (1.0f - s * fabs(c)));
+    out[gid] = (float4)(mean > 0.0f ? E : (float3)(0.0f), (float)outside);
+}
+
+/* The exact unshadowed sum over every light (no cut-off): the out-of-frustum fallback.
+ * Lights are packed as for splat but in world space; points/normals are world space. */
+__kernel void exact(__global const float4 *points, __global const float4 *normals,
+                    __global const int *index, int n, __global const float4 *lights,
+                    int light_count, __global float4 *out)
+{
+    int gid = get_global_id(0);
+    if (gid >= n) return;
+    int r = index[gid];
+    float3 P = points[r].xyz, N = normals[r].xyz;
+    float3 acc = (float3)(0.0f);
+    for (int e = 0; e < light_count; ++e) {
+        __global const float4 *L = lights + 4 * e;
+        float3 d = P - L[0].xyz;
+        float rr = fmax(dot(d, d), L[3].z);
+        float inv_r = rsqrt(rr);
+        float cosn = fmax(-dot(N, d) * inv_r, 0.0f);
+        /* 4 x average irradiance = irradiance on a surface facing the light. */
+        acc += (4.0f * cosn * emission(d, inv_r, L[2], L[3]) * inv_r * inv_r) * L[1].xyz;
+    }
+    out[gid] = (float4)(acc, 0.0f);
+}

@@ -1,0 +1,614 @@
+"""View-aligned irradiance volume: many moving lights at fixed cost (technique 3 of the talk).
+
+The volume is ``slice_count`` slices parallel to the image plane, evenly spaced in 1/z
+between near and far planes fitted to the receivers the camera sees, at a resolution that
+follows the camera aspect (default 160 x 90 x 16, as LittleBigPlanet 2 shipped it). Every
+point, spot and area light is splatted into it as its *average irradiance over all
+directions*; shading reads that scalar field and takes the light's direction from its gradient.
+Unshadowed; all in Blender world space (metres), results in DESIGN.md units (the value of
+Cycles' DIFFUSE direct bake with colour off).
+
+What the volume stores
+----------------------
+A point light of power P watts at distance r gives a surface facing it E0 = P / (4 pi^2 r^2)
+(DESIGN.md); a surface with unit normal n gets E(n) = E0 max(0, n.l), l the unit direction
+to the light. Averaged over all normals on the sphere, max(0, n.l) averages 1/4, so the
+average irradiance is
+
+    A(x) = sum_i E0_i(x) / 4 = sum_i I_i f_i(x) / r_i^2,       I_i = P_i / (16 pi^2),
+
+with f_i the emission factor (1 for a point light, Cycles' smoothstep cone for a spot, and
+max(0, cos) about the light's -Z for an area light treated as a point: an area light of
+power P has radiance P / (pi A_light), so seen as a point it has intensity (P / pi) cos and a
+facing surface bakes E0 = P cos / (pi^2 r^2), i.e. I = P / (4 pi^2)). A is stored per RGB
+channel (xyz of a float4 voxel). The w channel stores B(x) = sum_i Abar_i(x) / r_i, Abar_i
+the mean over channels of light i's share, used to measure how coherent the light directions
+are (below). Each light is multiplied by the window (1 - q^2)^2, q = r^2 / R_i^2, which takes
+it to zero with a continuous slope at its cut-off radius R_i (see ``cutoff_radii``), so
+every light touches a bounded set of voxels.
+
+Shading from the gradient (derivation)
+--------------------------------------
+For one light, A = I / r^2 with r = |x - l|, so
+
+    grad A = -2 I (x - l) / r^4 = 2 A (l - x) / r^2 = (2 A / r) * lhat.
+
+The gradient points *toward* the light (A grows toward it), lhat = grad A / |grad A|, and
+|grad A| = 2 A / r. The exact irradiance is then recovered from the field alone:
+
+    E(n) = 4 A max(0, n . grad A / |grad A|)                                      (1)
+
+which is the talk's formula and exact for one light up to the discretisation of A and of
+its gradient (trilinear reads, central differences of +-half a voxel in index space, mapped
+to world space by the chain rule through the perspective, 1/z slice spacing). For many
+lights grad A = sum_i (2 A_i / r_i) lhat_i points at a weighted mean direction, and (1)
+over-darkens surfaces turned away from it (two equal lights on either side of a point give
+grad A = 0 and no direction at all). What (1) lacks is how coherent the directions are. B
+measures it: |grad A| <= 2 B, with equality exactly when all lights lie in one direction, so
+s = |grad A| / (2 B) in [0, 1] is 1 for one light and 0 for light arriving evenly from
+opposite sides. Write the exact value with c_i = n . lhat_i and max(0, c) = (c + |c|) / 2:
+
+    E(n) = sum_i 4 A_i max(0, c_i) = 2 n . V + 2 sum_i A_i |c_i|,    V = sum_i A_i lhat_i.
+
+Estimate V from the field: V = grad A * A / (2 B) (exact when all lights are equally far; in
+general it weights near lights' directions more), so |V| = s A and n . V = s A c with
+c = n . ghat. The unknown sum_i A_i |c_i| lies between |n . V| (one direction) and A
+(all along n); take |n . V| plus half of the incoherent remainder, (1 - s)(A - |n . V|) / 2,
+which is exact for one light (s = 1) and for isotropic light (s = 0: sum A_i |c_i| = A / 2):
+
+    E(n) = A (4 s max(0, c) + (1 - s)(1 - s |c|))                                 (2)
+
+This is the default ('coherence'). Its average over all normals is A (1 - s (1 - s) / 2),
+within 1/8 of A; on a floor lit by lights all around it (a ring at elevation e: s = sin e)
+it errs by A (1 - s)^2 where the plain blend A (4 s max(0, c) + 1 - s) errs by A (1 - s)
+(measured in numpy on 1,000 random lights over a floor: relative RMSE 0.33 for (2), 0.41 for
+the blend, 0.89 for (1)). Both use the gradient of the mean channel for the direction and
+scale each channel's A, exact for one light of any colour. ``mode='gradient'`` gives (1).
+Spot cones and the cut-off window also enter the gradient: across a spot's blend region the
+direction tilts toward the cone axis (the error is bounded by the blend width).
+
+Cut-off
+-------
+A light's contribution is dropped where it falls below ``cutoff`` times the view's light
+level Lv = sum_i Imax_i / max(d_i, D)^2 (d_i the light's distance from the centre of the
+fitted frustum's bounding sphere, D its radius): R_i = sqrt(Imax_i / (cutoff * Lv)). One
+light reaches 1/sqrt(cutoff) bounding radii, covering the view; with n equal lights each
+reaches D / sqrt(cutoff * n), so splat work per light falls as n grows and the total stays
+roughly fixed (the fixed-cost property of the talk). The price is the dropped tails: each
+light's error is at most about 1.1 * cutoff * Lv at any point.
+
+Filtering (the talk's aliasing warning)
+----------------------------------------
+16 slices in 1/z sample the field coarsely along the view ray; a light moving in depth
+between slices changes what its neighbours receive unevenly. ``filter='splat'`` box-filters
+each voxel along the view ray over one slice spacing (``filter_taps`` samples) when lights
+are splatted ("blur at light render time"); ``filter='lookup'`` averages ``filter_taps``
+lookups spread over one slice spacing along the view ray at shading time ("super-sampling at
+surface render time"). Both trade some sharpness for stability; 'none' point-samples.
+
+Receivers outside the volume
+----------------------------
+Receivers behind the camera, outside the image or outside [near, far] (only possible when
+near/far are given rather than fitted) get ``outside='exact'`` (default): the exact
+unshadowed sum over all lights, in an OpenCL kernel; or ``outside='clamp'``: the lookup at
+the nearest point of the volume. Either way the count and the policy come back as a
+warning string. Sun lights are not splatted (they are not local): they are added exactly
+per receiver, E = S / pi * max(0, n . -dir) for strength S W/m^2.
+"""
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pyopencl as cl
+
+from .clctx import LOCAL_SIZE, float4, int4, padded
+from .errors import VolumeGIError
+
+TILE = 8  # screen tile edge in voxels: a 64-item work-group is one tile of one slice
+DEFAULT_WIDTH = 160
+DEFAULT_SLICES = 16
+DEFAULT_CUTOFF = 0.05
+DEFAULT_MARGIN = 0.02  # fitted near/far widened by this fraction of the depth
+MIN_RADIUS = 1e-3  # metres: closer than this a light is treated as this far (no 1/0)
+FILTERS = ('none', 'splat', 'lookup')
+OUTSIDE = ('exact', 'clamp')
+MODES = ('coherence', 'gradient')
+KINDS = ('POINT', 'SPOT', 'AREA')
+
+
+@dataclass(frozen=True, eq=False)
+class ViewCamera:
+    """A perspective camera, independent of Blender.
+
+    matrix: (4, 4) world matrix with Blender's camera convention: looks down its local -Z,
+            +Y up, +X right (scale is ignored).
+    fov:    horizontal full field of view, radians.
+    aspect: image width / height.
+    """
+
+    matrix: np.ndarray
+    fov: float = math.radians(39.6)  # Blender's default 50 mm lens on a 36 mm sensor
+    aspect: float = 16 / 9
+
+    @classmethod
+    def from_lens(cls, matrix, lens_mm=50.0, sensor_width_mm=36.0, aspect=16 / 9):
+        """Blender's focal length and sensor width (sensor fit horizontal)."""
+        return cls(np.asarray(matrix, np.float64), 2 * math.atan(sensor_width_mm / (2 * lens_mm)),
+                   aspect)
+
+    @classmethod
+    def look_at(cls, eye, target, up=(0.0, 0.0, 1.0), fov=math.radians(39.6), aspect=16 / 9):
+        """A camera at ``eye`` looking at ``target`` with ``up`` roughly up the image."""
+        eye, target, up = (np.asarray(v, np.float64) for v in (eye, target, up))
+        back = eye - target
+        back /= np.linalg.norm(back)
+        right = np.cross(up, back)
+        if np.linalg.norm(right) < 1e-9:
+            right = np.cross((0.0, 1.0, 0.0), back)
+        right /= np.linalg.norm(right)
+        m = np.eye(4)
+        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, np.cross(back, right), back, eye
+        return cls(m, float(fov), float(aspect))
+
+    @property
+    def tangents(self):
+        """(tan of half the horizontal fov, tan of half the vertical fov)."""
+        tx = math.tan(0.5 * self.fov)
+        return tx, tx / self.aspect
+
+    def view_matrix(self):
+        """(4, 4) float64 world -> camera matrix of the camera's rigid part."""
+        m = np.asarray(self.matrix, np.float64)
+        q, r = np.linalg.qr(m[:3, :3])
+        q = q * np.sign(np.diag(r))  # QR's columns may come out negated: keep the axes' sense
+        out = np.eye(4)
+        out[:3, :3] = q.T
+        out[:3, 3] = -q.T @ m[:3, 3]
+        return out
+
+    def project(self, points):
+        """Camera-space depth z (metres, positive in front) and image coordinates u, v in
+        [-1, 1] across the image, for (N, 3) world points. Returns three (N,) arrays."""
+        v = self.view_matrix()
+        p = np.asarray(points, np.float64) @ v[:3, :3].T + v[:3, 3]
+        z = -p[:, 2]
+        tx, ty = self.tangents
+        with np.errstate(divide='ignore', invalid='ignore'):
+            return z, p[:, 0] / (z * tx), p[:, 1] / (z * ty)
+
+
+def fit_depth_range(camera, points, margin=DEFAULT_MARGIN):
+    """Near and far planes around the receivers the camera sees.
+
+    points: (N, 3) world positions. Returns (near, far, visible) with near, far in metres of
+    depth, widened by ``margin`` of themselves, and visible an (N,) bool mask (in front of the
+    camera and inside the image). Raises VolumeGIError when the camera sees none of them.
+    """
+    z, u, v = camera.project(points)
+    visible = (z > 1e-6) & (np.abs(u) <= 1) & (np.abs(v) <= 1)
+    if not visible.any():
+        raise VolumeGIError("The camera sees none of the receivers: aim it at the objects "
+                            "to bake, or pick another method")
+    near, far = float(z[visible].min()), float(z[visible].max())
+    near, far = near * (1 - margin), far * (1 + margin)
+    # 1/z spacing puts slices where depth resolution matters; a receiver touching the camera
+    # would pull every slice onto it, so keep near at least 1/1000 of far.
+    return max(near, far * 1e-3), max(far, near * (1 + 1e-3)), visible
+
+
+def resolution(camera, res=DEFAULT_WIDTH):
+    """(nx, ny) voxels per slice: ``res`` as a width following the camera aspect, or an
+    explicit (nx, ny)."""
+    if np.ndim(res) == 0:
+        nx = int(res)
+        ny = max(1, int(round(nx / camera.aspect)))
+    else:
+        nx, ny = (int(r) for r in res)
+    if nx < 2 or ny < 2:
+        raise VolumeGIError(f"The view volume needs at least 2 x 2 voxels a slice, not {nx} x {ny}")
+    return nx, ny
+
+
+def pack_lights(lights, matrix=None):
+    """Point, spot and area lights as kernel records; suns and others left out.
+
+    lights: iterable of scene.Light. matrix: optional (4, 4) transform applied to positions and
+    axes (world -> camera). Returns (records (L, 4, 4) float32, suns list, skipped names): a
+    record is (position, 1/R^2 = 0), (average intensity RGB, its mean), (emission axis,
+    cos_half), (inv_spread, lobe, r_min^2, 0), as viewvol.cl documents; intensity in bake
+    units times m^2 (average irradiance at 1 m). Vectorised: 10,000 lights take milliseconds.
+    """
+    lights = list(lights)
+    suns = [light for light in lights if light.kind == 'SUN']
+    local = [light for light in lights if light.kind != 'SUN']
+    if not local:
+        return np.zeros((0, 4, 4), np.float32), suns, []
+    m = np.array([light.matrix for light in local], np.float64).reshape(-1, 4, 4)
+    kind = np.array([KINDS.index(light.kind) if light.kind in KINDS else -1 for light in local])
+    power = np.array([light.power for light in local], np.float64)
+    color = np.array([light.color for light in local], np.float64).reshape(-1, 3)
+    radius = np.array([light.radius for light in local], np.float64)
+    size = np.array([light.spot_size for light in local], np.float64)
+    blend = np.array([light.spot_blend for light in local], np.float64)
+    ok = (kind >= 0) & (power > 0) & np.isfinite(m).all(axis=(1, 2)) & np.isfinite(color).all(1)
+    skipped = [local[i].name or local[i].kind for i in np.flatnonzero(~ok)]
+    m, kind, power, color = m[ok], kind[ok], power[ok], color[ok]
+    radius, size, blend = radius[ok], size[ok], blend[ok]
+    axis = -m[:, :3, 2]
+    length = np.linalg.norm(axis, axis=1, keepdims=True)
+    axis = np.where(length > 0, axis / np.maximum(length, 1e-300), [0.0, 0.0, -1.0])
+    area, spot = kind == KINDS.index('AREA'), kind == KINDS.index('SPOT')
+    # Average irradiance at 1 m: P/(16 pi^2) for point and spot, P/(4 pi^2) times the cosine
+    # lobe for an area light seen as a point (see the module docstring).
+    rgb = (power / np.where(area, 4 * math.pi ** 2, 16 * math.pi ** 2))[:, None] * color
+    cos_half = np.where(spot, np.cos(0.5 * np.minimum(size, math.pi)), -2.0)
+    spread = (1 - cos_half) * blend
+    inv_spread = np.where(spot & (spread > 1e-12), 1.0 / np.maximum(spread, 1e-12),
+                          np.where(spot, 1e20, 1.0))
+    r_min = np.maximum(radius, MIN_RADIUS)
+    records = np.zeros((len(m), 4, 4), np.float64)
+    records[:, 0, :3] = m[:, :3, 3]
+    records[:, 1, :3], records[:, 1, 3] = rgb, rgb.mean(axis=1)
+    records[:, 2, :3], records[:, 2, 3] = axis, cos_half
+    records[:, 3, 0], records[:, 3, 1], records[:, 3, 2] = inv_spread, area, r_min * r_min
+    if matrix is not None:
+        records = transform_records(records, matrix)
+    return records.astype(np.float32), suns, skipped
+
+
+def transform_records(records, matrix):
+    """Light records (L, 4, 4) with positions and axes moved by the rigid (4, 4) ``matrix``."""
+    t = np.asarray(matrix, np.float64)
+    out = np.array(records, np.float64)
+    out[:, 0, :3] = out[:, 0, :3] @ t[:3, :3].T + t[:3, 3]
+    out[:, 2, :3] = out[:, 2, :3] @ t[:3, :3].T
+    return out.astype(np.float32)
+
+
+def sun_irradiance(normals, suns):
+    """(N, 3) float32 exact value of sun lights: strength S W/m^2 gives S/pi on a facing
+    surface (Cycles' diffuse bake, colour off); normals (N, 3) unit world vectors."""
+    out = np.zeros((len(normals), 3), np.float64)
+    for sun in suns:
+        d = -np.asarray(sun.matrix, np.float64)[:3, 2]
+        d /= max(np.linalg.norm(d), 1e-30)
+        facing = np.maximum(np.asarray(normals, np.float64) @ -d, 0.0)
+        out += facing[:, None] * (sun.power / math.pi) * np.asarray(sun.color, np.float64)
+    return out.astype(np.float32)
+
+
+def exact_irradiance(points, normals, lights, chunk=1 << 22):
+    """The exact unshadowed per-light sum, numpy (float64, vectorised over light chunks).
+
+    points, normals: (N, 3) world positions (metres) and unit normals; lights: scene.Light
+    iterable (point, spot, area as points, sun). Returns (N, 3) float32 in DESIGN.md units:
+    sum_i 4 I_i f_i max(0, n . l_i) / max(r_i, r_min)^2.
+    """
+    records, suns, _ = pack_lights(lights)
+    rec = records.astype(np.float64)
+    p = np.asarray(points, np.float64)
+    n = np.asarray(normals, np.float64)
+    out = np.zeros((len(p), 3))
+    step = max(1, chunk // max(len(p), 1))
+    for s in range(0, len(rec), step):
+        r = rec[s:s + step]
+        d = p[:, None, :] - r[None, :, 0, :3]  # (N, L, 3) from the light to the point
+        rr = np.maximum(np.einsum('nlk,nlk->nl', d, d), r[None, :, 3, 2])
+        inv_r = 1.0 / np.sqrt(rr)
+        c = np.einsum('nlk,lk->nl', d, r[:, 2, :3]) * inv_r
+        t = np.clip((c - r[None, :, 2, 3]) * r[None, :, 3, 0], 0.0, 1.0)
+        f = t * t * (3 - 2 * t) * (1 - r[None, :, 3, 1] + r[None, :, 3, 1] * np.maximum(c, 0))
+        cosn = np.maximum(-np.einsum('nlk,nk->nl', d, n) * inv_r, 0.0)
+        out += (4 * cosn * f * inv_r * inv_r) @ r[:, 1, :3]
+    return (out + sun_irradiance(n, suns)).astype(np.float32)
+
+
+def cutoff_radii(records, centre, radius, cutoff=DEFAULT_CUTOFF):
+    """(L,) cut-off radius R_i in metres of each light record: where its average irradiance
+    Imax_i / r^2 falls to ``cutoff`` times the view level Lv = sum_i Imax_i / max(d_i, D)^2
+    (d_i = distance of light i from ``centre``, D = ``radius``: the frustum's bounding
+    sphere). cutoff <= 0 gives infinite radii (every light reaches every voxel)."""
+    imax = records[:, 1, :3].max(axis=1).astype(np.float64)
+    if cutoff <= 0 or len(records) == 0:
+        return np.full(len(records), np.inf)
+    d2 = np.sum((records[:, 0, :3].astype(np.float64) - centre) ** 2, axis=1)
+    level = float(np.sum(imax / np.maximum(d2, radius * radius)))
+    return np.sqrt(imax / (cutoff * level))
+
+
+def bin_lights(records, radii, dims, tangents, w_near, dw, taps=1):
+    """CSR lists of the lights whose cut-off sphere reaches each (tile, slice) bin.
+
+    records: (L, 4, 4) camera-space light records; radii: (L,) metres. dims = (nx, ny, nz);
+    bins are TILE x TILE voxels of one slice, tile x fastest, then tile y, then slice.
+    With taps > 1 a slice stands for the slab of depths one slice spacing around it.
+    Returns (bin_start (bins+1,) int32, bin_lights (P,) int32, (tiles_x, tiles_y)).
+    """
+    nx, ny, nz = dims
+    tiles_x, tiles_y = -(-nx // TILE), -(-ny // TILE)
+    tx, ty = tangents
+    pos = records[:, 0, :3].astype(np.float64)
+    xc, yc, zc = pos[:, 0:1], pos[:, 1:2], -pos[:, 2:3]  # (L, 1): depth positive in front
+    k = np.arange(nz)[None, :]
+    half = 0.5 * abs(dw) if taps > 1 else 0.0
+    w0 = w_near + k * dw
+    z_lo, z_hi = 1.0 / (w0 + half), 1.0 / np.maximum(w0 - half, 1e-12)  # slab's depth range
+    gap = np.maximum(np.maximum(z_lo - zc, zc - z_hi), 0.0)  # (L, S) light to slab distance
+    R = radii[:, None]
+    rho = np.sqrt(np.maximum(R * R - gap * gap, 0.0))
+    reach = gap < R
+    # The sphere's cross-section in a plane of depth z spans x in [xc - rho, xc + rho]; in
+    # image coordinates u = x / (z tx), monotonic in 1/z, so the slab's ends bound it.
+    def span(c, t, n):
+        """First and last tile (clipped to the image; last < first when none) whose voxel
+        centres, at continuous index (u + 1) n / 2 - 1/2, fall in the cross-section."""
+        with np.errstate(invalid='ignore', over='ignore', divide='ignore'):
+            a = np.minimum((c - rho) / (z_lo * t), (c - rho) / (z_hi * t))
+            b = np.maximum((c + rho) / (z_lo * t), (c + rho) / (z_hi * t))
+            lo = np.floor((a + 1) * 0.5 * n - 0.5) // TILE
+            hi = np.ceil((b + 1) * 0.5 * n - 0.5) // TILE
+        inf = np.isinf(R) | ~np.isfinite(lo) | ~np.isfinite(hi)
+        last = -(-n // TILE) - 1
+        lo = np.where(inf, 0, np.maximum(np.nan_to_num(lo), 0))
+        hi = np.where(inf, last, np.minimum(np.nan_to_num(hi), last))
+        return lo, hi
+
+    ix0, ix1 = span(xc, tx, nx)
+    iy0, iy1 = span(yc, ty, ny)
+    cx = np.where(reach, ix1 - ix0 + 1, 0).clip(0).astype(np.int64)
+    cy = np.where(reach, iy1 - iy0 + 1, 0).clip(0).astype(np.int64)
+    counts = (cx * cy).ravel()
+    total = int(counts.sum())
+    bins = tiles_x * tiles_y * nz
+    if total == 0:
+        return np.zeros(bins + 1, np.int32), np.zeros(1, np.int32), (tiles_x, tiles_y)
+    # Expand each (light, slice) rectangle of tiles into entries: bin = first + column +
+    # tiles_x * row, with the light and the rectangle's first bin and width repeated.
+    first = (ix0 + tiles_x * (iy0 + tiles_y * k)).astype(np.int32).ravel()
+    pair = np.repeat(np.arange(counts.size, dtype=np.int32), counts)
+    local = np.arange(total, dtype=np.int32) - np.repeat(
+        (np.cumsum(counts) - counts).astype(np.int32), counts)
+    w = cx.astype(np.int32).ravel()[pair]
+    row = local // w
+    bin_id = first[pair] + (local - row * w) + tiles_x * row
+    light = pair // nz
+    # Fewer than 2^16 bins: a stable argsort of 16-bit keys is numpy's radix sort, O(P).
+    order = np.argsort(bin_id.astype(np.uint16) if bins < 65536 else bin_id, kind='stable')
+    start = np.zeros(bins + 1, np.int64)
+    np.cumsum(np.bincount(bin_id, minlength=bins), out=start[1:])
+    return start.astype(np.int32), light[order].astype(np.int32), (tiles_x, tiles_y)
+
+
+@dataclass
+class ViewVolume:
+    """A splatted view volume on the device.
+
+    buffer: nz*ny*nx float4 voxels, x-fastest: (average irradiance R, G, B, B-term), see the
+    module docstring. near, far: depth range in metres; slice k lies at depth
+    1 / (w_near + k dw). dims = (nx, ny, nz). ``records`` are the camera-space light records
+    splatted (with 1/R^2 filled in), ``world_records`` the same in world space.
+    """
+
+    camera: ViewCamera
+    near: float
+    far: float
+    dims: tuple
+    buffer: object
+    records: np.ndarray
+    world_records: np.ndarray
+    bin_entries: int
+    taps: int = 1
+
+    @property
+    def w_near(self):
+        return 1.0 / self.near
+
+    @property
+    def dw(self):
+        return (1.0 / self.far - 1.0 / self.near) / max(self.dims[2] - 1, 1)
+
+    def frustum(self):
+        tx, ty = self.camera.tangents
+        return float4(tx, ty, self.w_near, self.dw)
+
+    def slice_depths(self):
+        """(nz,) depth of each slice, metres."""
+        return 1.0 / (self.w_near + np.arange(self.dims[2]) * self.dw)
+
+    def voxel_points(self):
+        """(nz, ny, nx, 3) camera-space voxel centres (float64)."""
+        nx, ny, nz = self.dims
+        tx, ty = self.camera.tangents
+        u = (np.arange(nx) + 0.5) * 2 / nx - 1
+        v = (np.arange(ny) + 0.5) * 2 / ny - 1
+        z = self.slice_depths()
+        return np.stack(np.broadcast_arrays(u[None, None, :] * tx * z[:, None, None],
+                                            v[None, :, None] * ty * z[:, None, None],
+                                            -z[:, None, None] + 0 * u[None, None, :]), axis=-1)
+
+    def array(self, queue):
+        """The voxels as an (nz, ny, nx, 4) float32 host array."""
+        nx, ny, nz = self.dims
+        out = np.empty((nz, ny, nx, 4), np.float32)
+        cl.enqueue_copy(queue, out, self.buffer)
+        return out
+
+    def release(self):
+        self.buffer.release()
+
+
+def build_volume(queue, program, lights, camera, near, far, slice_count=DEFAULT_SLICES,
+                 res=DEFAULT_WIDTH, cutoff=DEFAULT_CUTOFF, splat_taps=1, timings=None):
+    """Splat ``lights`` (scene.Light iterable, suns skipped, see sun_irradiance; or world-space
+    records (L, 4, 4) from pack_lights, the fast path for lights that move) into a
+    view volume between depths ``near`` and ``far`` (metres). res: width (height follows the
+    aspect) or (nx, ny). splat_taps > 1 box-filters along the view ray. Returns ViewVolume."""
+    timings = {} if timings is None else timings
+    t0 = time.perf_counter()
+    if not (0 < near < far and np.isfinite(far)):
+        raise VolumeGIError(f"The view volume needs 0 < near < far, not {near} .. {far}")
+    if slice_count < 2:
+        raise VolumeGIError(f"The view volume needs at least 2 slices, not {slice_count}")
+    nx, ny = resolution(camera, res)
+    dims = (nx, ny, int(slice_count))
+    view = camera.view_matrix()
+    world = lights if isinstance(lights, np.ndarray) else pack_lights(lights)[0]
+    world = np.array(world, np.float32).reshape(-1, 4, 4)
+    records = transform_records(world, view)
+    tx, ty = camera.tangents
+    # Bounding sphere of the frustum: centre on the axis mid-depth, through a far corner.
+    mid = 0.5 * (near + far)
+    centre = np.array([0.0, 0.0, -mid])
+    radius = float(np.linalg.norm([far * tx, far * ty, far - mid]))
+    radii = cutoff_radii(records, centre, radius, cutoff)
+    inv_r2 = np.where(np.isinf(radii), 0.0, 1.0 / np.maximum(radii, 1e-30) ** 2)
+    records[:, 0, 3] = inv_r2
+    world[:, 0, 3] = inv_r2
+    vol = ViewVolume(camera, float(near), float(far), dims, None, records, world, 0, splat_taps)
+    start, entries, (tiles_x, tiles_y) = bin_lights(records, radii, dims, (tx, ty), vol.w_near,
+                                                    vol.dw, splat_taps)
+    vol.bin_entries = int(start[-1])
+    timings['bin'] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    ctx = queue.context
+    mf = cl.mem_flags
+    rec = records if len(records) else np.zeros((1, 4, 4), np.float32)
+    light_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rec)
+    start_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=start)
+    entry_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=entries)
+    vol.buffer = cl.Buffer(ctx, mf.READ_WRITE, 16 * nx * ny * dims[2])
+    groups = tiles_x * tiles_y * dims[2]
+    program.splat(queue, padded(groups * TILE), (LOCAL_SIZE,), light_buf, start_buf,
+                  entry_buf, int4(nx, ny, dims[2], tiles_x), np.int32(tiles_y), vol.frustum(),
+                  np.int32(max(1, splat_taps)), vol.buffer)
+    queue.finish()
+    for buf in (light_buf, start_buf, entry_buf):
+        buf.release()
+    timings['splat'] = time.perf_counter() - t1
+    return vol
+
+
+def _as4(a):
+    return np.ascontiguousarray(np.pad(np.asarray(a, np.float32).reshape(-1, 3), ((0, 0), (0, 1))))
+
+
+def shade(queue, program, volume, points, normals, mode='coherence', lookup_taps=1):
+    """Per-receiver value from the volume.
+
+    points, normals: (N, 3) world positions (metres) and unit normals. mode: 'coherence'
+    (formula (2) of the module docstring) or 'gradient' (the talk's formula (1)).
+    lookup_taps > 1 supersamples along the view ray. Returns (colors (N, 3) float32 in
+    DESIGN.md units, outside (N,) bool: receivers beyond the volume, whose value is the
+    clamped lookup).
+    """
+    if mode not in MODES:
+        raise VolumeGIError(f"Unknown view volume shading mode '{mode}'; use one of {MODES}")
+    ctx = queue.context
+    mf = cl.mem_flags
+    n = len(points)
+    view = volume.camera.view_matrix().astype(np.float32)
+    points_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=_as4(points))
+    normals_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=_as4(normals))
+    out_buf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * max(n, 1))
+    program.shade(queue, padded(n), (LOCAL_SIZE,), points_buf, normals_buf, np.int32(n),
+                  view[0].copy(), view[1].copy(), view[2].copy(), volume.buffer,
+                  int4(*volume.dims), volume.frustum(),
+                  float4(1.0 / volume.far, 1e-4), np.int32(0 if mode == 'gradient' else 1),
+                  np.int32(max(1, lookup_taps)), out_buf)
+    out = np.empty((n, 4), np.float32)
+    cl.enqueue_copy(queue, out, out_buf)
+    for buf in (points_buf, normals_buf, out_buf):
+        buf.release()
+    return out[:, :3], out[:, 3] > 0.5
+
+
+def exact_cl(queue, program, points, normals, records, index=None):
+    """The exact unshadowed sum over all world-space light ``records`` (pack_lights) at
+    points[index], in OpenCL. Returns (len(index), 3) float32 in DESIGN.md units."""
+    index = np.arange(len(points)) if index is None else np.asarray(index)
+    n = len(index)
+    if n == 0 or len(records) == 0:
+        return np.zeros((n, 3), np.float32)
+    ctx = queue.context
+    mf = cl.mem_flags
+    bufs = [cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a) for a in
+            (_as4(points), _as4(normals), np.ascontiguousarray(index, np.int32),
+             np.ascontiguousarray(records, np.float32))]
+    out_buf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * n)
+    program.exact(queue, padded(n), (LOCAL_SIZE,), bufs[0], bufs[1], bufs[2], np.int32(n),
+                  bufs[3], np.int32(len(records)), out_buf)
+    out = np.empty((n, 4), np.float32)
+    cl.enqueue_copy(queue, out, out_buf)
+    for buf in bufs + [out_buf]:
+        buf.release()
+    return out[:, :3]
+
+
+def bake_view_volume(queue, program, points, normals, lights, camera,
+                     slice_count=DEFAULT_SLICES, res=DEFAULT_WIDTH, filter='none',
+                     filter_taps=3, cutoff=DEFAULT_CUTOFF, mode='coherence', outside='exact',
+                     near_far=None):
+    """Direct light of ``lights`` at receivers through a view-aligned irradiance volume.
+
+    points, normals: (N, 3) world positions (metres) and unit normals; lights: scene.Light
+    iterable (point, spot, area as points; suns added exactly; others skipped with a
+    warning); camera: ViewCamera. slice_count, res: volume size (res a width following the
+    aspect, or (nx, ny)). filter: 'none', 'splat' or 'lookup' with filter_taps samples over
+    one slice spacing. cutoff: relative threshold below which a light's contribution is
+    dropped (see cutoff_radii). mode: 'coherence' or 'gradient' shading. outside: 'exact' or
+    'clamp' for receivers beyond the volume. near_far: (near, far) metres, else fitted to the
+    visible receivers. program: ``clctx.build_program(ctx, 'viewvol')``.
+    Returns (colors (N, 3) float32 in DESIGN.md units, warnings [str], timings {stage: s}).
+    """
+    if filter not in FILTERS:
+        raise VolumeGIError(f"Unknown view volume filter '{filter}'; use one of {FILTERS}")
+    if outside not in OUTSIDE:
+        raise VolumeGIError(f"Unknown out-of-view policy '{outside}'; use one of {OUTSIDE}")
+    t0 = time.perf_counter()
+    timings, warnings = {}, []
+    points = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
+    normals = np.ascontiguousarray(normals, np.float32).reshape(-1, 3)
+    lights = tuple(lights)
+    if near_far is None:
+        near, far, _ = fit_depth_range(camera, points)
+    else:
+        near, far = (float(v) for v in near_far)
+    timings['fit'] = time.perf_counter() - t0
+    t_pack = time.perf_counter()
+    records, suns, skipped = pack_lights(lights)
+    timings['pack'] = time.perf_counter() - t_pack
+    if skipped:
+        warnings.append(f"{len(skipped)} lights without power or of an unsupported kind were "
+                        f"skipped: {', '.join(skipped[:5])}{' ...' if len(skipped) > 5 else ''}")
+    if any(light.kind == 'AREA' for light in lights):
+        warnings.append("Area lights are treated as points at their centre with a cosine lobe "
+                        "(soft near-field falloff and size are not modelled)")
+    taps = max(1, int(filter_taps))
+    volume = build_volume(queue, program, records, camera, near, far, slice_count, res, cutoff,
+                          taps if filter == 'splat' else 1, timings)
+    try:
+        t1 = time.perf_counter()
+        colors, out = shade(queue, program, volume, points, normals, mode,
+                            taps if filter == 'lookup' else 1)
+        timings['shade'] = time.perf_counter() - t1
+        if out.any():
+            t2 = time.perf_counter()
+            count = int(out.sum())
+            if outside == 'exact':
+                idx = np.flatnonzero(out)
+                colors[idx] = exact_cl(queue, program, points, normals, volume.world_records, idx)
+                warnings.append(f"{count} receivers lie outside the camera's view volume; their "
+                                "light was summed exactly over every light (slower)")
+            else:
+                warnings.append(f"{count} receivers lie outside the camera's view volume; they "
+                                "took the light at the nearest point of the volume (approximate)")
+            timings['outside'] = time.perf_counter() - t2
+    finally:
+        volume.release()
+    if suns:
+        colors = colors + sun_irradiance(normals, suns)
+        warnings.append(f"{len(suns)} sun lights were added exactly (not splatted)")
+    timings['total'] = time.perf_counter() - t0
+    return colors, warnings, timings
