@@ -1,10 +1,11 @@
 """Evaluated Blender scene -> volume_gi_addon.SceneData (plain numpy arrays, world space)."""
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
-from ..volume_gi_addon import Light, SceneData, VolumeGIError
+from ..volume_gi_addon import Light, SceneData, ViewCamera, VolumeGIError
 
 # Object types whose evaluated geometry converts to a mesh, so they occlude light.
 MESH_LIKE = {'MESH', 'CURVE', 'SURFACE', 'META', 'FONT'}
@@ -130,6 +131,29 @@ def _world(world, warnings):
     return tuple(world.color), 1.0
 
 
+def _camera(depsgraph):
+    """The scene camera as a ViewCamera (horizontal field of view, render aspect); None
+    without a camera or for an orthographic or panoramic one, which no 1/z volume fits."""
+    scene = depsgraph.scene
+    if scene.camera is None or scene.camera.data.type != 'PERSP':
+        return None
+    obj = scene.camera.evaluated_get(depsgraph)
+    cam = obj.data
+    render = scene.render
+    aspect = (render.resolution_x * render.pixel_aspect_x) / (render.resolution_y *
+                                                              render.pixel_aspect_y)
+    fit = cam.sensor_fit
+    if fit == 'AUTO':  # the sensor width spans the image's longer side
+        fit = 'HORIZONTAL' if aspect >= 1 else 'VERTICAL'
+    if fit == 'HORIZONTAL':
+        sensor = cam.sensor_width
+        fov_x = 2 * math.atan(sensor / (2 * cam.lens))
+    else:  # the sensor spans the image height; widen by the aspect
+        sensor = cam.sensor_height if cam.sensor_fit == 'VERTICAL' else cam.sensor_width
+        fov_x = 2 * math.atan(aspect * sensor / (2 * cam.lens))
+    return ViewCamera(_matrix(obj.matrix_world), fov_x, aspect)
+
+
 def _receiver(original, co, normal, matrix, warnings):
     """World-space points and normals of the original mesh's vertices, where colours are written.
 
@@ -200,6 +224,7 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
         which = "selected" if only_selected else "visible"
         raise VolumeGIError(f"Nothing to bake: no {which} mesh objects with vertices")
     world_color, world_strength = _world(depsgraph.scene.world, warnings)
+    camera = _camera(depsgraph)
     scene = SceneData(
         triangles=np.concatenate(tris).astype(np.float32),
         triangle_albedo=np.concatenate(albedo).astype(np.float32),
@@ -208,5 +233,6 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
         lights=tuple(lights),
         world_color=world_color,
         world_strength=world_strength,
+        camera=camera,
     )
     return Capture(scene, receivers, warnings)

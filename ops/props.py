@@ -27,7 +27,10 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
                 "Occlusion of the world light traced through a signed distance volume"),
                ('SLICES', "Irradiance slices",
                 "Direct light of area lights, with sharp and soft shadows from slices "
-                "parallel to each light")],
+                "parallel to each light"),
+               ('VIEW_VOLUME', "View volume",
+                "Direct light of many point, spot and area lights, unshadowed, at a fixed cost "
+                "through a volume that follows the scene camera")],
         default=DEFAULT.method,
     )
     resolution: IntProperty(
@@ -101,6 +104,31 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         name="Rays",
         description="Rays per texel toward the light, per slice: more give smoother penumbrae",
         default=DEFAULT.rays, min=1, max=256, soft_max=64,
+    )
+    view_slice_count: IntProperty(
+        name="View Slices",
+        description="Slices parallel to the camera's image, evenly spaced in 1/depth",
+        default=DEFAULT.view_slice_count, min=2, max=256, soft_max=64,
+    )
+    view_resolution: IntProperty(
+        name="View Resolution",
+        description="Voxels across the image; the height follows the camera's aspect",
+        default=DEFAULT.view_resolution, min=8, max=4096, soft_min=32, soft_max=640,
+    )
+    view_filter: EnumProperty(
+        name="Filter",
+        description="Filtering against aliasing between the few slices",
+        items=[('NONE', "None", "Sample each light at the slices as it is"),
+               ('SPLAT', "Blur at Splat", "Spread each light over a slice spacing in depth: "
+                "steadier as lights move, slightly less accurate")],
+        default=DEFAULT.view_filter,
+    )
+    view_outside: EnumProperty(
+        name="Outside View",
+        description="What receivers outside the camera's view get",
+        items=[('EXACT', "Exact", "The exact unshadowed sum over the lights (slower)"),
+               ('CLAMP', "Clamp", "The volume's value at its nearest point")],
+        default=DEFAULT.view_outside,
     )
     memory_mb: IntProperty(
         name="Memory Limit (MB)",

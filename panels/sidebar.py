@@ -76,9 +76,23 @@ class VIEW3D_PT_volume_gi_slices(_MethodPanel, bpy.types.Panel):
         layout.prop(props, "rays")
 
 
+class VIEW3D_PT_volume_gi_view(_MethodPanel, bpy.types.Panel):
+    bl_label = "View Volume"
+    methods = ('VIEW_VOLUME',)
+
+    def draw(self, context):
+        props, layout = self.split_layout(context)
+        layout.prop(props, "view_slice_count")
+        layout.prop(props, "view_resolution")
+        layout.prop(props, "view_filter")
+        layout.prop(props, "view_outside")
+        if context.scene.camera is None:
+            layout.label(text="Needs a scene camera", icon='ERROR')
+
+
 class VIEW3D_PT_volume_gi_lights(_MethodPanel, bpy.types.Panel):
     bl_label = "Lights"
-    methods = ('SLICES',)
+    methods = ('SLICES', 'VIEW_VOLUME')
 
     def draw(self, context):
         props, layout = self.split_layout(context)
@@ -88,9 +102,11 @@ class VIEW3D_PT_volume_gi_lights(_MethodPanel, bpy.types.Panel):
         for obj in lights:
             col.prop(obj.volume_gi, "use", text=obj.name, icon=f"LIGHT_{obj.data.type}")
         chosen = [obj for obj in lights if obj.volume_gi.use]
-        if not any(obj.data.type == 'AREA' for obj in chosen):
+        if props.method == 'SLICES' and not any(obj.data.type == 'AREA' for obj in chosen):
             # Slices model planar lights only; say so before the bake refuses.
             layout.label(text="Slices use area lights: none is chosen", icon='ERROR')
+        elif not chosen:
+            layout.label(text="No light is chosen", icon='ERROR')
 
 
 class VIEW3D_PT_volume_gi_advanced(VolumeGIPanelMixin, bpy.types.Panel):

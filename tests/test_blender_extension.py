@@ -57,7 +57,7 @@ def test_registration_exposes_settings_and_operators(bpy, volume_gi):
         assert getattr(got, f.name) == expected, f.name
     assert props.attribute_name == 'VolumeGI' and props.only_selected is False
     assert [item.identifier for item in props.bl_rna.properties['method'].enum_items] == \
-        ['SKY', 'SLICES']
+        ['SKY', 'SLICES', 'VIEW_VOLUME']
     for op in (bpy.ops.volume_gi.bake, bpy.ops.volume_gi.demo_scene):
         op.get_rna_type()  # KeyError when the operator is not registered
     assert bpy.ops.volume_gi.bake.get_rna_type().bl_rna.identifier == 'VOLUME_GI_OT_bake'
@@ -101,7 +101,8 @@ class _LayoutRecorder:
 def test_panels_draw_every_setting_once_and_both_operators(bpy):
     log = []
     panels = ('VIEW3D_PT_volume_gi', 'VIEW3D_PT_volume_gi_sky', 'VIEW3D_PT_volume_gi_slices',
-              'VIEW3D_PT_volume_gi_lights', 'VIEW3D_PT_volume_gi_advanced')
+              'VIEW3D_PT_volume_gi_view', 'VIEW3D_PT_volume_gi_lights',
+              'VIEW3D_PT_volume_gi_advanced')
     for panel in (getattr(bpy.types, name) for name in panels):
         assert (panel.bl_space_type, panel.bl_region_type, panel.bl_category) == \
             ('VIEW_3D', 'UI', 'Volume GI')
@@ -134,3 +135,7 @@ def test_method_panels_follow_the_method_and_lights_list_each_light(bpy):
     assert not [entry for entry in log if entry[0] == 'label']
     scene.objects['Key'].volume_gi.use = False
     assert any('none is chosen' in text for kind, text in draw() if kind == 'label')
+    scene.volume_gi.method = 'VIEW_VOLUME'  # the point light is enough here
+    assert not [entry for entry in draw() if entry[0] == 'label']
+    scene.objects['Bulb'].volume_gi.use = False
+    assert any('No light' in text for kind, text in draw() if kind == 'label')

@@ -2,7 +2,7 @@
 
 from .engine import BakeResult, Engine
 from .errors import VolumeGIError
-from .scene import Light, SceneData
+from .scene import Light, SceneData, ViewCamera
 from .settings import METHODS, BakeSettings
 
-__all__ = ['BakeResult', 'BakeSettings', 'Engine', 'Light', 'METHODS', 'SceneData', 'VolumeGIError']
+__all__ = ['BakeResult', 'BakeSettings', 'Engine', 'Light', 'METHODS', 'SceneData', 'ViewCamera', 'VolumeGIError']

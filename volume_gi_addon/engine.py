@@ -58,7 +58,8 @@ class Engine:
         if scene.extra['dropped_faces']:
             result.warnings.append(f"{scene.extra['dropped_faces']} zero-area faces were ignored")
         self.queue  # first, so a missing OpenCL gets its VolumeGIError before any import
-        bake_method = {'SKY': self._bake_sky, 'SLICES': self._bake_slices}[settings.method]
+        bake_method = {'SKY': self._bake_sky, 'SLICES': self._bake_slices,
+                       'VIEW_VOLUME': self._bake_view_volume}[settings.method]
         result.colors = bake_method(scene, settings, report, result)
         result.timings['total'] = time.perf_counter() - t0
         report(1.0, 'Done')
@@ -108,6 +109,24 @@ class Engine:
             self.queue, self.program('slices'), scene.triangles, scene.receiver_points,
             scene.receiver_normals, scene.lights, slice_count=settings.slice_count,
             slice_res=settings.slice_resolution, rays=settings.rays, timings=result.timings)
+        result.warnings.extend(warnings)
+        return colors
+
+    def _bake_view_volume(self, scene, settings, report, result):
+        from . import viewvol
+        if scene.camera is None:
+            raise VolumeGIError("The view volume follows the scene's perspective camera, and "
+                                "the scene has none: set one in Scene Properties")
+        if not scene.lights:
+            raise VolumeGIError("The view volume lights a scene with its lights, and none is "
+                                "chosen; add one, or switch it on under Lights")
+        report(0.1, f"Splatting {len(scene.lights)} lights into the view volume")
+        colors, warnings, timings = viewvol.bake_view_volume(
+            self.queue, self.program('viewvol'), scene.receiver_points, scene.receiver_normals,
+            scene.lights, scene.camera, slice_count=settings.view_slice_count,
+            res=settings.view_resolution, filter=settings.view_filter.lower(),
+            outside=settings.view_outside.lower())
+        result.timings.update({f'view_{k}': v for k, v in timings.items() if k != 'total'})
         result.warnings.extend(warnings)
         return colors
 

@@ -4,15 +4,18 @@ from dataclasses import dataclass, fields, replace
 
 from .errors import VolumeGIError
 
-METHODS = ('SKY', 'SLICES')
+METHODS = ('SKY', 'SLICES', 'VIEW_VOLUME')
+VIEW_FILTERS = ('NONE', 'SPLAT')
+VIEW_OUTSIDE = ('EXACT', 'CLAMP')
 
 
 @dataclass(frozen=True)
 class BakeSettings:
     """All knobs of a bake. Distances marked 'voxels' are in units of the finest voxel size.
 
-    method:         'SKY' (SDF sky light from the world) or 'SLICES' (irradiance slices:
-                    area lights with soft shadows); 'VIEW_VOLUME' comes later
+    method:         'SKY' (SDF sky light from the world), 'SLICES' (irradiance slices:
+                    area lights with soft shadows) or 'VIEW_VOLUME' (many lights, unshadowed,
+                    through a volume that follows the camera)
     resolution:     voxels along the longest axis of the occluders' bounds
     k:              extinction per voxel of summed (SDF + d), the talk's k
     d0:             first sample distance along the skewed normal, voxels; then doubles
@@ -26,6 +29,12 @@ class BakeSettings:
     slice_count:    SLICES: slices per area light, parallel to it
     slice_resolution: SLICES: texels along the longer side of each slice
     rays:           SLICES: rays per texel toward the light, per slice
+    view_slice_count: VIEW_VOLUME: slices parallel to the image, evenly spaced in 1/z
+    view_resolution:  VIEW_VOLUME: voxels across the image; the height follows the aspect
+    view_filter:    VIEW_VOLUME: 'NONE', or 'SPLAT' to blur each light over a slice spacing
+                    (less aliasing between few slices, a little less accuracy)
+    view_outside:   VIEW_VOLUME: receivers outside the camera's view get the 'EXACT' sum
+                    over lights, or 'CLAMP' the value at the nearest point of the volume
     memory_mb:      refuse volumes whose estimated memory exceeds this
     device:         '' for PoCL's CPU device, else a substring of an OpenCL device name
     """
@@ -44,6 +53,10 @@ class BakeSettings:
     slice_count: int = 32
     slice_resolution: int = 128
     rays: int = 16
+    view_slice_count: int = 16
+    view_resolution: int = 160
+    view_filter: str = 'NONE'
+    view_outside: str = 'EXACT'
     memory_mb: int = 2048
     device: str = ''
 
@@ -58,6 +71,11 @@ class BakeSettings:
             raise VolumeGIError("Slices need 2..512 slices of 8..2048 texels")
         if self.rays < 1:
             raise VolumeGIError("At least one ray per texel is needed")
+        if self.view_filter not in VIEW_FILTERS or self.view_outside not in VIEW_OUTSIDE:
+            raise VolumeGIError(f"View filter must be one of {VIEW_FILTERS} and the outside "
+                                f"policy one of {VIEW_OUTSIDE}")
+        if not 2 <= self.view_slice_count <= 256 or not 8 <= self.view_resolution <= 4096:
+            raise VolumeGIError("The view volume needs 2..256 slices and 8..4096 voxels across")
         if self.cones < 1:
             raise VolumeGIError("At least one cone is needed")
         if self.d0 <= 0 or self.k < 0 or self.normal_offset < 0:

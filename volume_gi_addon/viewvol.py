@@ -105,6 +105,7 @@ import pyopencl as cl
 
 from .clctx import LOCAL_SIZE, float4, int4, padded
 from .errors import VolumeGIError
+from .scene import ViewCamera  # noqa: F401  (re-exported: the camera the volume follows)
 
 TILE = 8  # screen tile edge in voxels: a 64-item work-group is one tile of one slice
 DEFAULT_WIDTH = 160
@@ -116,67 +117,6 @@ FILTERS = ('none', 'splat', 'lookup')
 OUTSIDE = ('exact', 'clamp')
 MODES = ('coherence', 'gradient')
 KINDS = ('POINT', 'SPOT', 'AREA')
-
-
-@dataclass(frozen=True, eq=False)
-class ViewCamera:
-    """A perspective camera, independent of Blender.
-
-    matrix: (4, 4) world matrix with Blender's camera convention: looks down its local -Z,
-            +Y up, +X right (scale is ignored).
-    fov:    horizontal full field of view, radians.
-    aspect: image width / height.
-    """
-
-    matrix: np.ndarray
-    fov: float = math.radians(39.6)  # Blender's default 50 mm lens on a 36 mm sensor
-    aspect: float = 16 / 9
-
-    @classmethod
-    def from_lens(cls, matrix, lens_mm=50.0, sensor_width_mm=36.0, aspect=16 / 9):
-        """Blender's focal length and sensor width (sensor fit horizontal)."""
-        return cls(np.asarray(matrix, np.float64), 2 * math.atan(sensor_width_mm / (2 * lens_mm)),
-                   aspect)
-
-    @classmethod
-    def look_at(cls, eye, target, up=(0.0, 0.0, 1.0), fov=math.radians(39.6), aspect=16 / 9):
-        """A camera at ``eye`` looking at ``target`` with ``up`` roughly up the image."""
-        eye, target, up = (np.asarray(v, np.float64) for v in (eye, target, up))
-        back = eye - target
-        back /= np.linalg.norm(back)
-        right = np.cross(up, back)
-        if np.linalg.norm(right) < 1e-9:
-            right = np.cross((0.0, 1.0, 0.0), back)
-        right /= np.linalg.norm(right)
-        m = np.eye(4)
-        m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, np.cross(back, right), back, eye
-        return cls(m, float(fov), float(aspect))
-
-    @property
-    def tangents(self):
-        """(tan of half the horizontal fov, tan of half the vertical fov)."""
-        tx = math.tan(0.5 * self.fov)
-        return tx, tx / self.aspect
-
-    def view_matrix(self):
-        """(4, 4) float64 world -> camera matrix of the camera's rigid part."""
-        m = np.asarray(self.matrix, np.float64)
-        q, r = np.linalg.qr(m[:3, :3])
-        q = q * np.sign(np.diag(r))  # QR's columns may come out negated: keep the axes' sense
-        out = np.eye(4)
-        out[:3, :3] = q.T
-        out[:3, 3] = -q.T @ m[:3, 3]
-        return out
-
-    def project(self, points):
-        """Camera-space depth z (metres, positive in front) and image coordinates u, v in
-        [-1, 1] across the image, for (N, 3) world points. Returns three (N,) arrays."""
-        v = self.view_matrix()
-        p = np.asarray(points, np.float64) @ v[:3, :3].T + v[:3, 3]
-        z = -p[:, 2]
-        tx, ty = self.tangents
-        with np.errstate(divide='ignore', invalid='ignore'):
-            return z, p[:, 0] / (z * tx), p[:, 1] / (z * ty)
 
 
 def fit_depth_range(camera, points, margin=DEFAULT_MARGIN):
