@@ -31,14 +31,22 @@ class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
 
 
 class _MethodPanel(VolumeGIPanelMixin):
-    """A sub-panel shown only for the methods in ``methods``."""
+    """A sub-panel shown only for the methods in ``methods``; by default it draws the
+    scene settings named in ``settings``, one per row."""
 
     bl_parent_id = "VIEW3D_PT_volume_gi"
     methods = ()
+    settings = ()
 
     @classmethod
     def poll(cls, context):
         return context.scene.volume_gi.method in cls.methods
+
+    def draw(self, context):
+        props, layout = self.split_layout(context)
+        for name in self.settings:
+            layout.prop(props, name)
+        return layout
 
 
 class VIEW3D_PT_volume_gi_sky(_MethodPanel, bpy.types.Panel):
@@ -68,24 +76,16 @@ class VIEW3D_PT_volume_gi_sky(_MethodPanel, bpy.types.Panel):
 class VIEW3D_PT_volume_gi_slices(_MethodPanel, bpy.types.Panel):
     bl_label = "Slices"
     methods = ('SLICES',)
-
-    def draw(self, context):
-        props, layout = self.split_layout(context)
-        layout.prop(props, "slice_count")
-        layout.prop(props, "slice_resolution")
-        layout.prop(props, "rays")
+    settings = ('slice_count', 'slice_resolution', 'rays')
 
 
 class VIEW3D_PT_volume_gi_view(_MethodPanel, bpy.types.Panel):
     bl_label = "View Volume"
     methods = ('VIEW_VOLUME',)
+    settings = ('view_slice_count', 'view_resolution', 'view_filter', 'view_outside')
 
     def draw(self, context):
-        props, layout = self.split_layout(context)
-        layout.prop(props, "view_slice_count")
-        layout.prop(props, "view_resolution")
-        layout.prop(props, "view_filter")
-        layout.prop(props, "view_outside")
+        layout = _MethodPanel.draw(self, context)  # explicit: panels are drawn on stand-ins too
         if context.scene.camera is None:
             layout.label(text="Needs a scene camera", icon='ERROR')
 

@@ -107,7 +107,8 @@ def test_panels_draw_every_setting_once_and_both_operators(bpy):
         assert (panel.bl_space_type, panel.bl_region_type, panel.bl_category) == \
             ('VIEW_3D', 'UI', 'Volume GI')
         stand_in = type('Panel', (), {'layout': _LayoutRecorder(log),
-                                      'split_layout': panel.split_layout})()
+                                      'split_layout': panel.split_layout,
+                                      'settings': getattr(panel, 'settings', ())})()
         panel.draw(stand_in, bpy.context)
     drawn = [name for kind, name in log if kind == 'prop']
     assert sorted(drawn) == sorted({f.name for f in fields(BakeSettings)} | UI_ONLY_PROPS)
