@@ -59,7 +59,8 @@ def random_lights(n, seed=1):
 # ----- numpy references of the kernels -----
 
 def field_ref(records, points):
-    """splat's field at camera-space points (P, 3) from camera-space records: (P, 4)."""
+    """splat's field at camera-space points (P, 3) from camera-space records: (P, 8) =
+    A (RGB), B, G (xyz), 0 with G = sum_i 2 a_i mean_i (l_i - x) / max(r_i, r_min)^2."""
     r = records.astype(np.float64)
     d = points[:, None, :] - r[None, :, 0, :3]
     r2 = np.sum(d * d, axis=2)
@@ -70,11 +71,14 @@ def field_ref(records, points):
     f = np.clip((c - r[None, :, 2, 3]) * r[None, :, 3, 0], 0, 1)
     f = f * f * (3 - 2 * f) * (1 - r[None, :, 3, 1] + r[None, :, 3, 1] * np.maximum(c, 0))
     a = t * t * f * inv_r * inv_r
-    return np.concatenate([a @ r[:, 1, :3], (a * inv_r) @ r[:, 1, 3:4]], axis=1)
+    h = -2 * a * inv_r * inv_r * r[None, :, 1, 3]  # d = x - l points away from the light
+    G = np.einsum('pl,plk->pk', h, d)
+    return np.concatenate([a @ r[:, 1, :3], (a * inv_r) @ r[:, 1, 3:4], G,
+                           np.zeros((len(points), 1))], axis=1)
 
 
 def splat_ref(vol):
-    """(nz, ny, nx, 4) expected voxels: the field box-filtered over vol.taps depths."""
+    """(nz, ny, nx, 8) expected voxels: the field box-filtered over vol.taps depths."""
     nx, ny, nz = vol.dims
     tx, ty = vol.camera.tangents
     u = (np.arange(nx) + 0.5) * 2 / nx - 1
@@ -86,7 +90,7 @@ def splat_ref(vol):
         p = np.stack(np.broadcast_arrays(u[None, None, :] * tx * z, v[None, :, None] * ty * z,
                                          -z), axis=-1).reshape(-1, 3)
         out = out + field_ref(vol.records, p)
-    return (out / vol.taps).reshape(nz, ny, nx, 4)
+    return (out / vol.taps).reshape(nz, ny, nx, 8)
 
 
 def trilinear(arr, f):
@@ -115,20 +119,12 @@ def shade_ref(vol, arr, points, normals, mode='coherence', taps=1):
     z = np.maximum(-P[:, 2], 1e-6)
     w = 1 / z
     u, vv_ = P[:, 0] * w / tx, P[:, 1] * w / ty
-    A, G = 0, 0
+    V = 0
     for s in range(taps):
         ws = w + vol.dw * ((s + 0.5) / taps - 0.5)
         f = np.stack([(u + 1) * nx / 2 - 0.5, (vv_ + 1) * ny / 2 - 0.5, (ws - vol.w_near) / vol.dw], 1)
-        A = A + trilinear(arr, f)
-        g = np.zeros((len(P), 3))
-        for k in range(3):
-            e = np.zeros(3)
-            e[k] = 0.5
-            g[:, k] = (trilinear(arr, f + e)[:, :3] - trilinear(arr, f - e)[:, :3]).mean(1)
-        G = G + np.stack([g[:, 0] * nx / 2 * ws / tx, g[:, 1] * ny / 2 * ws / ty,
-                          (g[:, 0] * nx / 2 * u + g[:, 1] * ny / 2 * vv_) * ws
-                          + g[:, 2] * ws * ws / vol.dw], 1)
-    A, G = A / taps, G / taps
+        V = V + trilinear(arr, f)
+    A, G = V[:, :4] / taps, V[:, 4:7] / taps  # the splatted gradient, camera space
     gl = np.linalg.norm(G, axis=1)
     c = np.where(gl > 0, np.sum(N * G, 1) / np.maximum(gl, 1e-30), 0)
     if mode == 'gradient':
@@ -163,8 +159,16 @@ def test_splat_kernel_matches_numpy(cl, cutoff, taps):
     # peak; a light missing from a bin costs more than the bound (checked: binning with
     # radii 10% short fails it, 2.8e-5).
     scale = np.abs(expected).max(axis=(0, 1, 2))
-    ref.compare(f'viewvol_splat_{cutoff}_{taps}', got / scale, expected / scale, max_abs=2e-5)
+    scale[7] = 1.0  # the unused channel: zero
+    ref.compare(f'viewvol_splat_{cutoff}_{taps}', got[..., :4] / scale[:4],
+                expected[..., :4] / scale[:4], max_abs=2e-5)
+    # G carries inv_r^4 (A inv_r^2, B inv_r^3), so four times rsqrt's relative error at the
+    # voxel nearest a light: measured 2.6e-5 of the peak (A 9e-6, B 1.4e-5).
+    ref.compare(f'viewvol_splat_grad_{cutoff}_{taps}', got[..., 4:] / scale[4:],
+                expected[..., 4:] / scale[4:], max_abs=4e-5)
     assert (expected[..., 0] == 0).mean() < 0.9  # the lights do reach the volume
+    # The coherence s = |G| / (2 B) never exceeds 1 (|lhat| = 1, r clamped alike in both).
+    assert (np.linalg.norm(got[..., 4:7], axis=-1) <= 2 * got[..., 3] * (1 + 1e-5) + 1e-30).all()
 
 
 @pytest.mark.parametrize('mode,taps', [('coherence', 1), ('gradient', 1), ('coherence', 3)])
@@ -222,8 +226,8 @@ def test_single_point_light_equals_exact(cl):
     got, warnings, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA)
     exact = vv.exact_irradiance(pts, nrm, lights)
     worst, mean = rel_errors(got, exact)
-    # Discretisation only (160x90x16, the light between slices): measured max 4.8% of the
-    # peak, mean 1.6% of the mean. Formulas (1) and (2) agree for one light.
+    # Discretisation only (160x90x16, the light between slices): measured max 4.5% of the
+    # peak, mean 1.5% of the mean. Formulas (1) and (2) agree for one light.
     assert worst < 0.07 and mean < 0.025, (worst, mean)
     talk, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, mode='gradient')
     assert rel_errors(talk, exact)[1] < 0.02
@@ -238,12 +242,14 @@ def test_many_lights_against_exact_sum(cl):
     for mode in ('coherence', 'gradient'):
         got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, mode=mode, cutoff=0.0)
         errors[mode] = float(np.sqrt(np.mean((got - exact) ** 2)) / exact.mean())
-    # Relative RMSE, measured: 0.18 with formula (2), 0.43 with the talk's (1). Many lights
-    # from many directions are where the gradient is an approximation.
-    assert errors['coherence'] < 0.25 and errors['gradient'] > 1.5 * errors['coherence'], errors
+    # Relative RMSE, measured: 0.145 with formula (2), 0.49 with the talk's (1) (0.18 and
+    # 0.43 with the finite-difference gradient, which spot cones and the window bent). Many
+    # lights from many directions are where the gradient is an approximation.
+    assert errors['coherence'] < 0.2 and errors['gradient'] > 1.5 * errors['coherence'], errors
     got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA)
-    # The default cut-off drops each light's tail below 5% of the view's level: measured 0.26.
-    assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.35
+    # The default cut-off drops each light's tail below 5% of the view's level: measured 0.18
+    # (0.26 when the window's slope entered the direction).
+    assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.25
 
 
 def test_error_falls_with_slices_and_resolution(cl):
@@ -255,7 +261,7 @@ def test_error_falls_with_slices_and_resolution(cl):
         got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, slice_count=slices,
                                         res=res, cutoff=0.0)
         errors.append(rel_errors(got, exact)[1])
-    # Mean relative error measured 0.47, 0.11, 0.028, 0.0064 at 4/40, 8/80, 16/160, 32/320.
+    # Mean relative error measured 0.47, 0.10, 0.028, 0.0062 at 4/40, 8/80, 16/160, 32/320.
     assert all(b < 0.7 * a for a, b in zip(errors, errors[1:])), errors
     # Slices alone (resolution fixed) also matter.
     few, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, slice_count=4, cutoff=0.0)
@@ -273,10 +279,89 @@ def test_spot_cone_is_respected(cl):
     inside, outside = radial < math.tan(math.radians(15)), radial > math.tan(math.radians(28))
     assert inside.sum() > 100 and outside.sum() > 1000
     assert np.abs(exact[outside]).max() == 0
-    # Outside the cone (beyond a voxel of blur): dark. Inside, away from the edge (whose
-    # field enters the gradient stencil, a slice deep): near the exact value.
-    assert got[outside & (radial > math.tan(math.radians(32)))].max() < 0.01 * exact.max()
-    assert rel_errors(got[inside], exact[inside])[1] < 0.08
+    # Outside the cone, beyond a voxel of blur: dark. The 1/z slices cross the floor here
+    # about 0.5 m apart, so the trilinear A spreads up to ~0.45 m (9 deg) past the 25 deg
+    # edge: measured 3% of the peak at 32-34 deg, 0 beyond 34 deg. (With the finite-difference
+    # gradient the cone factor's slope tilted the direction toward the axis and darkened
+    # 22-34 deg alike, inside the cone too; it passed at 32 deg by that error.)
+    assert got[outside & (radial > math.tan(math.radians(34)))].max() < 0.01 * exact.max()
+    # Inside, away from the edge: near the exact value (measured 0.8% mean, 1.6% before
+    # the splatted gradient).
+    assert rel_errors(got[inside], exact[inside])[1] < 0.03
+
+
+# The scene of test_blender_view_volume, numpy only: a 6 m floor of 61 x 61 vertices under
+# three coloured point lights and a wide-blend spot, seen by a camera 6 m up tilted 50 deg
+# (lens 30 mm on 36 mm, 16:9).
+BLENDER_LIGHTS = (
+    ('POINT', (-1.5, 0.5, 1.0), 60.0, (1.0, 0.4, 0.2)),
+    ('POINT', (1.0, 1.5, 0.7), 30.0, (0.2, 0.5, 1.0)),
+    ('POINT', (0.5, -1.5, 1.5), 80.0, (1.0, 1.0, 1.0)),
+    ('SPOT', (-0.5, -0.5, 2.0), 150.0, (1.0, 0.9, 0.6)))
+
+
+def blender_scene():
+    u = np.linspace(-3.0, 3.0, 61)
+    xs, ys = np.meshgrid(u, u, indexing='ij')
+    pts = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1).astype(np.float32)
+    nrm = np.tile(np.float32([0.0, 0.0, 1.0]), (len(pts), 1))
+    eye, tilt = np.array([0.0, -7.0, 6.0]), math.radians(50)
+    camera = vv.ViewCamera.look_at(eye, eye + (0.0, math.sin(tilt), -math.cos(tilt)),
+                                   fov=2 * math.atan(18 / 30), aspect=16 / 9)
+    lights = []
+    for kind, pos, power, color in BLENDER_LIGHTS:
+        m = np.eye(4)
+        m[:3, 3] = pos  # identity rotation: the light points down -Z
+        lights.append(Light(kind, m, color, power, spot_size=math.radians(70), spot_blend=0.3))
+    return pts, nrm, camera, lights
+
+
+# Relative RMSE bounds per light and for all four, at the default 160x90x16 and cut-off.
+# Measured with the splatted gradient G: 0.062, 0.177, 0.010, 0.177 and 0.097 together; with
+# the finite-difference gradient of A they were 0.056, 0.203, 0.008, 1.175 and 0.458 (the
+# spot's cone factor slope turned the direction sideways over most of its lit disk). What is
+# left is discretisation: at 32 x 320 x 180 it falls to 0.015, 0.048, 0.002, 0.049.
+BLENDER_BOUNDS = {0: 0.08, 1: 0.22, 2: 0.02, 3: 0.22, 'all': 0.13}
+
+
+@pytest.mark.parametrize('which', list(BLENDER_BOUNDS))
+def test_blender_scene_lights_against_exact(cl, which):
+    pts, nrm, camera, lights = blender_scene()
+    chosen = lights if which == 'all' else [lights[which]]
+    exact = vv.exact_irradiance(pts, nrm, chosen)
+    got, warnings, _ = vv.bake_view_volume(*cl, pts, nrm, chosen, camera)
+    err = float(np.sqrt(np.mean((got - exact) ** 2)) / exact.mean())
+    assert err < BLENDER_BOUNDS[which], (which, err)
+    assert warnings == []
+
+
+def test_wide_blend_spot_is_as_good_as_a_point(cl):
+    """A lone spot with a wide smoothstep blend (70 deg, blend 0.3: the factor rises from 29
+    to 35 deg off the axis) is exact where a point light at the same place is: the cone
+    factor scales the light, it no longer steers its direction. Its error is left at the
+    cone's edge, where the trilinear A blurs the blend band over a slice spacing."""
+    pts, nrm, camera, lights = blender_scene()
+    spot = lights[3]
+    point = Light('POINT', spot.matrix, spot.color, spot.power)
+    angle = np.degrees(np.arctan(np.hypot(pts[:, 0] + 0.5, pts[:, 1] + 0.5) / 2.0))
+    core = angle < 26  # inside the blend's start by more than a slice spacing (0.34 m)
+    edge = (angle >= 26) & (angle < 39)
+    got = {}
+    for name, one in (('spot', spot), ('point', point)):
+        exact = vv.exact_irradiance(pts, nrm, [one])
+        got[name] = exact, vv.bake_view_volume(*cl, pts, nrm, [one], camera)[0]
+    (exact, spot_got), (point_exact, point_got) = got['spot'], got['point']
+    rmse = float(np.sqrt(np.mean((spot_got - exact) ** 2)) / exact.mean())
+    # Measured 0.177 (1.175 with the finite-difference gradient): as large as the point
+    # light 0.7 m above the floor of the same scene (0.177), not yet the 0.007 of a point here.
+    assert rmse < 0.22, rmse
+    # Inside the core the spot is the point light: measured mean error 0.38% and 0.36%.
+    core_spot = rel_errors(spot_got[core], exact[core])[1]
+    core_point = rel_errors(point_got[core], point_exact[core])[1]
+    assert core_spot < 0.01 and core_spot < 2 * core_point + 0.002, (core_spot, core_point)
+    # ... and the rest is the edge: measured 99.5% of the squared error.
+    se = np.sum((spot_got - exact) ** 2, axis=1)
+    assert se[edge].sum() > 0.9 * se.sum()
 
 
 @pytest.mark.parametrize('policy', ['exact', 'clamp'])
@@ -308,7 +393,9 @@ def test_filters_run_and_stay_close(cl):
     exact = vv.exact_irradiance(pts, nrm, lights)
     for f in vv.FILTERS:
         got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, filter=f, cutoff=0.0)
-        assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.35, f
+        # Relative RMSE measured 0.12 for each filter (0.22 with the finite-difference
+        # gradient).
+        assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.18, f
     with pytest.raises(VolumeGIError):
         vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, filter='gauss')
 
@@ -327,7 +414,8 @@ def test_splat_filter_steadies_a_light_moving_in_depth(cl):
                                             filter=f, near_far=(near, far))
             ratio.append(got.sum() / vv.exact_irradiance(pts, nrm, lights).sum())
         flicker[f] = float(np.abs(np.diff(ratio)).max())
-    # Largest step of baked/exact total between positions: measured 0.086 -> 0.040.
+    # Largest step of baked/exact total between positions: measured 0.104 -> 0.052 (0.086 ->
+    # 0.040 with the finite-difference gradient, whose stencil smoothed a little more).
     assert flicker['splat'] < 0.7 * flicker['none'], flicker
 
 

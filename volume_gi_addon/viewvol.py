@@ -4,9 +4,10 @@ The volume is ``slice_count`` slices parallel to the image plane, evenly spaced 
 between near and far planes fitted to the receivers the camera sees, at a resolution that
 follows the camera aspect (default 160 x 90 x 16, as LittleBigPlanet 2 shipped it). Every
 point, spot and area light is splatted into it as its *average irradiance over all
-directions*; shading reads that scalar field and takes the light's direction from its gradient.
-Unshadowed; all in Blender world space (metres), results in DESIGN.md units (the value of
-Cycles' DIFFUSE direct bake with colour off).
+directions*; shading reads that field and takes the light's direction from its gradient,
+which is accumulated analytically at splat time. Unshadowed; all in Blender world space
+(metres), results in DESIGN.md units (the value of Cycles' DIFFUSE direct bake with colour
+off).
 
 What the volume stores
 ----------------------
@@ -21,15 +22,23 @@ with f_i the emission factor (1 for a point light, Cycles' smoothstep cone for a
 max(0, cos) about the light's -Z for an area light treated as a point: an area light of
 power P has radiance P / (pi A_light), so seen as a point it has intensity (P / pi) cos and a
 facing surface bakes E0 = P cos / (pi^2 r^2), i.e. I = P / (4 pi^2)). A is stored per RGB
-channel (xyz of a float4 voxel). The w channel stores B(x) = sum_i Abar_i(x) / r_i, Abar_i
-the mean over channels of light i's share, used to measure how coherent the light directions
-are (below). Each light is multiplied by the window (1 - q^2)^2, q = r^2 / R_i^2, which takes
+channel. Each light is multiplied by the window (1 - q^2)^2, q = r^2 / R_i^2, which takes
 it to zero with a continuous slope at its cut-off radius R_i (see ``cutoff_radii``), so
-every light touches a bounded set of voxels.
+every light touches a bounded set of voxels. A voxel is 8 floats (one float8):
+
+    (A_r, A_g, A_b, B, G_x, G_y, G_z, 0)
+    B(x) = sum_i Abar_i(x) / r_i
+    G(x) = sum_i f_i w_i grad(Ibar_i / r_i^2) = sum_i 2 Abar_i(x) lhat_i / r_i
+
+with Abar_i the mean over channels of light i's share (window w_i and emission f_i
+included), lhat_i the unit vector from x toward light i, r_i clamped below at the light's
+r_min as in A. G is in *camera space* (the space the volume is splatted and shaded in); it
+is trilinearly interpolated like A. B measures how coherent the light directions are, G
+gives the direction (below).
 
 Shading from the gradient (derivation)
 --------------------------------------
-For one light, A = I / r^2 with r = |x - l|, so
+For one point light, A = I / r^2 with r = |x - l|, so
 
     grad A = -2 I (x - l) / r^4 = 2 A (l - x) / r^2 = (2 A / r) * lhat.
 
@@ -38,15 +47,32 @@ The gradient points *toward* the light (A grows toward it), lhat = grad A / |gra
 
     E(n) = 4 A max(0, n . grad A / |grad A|)                                      (1)
 
-which is the talk's formula and exact for one light up to the discretisation of A and of
-its gradient (trilinear reads, central differences of +-half a voxel in index space, mapped
-to world space by the chain rule through the perspective, 1/z slice spacing). For many
-lights grad A = sum_i (2 A_i / r_i) lhat_i points at a weighted mean direction, and (1)
+which is the talk's formula. With a spot cone, an area lobe or the cut-off window,
+A_i = f_i w_i I_i / r_i^2 and grad A_i = f_i w_i grad(I_i / r_i^2) + (I_i / r_i^2)
+grad(f_i w_i). The second term is not the light's direction: a spot's smoothstep blend and
+an area light's lobe slope across it, toward the axis, and over a wide blend that term
+dominates, turning the 'light direction' sideways over most of the lit disk (measured:
+relative RMSE 1.18 for one 70 deg spot with blend 0.3 over a floor); the window's slope is
+along lhat but inflates |grad A_i|, over-weighting that light's direction among others and
+pushing s (below) past 1. So the volume does not differentiate A. It stores the gradient
+of the *unmasked* field, weighted by the mask,
+
+    G = sum_i f_i w_i grad(I_i / r_i^2) = sum_i 2 A_i lhat_i / r_i,
+
+accumulated analytically per light at splat time (a multiply and three FMAs per
+light-voxel pair), and shades with G in place of grad A. For one light G is parallel to
+lhat whatever f and w are, so (1) with G is exact for one light of any kind up to the
+trilinear reconstruction of A and G, with no finite-difference error on top: near a light,
+where 1/r^2 bends sharply between the coarse 1/z slices, central differences of the
+interpolated A were poor (relative RMSE 0.20, now 0.18, for a point 0.7 m over a floor).
+In what follows grad A means G.
+For many lights G = sum_i (2 A_i / r_i) lhat_i points at a weighted mean direction, and (1)
 over-darkens surfaces turned away from it (two equal lights on either side of a point give
-grad A = 0 and no direction at all). What (1) lacks is how coherent the directions are. B
-measures it: |grad A| <= 2 B, with equality exactly when all lights lie in one direction, so
-s = |grad A| / (2 B) in [0, 1] is 1 for one light and 0 for light arriving evenly from
-opposite sides. Write the exact value with c_i = n . lhat_i and max(0, c) = (c + |c|) / 2:
+G = 0 and no direction at all). What (1) lacks is how coherent the directions are. B
+measures it: |G| <= 2 B, with equality exactly when all lights lie in one direction, so
+s = |G| / (2 B) in [0, 1] is 1 for one light and 0 for light arriving evenly from opposite
+sides (both sums clamp r alike, so s <= 1 holds voxel by voxel and after interpolation).
+Write the exact value with c_i = n . lhat_i and max(0, c) = (c + |c|) / 2:
 
     E(n) = sum_i 4 A_i max(0, c_i) = 2 n . V + 2 sum_i A_i |c_i|,    V = sum_i A_i lhat_i.
 
@@ -62,10 +88,11 @@ This is the default ('coherence'). Its average over all normals is A (1 - s (1 -
 within 1/8 of A; on a floor lit by lights all around it (a ring at elevation e: s = sin e)
 it errs by A (1 - s)^2 where the plain blend A (4 s max(0, c) + 1 - s) errs by A (1 - s)
 (measured in numpy on 1,000 random lights over a floor: relative RMSE 0.33 for (2), 0.41 for
-the blend, 0.89 for (1)). Both use the gradient of the mean channel for the direction and
-scale each channel's A, exact for one light of any colour. ``mode='gradient'`` gives (1).
-Spot cones and the cut-off window also enter the gradient: across a spot's blend region the
-direction tilts toward the cone axis (the error is bounded by the blend width).
+the blend, 0.89 for (1)). Both use G of the mean channel for the direction and scale each
+channel's A, exact for one light of any colour. ``mode='gradient'`` gives (1). What is left
+for one light is reconstruction: the trilinear A blurs a spot's cone edge over a slice
+spacing (inside the cone the spot is as exact as a point light), and 1/r^2 near a light is
+coarsely sampled by 16 slices; both fall with slice count and resolution.
 
 Cut-off
 -------
@@ -108,6 +135,7 @@ from .errors import VolumeGIError
 from .scene import ViewCamera  # noqa: F401  (re-exported: the camera the volume follows)
 
 TILE = 8  # screen tile edge in voxels: a 64-item work-group is one tile of one slice
+VOXEL_BYTES = 32  # float8: A (RGB), B, G (xyz, camera space), unused
 DEFAULT_WIDTH = 160
 DEFAULT_SLICES = 16
 DEFAULT_CUTOFF = 0.05
@@ -325,10 +353,11 @@ def bin_lights(records, radii, dims, tangents, w_near, dw, taps=1):
 class ViewVolume:
     """A splatted view volume on the device.
 
-    buffer: nz*ny*nx float4 voxels, x-fastest: (average irradiance R, G, B, B-term), see the
-    module docstring. near, far: depth range in metres; slice k lies at depth
-    1 / (w_near + k dw). dims = (nx, ny, nz). ``records`` are the camera-space light records
-    splatted (with 1/R^2 filled in), ``world_records`` the same in world space.
+    buffer: nz*ny*nx float8 voxels, x-fastest: (average irradiance R, G, B, the B term,
+    the splatted gradient G xyz in camera space, 0), see the module docstring. near, far:
+    depth range in metres; slice k lies at depth 1 / (w_near + k dw). dims = (nx, ny, nz).
+    ``records`` are the camera-space light records splatted (with 1/R^2 filled in),
+    ``world_records`` the same in world space.
     """
 
     camera: ViewCamera
@@ -369,9 +398,10 @@ class ViewVolume:
                                             -z[:, None, None] + 0 * u[None, None, :]), axis=-1)
 
     def array(self, queue):
-        """The voxels as an (nz, ny, nx, 4) float32 host array."""
+        """The voxels as an (nz, ny, nx, 8) float32 host array: A (RGB), B, G (xyz,
+        camera space), 0."""
         nx, ny, nz = self.dims
-        out = np.empty((nz, ny, nx, 4), np.float32)
+        out = np.empty((nz, ny, nx, 8), np.float32)
         cl.enqueue_copy(queue, out, self.buffer)
         return out
 
@@ -418,7 +448,7 @@ def build_volume(queue, program, lights, camera, near, far, slice_count=DEFAULT_
     light_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rec)
     start_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=start)
     entry_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=entries)
-    vol.buffer = cl.Buffer(ctx, mf.READ_WRITE, 16 * nx * ny * dims[2])
+    vol.buffer = cl.Buffer(ctx, mf.READ_WRITE, VOXEL_BYTES * nx * ny * dims[2])
     groups = tiles_x * tiles_y * dims[2]
     program.splat(queue, padded(groups * TILE), (LOCAL_SIZE,), light_buf, start_buf,
                   entry_buf, int4(nx, ny, dims[2], tiles_x), np.int32(tiles_y), vol.frustum(),

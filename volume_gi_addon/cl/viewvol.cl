@@ -36,8 +36,13 @@ inline float emission(float3 d, float inv_r, float4 p2, float4 p3)
  * compare-and-swap loops, or a pass per light; gather writes each voxel once and its cost is
  * bounded by the bin's list length, which the cut-off radius keeps short.
  * Each light adds, per voxel, a = window * emission / max(r, r_min)^2 with the window
- * (1 - q^2)^2, q = r^2 / R^2 (continuous slope at the cut-off radius R): xyz += a * rgb,
- * w += a * mean / r (the B term of viewvol.py).
+ * (1 - q^2)^2, q = r^2 / R^2 (continuous slope at the cut-off radius R), to the float8 voxel
+ * (A r, g, b, B, G x, y, z, 0) of viewvol.py: A += a * rgb, B += a * mean / r, and
+ * G += 2 a mean (l - x) / max(r, r_min)^2 = 2 A_i lhat_i / r_i, the gradient of the light's
+ * unmasked 1/r^2 field times its window and emission (camera space). G costs one multiply and
+ * three FMAs per light-voxel pair; the factor -2 is applied once at the end.
+ * Point lights (cos_half = -2 and lobe 0) skip the emission factor, which is 1 for them;
+ * the branch is uniform over the 8 lanes (one light at a time).
  * One work-item computes a row of 8 voxels of its tile with float8 arithmetic: PoCL runs
  * work-items one after another on a core and does not vectorise across them while each
  * walks a light loop, so the vector width is written into the kernel (4x faster, measured).
@@ -46,7 +51,7 @@ inline float emission(float3 d, float inv_r, float4 p2, float4 p3)
  * frustum = (tan half fov x, tan half fov y, w_near, dw); dims = (nx, ny, nz, tiles_x). */
 __kernel void splat(__global const float4 *lights, __global const int *bin_start,
                      __global const int *bin_lights, int4 dims, int tiles_y, float4 frustum,
-                     int taps, __global float4 *volume)
+                     int taps, __global float8 *volume)
 {
     int gid = get_global_id(0);
     int g = gid / TILE, row = gid % TILE;
@@ -62,7 +67,7 @@ __kernel void splat(__global const float4 *lights, __global const int *bin_start
     float8 rx = u * frustum.x;
     float ry = v * frustum.y;
     int start = bin_start[g], end = bin_start[g + 1];
-    float8 ar = 0.0f, ag = 0.0f, ab = 0.0f, bb = 0.0f;
+    float8 ar = 0.0f, ag = 0.0f, ab = 0.0f, bb = 0.0f, gx = 0.0f, gy = 0.0f, gz = 0.0f;
     float wk = frustum.z + (float)k * frustum.w;
     for (int s = 0; s < taps; ++s) {
         float z = 1.0f / (wk + frustum.w * (((float)s + 0.5f) / (float)taps - 0.5f));
@@ -77,30 +82,41 @@ __kernel void splat(__global const float4 *lights, __global const int *bin_start
             float8 q = r2 * p0.w;
             float8 t = fmax(1.0f - q * q, 0.0f);
             float8 inv_r = rsqrt(fmax(r2, p3.z));
-            float8 c = (dx * p2.x + (dy * p2.y + dz * p2.z)) * inv_r;
-            float8 f = clamp((c - p2.w) * p3.x, 0.0f, 1.0f);
-            f = f * f * (3.0f - 2.0f * f) * (1.0f - p3.y + p3.y * fmax(c, 0.0f));
-            float8 a = t * t * f * inv_r * inv_r;
+            float8 inv_r2 = inv_r * inv_r;
+            float8 a = t * t * inv_r2;
+            if (p2.w > -1.5f || p3.y > 0.0f) { /* spot or area: the emission factor */
+                float8 c = (dx * p2.x + (dy * p2.y + dz * p2.z)) * inv_r;
+                float8 f = clamp((c - p2.w) * p3.x, 0.0f, 1.0f);
+                a *= f * f * (3.0f - 2.0f * f) * (1.0f - p3.y + p3.y * fmax(c, 0.0f));
+            }
             ar += a * p1.x;
             ag += a * p1.y;
             ab += a * p1.z;
-            bb += a * inv_r * p1.w;
+            float8 am = a * p1.w;
+            bb += am * inv_r;
+            float8 h = am * inv_r2; /* G_i = -2 h d, d = x - l */
+            gx += h * dx;
+            gy += h * dy;
+            gz += h * dz;
         }
     }
     float scale = 1.0f / (float)taps;
     int base = i0 + dims.x * (j + dims.y * k);
-    float r_[8], g_[8], b_[8], w_[8];
+    float r_[8], g_[8], b_[8], w_[8], x_[8], y_[8], z_[8];
     vstore8(ar * scale, 0, r_);
     vstore8(ag * scale, 0, g_);
     vstore8(ab * scale, 0, b_);
     vstore8(bb * scale, 0, w_);
+    vstore8(gx * (-2.0f * scale), 0, x_);
+    vstore8(gy * (-2.0f * scale), 0, y_);
+    vstore8(gz * (-2.0f * scale), 0, z_);
     for (int x = 0; x < TILE && i0 + x < dims.x; ++x)
-        volume[base + x] = (float4)(r_[x], g_[x], b_[x], w_[x]);
+        volume[base + x] = (float8)(r_[x], g_[x], b_[x], w_[x], x_[x], y_[x], z_[x], 0.0f);
 }
 
 /* Trilinear read at continuous voxel coordinates f (voxel centres at integers), clamped to
  * the volume (edge voxels extend half a voxel past the outermost centres). */
-inline float4 sample_volume(__global const float4 *vol, int4 dims, float3 f)
+inline float8 sample_volume(__global const float8 *vol, int4 dims, float3 f)
 {
     float3 hi = convert_float3(dims.xyz - 1);
     f = clamp(f, (float3)(0.0f), hi);
@@ -110,10 +126,10 @@ inline float4 sample_volume(__global const float4 *vol, int4 dims, float3 f)
     int sy = dims.x, sz = dims.x * dims.y;
     int b = i0.x + sy * i0.y + sz * i0.z;
     int dx = i1.x - i0.x, dy = (i1.y - i0.y) * sy, dz = (i1.z - i0.z) * sz;
-    float4 c00 = mix(vol[b], vol[b + dx], t.x);
-    float4 c10 = mix(vol[b + dy], vol[b + dy + dx], t.x);
-    float4 c01 = mix(vol[b + dz], vol[b + dz + dx], t.x);
-    float4 c11 = mix(vol[b + dz + dy], vol[b + dz + dy + dx], t.x);
+    float8 c00 = mix(vol[b], vol[b + dx], t.x);
+    float8 c10 = mix(vol[b + dy], vol[b + dy + dx], t.x);
+    float8 c01 = mix(vol[b + dz], vol[b + dz + dx], t.x);
+    float8 c11 = mix(vol[b + dz + dy], vol[b + dz + dy + dx], t.x);
     return mix(mix(c00, c10, t.y), mix(c01, c11, t.y), t.z);
 }
 
@@ -121,12 +137,13 @@ inline float4 sample_volume(__global const float4 *vol, int4 dims, float3 f)
  * frustum as in splat, range = (w_far, margin, 0, 0): a receiver is inside when its depth is
  * within [near, far] widened by the fraction `margin` and |u|, |v| <= 1.
  * mode 0: the talk's formula E = 4 A max(0, N.G^); mode 1 (default) formula (2) of
- * viewvol.py with coherence s = |grad A| / (2 B). taps > 1 supersamples the lookup
- * along the view ray over one slice spacing.
+ * viewvol.py with coherence s = |G| / (2 B). G is the splatted gradient (camera space),
+ * trilinearly interpolated like A. taps > 1 supersamples the lookup along the view ray over
+ * one slice spacing.
  * out.xyz = baked value per channel, out.w = 1 if the receiver lies outside the volume
  * (its value is then the clamped lookup; the host applies the out-of-frustum policy). */
 __kernel void shade(__global const float4 *points, __global const float4 *normals, int n,
-                    float4 view0, float4 view1, float4 view2, __global const float4 *vol,
+                    float4 view0, float4 view1, float4 view2, __global const float8 *vol,
                     int4 dims, float4 frustum, float4 range, int mode, int taps,
                     __global float4 *out)
 {
@@ -143,35 +160,17 @@ __kernel void shade(__global const float4 *points, __global const float4 *normal
     float lo = w_far * (1.0f - range.y), hi = w_near * (1.0f + range.y);
     int outside = P.z >= 0.0f || w < lo || w > hi || fabs(u) > 1.0f || fabs(v) > 1.0f;
     float3 sx = (float3)(0.5f * dims.x, 0.5f * dims.y, 1.0f / dw);
-    float4 A = (float4)(0.0f);
-    float3 grad = (float3)(0.0f);
+    float8 V = (float8)(0.0f);
     for (int s = 0; s < taps; ++s) {
         /* Supersample along the view ray: same u, v; depth spread over one slice. */
         float ws = w + dw * (((float)s + 0.5f) / (float)taps - 0.5f);
         float3 f = (float3)((u + 1.0f) * sx.x - 0.5f, (v + 1.0f) * sx.y - 0.5f,
                             (ws - w_near) * sx.z);
-        A += sample_volume(vol, dims, f);
-        /* Central differences over one voxel (+-0.5) in index space: the slope of the
-         * trilinear interpolant, continuous across voxels. Mean channel only. */
-        float3 g;
-        float4 a, b;
-        a = sample_volume(vol, dims, f + (float3)(0.5f, 0.0f, 0.0f));
-        b = sample_volume(vol, dims, f - (float3)(0.5f, 0.0f, 0.0f));
-        g.x = dot(a.xyz - b.xyz, (float3)(1.0f / 3.0f));
-        a = sample_volume(vol, dims, f + (float3)(0.0f, 0.5f, 0.0f));
-        b = sample_volume(vol, dims, f - (float3)(0.0f, 0.5f, 0.0f));
-        g.y = dot(a.xyz - b.xyz, (float3)(1.0f / 3.0f));
-        a = sample_volume(vol, dims, f + (float3)(0.0f, 0.0f, 0.5f));
-        b = sample_volume(vol, dims, f - (float3)(0.0f, 0.0f, 0.5f));
-        g.z = dot(a.xyz - b.xyz, (float3)(1.0f / 3.0f));
-        /* Chain rule from index space (fx, fy, fz) to camera space (X, Y, Z), z = -Z:
-         * fx = (X/(z tx) + 1) nx/2 - 1/2  -> dfx/dX = nx/(2 tx z), dfx/dZ = (nx/2) u / z
-         * fy likewise; fz = (1/z - w_near)/dw -> dfz/dZ = w^2 / dw. */
-        grad += (float3)(g.x * sx.x * ws / frustum.x, g.y * sx.y * ws / frustum.y,
-                         (g.x * sx.x * u + g.y * sx.y * v) * ws + g.z * ws * ws * sx.z);
+        V += sample_volume(vol, dims, f);
     }
-    A /= (float)taps;
-    grad /= (float)taps;
+    V /= (float)taps;
+    float4 A = V.lo;
+    float3 grad = V.s456;
     float glen = length(grad);
     float mean = dot(A.xyz, (float3)(1.0f / 3.0f));
     float c = glen > 0.0f ? dot(N, grad) / glen : 0.0f;
