@@ -315,8 +315,10 @@ def bin_lights(records, radii, dims, tangents, w_near, dw, taps=1):
         with np.errstate(invalid='ignore', over='ignore', divide='ignore'):
             a = np.minimum((c - rho) / (z_lo * t), (c - rho) / (z_hi * t))
             b = np.maximum((c + rho) / (z_lo * t), (c + rho) / (z_hi * t))
-            lo = np.floor((a + 1) * 0.5 * n - 0.5) // TILE
-            hi = np.ceil((b + 1) * 0.5 * n - 0.5) // TILE
+            # floor(floor(x) / TILE) == floor(floor(x) // TILE), exactly (TILE a power of 2),
+            # and float64 true division is 5x faster than numpy's floor division.
+            lo = np.floor(np.floor((a + 1) * 0.5 * n - 0.5) / TILE)
+            hi = np.floor(np.ceil((b + 1) * 0.5 * n - 0.5) / TILE)
         inf = np.isinf(R) | ~np.isfinite(lo) | ~np.isfinite(hi)
         last = -(-n // TILE) - 1
         lo = np.where(inf, 0, np.maximum(np.nan_to_num(lo), 0))
@@ -332,16 +334,19 @@ def bin_lights(records, radii, dims, tangents, w_near, dw, taps=1):
     bins = tiles_x * tiles_y * nz
     if total == 0:
         return np.zeros(bins + 1, np.int32), np.zeros(1, np.int32), (tiles_x, tiles_y)
-    # Expand each (light, slice) rectangle of tiles into entries: bin = first + column +
-    # tiles_x * row, with the light and the rectangle's first bin and width repeated.
-    first = (ix0 + tiles_x * (iy0 + tiles_y * k)).astype(np.int32).ravel()
-    pair = np.repeat(np.arange(counts.size, dtype=np.int32), counts)
-    local = np.arange(total, dtype=np.int32) - np.repeat(
-        (np.cumsum(counts) - counts).astype(np.int32), counts)
-    w = cx.astype(np.int32).ravel()[pair]
-    row = local // w
-    bin_id = first[pair] + (local - row * w) + tiles_x * row
-    light = pair // nz
+    # Expand each (light, slice) rectangle of tiles into its rows of tiles, then each row
+    # into entries: a row is a run of consecutive bins, so an entry's bin is its own index
+    # plus its row's (first bin - first entry). Entries keep the pair order (light, slice),
+    # so each bin's lights come out in light order after the stable sort.
+    first = (ix0 + tiles_x * (iy0 + tiles_y * k)).astype(np.int64).ravel()
+    width = cx.ravel()
+    rows = np.where(width > 0, cy.ravel(), 0)
+    row_pair = np.repeat(np.arange(rows.size), rows)
+    row_in_pair = np.arange(row_pair.size) - np.repeat(np.cumsum(rows) - rows, rows)
+    row_width = width[row_pair]
+    row_shift = first[row_pair] + tiles_x * row_in_pair - (np.cumsum(row_width) - row_width)
+    bin_id = (np.arange(total) + np.repeat(row_shift, row_width)).astype(np.int32)
+    light = np.repeat((row_pair // nz).astype(np.int32), row_width)
     # Fewer than 2^16 bins: a stable argsort of 16-bit keys is numpy's radix sort, O(P).
     order = np.argsort(bin_id.astype(np.uint16) if bins < 65536 else bin_id, kind='stable')
     start = np.zeros(bins + 1, np.int64)
