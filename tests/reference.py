@@ -186,10 +186,45 @@ def slice_bilinear(plane, g):
     return (a * (1 - f[:, 0]) + b * f[:, 0]) * (1 - f[:, 1]) + (c * (1 - f[:, 0]) + d * f[:, 0]) * f[:, 1]
 
 
-def propagate_slice(prev, zrange, samples, w_s, delta, max_march):
+def axis_span(a, d, k):
+    """The kernel's axis_span: the part (t0, t1) of a + t d, t in [0, 1], with k <= x <= k + 1
+    along one axis; t0 > t1 where it misses."""
+    moving = d != 0
+    u = (k - a) / np.where(moving, d, 1.0)
+    v = (k + 1 - a) / np.where(moving, d, 1.0)
+    still = (a >= k) & (a <= k + 1)
+    t0 = np.where(moving, np.maximum(np.minimum(u, v), 0.0), np.where(still, 0.0, 1.0))
+    t1 = np.where(moving, np.minimum(np.maximum(u, v), 1.0), np.where(still, 1.0, 0.0))
+    return t0, t1
+
+
+def segment_blocked(zrange, a, b, w_s, delta, tol=1e-3):
+    """(P,) bool: segment a -> b (texel units, depth w_s at a, w_s - delta at b) meets an
+    occluder of the slab: some texel it touches (closed squares, inside the grid) has a
+    [zmin, zmax] overlapping the depths the segment has inside that texel (within tol slabs).
+    Brute force over every texel near the segment, where the kernel walks rows."""
+    ny, nx = zrange.shape[:2]
+    d = b - a
+    reach = int(np.ceil(np.abs(d).max(initial=0.0))) + 1
+    base = np.floor(a).astype(int)
+    blocked = np.zeros(len(a), bool)
+    for dj in range(-reach, reach + 1):
+        for di in range(-reach, reach + 1):
+            ix, iy = base[:, 0] + di, base[:, 1] + dj
+            x0, x1 = axis_span(a[:, 0], d[:, 0], ix)
+            y0, y1 = axis_span(a[:, 1], d[:, 1], iy)
+            t0, t1 = np.maximum(x0, y0), np.minimum(x1, y1)
+            ok = (t0 <= t1) & (ix >= 0) & (iy >= 0) & (ix < nx) & (iy < ny)
+            z = zrange[np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1)]
+            blocked |= ok & (z[:, 0] <= w_s - delta * t0 + tol * delta) & \
+                (z[:, 1] >= w_s - delta * t1 - tol * delta)
+    return blocked
+
+
+def propagate_slice(prev, zrange, samples, w_s, delta):
     """One slice of the propagate kernel in numpy. prev: (C, ny, nx) visibility of slice s-1;
     zrange: (ny, nx, 2) slab s; samples: (C, R, 2) light points in texel units (region-major).
-    Marches every ray (no bounding-box skip, which must not change the result)."""
+    Tests every ray (no occupancy skip, which must not change the result)."""
     channels, ny, nx = prev.shape
     j, i = np.mgrid[0:ny, 0:nx]
     a = np.stack([i.ravel() + 0.5, j.ravel() + 0.5], axis=1)
@@ -198,18 +233,7 @@ def propagate_slice(prev, zrange, samples, w_s, delta, max_march):
     for c in range(channels):
         for y in samples[c]:
             b = a + (y - a) * f
-            n = np.clip(np.ceil(2 * np.linalg.norm(b - a, axis=1)).astype(int) + 1, 2, max_march)
-            blocked = np.zeros(len(a), bool)
-            for k in range(int(n.max())):
-                live = k < n
-                t = np.where(live, k / (n - 1), 0.0)
-                p = np.floor(a + (b - a) * t[:, None]).astype(int)
-                inside = live & (p[:, 0] >= 0) & (p[:, 1] >= 0) & (p[:, 0] < nx) & (p[:, 1] < ny)
-                pc = np.clip(p, 0, [nx - 1, ny - 1])
-                z = zrange[pc[:, 1], pc[:, 0]]
-                d = w_s - delta * t
-                tol = 0.5 * delta / (n - 1)
-                blocked |= inside & (d >= z[:, 0] - tol) & (d <= z[:, 1] + tol)
+            blocked = segment_blocked(zrange, a, b, w_s, delta)
             out[c] += np.where(blocked, 0.0, slice_bilinear(prev[c], b - 0.5))
     return (out / samples.shape[1]).reshape(channels, ny, nx)
 
@@ -226,3 +250,176 @@ def stack_lookup(vis, coords):
         b = np.array([slice_bilinear(vis[s, c], coords[k:k + 1, :2])[0] for k, s in enumerate(s1)])
         total += a + (b - a) * (z - s0)
     return total / vis.shape[1]
+
+
+# The irradiance slices' slab rasteriser in numpy (it ran on the host before the OpenCL
+# kernels 'raster' and 'raster_finish' replaced it): the reference those kernels are checked
+# against. float64 and exact-to-1e-7-texel conservative, where the kernels widen texels by
+# 1e-4 texel in float32.
+EMPTY = 1e30
+PAIR_CHUNK = 400_000
+
+
+def _depth_range_in_texels(tri, ti, tj, origin, texel):
+    """For pairs (triangle, texel): (lo, hi) light-space depth of triangle ∩ texel square, or
+    lo > hi where they miss. tri: (P, 3, 3) (u, v, w); ti, tj: (P,) texel indices.
+
+    Depth is linear on a triangle, so its extremes over the (convex) clipped polygon are at that
+    polygon's vertices: triangle corners inside the square, square corners inside the triangle,
+    and triangle edges crossing the square's sides. Checking all 19 candidates handles triangles
+    seen edge-on (walls parallel to the light's normal), which cover no area but do block.
+    """
+    eps = 1e-7 * texel
+    ul = origin[0] + ti * texel
+    vl = origin[1] + tj * texel
+    uh, vh = ul + texel, vl + texel
+    cands, valid = [], []
+    for c in range(3):  # triangle corners in the square
+        u, v = tri[:, c, 0], tri[:, c, 1]
+        cands.append(tri[:, c, 2])
+        valid.append((u >= ul - eps) & (u <= uh + eps) & (v >= vl - eps) & (v <= vh + eps))
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    ok = np.abs(area) > 1e-12 * texel * texel
+    inv = np.where(ok, 1.0 / np.where(ok, area, 1.0), 0.0)
+    for su, sv in ((ul, vl), (uh, vl), (ul, vh), (uh, vh)):  # square corners in the triangle
+        l1 = ((b[:, 0] - su) * (c[:, 1] - sv) - (b[:, 1] - sv) * (c[:, 0] - su)) * inv
+        l2 = ((c[:, 0] - su) * (a[:, 1] - sv) - (c[:, 1] - sv) * (a[:, 0] - su)) * inv
+        l3 = 1.0 - l1 - l2
+        cands.append(l1 * a[:, 2] + l2 * b[:, 2] + l3 * c[:, 2])
+        valid.append(ok & (l1 >= -1e-9) & (l2 >= -1e-9) & (l3 >= -1e-9))
+    for e0, e1 in ((a, b), (b, c), (c, a)):  # triangle edges crossing the square's sides
+        d = e1 - e0
+        for axis, other, lo_side, hi_side in ((0, 1, vl, vh), (1, 0, ul, uh)):
+            for side in ((ul, uh) if axis == 0 else (vl, vh)):
+                moving = np.abs(d[:, axis]) > 0
+                t = np.where(moving, (side - e0[:, axis]) / np.where(moving, d[:, axis], 1.0), -1.0)
+                o = e0[:, other] + t * d[:, other]
+                cands.append(e0[:, 2] + t * d[:, 2])
+                valid.append(moving & (t >= 0) & (t <= 1) & (o >= lo_side - eps) & (o <= hi_side + eps))
+    cands, valid = np.stack(cands, axis=1), np.stack(valid, axis=1)
+    lo = np.where(valid, cands, np.inf).min(axis=1)
+    hi = np.where(valid, cands, -np.inf).max(axis=1)
+    return lo, hi
+
+
+def _texel_pairs(light_tris, origin, texel, dims):
+    """Yield chunks (tri index (P,), ti (P,), tj (P,)) of every texel in each triangle's
+    bounding box (clipped to the grid)."""
+    nx, ny = dims
+    uv = light_tris[..., :2]
+    first = np.floor((uv.min(axis=1) - origin) / texel).astype(np.int64)
+    last = np.floor((uv.max(axis=1) - origin) / texel).astype(np.int64)
+    keep = (last[:, 0] >= 0) & (last[:, 1] >= 0) & (first[:, 0] < nx) & (first[:, 1] < ny)
+    first = np.maximum(first, 0)
+    last = np.minimum(last, [nx - 1, ny - 1])
+    tris = np.nonzero(keep)[0]
+    first, last = first[tris], last[tris]
+    span = last - first + 1
+    counts = span[:, 0] * span[:, 1]
+    ends = np.cumsum(counts)
+    start = 0
+    while start < len(tris):
+        stop = max(int(np.searchsorted(ends, ends[start] - counts[start] + PAIR_CHUNK, 'right')),
+                   start + 1)
+        c = counts[start:stop]
+        owner = np.repeat(np.arange(start, stop), c)
+        local = np.arange(int(c.sum())) - np.repeat(np.cumsum(c) - c, c)
+        yield (tris[owner], first[owner, 0] + local % span[owner, 0],
+               first[owner, 1] + local // span[owner, 0])
+        start = stop
+
+
+def rasterise_slabs(light_tris, depths, origin, texel, dims):
+    """Front and back depth of the occluders in every slab, per texel, from the triangles.
+
+    light_tris: (T, 3, 3) light-space corners (u, v, w). Returns (zrange (S, ny, nx, 2)
+    float32, inside (S, ny, nx) bool: texel centre of slice s inside a solid).
+
+    Why triangles and not the SDF volume: slices are aligned to the light, not the world grid,
+    and a 128^3 voxel volume is 2-4x coarser than a 256^2 slice, which would blur exactly the
+    sharp contact shadows this technique is for; triangles give every slice its own exact,
+    conservative footprint (a triangle touching a texel anywhere counts there), edge-on walls
+    and occluders thinner than a slab included.
+
+    Slices inside geometry (the talk's warning): a slab wholly inside a solid has no surface in
+    it, so surfaces alone would let light through. Each texel column's crossings (at texel
+    centres) are sorted by depth; a slice plane is inside when the nearest crossing before it
+    faces the light (an entry) and the nearest after it faces away (an exit). Unlike a winding
+    count this stays right with open meshes (a floor plane, a table top) in the column; a slab
+    that starts or ends inside then extends its interval to that slice.
+    """
+    s_count = len(depths)
+    nx, ny = dims
+    w0, delta = float(depths[0]), float(depths[1] - depths[0])
+    zmin = np.full(s_count * ny * nx, np.inf)
+    zmax = np.full(s_count * ny * nx, -np.inf)
+    # Crossings per column, bucketed by the first slice after them (0 .. S; S = after all):
+    # keep per bucket the latest crossing's facing (for "before") and the earliest's (after).
+    buckets = (s_count + 1) * ny * nx
+    last_d = np.full(buckets, -np.inf)
+    first_d = np.full(buckets, np.inf)
+    last_sign = np.zeros(buckets, np.int8)
+    first_sign = np.zeros(buckets, np.int8)
+    e1 = light_tris[:, 1] - light_tris[:, 0]
+    e2 = light_tris[:, 2] - light_tris[:, 0]
+    facing = np.where(np.cross(e1, e2)[:, 2] < 0, 1, -1).astype(np.int8)  # +1: faces the light
+    for tri_idx, ti, tj in _texel_pairs(light_tris, origin, texel, dims):
+        tri = light_tris[tri_idx]
+        lo, hi = _depth_range_in_texels(tri, ti, tj, origin, texel)
+        lo, hi = np.maximum(lo, w0), np.minimum(hi, depths[-1])
+        hit = lo <= hi
+        lo, hi, ti_h, tj_h = lo[hit], hi[hit], ti[hit], tj[hit]
+        # A surface exactly on a slice plane goes into the slabs on both sides of it.
+        ka = np.clip(np.ceil((lo - w0) / delta - 1e-9), 1, s_count - 1).astype(np.int64)
+        kb = np.clip(np.floor((hi - w0) / delta + 1e-9) + 1, 1, s_count - 1).astype(np.int64)
+        kb = np.maximum(kb, ka)
+        n = kb - ka + 1
+        rep = np.repeat(np.arange(len(lo)), n)
+        k = ka[rep] + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+        idx = ti_h[rep] + nx * (tj_h[rep] + ny * k)
+        z0, z1 = np.maximum(lo[rep], depths[k - 1]), np.minimum(hi[rep], depths[k])
+        fits = z0 <= z1
+        np.minimum.at(zmin, idx[fits], z0[fits])
+        np.maximum.at(zmax, idx[fits], z1[fits])
+        # Crossings of the texel centre's column, for inside/outside.
+        cu = origin[0] + (ti + 0.5) * texel
+        cv = origin[1] + (tj + 0.5) * texel
+        a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+        area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+        ok = np.abs(area) > 1e-12 * texel * texel
+        inv = np.where(ok, 1.0 / np.where(ok, area, 1.0), 0.0)
+        l1 = ((b[:, 0] - cu) * (c[:, 1] - cv) - (b[:, 1] - cv) * (c[:, 0] - cu)) * inv
+        l2 = ((c[:, 0] - cu) * (a[:, 1] - cv) - (c[:, 1] - cv) * (a[:, 0] - cu)) * inv
+        l3 = 1.0 - l1 - l2
+        cover = ok & (l1 >= 0) & (l2 >= 0) & (l3 >= 0)
+        d = (l1 * a[:, 2] + l2 * b[:, 2] + l3 * c[:, 2])[cover]
+        sign = facing[tri_idx[cover]]
+        m = np.clip(np.floor((d - w0) / delta) + 1, 0, s_count).astype(np.int64)
+        col = (ti[cover] + nx * tj[cover])
+        cell = col + nx * ny * m
+        np.maximum.at(last_d, cell, d)
+        np.minimum.at(first_d, cell, d)
+        last_sign[cell[d >= last_d[cell]]] = sign[d >= last_d[cell]]
+        first_sign[cell[d <= first_d[cell]]] = sign[d <= first_d[cell]]
+    last_sign = last_sign.reshape(s_count + 1, ny, nx)
+    first_sign = first_sign.reshape(s_count + 1, ny, nx)
+    inside = np.zeros((s_count, ny, nx), bool)
+    before = np.zeros((ny, nx), np.int8)
+    after = np.zeros((s_count + 1, ny, nx), np.int8)
+    running = np.zeros((ny, nx), np.int8)
+    for m in range(s_count, 0, -1):  # nearest crossing at or after bucket m
+        running = np.where(first_sign[m] != 0, first_sign[m], running)
+        after[m] = running
+    for s in range(s_count):  # slice s: crossings before it are buckets 0..s
+        before = np.where(last_sign[s] != 0, last_sign[s], before)
+        inside[s] = (before == 1) & (after[s + 1] == -1)
+    zmin = zmin.reshape(s_count, ny, nx)
+    zmax = zmax.reshape(s_count, ny, nx)
+    w = depths[:, None, None]
+    zmin[1:] = np.where(inside[:-1], np.minimum(zmin[1:], w[:-1]), zmin[1:])
+    zmax[1:] = np.where(inside[1:], np.maximum(zmax[1:], w[1:]), zmax[1:])
+    zmin[0], zmax[0] = np.inf, -np.inf
+    empty = ~(zmin <= zmax)
+    zrange = np.stack([np.where(empty, EMPTY, zmin), np.where(empty, -EMPTY, zmax)], axis=-1)
+    return zrange.astype(np.float32), inside

@@ -88,7 +88,8 @@ def test_rasterised_slabs_hold_every_surface_point():
                            [[[0.2, -0.9, 0.4], [0.2, -0.3, 0.4], [0.2, -0.6, 1.5]]]])
     depths = np.linspace(0.2, 1.8, 9)
     origin, texel, dims = np.array([-1.1, -1.1]), 2.2 / 24, (24, 24)
-    zrange, _ = slices.rasterise_slabs(tris, depths, origin, texel, dims)
+    e = ref.engine()
+    zrange, _ = slices.rasterise_slabs(e.queue, program(), tris, depths, origin, texel, dims)
     w = rng.dirichlet([1, 1, 1], (len(tris), 4000))
     p = np.einsum('tnc,tcd->tnd', w, tris).reshape(-1, 3)
     ti = np.floor((p[:, 0] - origin[0]) / texel).astype(int)
@@ -98,7 +99,7 @@ def test_rasterised_slabs_hold_every_surface_point():
     z = zrange[k, tj, ti]
     assert np.all(z[:, 0] <= p[:, 2] + 1e-5) and np.all(p[:, 2] <= z[:, 1] + 1e-5)
     # The flat triangle alone, at w = 1.0 = a slice plane: in the slabs on both sides, exactly.
-    zrange, _ = slices.rasterise_slabs(tris[12:13], depths, origin, texel, dims)
+    zrange, _ = slices.rasterise_slabs(e.queue, program(), tris[12:13], depths, origin, texel, dims)
     assert np.all(zrange[4:6, 12, 12] == np.float32(1.0))
     assert np.all(zrange[[3, 6], 12, 12, 0] > zrange[[3, 6], 12, 12, 1])
     assert np.all(zrange[0, ..., 0] > zrange[0, ..., 1])  # slab 0 is always empty
@@ -115,7 +116,9 @@ def test_slices_inside_a_solid_block_and_open_planes_do_not():
     plane = plane[:, ::-1]  # faces the light (its normal points toward w = 0)
     tris = np.concatenate([box, plane])
     depths = np.linspace(0.3, 1.5, 13)
-    zrange, inside = slices.rasterise_slabs(tris, depths, np.array([-1.0, -1.0]), 2 / 32, (32, 32))
+    e = ref.engine()
+    zrange, inside = slices.rasterise_slabs(e.queue, program(), tris, depths, np.array([-1.0, -1.0]),
+                                            2 / 32, (32, 32))
     centre = zrange[:, 16, 16]
     for s in range(3, 12):  # slabs strictly inside the box (0.5 < w < 1.5)
         assert centre[s, 0] == pytest.approx(depths[s - 1]) and centre[s, 1] == pytest.approx(depths[s])
@@ -123,37 +126,75 @@ def test_slices_inside_a_solid_block_and_open_planes_do_not():
     assert np.all(zrange[3:, 2, 2, 0] > zrange[3:, 2, 2, 1])
 
 
-def test_propagate_kernel_matches_numpy():
+# Cases: slabs close to the light (delta / w up to 0.3: every block takes the per-texel
+# reads of propagate_slow), and far from it with sparse occupancy (most blocks take
+# propagate_fast's vector reads, the rest propagate_slow's), grids not a multiple of the
+# 16-texel blocks, light samples off the grid (clamped reads through the padded rows).
+@pytest.mark.parametrize('w_range,occupancy,nx,ny', [((0.3, 0.9), 0.15, 20, 14),
+                                                     ((2.0, 2.5), 0.02, 45, 30)])
+def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
     e = ref.engine()
     rng = np.random.default_rng(7)
     light = area_light((0.8, 0.5), (0, 0, 1.0), 10.0)
     frame = slices.light_frame(light)
-    nx, ny, s_count = 20, 14, 6
-    depths = np.linspace(0.3, 0.9, s_count)
+    s_count = 6
+    depths = np.linspace(*w_range, s_count)
     zr = np.full((s_count, ny, nx, 2), [slices.EMPTY, -slices.EMPTY], np.float32)
-    occupied = rng.random((s_count, ny, nx)) < 0.15
+    occupied = rng.random((s_count, ny, nx)) < occupancy
     lo = rng.uniform(depths[:-1, None, None], depths[1:, None, None], (s_count - 1, ny, nx))
     hi = lo + rng.uniform(0, 0.05, lo.shape)
     zr[1:, ..., 0] = np.where(occupied[1:], lo, slices.EMPTY)
     zr[1:, ..., 1] = np.where(occupied[1:], hi, -slices.EMPTY)
-    stack = slices.SliceStack(frame, depths, np.array([-1.0, -0.7]), 0.1, (nx, ny), zr,
-                              slices.slab_bounds(zr))
-    slices.propagate(e.queue, program(), stack, rays=8, regions=2, max_march=6)
+    stack = slices.SliceStack(frame, depths, np.array([-1.0, -0.7]), 0.1, (nx, ny), zr)
+    slices.propagate(e.queue, program(), stack, rays=8, regions=2)
     got = slices.stack_array(e.queue, stack)
     expected = np.ones_like(got, np.float64)
     for s in range(1, s_count):
         samples = slices.light_samples(frame, stack, 2, 2, s).reshape(4, 2, 2)
         expected[s] = ref.propagate_slice(got[s - 1].astype(np.float64), zr[s], samples,
-                                          depths[s], depths[1] - depths[0], 6)
+                                          depths[s], depths[1] - depths[0])
     # Fed the kernel's own previous slice, so only one slice's float32 rounding shows: 1e-6.
     ref.compare('slices_propagate', got, expected, max_abs=1e-4, mean_abs=1e-6)
-    assert 0.2 < got[-1].mean() < 0.95  # the random slabs do block some rays
+    # The random slabs do block some rays (measured 0.39 and 0.88).
+    assert 0.2 < got[-1].mean() < 0.95 if occupancy > 0.1 else 0.8 < got[-1].mean() < 0.97
     coords = np.column_stack([rng.uniform(-1, nx, 50), rng.uniform(-1, ny, 50),
                               rng.uniform(-0.5, s_count, 50)]).astype(np.float32)
     looked = slices.stack_visibility(e.queue, program(), stack, coords)
     ref.compare('slices_lookup', looked, ref.stack_lookup(got.astype(np.float64), coords),
                 max_abs=1e-5)
     stack.release()
+
+
+def test_rasteriser_kernels_match_numpy():
+    # The kernels against tests/reference.py's float64 rasteriser: the same slabs, except
+    # that the kernels' texels are 1e-4 texel wider (float32), which may add a texel a
+    # triangle only grazes; depths agree to float32 rounding.
+    e = ref.engine()
+    tris = np.concatenate([primitives.plane((0, 0, 0), (3, 3), (3, 3)),
+                           primitives.box((-0.5, -0.4, 0), (0.3, 0.5, 0.7), 2),
+                           primitives.sphere((0.6, 0.5, 0.5), 0.3, 12, 6)])
+    tris[..., 2] = 2.0 - tris[..., 2]  # a light at z = 2 looking down: w = 2 - z
+    tris = tris[:, ::-1]
+    depths = np.linspace(1.2, 2.0, 17)
+    # (origin off the geometry's round coordinates: no edge lies on a texel boundary, where
+    # the reference's float64 box may drop a texel the edge touches)
+    origin, texel, dims = np.array([-1.6037, -1.5981]), 3.2 / 40, (40, 37)
+    got, inside = slices.rasterise_slabs(e.queue, program(), tris, depths, origin, texel, dims)
+    expected, inside_ref = ref.rasterise_slabs(tris, depths, origin, texel, dims)
+    occ, occ_ref = got[..., 0] <= got[..., 1], expected[..., 0] <= expected[..., 1]
+    assert np.all(occ[occ_ref]) and (occ & ~occ_ref).sum() <= 0.01 * occ_ref.sum()
+    both = occ & occ_ref
+    # Conservative: the kernels' range holds the reference's; wider by the 1e-4-texel widening
+    # times the depth slope of steep (silhouette) triangles, measured 4.4e-5 m.
+    assert np.all(got[both][:, 0] <= expected[both][:, 0] + 1e-6)
+    assert np.all(got[both][:, 1] >= expected[both][:, 1] - 1e-6)
+    assert np.abs(got[both] - expected[both]).max() <= 2e-4
+    # Inside/outside agrees except on slice planes that a vertex lies on exactly (the box's
+    # top at w = 1.3, its bottom and the floor at 2.0, ...), where float rounding decides
+    # which side of the plane a crossing falls.
+    on_plane = np.any(np.abs(tris[..., 2].reshape(-1, 1) - depths) < 1e-6, axis=0)
+    assert (~on_plane).sum() >= 8
+    assert np.array_equal(inside[~on_plane], inside_ref[~on_plane]) and inside.sum() > 1000
 
 
 def bake(tris, pts, nrm, lights, **kw):

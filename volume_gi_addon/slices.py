@@ -39,8 +39,9 @@ from .clctx import padded, LOCAL_SIZE
 AREA_RADIANCE_PER_WATT = 1.0 / math.pi  # times 1/A
 DISK_SIDES = 16  # disk and ellipse lights become area-preserving 16-gons (see light_frame)
 EMPTY = 1e30  # zmin of a texel with nothing in its slab (zmax is -EMPTY)
-MAX_MARCH = 24  # samples per ray per slab at most (longer segments are sampled sparser)
-PAIR_CHUNK = 400_000  # triangle-texel pairs handled at once by the rasteriser
+MAX_MARCH = 24  # kept for callers of propagate/bake_slices; rays now test each texel once
+MAX_CROSSINGS = 16  # cl/slices.cl: surfaces kept per texel column for inside/outside
+W, PADX = 16, 16  # cl/slices.cl: texels per propagate work-item, padding columns per row side
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,20 @@ def light_frame(light, sides=DISK_SIDES):
                       disk, np.stack([half_x, half_y]))
 
 
+def _lambert_sum(rx, ry, rz, nrm):
+    """sum over polygon edges of theta * (a x b) . n / |a x b| for corner vectors r (K, N)
+    per component (corners counter-clockwise about the light's normal), N points."""
+    bx, by, bz = np.roll(rx, -1, axis=0), np.roll(ry, -1, axis=0), np.roll(rz, -1, axis=0)
+    cx = ry * bz - rz * by
+    cy = rz * bx - rx * bz
+    cz = rx * by - ry * bx
+    sin = np.sqrt(cx * cx + cy * cy + cz * cz)
+    theta = np.arctan2(sin, rx * bx + ry * by + rz * bz)
+    cn = cx * nrm[:, 0] + cy * nrm[:, 1] + cz * nrm[:, 2]
+    ok = sin > 0
+    return (np.where(ok, theta * cn / np.where(ok, sin, 1.0), 0.0)).sum(axis=0)
+
+
 def polygon_form_factor(points, normals, polygon):
     """Lambert's polygon formula: (1/pi) * integral of cos(theta) over the solid angle of
     ``polygon`` seen from each point, with the polygon first clipped to the point's upper
@@ -116,9 +131,28 @@ def polygon_form_factor(points, normals, polygon):
 
     points, normals: (N, 3); polygon: (K, 3) world corners, counter-clockwise seen from the
     points (any other winding gives the negative). Returns (N,) float64 in [0, 1].
+
+    Points that see every corner above their horizon (nearly all, usually) take the plain
+    formula on (K, N) component arrays; only the others go through the clipping below.
     """
-    p = np.asarray(points, np.float64)
-    nrm = np.asarray(normals, np.float64)
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    nrm = np.asarray(normals, np.float64).reshape(-1, 3)
+    poly = np.asarray(polygon, np.float64)
+    rx = poly[:, 0:1] - p[:, 0]
+    ry = poly[:, 1:2] - p[:, 1]
+    rz = poly[:, 2:3] - p[:, 2]
+    above = ((rx * nrm[:, 0] + ry * nrm[:, 1] + rz * nrm[:, 2]) >= 0).all(axis=0)
+    ff = np.empty(len(p))
+    if above.all():
+        ff[:] = -_lambert_sum(rx, ry, rz, nrm) / (2 * math.pi)
+    else:
+        ff[above] = -_lambert_sum(rx[:, above], ry[:, above], rz[:, above], nrm[above]) / (2 * math.pi)
+        ff[~above] = _clipped_form_factor(p[~above], nrm[~above], poly)
+    return np.clip(ff, 0.0, 1.0)
+
+
+def _clipped_form_factor(p, nrm, polygon):
+    """polygon_form_factor for points that see part of the polygon below their horizon."""
     r = np.asarray(polygon, np.float64)[None, :, :] - p[:, None, :]  # (N, K, 3)
     k = r.shape[1]
     d = np.einsum('nkc,nc->nk', r, nrm)
@@ -147,7 +181,7 @@ def polygon_form_factor(points, normals, polygon):
     term = np.where(sin > 0, theta * np.einsum('nkc,nc->nk', c, nrm) / np.where(sin > 0, sin, 1), 0)
     # Counter-clockwise about the emission normal n means clockwise seen from in front, hence -.
     ff = -term.sum(axis=1) / (2 * math.pi)
-    return np.where(none, 0.0, np.clip(ff, 0.0, 1.0))
+    return np.where(none, 0.0, ff)
 
 
 def rect_irradiance(points, normals, light):
@@ -183,11 +217,12 @@ class SliceStack:
              (s >= 1) is [w_{s-1}, w_s]; slice 0 sees the whole light (nothing lies before it)
     origin:  (2,) light-space (u, v) of texel (0, 0)'s low corner, metres
     texel:   texel edge, metres; dims: (nx, ny)
-    zrange:  (S, ny, nx, 2) float32 (zmin, zmax) of the occluders in each slab, (EMPTY, -EMPTY)
-             where there are none; slab 0 is always empty
-    bounds:  (S, 4) int32 occupied texel box (i0, j0, i1, j1) per slab; i0 > i1 when empty
-    vis:     device buffer of S*C*ny*nx float32 visibility in [0, 1] (C = regions^2 channels,
-             one per part of the light), or None before propagate
+    zrange:  the (zmin, zmax) of the occluders in each slab per texel, (EMPTY, -EMPTY) where
+             there are none (slab 0 always): an (S, ny, nx, 2) float32 host array, or the device
+             buffer of one (what ``build_stack`` makes; ``slab_array`` reads it back)
+    vis:     device buffer of S*C planes of visibility in [0, 1] (C = regions^2 channels, one
+             per part of the light), each ny rows of ``row_stride`` float32 with the texels at
+             PADX.. (see cl/slices.cl), or None before propagate; ``stack_array`` reads it
     """
 
     frame: LightFrame
@@ -195,15 +230,19 @@ class SliceStack:
     origin: np.ndarray
     texel: float
     dims: tuple
-    zrange: np.ndarray
-    bounds: np.ndarray
+    zrange: object
     vis: object = None
     crosses_light: bool = False  # some occluder pierces the light's plane inside its footprint
     regions: int = 1  # the light is split into regions x regions parts, a channel each
+    sat: object = None  # device summed-area table of each slab's occupancy (propagate makes it)
 
     @property
     def delta(self):
         return float(self.depths[1] - self.depths[0])
+
+    @property
+    def row_stride(self):
+        return row_stride(self.dims[0])
 
     def texel_coords(self, light_points):
         """(N, 3) light-space points -> (N, 3) float32 (x, y, slice) as the lookup kernel reads
@@ -215,9 +254,18 @@ class SliceStack:
         return np.stack([x, y, z], axis=1).astype(np.float32)
 
     def release(self):
-        if self.vis is not None:
-            self.vis.release()
-            self.vis = None
+        """Free the device buffers (visibility, slabs, occupancy table)."""
+        for name in ('vis', 'sat', 'zrange'):
+            buf = getattr(self, name)
+            if isinstance(buf, cl.MemoryObjectHolder):
+                buf.release()
+                setattr(self, name, None)
+
+
+def row_stride(nx):
+    """Floats per stored row of a visibility plane: the texels rounded up to whole W-blocks,
+    and PADX replicated edge columns on each side (cl/slices.cl)."""
+    return PADX + W * (-(-int(nx) // W)) + PADX
 
 
 def lookup_points(frame, points, normals, texel, delta, normal_bias=2.0, depth_bias=1.0):
@@ -264,206 +312,118 @@ def fit_stack(frame, light_tris, lit_points, slice_count, slice_res):
     return depths, origin, float(texel), (int(dims[0]), int(dims[1]))
 
 
-def _depth_range_in_texels(tri, ti, tj, origin, texel):
-    """For pairs (triangle, texel): (lo, hi) light-space depth of triangle ∩ texel square, or
-    lo > hi where they miss. tri: (P, 3, 3) (u, v, w); ti, tj: (P,) texel indices.
-
-    Depth is linear on a triangle, so its extremes over the (convex) clipped polygon are at that
-    polygon's vertices: triangle corners inside the square, square corners inside the triangle,
-    and triangle edges crossing the square's sides. Checking all 19 candidates handles triangles
-    seen edge-on (walls parallel to the light's normal), which cover no area but do block.
-    """
-    eps = 1e-7 * texel
-    ul = origin[0] + ti * texel
-    vl = origin[1] + tj * texel
-    uh, vh = ul + texel, vl + texel
-    cands, valid = [], []
-    for c in range(3):  # triangle corners in the square
-        u, v = tri[:, c, 0], tri[:, c, 1]
-        cands.append(tri[:, c, 2])
-        valid.append((u >= ul - eps) & (u <= uh + eps) & (v >= vl - eps) & (v <= vh + eps))
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
-    ok = np.abs(area) > 1e-12 * texel * texel
-    inv = np.where(ok, 1.0 / np.where(ok, area, 1.0), 0.0)
-    for su, sv in ((ul, vl), (uh, vl), (ul, vh), (uh, vh)):  # square corners in the triangle
-        l1 = ((b[:, 0] - su) * (c[:, 1] - sv) - (b[:, 1] - sv) * (c[:, 0] - su)) * inv
-        l2 = ((c[:, 0] - su) * (a[:, 1] - sv) - (c[:, 1] - sv) * (a[:, 0] - su)) * inv
-        l3 = 1.0 - l1 - l2
-        cands.append(l1 * a[:, 2] + l2 * b[:, 2] + l3 * c[:, 2])
-        valid.append(ok & (l1 >= -1e-9) & (l2 >= -1e-9) & (l3 >= -1e-9))
-    for e0, e1 in ((a, b), (b, c), (c, a)):  # triangle edges crossing the square's sides
-        d = e1 - e0
-        for axis, other, lo_side, hi_side in ((0, 1, vl, vh), (1, 0, ul, uh)):
-            for side in ((ul, uh) if axis == 0 else (vl, vh)):
-                moving = np.abs(d[:, axis]) > 0
-                t = np.where(moving, (side - e0[:, axis]) / np.where(moving, d[:, axis], 1.0), -1.0)
-                o = e0[:, other] + t * d[:, other]
-                cands.append(e0[:, 2] + t * d[:, 2])
-                valid.append(moving & (t >= 0) & (t <= 1) & (o >= lo_side - eps) & (o <= hi_side + eps))
-    cands, valid = np.stack(cands, axis=1), np.stack(valid, axis=1)
-    lo = np.where(valid, cands, np.inf).min(axis=1)
-    hi = np.where(valid, cands, -np.inf).max(axis=1)
-    return lo, hi
-
-
-def _texel_pairs(light_tris, origin, texel, dims):
-    """Yield chunks (tri index (P,), ti (P,), tj (P,)) of every texel in each triangle's
-    bounding box (clipped to the grid)."""
+def _slab_buffers(queue, program, light_tris, depths, origin, texel, dims):
+    """Rasterise on the device: (zrange buffer (S, ny, nx) float2, inside buffer (S, ny, nx)
+    uint8). light_tris: (T, 3, 3) light-space corners (u, v, w), metres."""
+    ctx = queue.context
     nx, ny = dims
-    uv = light_tris[..., :2]
-    first = np.floor((uv.min(axis=1) - origin) / texel).astype(np.int64)
-    last = np.floor((uv.max(axis=1) - origin) / texel).astype(np.int64)
-    keep = (last[:, 0] >= 0) & (last[:, 1] >= 0) & (first[:, 0] < nx) & (first[:, 1] < ny)
-    first = np.maximum(first, 0)
-    last = np.minimum(last, [nx - 1, ny - 1])
-    tris = np.nonzero(keep)[0]
-    first, last = first[tris], last[tris]
-    span = last - first + 1
-    counts = span[:, 0] * span[:, 1]
-    ends = np.cumsum(counts)
-    start = 0
-    while start < len(tris):
-        stop = max(int(np.searchsorted(ends, ends[start] - counts[start] + PAIR_CHUNK, 'right')),
-                   start + 1)
-        c = counts[start:stop]
-        owner = np.repeat(np.arange(start, stop), c)
-        local = np.arange(int(c.sum())) - np.repeat(np.cumsum(c) - c, c)
-        yield (tris[owner], first[owner, 0] + local % span[owner, 0],
-               first[owner, 1] + local // span[owner, 0])
-        start = stop
+    s_count = len(depths)
+    plane = nx * ny
+    tris = np.asarray(light_tris, np.float64).reshape(-1, 3, 3)
+    e1, e2 = tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
+    facing = np.where(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0, 1.0, -1.0)  # +1: faces the light
+    corners = np.empty((len(tris), 3, 4), np.float32)
+    corners[..., 0] = (tris[..., 0] - origin[0]) / texel
+    corners[..., 1] = (tris[..., 1] - origin[1]) / texel
+    corners[..., 2] = tris[..., 2]
+    corners[..., 3] = facing[:, None]
+    # Texel boxes, widened past the kernel's 1e-4-texel tolerance, clipped to the grid.
+    lo = np.floor(corners[..., :2].min(axis=1) - 1e-3).astype(np.int64)
+    hi = np.floor(corners[..., :2].max(axis=1) + 1e-3).astype(np.int64)
+    lo, hi = np.maximum(lo, 0), np.minimum(hi, [nx - 1, ny - 1])
+    keep = np.all(lo <= hi, axis=1) & (tris[..., 2].max(axis=1) >= depths[0]) & \
+        (tris[..., 2].min(axis=1) <= depths[-1])
+    corners, lo, hi = corners[keep], lo[keep], hi[keep]
+    tiles = ((hi - lo) // 8 + 1).prod(axis=1)
+    count = int(tiles.sum())
+    zr = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 8 * s_count * plane)
+    cl.enqueue_fill_buffer(queue, zr, np.array([EMPTY, -EMPTY], np.float32), 0, 8 * s_count * plane)
+    counts = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * plane)
+    cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * plane)
+    keys = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * MAX_CROSSINGS * plane)
+    depth_buf = _upload(ctx, np.asarray(depths, np.float32))
+    temps = [counts, keys, depth_buf]
+    if count:
+        owner = np.repeat(np.arange(len(tiles)), tiles)
+        local = np.arange(count) - np.repeat(np.cumsum(tiles) - tiles, tiles)
+        pairs = np.stack([owner, local], axis=1).astype(np.int32)
+        boxes = np.concatenate([lo, hi], axis=1).astype(np.int32)
+        bufs = [_upload(ctx, corners), _upload(ctx, boxes), _upload(ctx, pairs)]
+        temps += bufs
+        program.raster(queue, padded(count), (LOCAL_SIZE,), bufs[0], bufs[1], bufs[2],
+                       np.int32(count), depth_buf, np.int32(s_count), np.int32(nx),
+                       np.int32(ny), zr, counts, keys)
+    inside = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, s_count * plane)
+    cl.enqueue_fill_buffer(queue, inside, np.uint8(0), 0, s_count * plane)
+    program.raster_finish(queue, padded(plane), (LOCAL_SIZE,), zr, counts, keys, depth_buf,
+                          np.int32(s_count), np.int32(nx), np.int32(ny), inside)
+    queue.finish()
+    for buf in temps:
+        buf.release()
+    return zr, inside
 
 
-def rasterise_slabs(light_tris, depths, origin, texel, dims):
-    """Front and back depth of the occluders in every slab, per texel, from the triangles.
+def rasterise_slabs(queue, program, light_tris, depths, origin, texel, dims):
+    """Front and back depth of the occluders in every slab, per texel, from the triangles
+    (OpenCL kernels 'raster' and 'raster_finish'; tests/reference.py has them in numpy).
 
-    light_tris: (T, 3, 3) light-space corners (u, v, w). Returns (zrange (S, ny, nx, 2)
-    float32, inside (S, ny, nx) bool: texel centre of slice s inside a solid).
+    light_tris: (T, 3, 3) light-space corners (u, v, w). Returns host arrays (zrange
+    (S, ny, nx, 2) float32, inside (S, ny, nx) bool: texel centre of slice s inside a solid).
+
+    Conservative: a triangle touching a texel anywhere (within 1e-4 texel) counts there, with
+    the exact depth range it has over the texel's square, so every surface point lies in its
+    texel's [zmin, zmax] of the slab it is in, edge-on walls included.
 
     Why triangles and not the SDF volume: slices are aligned to the light, not the world grid,
     and a 128^3 voxel volume is 2-4x coarser than a 256^2 slice, which would blur exactly the
     sharp contact shadows this technique is for; triangles give every slice its own exact,
-    conservative footprint (a triangle touching a texel anywhere counts there), edge-on walls
-    and occluders thinner than a slab included.
+    conservative footprint, edge-on walls and occluders thinner than a slab included.
 
     Slices inside geometry (the talk's warning): a slab wholly inside a solid has no surface in
     it, so surfaces alone would let light through. Each texel column's crossings (at texel
-    centres) are sorted by depth; a slice plane is inside when the nearest crossing before it
+    centres; the first MAX_CROSSINGS of them) are sorted by depth; a slice plane is inside when the nearest crossing before it
     faces the light (an entry) and the nearest after it faces away (an exit). Unlike a winding
     count this stays right with open meshes (a floor plane, a table top) in the column; a slab
     that starts or ends inside then extends its interval to that slice.
     """
-    s_count = len(depths)
+    zr, inside = _slab_buffers(queue, program, light_tris, depths, origin, texel, dims)
     nx, ny = dims
-    w0, delta = float(depths[0]), float(depths[1] - depths[0])
-    zmin = np.full(s_count * ny * nx, np.inf)
-    zmax = np.full(s_count * ny * nx, -np.inf)
-    # Crossings per column, bucketed by the first slice after them (0 .. S; S = after all):
-    # keep per bucket the latest crossing's facing (for "before") and the earliest's (after).
-    buckets = (s_count + 1) * ny * nx
-    last_d = np.full(buckets, -np.inf)
-    first_d = np.full(buckets, np.inf)
-    last_sign = np.zeros(buckets, np.int8)
-    first_sign = np.zeros(buckets, np.int8)
-    e1 = light_tris[:, 1] - light_tris[:, 0]
-    e2 = light_tris[:, 2] - light_tris[:, 0]
-    facing = np.where(np.cross(e1, e2)[:, 2] < 0, 1, -1).astype(np.int8)  # +1: faces the light
-    for tri_idx, ti, tj in _texel_pairs(light_tris, origin, texel, dims):
-        tri = light_tris[tri_idx]
-        lo, hi = _depth_range_in_texels(tri, ti, tj, origin, texel)
-        lo, hi = np.maximum(lo, w0), np.minimum(hi, depths[-1])
-        hit = lo <= hi
-        lo, hi, ti_h, tj_h = lo[hit], hi[hit], ti[hit], tj[hit]
-        # A surface exactly on a slice plane goes into the slabs on both sides of it.
-        ka = np.clip(np.ceil((lo - w0) / delta - 1e-9), 1, s_count - 1).astype(np.int64)
-        kb = np.clip(np.floor((hi - w0) / delta + 1e-9) + 1, 1, s_count - 1).astype(np.int64)
-        kb = np.maximum(kb, ka)
-        n = kb - ka + 1
-        rep = np.repeat(np.arange(len(lo)), n)
-        k = ka[rep] + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
-        idx = ti_h[rep] + nx * (tj_h[rep] + ny * k)
-        z0, z1 = np.maximum(lo[rep], depths[k - 1]), np.minimum(hi[rep], depths[k])
-        fits = z0 <= z1
-        np.minimum.at(zmin, idx[fits], z0[fits])
-        np.maximum.at(zmax, idx[fits], z1[fits])
-        # Crossings of the texel centre's column, for inside/outside.
-        cu = origin[0] + (ti + 0.5) * texel
-        cv = origin[1] + (tj + 0.5) * texel
-        a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-        area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
-        ok = np.abs(area) > 1e-12 * texel * texel
-        inv = np.where(ok, 1.0 / np.where(ok, area, 1.0), 0.0)
-        l1 = ((b[:, 0] - cu) * (c[:, 1] - cv) - (b[:, 1] - cv) * (c[:, 0] - cu)) * inv
-        l2 = ((c[:, 0] - cu) * (a[:, 1] - cv) - (c[:, 1] - cv) * (a[:, 0] - cu)) * inv
-        l3 = 1.0 - l1 - l2
-        cover = ok & (l1 >= 0) & (l2 >= 0) & (l3 >= 0)
-        d = (l1 * a[:, 2] + l2 * b[:, 2] + l3 * c[:, 2])[cover]
-        sign = facing[tri_idx[cover]]
-        m = np.clip(np.floor((d - w0) / delta) + 1, 0, s_count).astype(np.int64)
-        col = (ti[cover] + nx * tj[cover])
-        cell = col + nx * ny * m
-        np.maximum.at(last_d, cell, d)
-        np.minimum.at(first_d, cell, d)
-        last_sign[cell[d >= last_d[cell]]] = sign[d >= last_d[cell]]
-        first_sign[cell[d <= first_d[cell]]] = sign[d <= first_d[cell]]
-    last_sign = last_sign.reshape(s_count + 1, ny, nx)
-    first_sign = first_sign.reshape(s_count + 1, ny, nx)
-    inside = np.zeros((s_count, ny, nx), bool)
-    before = np.zeros((ny, nx), np.int8)
-    after = np.zeros((s_count + 1, ny, nx), np.int8)
-    running = np.zeros((ny, nx), np.int8)
-    for m in range(s_count, 0, -1):  # nearest crossing at or after bucket m
-        running = np.where(first_sign[m] != 0, first_sign[m], running)
-        after[m] = running
-    for s in range(s_count):  # slice s: crossings before it are buckets 0..s
-        before = np.where(last_sign[s] != 0, last_sign[s], before)
-        inside[s] = (before == 1) & (after[s + 1] == -1)
-    zmin = zmin.reshape(s_count, ny, nx)
-    zmax = zmax.reshape(s_count, ny, nx)
-    w = depths[:, None, None]
-    zmin[1:] = np.where(inside[:-1], np.minimum(zmin[1:], w[:-1]), zmin[1:])
-    zmax[1:] = np.where(inside[1:], np.maximum(zmax[1:], w[1:]), zmax[1:])
-    zmin[0], zmax[0] = np.inf, -np.inf
-    empty = ~(zmin <= zmax)
-    zrange = np.stack([np.where(empty, EMPTY, zmin), np.where(empty, -EMPTY, zmax)], axis=-1)
-    return zrange.astype(np.float32), inside
+    zrange = np.empty((len(depths), ny, nx, 2), np.float32)
+    flags = np.empty((len(depths), ny, nx), np.uint8)
+    cl.enqueue_copy(queue, zrange, zr)
+    cl.enqueue_copy(queue, flags, inside)
+    zr.release()
+    inside.release()
+    return zrange, flags.astype(bool)
 
 
-def slab_bounds(zrange):
-    """(S, 4) int32 (i0, j0, i1, j1) box of the texels with anything in each slab."""
-    occupied = zrange[..., 0] <= zrange[..., 1]
-    out = np.tile(np.array([1, 1, 0, 0], np.int32), (len(zrange), 1))
-    for s, occ in enumerate(occupied):
-        cols, rows = np.nonzero(occ.any(axis=0))[0], np.nonzero(occ.any(axis=1))[0]
-        if len(cols):
-            out[s] = (cols[0], rows[0], cols[-1], rows[-1])
-    return out
+def build_stack(queue, program, frame, light_tris, lit_points, slice_count=64, slice_res=256):
+    """The geometry of one light's stack (slabs on the device; ``propagate`` makes ``vis``).
 
-
-def build_stack(frame, triangles, lit_points, slice_count=64, slice_res=256):
-    """The geometry of one light's stack (host arrays only; ``propagate`` makes ``vis``).
-
-    frame: LightFrame; triangles: (T, 3, 3) world occluder corners (T may be 0);
+    frame: LightFrame; light_tris: (T, 3, 3) light-space occluder corners (T may be 0);
     lit_points: (M, 3) light-space lookup points of the receivers the light reaches.
     """
     if slice_count < 2 or slice_res < 4:
         raise ValueError("Irradiance slices need at least 2 slices of 4 x 4 texels")
-    tris = frame.to_light(np.asarray(triangles, np.float64).reshape(-1, 3, 3))
+    tris = np.asarray(light_tris, np.float64).reshape(-1, 3, 3)
     depths, origin, texel, dims = fit_stack(frame, tris, lit_points, slice_count, slice_res)
-    # Only triangles in front of the light and within the grid can block a ray to it.
-    w_lo, w_hi = tris[..., 2].min(axis=1), tris[..., 2].max(axis=1)
-    uv_lo, uv_hi = tris[..., :2].min(axis=1), tris[..., :2].max(axis=1)
-    grid_hi = origin + np.array(dims) * texel
-    near = (w_hi >= depths[0]) & (w_lo <= depths[-1]) & \
-        np.all(uv_hi >= origin, axis=1) & np.all(uv_lo <= grid_hi, axis=1)
-    tris = tris[near]
     poly = frame.to_light(frame.polygon)[:, :2]
     pierce = (tris[..., 2].min(axis=1) < 0) & (tris[..., 2].max(axis=1) > 0) & \
         np.all(tris[..., :2].max(axis=1) >= poly.min(axis=0), axis=1) & \
         np.all(tris[..., :2].min(axis=1) <= poly.max(axis=0), axis=1)
-    zrange, _ = rasterise_slabs(tris, depths, origin, texel, dims)
-    return SliceStack(frame, depths, origin, texel, dims, zrange, slab_bounds(zrange),
-                      crosses_light=bool(pierce.any()))
+    zr, inside = _slab_buffers(queue, program, tris, depths, origin, texel, dims)
+    inside.release()
+    return SliceStack(frame, depths, origin, texel, dims, zr, crosses_light=bool(pierce.any()))
+
+
+def slab_array(queue, stack):
+    """The stack's slabs as an (S, ny, nx, 2) float32 host array (tests, debugging)."""
+    if isinstance(stack.zrange, np.ndarray):
+        return stack.zrange
+    nx, ny = stack.dims
+    out = np.empty((len(stack.depths), ny, nx, 2), np.float32)
+    cl.enqueue_copy(queue, out, stack.zrange)
+    return out
 
 
 def light_samples(frame, stack, per_region, grid, slice_index):
@@ -507,6 +467,21 @@ def _upload(ctx, array):
                      hostbuf=np.ascontiguousarray(array))
 
 
+def _occupancy_table(queue, program, stack):
+    """Upload a host zrange if need be, and build the slabs' occupancy summed-area table."""
+    ctx = queue.context
+    nx, ny = stack.dims
+    s_count = len(stack.depths)
+    if isinstance(stack.zrange, np.ndarray):
+        stack.zrange = _upload(ctx, np.asarray(stack.zrange, np.float32))
+    if stack.sat is None:
+        stack.sat = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * s_count * (nx + 1) * (ny + 1))
+        program.sat_rows(queue, padded(s_count * (ny + 1)), (LOCAL_SIZE,), stack.zrange,
+                         np.int32(nx), np.int32(ny), np.int32(s_count), stack.sat)
+        program.sat_cols(queue, padded(s_count * (nx + 1)), (LOCAL_SIZE,), np.int32(nx),
+                         np.int32(ny), np.int32(s_count), stack.sat)
+
+
 def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_MARCH,
               regions=2):
     """Carry visibility through ``stack`` from the light outward, on the device.
@@ -518,6 +493,10 @@ def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_M
     boxes, whose widths add only in quadrature); per-part channels keep which side of the light
     a ray came from. regions=1 is the talk's single channel.
 
+    A ray is blocked when it touches an occupied texel of the slab at a depth inside that
+    texel's [zmin, zmax]; every texel it crosses is tested once, exactly (``max_march`` is
+    kept for callers and unused: the old sampled march needed it).
+
     Refreshes slices s >= 1 with s % stride == phase % stride (stride 1: all), in order, each
     reading slice s-1 as it is now; a stale stack (another light position) can thus be brought
     up to date a fraction per call, as the talk's demo does a quarter per frame. A stack with
@@ -526,47 +505,56 @@ def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_M
     ctx = queue.context
     nx, ny = stack.dims
     s_count = len(stack.depths)
-    plane = nx * ny
+    plane = stack.row_stride * ny
     channels = regions * regions
     per_region = max(1, -(-int(rays) // channels))
     size = 4 * s_count * channels * plane
     if stack.vis is None or stack.vis.size != size or stack.regions != regions:
-        stack.release()
+        if stack.vis is not None:
+            stack.vis.release()
         stack.vis = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, size)
-        cl.enqueue_fill_buffer(queue, stack.vis, np.float32(1.0), 0, size)
+        # Slice 0 sees the whole light; a full update writes every other slice.
+        cl.enqueue_fill_buffer(queue, stack.vis, np.float32(1.0), 0, 4 * channels * plane)
         stride, phase = 1, 0
     stack.regions = regions
     stride = max(1, int(stride))
     todo = [s for s in range(1, s_count) if s % stride == phase % stride]
     if not todo:
         return stack
-    zr_buf = _upload(ctx, stack.zrange)
-    bounds_buf = _upload(ctx, stack.bounds)
+    _occupancy_table(queue, program, stack)
     samples = np.stack([light_samples(stack.frame, stack, per_region, regions, s) for s in todo])
-    samples_buf = _upload(ctx, samples)
+    bounds = np.concatenate([samples.min(axis=1), samples.max(axis=1)], axis=1)
+    samples_buf, bounds_buf = _upload(ctx, samples), _upload(ctx, bounds.astype(np.float32))
+    blocks = padded(-(-nx // W) * ny)
     for n, s in enumerate(todo):
-        program.propagate(queue, padded(plane), (LOCAL_SIZE,), stack.vis, zr_buf, bounds_buf,
-                          samples_buf, np.int32(channels), np.int32(per_region),
-                          np.int32(n * channels * per_region), np.int32(s), np.int32(nx),
-                          np.int32(ny), np.float32(stack.depths[s]), np.float32(stack.delta),
-                          np.int32(max_march))
+        common = (np.int32(channels), np.int32(per_region), np.int32(n * channels * per_region),
+                  np.int32(n), np.int32(s), np.int32(nx), np.int32(ny),
+                  np.int32(stack.row_stride), np.float32(stack.depths[s]),
+                  np.float32(stack.delta))
+        program.propagate_fast(queue, blocks, (LOCAL_SIZE,), stack.vis, stack.sat, samples_buf,
+                               bounds_buf, *common)
+        program.propagate_slow(queue, blocks, (LOCAL_SIZE,), stack.vis, stack.zrange, stack.sat,
+                               samples_buf, bounds_buf, *common)
     queue.finish()
-    for buf in (zr_buf, bounds_buf, samples_buf):
-        buf.release()
+    samples_buf.release()
+    bounds_buf.release()
     return stack
 
 
-def stack_visibility(queue, program, stack, coords):
-    """Trilinear visibility of the stack at (N, 3) float32 ``coords`` (from texel_coords);
-    returns (N,) float32 in [0, 1]."""
+def stack_visibility(queue, program, stack, coords, scale=None):
+    """Trilinear visibility of the stack at (N, 3) float32 ``coords`` (from texel_coords),
+    times ``scale`` (N,) if given; returns (N,) float32."""
     ctx = queue.context
     n = len(coords)
     nx, ny = stack.dims
-    coords_buf = _upload(ctx, np.pad(np.asarray(coords, np.float32), ((0, 0), (0, 1))))
+    packed = np.empty((max(n, 1), 4), np.float32)
+    packed[:n, :3] = coords
+    packed[:n, 3] = 1.0 if scale is None else scale
+    coords_buf = _upload(ctx, packed)
     out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n, 1))
     program.lookup(queue, padded(n), (LOCAL_SIZE,), stack.vis, coords_buf, np.int32(n),
-                   np.int32(nx), np.int32(ny), np.int32(len(stack.depths)),
-                   np.int32(stack.regions ** 2), out_buf)
+                   np.int32(nx), np.int32(ny), np.int32(stack.row_stride),
+                   np.int32(len(stack.depths)), np.int32(stack.regions ** 2), out_buf)
     out = np.empty(n, np.float32)
     cl.enqueue_copy(queue, out, out_buf)
     coords_buf.release()
@@ -578,9 +566,10 @@ def stack_array(queue, stack):
     """The stack's visibility as an (S, C, ny, nx) float32 host array, C = regions^2
     channels (tests, debugging)."""
     nx, ny = stack.dims
-    out = np.empty((len(stack.depths), stack.regions ** 2, ny, nx), np.float32)
+    c = stack.regions ** 2
+    out = np.empty((len(stack.depths), c, ny, stack.row_stride), np.float32)
     cl.enqueue_copy(queue, out, stack.vis)
-    return out
+    return np.ascontiguousarray(out[..., PADX:PADX + nx])
 
 
 def _light_name(light, index):
@@ -601,7 +590,8 @@ def bake_slices(queue, program, triangles, points, normals, lights, slice_count=
     is rebuilt in full). regions: the light is split into regions x regions parts with a
     visibility channel each (see propagate). normal_bias (texels), depth_bias (slices): see
     lookup_points.
-    ``timings`` (a dict) gets 'slices_geometry', 'slices_propagate', 'slices_shade' seconds.
+    ``timings`` (a dict) gets 'slices_geometry' (fit and rasterise), 'slices_propagate' and
+    'slices_shade' (unoccluded irradiance and the stack lookup) seconds.
 
     Returns (colors (N, 3) float32 in DESIGN.md units: sum over lights of visibility x
     rect_irradiance x colour; warnings: list of strings for the operator's report). Cost is
@@ -631,6 +621,8 @@ def bake_slices(queue, program, triangles, points, normals, lights, slice_count=
             continue
         irradiance = rect_irradiance(points, normals, frame)
         lit = irradiance > 0
+        t1 = time.perf_counter()
+        timings['slices_shade'] += t1 - t0
         if not lit.any():
             warnings.append(f"Area light {name} faces away from every receiver; it adds no light")
             continue
@@ -642,19 +634,19 @@ def bake_slices(queue, program, triangles, points, normals, lights, slice_count=
         delta = float(depths[1] - depths[0])
         look = lookup_points(frame, points[lit], normals[lit], texel, delta, normal_bias,
                              depth_bias)
-        stack = build_stack(frame, triangles, np.concatenate([probe, look]), slice_count,
-                            slice_res)
+        stack = build_stack(queue, program, frame, tris_l, np.concatenate([probe, look]),
+                            slice_count, slice_res)
         if stack.crosses_light:
             warnings.append(f"Area light {name} intersects geometry: shadows near it are "
                             "approximate")
         old = cache.get(index) if cache is not None else None
         if old is not None and old.dims == stack.dims and len(old.depths) == len(stack.depths):
             stack.vis, stack.regions, old.vis = old.vis, old.regions, None
-        elif old is not None:
+        if old is not None:
             old.release()
-        t1 = time.perf_counter()
-        propagate(queue, program, stack, rays, phase, stride, max_march, regions)
         t2 = time.perf_counter()
+        propagate(queue, program, stack, rays, phase, stride, max_march, regions)
+        t3 = time.perf_counter()
         # Recompute the lookups against the final stack (its texel/delta may differ slightly
         # from the probe fit because the lookup points widened it).
         look = lookup_points(frame, points[lit], normals[lit], stack.texel, stack.delta,
@@ -666,12 +658,12 @@ def bake_slices(queue, program, triangles, points, normals, lights, slice_count=
         if outside.any():
             warnings.append(f"{int(outside.sum())} receivers lie outside area light {name}'s "
                             "slices; they read its nearest edge")
-        vis = stack_visibility(queue, program, stack, coords)
-        colors[lit] += (vis * irradiance[lit])[:, None] * np.asarray(light.color, np.float32)
-        t3 = time.perf_counter()
-        timings['slices_geometry'] += t1 - t0
-        timings['slices_propagate'] += t2 - t1
-        timings['slices_shade'] += t3 - t2
+        shaded = stack_visibility(queue, program, stack, coords, irradiance[lit])
+        colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
+        t4 = time.perf_counter()
+        timings['slices_geometry'] += t2 - t1
+        timings['slices_propagate'] += t3 - t2
+        timings['slices_shade'] += t4 - t3
         if cache is not None:
             cache[index] = stack
         else:

@@ -1,93 +1,516 @@
 /* Irradiance slices (technique 1 of the talk): visibility of a planar light carried from the
  * slice nearest the light outward, each ray traced only to the previous slice.
  *
- * A stack is S slices of C channels (one per region of the light) of nx*ny texels, x-fastest:
- * index = i + nx*(j + ny*(c + C*s)).
- * Positions are in texel units: texel (i, j) covers [i, i+1) x [j, j+1), its centre is
- * (i + 0.5, j + 0.5). zrange[s] holds per texel of slab s (between slices s-1 and s) the
- * (min, max) light-space depth of the occluders in it, (1e30, -1e30) when empty; bounds[s] is
- * the box of occupied texels (i0, j0, i1, j1), i0 > i1 when the slab is empty. */
+ * Texel units: texel (i, j) covers [i, i+1] x [j, j+1], its centre is (i + 0.5, j + 0.5).
+ * Slab s (1 <= s < S) lies between slices s-1 and s; zrange[s] holds per texel the
+ * (min, max) light-space depth of the occluders in it, (1e30, -1e30) when empty (slab 0 always
+ * is), index i + nx*(j + ny*s).
+ *
+ * Visibility planes are stored padded: plane p (p = c + C*s for channel c of slice s) has ny
+ * rows of `stride` floats; texel (i, j) is at p*ny*stride + j*stride + PADX + i. Each row is
+ * padded by PADX columns on the left and by (stride - PADX - nx) on the right that repeat its
+ * edge value, so a bilinear read past the edge equals a clamped one, and rows can be read
+ * with unaligned vector loads without bounds tests. stride = PADX + W*ceil(nx/W) + PADX. */
+#pragma OPENCL EXTENSION cl_khr_int64_base_atomics : enable
+#pragma OPENCL EXTENSION cl_khr_int64_extended_atomics : enable
+
 #include "common.h"
 
-/* Bilinear read of one slice at centre-based texel coordinates g, clamped to the edge. */
-inline float slice_bilinear(__global const float *slice, int nx, int ny, float2 g)
+#define W 16            /* texels of a row per propagate work-item (one float16) */
+#define PADX 16         /* replicated edge columns on each side of a stored row */
+#define EMPTY_Z 1e30f
+#define MAX_CROSSINGS 16 /* surfaces kept per texel column for inside/outside (more: ignored) */
+#define DEPTH_TOL 1e-3f /* of a slab: a ray ending on a slice plane meets what lies on it */
+
+typedef float16 vecw;
+typedef int16 ivecw;
+
+/* Bilinear read of one stored plane at centre-based texel coordinates g, clamped to the
+ * edge. `plane` points at texel (0, 0). */
+inline float slice_bilinear(__global const float *plane, int stride, int nx, int ny, float2 g)
 {
     g = clamp(g, (float2)(0.0f), (float2)((float)(nx - 1), (float)(ny - 1)));
     int2 i0 = min(convert_int2(g), (int2)(nx - 1, ny - 1));  /* g >= 0: truncation = floor */
     int2 i1 = min(i0 + 1, (int2)(nx - 1, ny - 1));
     float2 f = g - convert_float2(i0);
-    float a = slice[i0.x + nx * i0.y], b = slice[i1.x + nx * i0.y];
-    float c = slice[i0.x + nx * i1.y], d = slice[i1.x + nx * i1.y];
+    float a = plane[i0.x + stride * i0.y], b = plane[i1.x + stride * i0.y];
+    float c = plane[i0.x + stride * i1.y], d = plane[i1.x + stride * i1.y];
     return mix(mix(a, b, f.x), mix(c, d, f.x), f.y);
 }
 
-/* One slice s >= 1. The light is split into `regions` equal parts, each with its own
- * visibility channel (channel c of slice s is the plane c + regions*s); texel centre a at
- * depth w_s shoots `per_region` rays at points of each part, samples[sample_offset ..] in
- * texel units on the light's plane (depth 0), region-major. A ray reaches slice s-1 at
- * b = a + (sample - a) * delta / w_s. Along a -> b it takes n evenly spaced samples, about
- * two per texel crossed (at most max_march), so consecutive samples' depth windows (+-tol)
- * tile the slab and thin occluders are not stepped over. A sample inside a texel whose
- * [zmin, zmax] holds its depth blocks the ray; an unblocked ray returns slice s-1's
- * visibility of the same region at b (bilinear). Each channel: mean over its rays. */
-__kernel void propagate(__global float *vis, __global const float2 *zrange,
-                        __global const int4 *bounds, __global const float2 *samples,
-                        int regions, int per_region, int sample_offset, int s, int nx, int ny,
-                        float w_s, float delta, int max_march)
+/* The part [t0, t1] of segment a + t d, t in [0, 1], inside texel column (or row) [k, k+1]
+ * along one axis; t0 > t1 when it misses. */
+inline float2 axis_span(float a, float d, float k)
+{
+    if (d == 0.0f)
+        return (a >= k && a <= k + 1.0f) ? (float2)(0.0f, 1.0f) : (float2)(1.0f, 0.0f);
+    float u = (k - a) / d, v = (k + 1.0f - a) / d;
+    return (float2)(fmax(fmin(u, v), 0.0f), fmin(fmax(u, v), 1.0f));
+}
+
+/* Does segment a -> b (texel units; depth w_s at a, w_s - delta at b) pass through an
+ * occluder of the slab? Every texel the segment touches is tested once, with the depth
+ * interval the segment has inside it against the texel's [zmin, zmax]: exact for the
+ * rasterised slabs, however long the segment (rows are walked, then the columns the segment
+ * spans within each row). Texels outside the grid hold nothing. */
+inline bool texel_blocks(__global const float2 *zr, int nx, float2 a, float2 d, int c, int r,
+                         float2 ty, float w_s, float delta, float tol)
+{
+    float2 tx = axis_span(a.x, d.x, (float)c);
+    float t0 = fmax(tx.x, ty.x), t1 = fmin(tx.y, ty.y);
+    if (t0 > t1) return false;
+    float2 z = zr[c + nx * r];
+    return z.x <= w_s - delta * t0 + tol && z.y >= w_s - delta * t1 - tol;
+}
+
+inline bool segment_blocked(__global const float2 *zr, int nx, int ny, float2 a, float2 b,
+                            float w_s, float delta)
+{
+    float2 d = b - a;
+    float tol = DEPTH_TOL * delta;
+    int ca = (int)floor(a.x), ra = (int)floor(a.y);
+    /* The texel the ray starts in first: in a slab full of surface (a floor on the slice
+     * plane, the inside of a solid) that settles it at once. */
+    if (ca >= 0 && ra >= 0 && ca < nx && ra < ny &&
+        texel_blocks(zr, nx, a, d, ca, ra, axis_span(a.y, d.y, (float)ra), w_s, delta, tol))
+        return true;
+    int r0 = max((int)floor(fmin(a.y, b.y) - 1e-4f), 0);
+    int r1 = min((int)floor(fmax(a.y, b.y) + 1e-4f), ny - 1);
+    for (int r = r0; r <= r1; ++r) {
+        float2 ty = axis_span(a.y, d.y, (float)r);
+        if (ty.x > ty.y) continue;
+        float xa = a.x + d.x * ty.x, xb = a.x + d.x * ty.y;
+        int c0 = max((int)floor(fmin(xa, xb) - 1e-4f), 0);
+        int c1 = min((int)floor(fmax(xa, xb) + 1e-4f), nx - 1);
+        for (int c = c0; c <= c1; ++c)
+            if (texel_blocks(zr, nx, a, d, c, r, ty, w_s, delta, tol)) return true;
+    }
+    return false;
+}
+
+inline int box_count(__global const int *sat, int nx, int x0, int y0, int x1, int y1)
+{
+    int w = nx + 1;
+    return sat[(x1 + 1) + w * (y1 + 1)] - sat[x0 + w * (y1 + 1)] - sat[(x1 + 1) + w * y0] +
+           sat[x0 + w * y0];
+}
+
+/* The vector read of one ray for a W-block: slice s-1 (plane `prev`, at texel (0, 0)) at the
+ * centre-based coordinates (bx - 0.5, by - 0.5) of the W lanes. For one ray b is an affine
+ * map of a with slope 1 - f (f = delta / w_s), so along a row the reads walk the previous
+ * slice's rows almost one texel per texel: the integer offset k steps back by one at most
+ * once within W texels while (W - 1) f < 1, and the W reads are three unaligned vector loads
+ * per row, not W gathers. Needs the loads inside the padded row (block_is_fast checks). */
+inline vecw zoom_read(__global const float *prev, int stride, int ny, int i0, vecw bx,
+                      float by)
+{
+    const vecw lane = (vecw)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    float gy = clamp(by - 0.5f, 0.0f, (float)(ny - 1));
+    int jy = min((int)gy, ny - 2);
+    float fy = gy - (float)jy;
+    vecw gx = bx - 0.5f;
+    int k = (int)floor(gx.s0) - i0;
+    vecw fr = gx - (convert_float16((int16)(i0 + k)) + lane);  /* in (-1, 1) */
+    ivecw wrap = fr < 0.0f;
+    __global const float *q0 = prev + jy * stride + i0 + k;
+    __global const float *q1 = q0 + stride;
+    vecw m0 = vload16(0, q0), p0 = vload16(0, q0 + 1), n0 = vload16(0, q0 - 1);
+    vecw m1 = vload16(0, q1), p1 = vload16(0, q1 + 1), n1 = vload16(0, q1 - 1);
+    vecw t = select(fr, fr + 1.0f, wrap);
+    vecw top = mix(select(m0, n0, wrap), select(p0, m0, wrap), t);
+    vecw bot = mix(select(m1, n1, wrap), select(p1, m1, wrap), t);
+    return mix(top, bot, (vecw)(fy));
+}
+
+/* Whether W-block (v, j) of slice s can take the fast kernel: the bounding box of all its
+ * rays' segments (from the slice's sample bounds `sb` = (min x, min y, max x, max y)) holds
+ * no occupied texel of slab s (summed-area table `sat_s`), and every ray's vector read stays
+ * inside the padded rows. */
+inline bool block_is_fast(__global const int *sat_s, float4 sb, int i0, int j, int nx, int ny,
+                          int stride, float f)
+{
+    if (f * (float)(W - 1) >= 0.999f) return false;
+    float a0 = (float)i0 + 0.5f, a1 = (float)(i0 + W) - 0.5f, ay = (float)j + 0.5f;
+    float b0 = a0 + (sb.x - a0) * f, b1 = a1 + (sb.z - a1) * f;  /* extreme landing x */
+    float bl = a0 + (sb.z - a0) * f;                            /* lane 0's largest */
+    if ((int)floor(b0 - 0.5f) - 1 < -PADX || (int)floor(bl - 0.5f) + W > stride - PADX - 1)
+        return false;
+    float y_lo = fmin(ay, ay + (sb.y - ay) * f), y_hi = fmax(ay, ay + (sb.w - ay) * f);
+    int x0 = max((int)floor(fmin(a0, b0) - 1e-3f), 0), x1 = min((int)floor(fmax(a1, b1) + 1e-3f), nx - 1);
+    int y0 = max((int)floor(y_lo - 1e-3f), 0), y1 = min((int)floor(y_hi + 1e-3f), ny - 1);
+    return x0 > x1 || y0 > y1 || box_count(sat_s, nx, x0, y0, x1, y1) == 0;
+}
+
+/* Store a W-block's result: lanes past the grid and the row's pads repeat its edge. */
+inline void store_block(__global float *row, vecw out, int i0, int v, int nv, int last,
+                        int stride)
+{
+    if (v == nv - 1) {
+        float tmp[W];
+        vstore16(out, 0, tmp);
+        float edge = tmp[last];
+        for (int l = last + 1; l < W; ++l) tmp[l] = edge;
+        out = vload16(0, tmp);
+        for (int x = i0 + W; x < stride - PADX; ++x) row[x] = edge;
+    }
+    if (v == 0) {
+        float edge = out.s0;
+        for (int x = -PADX; x < 0; ++x) row[x] = edge;
+    }
+    vstore16(out, 0, row + i0);
+}
+
+/* One slice s >= 1, W texels of a row per work-item (gid = v + nv*j, v the W-block), in two
+ * kernels over the same blocks: propagate_fast takes the blocks block_is_fast allows (most:
+ * a slab is mostly empty), propagate_slow the others; each returns at once on the rest.
+ * Splitting them keeps the per-lane code out of the fast kernel, which PoCL then compiles to
+ * straight vector code (measured 2x faster than one kernel with both paths).
+ *
+ * The light is split into `channels` equal parts, each with its own visibility channel;
+ * texel centre a at depth w_s shoots `per_region` rays at points of each part,
+ * samples[sample_offset ..] in texel units on the light's plane (depth 0), region-major.
+ * A ray reaches slice s-1 at b = a + (sample - a) * delta / w_s; if it passes through an
+ * occluder of slab s (segment_blocked) it carries 0, else slice s-1's visibility of the same
+ * region at b (bilinear). Each channel: mean over its rays. */
+__kernel void propagate_fast(__global float *vis, __global const int *sat,
+                             __global const float2 *samples, __global const float4 *bounds,
+                             int channels, int per_region, int sample_offset, int n, int s,
+                             int nx, int ny, int stride, float w_s, float delta)
 {
     int gid = get_global_id(0);
-    int plane = nx * ny;
-    if (gid >= plane) return;
-    int i = gid % nx, j = gid / nx;
-    float2 a = (float2)((float)i + 0.5f, (float)j + 0.5f);
+    int nv = (nx + W - 1) / W;
+    if (gid >= nv * ny) return;
+    int v = gid % nv, j = gid / nv;
+    int i0 = v * W;
     float f = delta / w_s;
-    int4 bb = bounds[s];
-    __global const float2 *zr = zrange + (size_t)s * plane;
-    for (int c = 0; c < regions; ++c) {
-        __global const float *prev = vis + (size_t)((s - 1) * regions + c) * plane;
-        float sum = 0.0f;
+    if (!block_is_fast(sat + (size_t)s * (nx + 1) * (ny + 1), bounds[n], i0, j, nx, ny, stride, f))
+        return;
+    int plane = stride * ny;
+    const vecw lane = (vecw)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    vecw ax = (vecw)((float)i0 + 0.5f) + lane;
+    float ay = (float)j + 0.5f;
+    for (int c = 0; c < channels; ++c) {
+        __global const float *prev = vis + (size_t)((s - 1) * channels + c) * plane + PADX;
+        vecw sum = (vecw)(0.0f);
         for (int r = 0; r < per_region; ++r) {
-            float2 b = a + (samples[sample_offset + c * per_region + r] - a) * f;
-            bool blocked = false;
-            float2 lo = floor(fmin(a, b)), hi = floor(fmax(a, b));
-            if (bb.x <= bb.z && hi.x >= (float)bb.x && lo.x <= (float)bb.z &&
-                hi.y >= (float)bb.y && lo.y <= (float)bb.w) {
-                int n = clamp((int)ceil(2.0f * length(b - a)) + 1, 2, max_march);
-                float step = 1.0f / (float)(n - 1);
-                float tol = 0.5f * delta * step;
-                for (int k = 0; k < n && !blocked; ++k) {
-                    float t = (float)k * step;
-                    float2 p = floor(a + (b - a) * t);
-                    if (p.x < 0.0f || p.y < 0.0f || p.x >= (float)nx || p.y >= (float)ny)
-                        continue;
-                    float2 z = zr[(int)p.x + nx * (int)p.y];
-                    float d = w_s - delta * t;
-                    blocked = d >= z.x - tol && d <= z.y + tol;
+            float2 y = samples[sample_offset + c * per_region + r];
+            sum += zoom_read(prev, stride, ny, i0, ax + ((vecw)(y.x) - ax) * f, ay + (y.y - ay) * f);
+        }
+        store_block(vis + (size_t)(s * channels + c) * plane + PADX + j * stride,
+                    sum * (1.0f / (float)per_region), i0, v, nv, min(nx - i0, W) - 1, stride);
+    }
+}
+
+__kernel void propagate_slow(__global float *vis, __global const float2 *zrange,
+                             __global const int *sat, __global const float2 *samples,
+                             __global const float4 *bounds, int channels, int per_region,
+                             int sample_offset, int n, int s, int nx, int ny, int stride,
+                             float w_s, float delta)
+{
+    int gid = get_global_id(0);
+    int nv = (nx + W - 1) / W;
+    if (gid >= nv * ny) return;
+    int v = gid % nv, j = gid / nv;
+    int i0 = v * W;
+    float f = delta / w_s;
+    __global const int *sat_s = sat + (size_t)s * (nx + 1) * (ny + 1);
+    if (block_is_fast(sat_s, bounds[n], i0, j, nx, ny, stride, f))
+        return;
+    int plane = stride * ny;
+    int last = min(nx - i0, W) - 1;  /* last lane inside the grid */
+    __global const float2 *zr = zrange + (size_t)s * nx * ny;
+    float tol = DEPTH_TOL * delta;
+    const vecw lane = (vecw)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    vecw ax = (vecw)((float)i0 + 0.5f) + lane;
+    float ay = (float)j + 0.5f;
+    /* A lane whose own texel holds surface at depth w_s (a floor on the slice plane, the
+     * inside of a solid) has every ray blocked at its start. */
+    float open[W];
+    int any_open = 0;
+    for (int l = 0; l < W; ++l) {
+        float2 z = (l <= last) ? zr[i0 + l + nx * j] : (float2)(EMPTY_Z, -EMPTY_Z);
+        open[l] = (z.x <= w_s + tol && z.y >= w_s - tol) ? 0.0f : 1.0f;
+        any_open |= open[l] > 0.0f;
+    }
+    vecw open_v = vload16(0, open);
+    bool vector_ok = f * (float)(W - 1) < 0.999f;
+    for (int c = 0; c < channels; ++c) {
+        __global const float *prev = vis + (size_t)((s - 1) * channels + c) * plane + PADX;
+        vecw sum = (vecw)(0.0f);
+        for (int r = 0; r < per_region && any_open; ++r) {
+            float2 y = samples[sample_offset + c * per_region + r];
+            float by = ay + (y.y - ay) * f;
+            vecw bx = ax + ((vecw)(y.x) - ax) * f;
+            int k = (int)floor(bx.s0 - 0.5f) - i0;
+            vecw value;
+            if (vector_ok && i0 + k - 1 >= -PADX && i0 + k + W <= stride - PADX - 1) {
+                value = zoom_read(prev, stride, ny, i0, bx, by);
+            } else {  /* long rays (slices next to the light) or far off the grid: per texel */
+                float tmp[W];
+                for (int l = 0; l < W; ++l) {
+                    float a = (float)(i0 + l) + 0.5f;
+                    tmp[l] = slice_bilinear(prev, stride, nx, ny,
+                                            (float2)(a + (y.x - a) * f, by) - 0.5f);
+                }
+                value = vload16(0, tmp);
+            }
+            int y0 = max((int)floor(fmin(ay, by) - 1e-3f), 0);
+            int y1 = min((int)floor(fmax(ay, by) + 1e-3f), ny - 1);
+            float keep[W];
+            for (int l = 0; l < W; ++l) {
+                float2 a = (float2)((float)(i0 + l) + 0.5f, ay);
+                float2 b = a + (y - a) * f;
+                int u0 = max((int)floor(fmin(a.x, b.x) - 1e-3f), 0);
+                int u1 = min((int)floor(fmax(a.x, b.x) + 1e-3f), nx - 1);
+                /* This lane's own box first: most lanes of a block near an occluder see none. */
+                keep[l] = (l <= last && open[l] > 0.0f && u0 <= u1 && y0 <= y1 &&
+                           box_count(sat_s, nx, u0, y0, u1, y1) > 0 &&
+                           segment_blocked(zr, nx, ny, a, b, w_s, delta)) ? 0.0f : 1.0f;
+            }
+            sum += value * vload16(0, keep);
+        }
+        store_block(vis + (size_t)(s * channels + c) * plane + PADX + j * stride,
+                    sum * open_v * (1.0f / (float)per_region), i0, v, nv, last, stride);
+    }
+}
+
+/* Summed-area table of each slab's occupancy, pass 1 of 2: per (slab, row) the prefix sums
+ * along x. sat is (S, ny+1, nx+1) ints; row 0 and column 0 are zero. */
+__kernel void sat_rows(__global const float2 *zrange, int nx, int ny, int s_count,
+                       __global int *sat)
+{
+    int gid = get_global_id(0);
+    if (gid >= s_count * (ny + 1)) return;
+    int s = gid / (ny + 1), j = gid % (ny + 1);
+    __global int *out = sat + (size_t)s * (nx + 1) * (ny + 1) + j * (nx + 1);
+    out[0] = 0;
+    int run = 0;
+    for (int i = 0; i < nx; ++i) {
+        if (j > 0) {
+            float2 z = zrange[i + nx * ((j - 1) + ny * s)];
+            run += z.x <= z.y;
+        }
+        out[i + 1] = run;
+    }
+}
+
+/* Pass 2: per (slab, column) the prefix sums of pass 1 along y. */
+__kernel void sat_cols(int nx, int ny, int s_count, __global int *sat)
+{
+    int gid = get_global_id(0);
+    if (gid >= s_count * (nx + 1)) return;
+    int s = gid / (nx + 1), i = gid % (nx + 1);
+    __global int *col = sat + (size_t)s * (nx + 1) * (ny + 1) + i;
+    int run = 0;
+    for (int j = 0; j <= ny; ++j) {
+        run += col[j * (nx + 1)];
+        col[j * (nx + 1)] = run;
+    }
+}
+
+/* A float's bits as an unsigned key that orders like the float (negative ones included). */
+inline uint ordered_bits(float x)
+{
+    uint u = as_uint(x);
+    return (u & 0x80000000u) ? ~u : (u | 0x80000000u);
+}
+
+/* Rasteriser, pass 1 of 2: one work-item per (triangle, 8x8 tile of its bounding box).
+ * tris: per triangle 3 float4 corners (u, v in texel units, w metres, facing: +1 toward the
+ * light); boxes: per triangle its texel box (x0, y0, x1, y1), inclusive and clipped to the
+ * grid; pairs: (triangle, tile index within its box, row-major over tiles_x tiles).
+ *
+ * Per texel the triangle is clipped to the texel's square (Sutherland-Hodgman, the square
+ * widened by 1e-4 texel so triangles on a texel edge count on both sides); depth is linear
+ * on it, so the clipped polygon's vertices give its exact depth range, edge-on triangles
+ * (walls seen from the light) included. That range, split at the slice planes, goes into
+ * each slab's (zmin, zmax) in zr, by int atomics on the float bits (depths are clipped to
+ * [depths[0], depths[S-1]] >= 0, where int order is float order, and the caller fills zr
+ * with (1e30, -1e30), whose bits order right too); a surface on a slice plane lands in the
+ * slabs on both sides.
+ * The crossing of the texel centre's column (for inside/outside) is appended to the
+ * column's list (at most MAX_CROSSINGS kept) as a key that orders like its depth, with the
+ * lowest bit replaced by its facing (1: toward the light). */
+__kernel void raster(__global const float4 *tris, __global const int4 *boxes,
+                     __global const int2 *pairs, int pair_count, __global const float *depths,
+                     int s_count, int nx, int ny, __global int *zr,
+                     __global int *cross_count, __global uint *cross_key)
+{
+    int gid = get_global_id(0);
+    if (gid >= pair_count) return;
+    int2 pr = pairs[gid];
+    int4 box = boxes[pr.x];
+    int tiles_x = (box.z - box.x) / 8 + 1;
+    int tx = pr.y % tiles_x, ty = pr.y / tiles_x;
+    float4 A = tris[3 * pr.x], B = tris[3 * pr.x + 1], C = tris[3 * pr.x + 2];
+    float w0 = depths[0], wl = depths[s_count - 1];
+    float delta = depths[1] - depths[0];
+    float area = (B.x - A.x) * (C.y - A.y) - (B.y - A.y) * (C.x - A.x);
+    int plane = nx * ny;
+    const float eps = 1e-4f;
+    /* Triangles of some area in (u, v) (not edge-on): edge functions, normalised so that
+     * inside is >= 0 and measured in texels, and the depth plane w = w0 + gu u + gv v. A
+     * texel whose four corners are all inside takes its depth range from the plane at the
+     * corners (the usual case: no clipping); one with all corners outside one edge is missed. */
+    bool flat = fabs(area) > 1e-3f;
+    float sgn = area < 0.0f ? -1.0f : 1.0f;
+    float3 e[3];
+    float2 pa[3] = {A.xy, B.xy, C.xy};
+    for (int k = 0; k < 3; ++k) {
+        float2 p = pa[k], q = pa[(k + 1) % 3];
+        float2 nrm = sgn * (float2)(p.y - q.y, q.x - p.x);  /* inward normal of edge p -> q */
+        float len = fmax(length(nrm), 1e-20f);
+        e[k] = (float3)(nrm / len, -dot(nrm, p) / len);
+    }
+    float gu = ((B.z - A.z) * (C.y - A.y) - (C.z - A.z) * (B.y - A.y)) / (flat ? area : 1.0f);
+    float gv = ((C.z - A.z) * (B.x - A.x) - (B.z - A.z) * (C.x - A.x)) / (flat ? area : 1.0f);
+    float wc = A.z - gu * A.x - gv * A.y;
+    for (int jj = box.y + 8 * ty; jj <= min(box.w, box.y + 8 * ty + 7); ++jj) {
+        for (int ii = box.x + 8 * tx; ii <= min(box.z, box.x + 8 * tx + 7); ++ii) {
+            float3 poly[8], tmp[8];
+            int n = 0;
+            bool clip = true;
+            if (flat) {
+                float lo_in = INFINITY, miss = 0.0f;
+                for (int k = 0; k < 3; ++k) {
+                    /* edge function at the square's corners: min and max over the 4 */
+                    float base = e[k].x * ii + e[k].y * jj + e[k].z;
+                    float c_min = base + fmin(e[k].x, 0.0f) + fmin(e[k].y, 0.0f);
+                    float c_max = base + fmax(e[k].x, 0.0f) + fmax(e[k].y, 0.0f);
+                    lo_in = fmin(lo_in, c_min);
+                    miss = fmax(miss, (c_max < -eps) ? 1.0f : 0.0f);
+                }
+                if (miss > 0.0f) {
+                    clip = false;  /* n = 0: nothing of the triangle in this texel */
+                } else if (lo_in >= 0.0f) {
+                    float w00 = wc + gu * ii + gv * jj;
+                    float lo = w00 + fmin(gu, 0.0f) + fmin(gv, 0.0f);
+                    float hi = w00 + fmax(gu, 0.0f) + fmax(gv, 0.0f);
+                    poly[0] = (float3)(0.0f, 0.0f, lo);
+                    poly[1] = (float3)(0.0f, 0.0f, hi);
+                    n = 2;
+                    clip = false;
                 }
             }
-            if (!blocked) sum += slice_bilinear(prev, nx, ny, b - 0.5f);
+            if (clip) {
+            /* Clip against x >= ii - eps, x <= ii+1+eps, y >= jj - eps, y <= jj+1+eps. */
+            poly[0] = A.xyz; poly[1] = B.xyz; poly[2] = C.xyz;
+            n = 3;
+            for (int side = 0; side < 4 && n > 0; ++side) {
+                int m = 0;
+                for (int e = 0; e < n; ++e) {
+                    float3 p = poly[e], q = poly[(e + 1) % n];
+                    float dp, dq;
+                    if (side == 0) { dp = p.x - (ii - eps); dq = q.x - (ii - eps); }
+                    else if (side == 1) { dp = (ii + 1 + eps) - p.x; dq = (ii + 1 + eps) - q.x; }
+                    else if (side == 2) { dp = p.y - (jj - eps); dq = q.y - (jj - eps); }
+                    else { dp = (jj + 1 + eps) - p.y; dq = (jj + 1 + eps) - q.y; }
+                    if (dp >= 0.0f && m < 8) tmp[m++] = p;
+                    if ((dp >= 0.0f) != (dq >= 0.0f) && m < 8)
+                        tmp[m++] = p + (q - p) * (dp / (dp - dq));
+                }
+                n = min(m, 8);
+                for (int e = 0; e < n; ++e) poly[e] = tmp[e];
+            }
+            }
+            if (n > 0) {
+                float lo = poly[0].z, hi = poly[0].z;
+                for (int e = 1; e < n; ++e) { lo = fmin(lo, poly[e].z); hi = fmax(hi, poly[e].z); }
+                lo = fmax(lo, w0); hi = fmin(hi, wl);
+                if (lo <= hi) {
+                    int ka = clamp((int)ceil((lo - w0) / delta - 1e-5f), 1, s_count - 1);
+                    int kb = clamp((int)floor((hi - w0) / delta + 1e-5f) + 1, 1, s_count - 1);
+                    for (int k = ka; k <= kb; ++k) {
+                        float z0 = fmax(lo, depths[k - 1]), z1 = fmin(hi, depths[k]);
+                        if (z0 <= z1) {
+                            int idx = ii + nx * jj + plane * k;
+                            atomic_min(&zr[2 * idx], as_int(z0));
+                            atomic_max(&zr[2 * idx + 1], as_int(z1));
+                        }
+                    }
+                }
+            }
+            /* The texel centre's column crossing. */
+            if (fabs(area) > 1e-12f) {
+                float cu = ii + 0.5f, cv = jj + 0.5f;
+                float l1 = ((B.x - cu) * (C.y - cv) - (B.y - cv) * (C.x - cu)) / area;
+                float l2 = ((C.x - cu) * (A.y - cv) - (C.y - cv) * (A.x - cu)) / area;
+                float l3 = 1.0f - l1 - l2;
+                if (l1 >= -1e-6f && l2 >= -1e-6f && l3 >= -1e-6f) {
+                    float d = l1 * A.z + l2 * B.z + l3 * C.z;
+                    int col = ii + nx * jj;
+                    int slot = atomic_inc(&cross_count[col]);
+                    if (slot < MAX_CROSSINGS)
+                        cross_key[col * MAX_CROSSINGS + slot] =
+                            (ordered_bits(d) & ~1u) | (A.w > 0.0f ? 1u : 0u);
+                }
+            }
         }
-        vis[(size_t)(s * regions + c) * plane + gid] = sum / (float)per_region;
     }
+}
+
+/* Rasteriser, pass 2: per texel column, which slice planes lie inside a solid. A plane is
+ * inside when the nearest crossing before it faces the light (an entry) and the nearest after
+ * it faces away (an exit); unlike a winding count this stays right with open meshes in the
+ * column. "Before slice s" means in bucket floor((d - w0) / delta) + 1 <= s, as the numpy
+ * reference has it; on equal depths the entry counts as later. So with the crossings sorted,
+ * the inside planes are, for each consecutive (entry, exit) pair, those from the entry's
+ * bucket to before the exit's. A slab that starts or ends inside extends its interval to that
+ * slice (zr holds floats here: pass 1 fills it with (EMPTY, -EMPTY), whose int bits order
+ * right for the atomics). `inside` (zeroed by the caller) gets a 1 per inside plane. Cost is
+ * per crossing and per inside plane, not per slice. */
+inline int crossing_bucket(uint k, float w0, float delta, int s_count)
+{
+    uint u = (k & 0x80000000u) ? (k & 0x7fffffffu) : ~k;  /* undo ordered_bits */
+    return clamp((int)floor((as_float(u) - w0) / delta) + 1, 0, s_count);
+}
+
+__kernel void raster_finish(__global float2 *zr, __global const int *cross_count,
+                            __global uint *cross_key, __global const float *depths,
+                            int s_count, int nx, int ny, __global uchar *inside)
+{
+    int col = get_global_id(0);
+    int plane = nx * ny;
+    if (col >= plane) return;
+    int count = min(cross_count[col], MAX_CROSSINGS);
+    if (count < 2) return;
+    __global uint *keys = cross_key + col * MAX_CROSSINGS;
+    for (int a = 1; a < count; ++a) {  /* insertion sort: a handful of keys */
+        uint k = keys[a];
+        int b = a - 1;
+        for (; b >= 0 && keys[b] > k; --b) keys[b + 1] = keys[b];
+        keys[b + 1] = k;
+    }
+    float w0 = depths[0], delta = depths[1] - depths[0];
+    for (int c = 0; c + 1 < count; ++c) {
+        if (!(keys[c] & 1u) || (keys[c + 1] & 1u)) continue;
+        int s1 = crossing_bucket(keys[c + 1], w0, delta, s_count);
+        for (int s = crossing_bucket(keys[c], w0, delta, s_count); s < s1; ++s) {
+            inside[col + plane * s] = 1;
+            if (s >= 1) zr[col + plane * s].y = fmax(zr[col + plane * s].y, depths[s]);
+            if (s + 1 < s_count) zr[col + plane * (s + 1)].x = fmin(zr[col + plane * (s + 1)].x, depths[s]);
+        }
+    }
+    zr[col] = (float2)(EMPTY_Z, -EMPTY_Z);  /* slab 0 stays empty */
 }
 
 /* Trilinear read of the stack at coords[gid] = (centre-based texel x, y, slice index),
  * clamped to the stack (receivers are fitted inside it), averaged over the light's regions
- * (equal areas). */
+ * (equal areas); times irradiance[gid]. */
 __kernel void lookup(__global const float *vis, __global const float4 *coords, int n, int nx,
-                     int ny, int ns, int regions, __global float *out)
+                     int ny, int stride, int ns, int regions, __global float *out)
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
-    float3 c = coords[gid].xyz;
+    float4 c = coords[gid];
     float z = clamp(c.z, 0.0f, (float)(ns - 1));
     int s0 = min((int)z, ns - 1), s1 = min(s0 + 1, ns - 1);
-    int plane = nx * ny;
+    int plane = stride * ny;
     float total = 0.0f;
     for (int r = 0; r < regions; ++r) {
-        float a = slice_bilinear(vis + (size_t)(s0 * regions + r) * plane, nx, ny, c.xy);
-        float b = slice_bilinear(vis + (size_t)(s1 * regions + r) * plane, nx, ny, c.xy);
+        float a = slice_bilinear(vis + (size_t)(s0 * regions + r) * plane + PADX, stride, nx, ny, c.xy);
+        float b = slice_bilinear(vis + (size_t)(s1 * regions + r) * plane + PADX, stride, nx, ny, c.xy);
         total += mix(a, b, z - (float)s0);
     }
-    out[gid] = total / (float)regions;
+    out[gid] = total / (float)regions * c.w;
 }
