@@ -234,7 +234,7 @@ class SliceStack:
     vis: object = None
     crosses_light: bool = False  # some occluder pierces the light's plane inside its footprint
     regions: int = 1  # the light is split into regions x regions parts, a channel each
-    sat: object = None  # device summed-area table of each slab's occupancy (propagate makes it)
+    occupancy: object = None  # device bits, one per texel per slab: occupied (propagate makes it)
 
     @property
     def delta(self):
@@ -254,8 +254,8 @@ class SliceStack:
         return np.stack([x, y, z], axis=1).astype(np.float32)
 
     def release(self):
-        """Free the device buffers (visibility, slabs, occupancy table)."""
-        for name in ('vis', 'sat', 'zrange'):
+        """Free the device buffers (visibility, slabs, occupancy)."""
+        for name in ('vis', 'occupancy', 'zrange'):
             buf = getattr(self, name)
             if isinstance(buf, cl.MemoryObjectHolder):
                 buf.release()
@@ -467,19 +467,18 @@ def _upload(ctx, array):
                      hostbuf=np.ascontiguousarray(array))
 
 
-def _occupancy_table(queue, program, stack):
-    """Upload a host zrange if need be, and build the slabs' occupancy summed-area table."""
+def _occupancy_bits(queue, program, stack):
+    """Upload a host zrange if need be, and make the slabs' occupancy bits (one per texel)."""
     ctx = queue.context
     nx, ny = stack.dims
     s_count = len(stack.depths)
     if isinstance(stack.zrange, np.ndarray):
         stack.zrange = _upload(ctx, np.asarray(stack.zrange, np.float32))
-    if stack.sat is None:
-        stack.sat = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * s_count * (nx + 1) * (ny + 1))
-        program.sat_rows(queue, padded(s_count * (ny + 1)), (LOCAL_SIZE,), stack.zrange,
-                         np.int32(nx), np.int32(ny), np.int32(s_count), stack.sat)
-        program.sat_cols(queue, padded(s_count * (nx + 1)), (LOCAL_SIZE,), np.int32(nx),
-                         np.int32(ny), np.int32(s_count), stack.sat)
+    if stack.occupancy is None:
+        words = s_count * ny * (-(-nx // 32))
+        stack.occupancy = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * words)
+        program.occupancy(queue, padded(words), (LOCAL_SIZE,), stack.zrange, np.int32(nx),
+                          np.int32(ny), np.int32(s_count), stack.occupancy)
 
 
 def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_MARCH,
@@ -521,20 +520,19 @@ def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_M
     todo = [s for s in range(1, s_count) if s % stride == phase % stride]
     if not todo:
         return stack
-    _occupancy_table(queue, program, stack)
+    _occupancy_bits(queue, program, stack)
     samples = np.stack([light_samples(stack.frame, stack, per_region, regions, s) for s in todo])
     bounds = np.concatenate([samples.min(axis=1), samples.max(axis=1)], axis=1)
     samples_buf, bounds_buf = _upload(ctx, samples), _upload(ctx, bounds.astype(np.float32))
-    blocks = padded(-(-nx // W) * ny)
+    blocks = -(-nx // W)
+    items = padded((-(-blocks // 2) + blocks) * ny)  # fast pairs, then slow blocks
     for n, s in enumerate(todo):
-        common = (np.int32(channels), np.int32(per_region), np.int32(n * channels * per_region),
-                  np.int32(n), np.int32(s), np.int32(nx), np.int32(ny),
-                  np.int32(stack.row_stride), np.float32(stack.depths[s]),
-                  np.float32(stack.delta))
-        program.propagate_fast(queue, blocks, (LOCAL_SIZE,), stack.vis, stack.sat, samples_buf,
-                               bounds_buf, *common)
-        program.propagate_slow(queue, blocks, (LOCAL_SIZE,), stack.vis, stack.zrange, stack.sat,
-                               samples_buf, bounds_buf, *common)
+        program.propagate(queue, items, (LOCAL_SIZE,), stack.vis, stack.zrange,
+                          stack.occupancy, samples_buf, bounds_buf, np.int32(channels),
+                          np.int32(per_region), np.int32(n * channels * per_region),
+                          np.int32(n), np.int32(s), np.int32(nx), np.int32(ny),
+                          np.int32(stack.row_stride), np.float32(stack.depths[s]),
+                          np.float32(stack.delta))
     queue.finish()
     samples_buf.release()
     bounds_buf.release()

@@ -88,45 +88,58 @@ inline bool segment_blocked(__global const float2 *zr, int nx, int ny, float2 a,
     return false;
 }
 
-inline int box_count(__global const int *sat, int nx, int x0, int y0, int x1, int y1)
+/* Occupancy of a slab as bits, one per texel: row j's texels i in word i / 32 of
+ * occ[j * words ..], words = (nx + 31) / 32. Any occupied texel in [x0, x1] x [y0, y1]? */
+inline bool box_any(__global const uint *occ, int words, int x0, int y0, int x1, int y1)
 {
-    int w = nx + 1;
-    return sat[(x1 + 1) + w * (y1 + 1)] - sat[x0 + w * (y1 + 1)] - sat[(x1 + 1) + w * y0] +
-           sat[x0 + w * y0];
+    int w0 = x0 >> 5, w1 = x1 >> 5;
+    uint first = ~0u << (x0 & 31), last = ~0u >> (31 - (x1 & 31));
+    for (int r = y0; r <= y1; ++r) {
+        __global const uint *row = occ + r * words;
+        for (int w = w0; w <= w1; ++w) {
+            uint m = (w == w0 ? first : ~0u) & (w == w1 ? last : ~0u);
+            if (row[w] & m) return true;
+        }
+    }
+    return false;
 }
 
 /* The vector read of one ray for a W-block: slice s-1 (plane `prev`, at texel (0, 0)) at the
- * centre-based coordinates (bx - 0.5, by - 0.5) of the W lanes. For one ray b is an affine
- * map of a with slope 1 - f (f = delta / w_s), so along a row the reads walk the previous
- * slice's rows almost one texel per texel: the integer offset k steps back by one at most
- * once within W texels while (W - 1) f < 1, and the W reads are three unaligned vector loads
- * per row, not W gathers. Needs the loads inside the padded row (block_is_fast checks). */
-inline vecw zoom_read(__global const float *prev, int stride, int ny, int i0, vecw bx,
-                      float by)
+ * centre-based coordinates (bx - 0.5, gy) of the W lanes, gy already clamped to the rows. For
+ * one ray b is an affine map of a with slope 1 - f (f = delta / w_s), so along a row the reads
+ * walk the previous slice's rows almost one texel per texel: the integer offset k steps back
+ * by one at most once within W texels while (W - 1) f < 1, and the W reads are three
+ * unaligned vector loads per row, not W gathers. The two rows are blended first (fy is the
+ * same for all lanes), then each lane between its two columns. Needs the loads inside the
+ * padded rows (block_is_fast checks). */
+inline vecw zoom_read(__global const float *prev, int stride, int i0, vecw bx, int jy, float fy)
 {
     const vecw lane = (vecw)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    float gy = clamp(by - 0.5f, 0.0f, (float)(ny - 1));
-    int jy = min((int)gy, ny - 2);
-    float fy = gy - (float)jy;
     vecw gx = bx - 0.5f;
     int k = (int)floor(gx.s0) - i0;
-    vecw fr = gx - (convert_float16((int16)(i0 + k)) + lane);  /* in (-1, 1) */
-    ivecw wrap = fr < 0.0f;
+    vecw fr = gx - ((float)(i0 + k) + lane);  /* in (-1, 1): < 0 where the offset stepped back */
     __global const float *q0 = prev + jy * stride + i0 + k;
     __global const float *q1 = q0 + stride;
-    vecw m0 = vload16(0, q0), p0 = vload16(0, q0 + 1), n0 = vload16(0, q0 - 1);
-    vecw m1 = vload16(0, q1), p1 = vload16(0, q1 + 1), n1 = vload16(0, q1 - 1);
-    vecw t = select(fr, fr + 1.0f, wrap);
-    vecw top = mix(select(m0, n0, wrap), select(p0, m0, wrap), t);
-    vecw bot = mix(select(m1, n1, wrap), select(p1, m1, wrap), t);
-    return mix(top, bot, (vecw)(fy));
+    vecw m = mix(vload16(0, q0), vload16(0, q1), fy);
+    vecw p = mix(vload16(0, q0 + 1), vload16(0, q1 + 1), fy);
+    vecw n = mix(vload16(0, q0 - 1), vload16(0, q1 - 1), fy);
+    return m + fr * select(p - m, m - n, fr < 0.0f);
+}
+
+/* Row and weight of a ray's vertical read: centre-based gy = by - 0.5 clamped to the rows. */
+inline int zoom_row(float by, int ny, float *fy)
+{
+    float gy = clamp(by - 0.5f, 0.0f, (float)(ny - 1));
+    int jy = min((int)gy, ny - 2);
+    *fy = gy - (float)jy;
+    return jy;
 }
 
 /* Whether W-block (v, j) of slice s can take the fast kernel: the bounding box of all its
  * rays' segments (from the slice's sample bounds `sb` = (min x, min y, max x, max y)) holds
- * no occupied texel of slab s (summed-area table `sat_s`), and every ray's vector read stays
+ * no occupied texel of slab s (occupancy bits `occ_s`), and every ray's vector read stays
  * inside the padded rows. */
-inline bool block_is_fast(__global const int *sat_s, float4 sb, int i0, int j, int nx, int ny,
+inline bool block_is_fast(__global const uint *occ_s, float4 sb, int i0, int j, int nx, int ny,
                           int stride, float f)
 {
     if (f * (float)(W - 1) >= 0.999f) return false;
@@ -138,7 +151,7 @@ inline bool block_is_fast(__global const int *sat_s, float4 sb, int i0, int j, i
     float y_lo = fmin(ay, ay + (sb.y - ay) * f), y_hi = fmax(ay, ay + (sb.w - ay) * f);
     int x0 = max((int)floor(fmin(a0, b0) - 1e-3f), 0), x1 = min((int)floor(fmax(a1, b1) + 1e-3f), nx - 1);
     int y0 = max((int)floor(y_lo - 1e-3f), 0), y1 = min((int)floor(y_hi + 1e-3f), ny - 1);
-    return x0 > x1 || y0 > y1 || box_count(sat_s, nx, x0, y0, x1, y1) == 0;
+    return x0 > x1 || y0 > y1 || !box_any(occ_s, (nx + 31) / 32, x0, y0, x1, y1);
 }
 
 /* Store a W-block's result: lanes past the grid and the row's pads repeat its edge. */
@@ -161,10 +174,10 @@ inline void store_block(__global float *row, vecw out, int i0, int v, int nv, in
 }
 
 /* One slice s >= 1, W texels of a row per work-item (gid = v + nv*j, v the W-block), in two
- * kernels over the same blocks: propagate_fast takes the blocks block_is_fast allows (most:
- * a slab is mostly empty), propagate_slow the others; each returns at once on the rest.
- * Splitting them keeps the per-lane code out of the fast kernel, which PoCL then compiles to
- * straight vector code (measured 2x faster than one kernel with both paths).
+ * halves over the same blocks: propagate_fast takes the blocks block_is_fast allows (most:
+ * a slab is mostly empty), two per work-item, propagate_slow the others; each returns at once
+ * on the rest. Keeping the per-lane code out of the fast half's ray loop lets PoCL compile
+ * that loop to straight vector code (measured 2x faster than one loop with both paths).
  *
  * The light is split into `channels` equal parts, each with its own visibility channel;
  * texel centre a at depth w_s shoots `per_region` rays at points of each part,
@@ -172,49 +185,64 @@ inline void store_block(__global float *row, vecw out, int i0, int v, int nv, in
  * A ray reaches slice s-1 at b = a + (sample - a) * delta / w_s; if it passes through an
  * occluder of slab s (segment_blocked) it carries 0, else slice s-1's visibility of the same
  * region at b (bilinear). Each channel: mean over its rays. */
-__kernel void propagate_fast(__global float *vis, __global const int *sat,
-                             __global const float2 *samples, __global const float4 *bounds,
-                             int channels, int per_region, int sample_offset, int n, int s,
-                             int nx, int ny, int stride, float w_s, float delta)
+inline void propagate_fast(int gid, __global float *vis, __global const uint *occ,
+                           __global const float2 *samples, __global const float4 *bounds,
+                           int channels, int per_region, int sample_offset, int n, int s,
+                           int nx, int ny, int stride, float w_s, float delta)
 {
-    int gid = get_global_id(0);
-    int nv = (nx + W - 1) / W;
-    if (gid >= nv * ny) return;
-    int v = gid % nv, j = gid / nv;
+    /* Two W-blocks per work-item (v, v + 1), sharing each ray's setup and row reads. */
+    int nv = (nx + W - 1) / W, np2 = (nv + 1) / 2;
+    if (gid >= np2 * ny) return;
+    int v = 2 * (gid % np2), j = gid / np2;
     int i0 = v * W;
     float f = delta / w_s;
-    if (!block_is_fast(sat + (size_t)s * (nx + 1) * (ny + 1), bounds[n], i0, j, nx, ny, stride, f))
-        return;
+    __global const uint *occ_s = occ + (size_t)s * ny * ((nx + 31) / 32);
+    float4 sb = bounds[n];
+    bool fast_a = block_is_fast(occ_s, sb, i0, j, nx, ny, stride, f);
+    bool fast_b = v + 1 < nv && block_is_fast(occ_s, sb, i0 + W, j, nx, ny, stride, f);
+    if (!fast_a && !fast_b) return;
     int plane = stride * ny;
     const vecw lane = (vecw)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    vecw ax = (vecw)((float)i0 + 0.5f) + lane;
+    vecw ax = (vecw)((float)i0 + 0.5f) + lane, bx = ax + (float)W;
     float ay = (float)j + 0.5f;
+    /* Only a fast block's reads are known to stay inside the padded rows: a block that is
+     * not fast reads the other's range instead (discarded). */
+    int i1 = fast_b ? i0 + W : i0;
+    vecw ax1 = fast_b ? bx : ax;
+    int ia = fast_a ? i0 : i1;
+    vecw ax0 = fast_a ? ax : ax1;
     for (int c = 0; c < channels; ++c) {
         __global const float *prev = vis + (size_t)((s - 1) * channels + c) * plane + PADX;
-        vecw sum = (vecw)(0.0f);
+        vecw sa = (vecw)(0.0f), sbv = (vecw)(0.0f);
         for (int r = 0; r < per_region; ++r) {
             float2 y = samples[sample_offset + c * per_region + r];
-            sum += zoom_read(prev, stride, ny, i0, ax + ((vecw)(y.x) - ax) * f, ay + (y.y - ay) * f);
+            float fy;
+            int jy = zoom_row(ay + (y.y - ay) * f, ny, &fy);
+            sa += zoom_read(prev, stride, ia, ax0 + ((vecw)(y.x) - ax0) * f, jy, fy);
+            sbv += zoom_read(prev, stride, i1, ax1 + ((vecw)(y.x) - ax1) * f, jy, fy);
         }
-        store_block(vis + (size_t)(s * channels + c) * plane + PADX + j * stride,
-                    sum * (1.0f / (float)per_region), i0, v, nv, min(nx - i0, W) - 1, stride);
+        float scale = 1.0f / (float)per_region;
+        __global float *row = vis + (size_t)(s * channels + c) * plane + PADX + j * stride;
+        if (fast_a)
+            store_block(row, sa * scale, i0, v, nv, min(nx - i0, W) - 1, stride);
+        if (fast_b)
+            store_block(row, sbv * scale, i0 + W, v + 1, nv, min(nx - i0 - W, W) - 1, stride);
     }
 }
 
-__kernel void propagate_slow(__global float *vis, __global const float2 *zrange,
-                             __global const int *sat, __global const float2 *samples,
-                             __global const float4 *bounds, int channels, int per_region,
-                             int sample_offset, int n, int s, int nx, int ny, int stride,
-                             float w_s, float delta)
+inline void propagate_slow(int gid, __global float *vis, __global const float2 *zrange,
+                           __global const uint *occ, __global const float2 *samples,
+                           __global const float4 *bounds, int channels, int per_region,
+                           int sample_offset, int n, int s, int nx, int ny, int stride,
+                           float w_s, float delta)
 {
-    int gid = get_global_id(0);
     int nv = (nx + W - 1) / W;
     if (gid >= nv * ny) return;
     int v = gid % nv, j = gid / nv;
     int i0 = v * W;
     float f = delta / w_s;
-    __global const int *sat_s = sat + (size_t)s * (nx + 1) * (ny + 1);
-    if (block_is_fast(sat_s, bounds[n], i0, j, nx, ny, stride, f))
+    __global const uint *occ_s = occ + (size_t)s * ny * ((nx + 31) / 32);
+    if (block_is_fast(occ_s, bounds[n], i0, j, nx, ny, stride, f))
         return;
     int plane = stride * ny;
     int last = min(nx - i0, W) - 1;  /* last lane inside the grid */
@@ -224,13 +252,24 @@ __kernel void propagate_slow(__global float *vis, __global const float2 *zrange,
     vecw ax = (vecw)((float)i0 + 0.5f) + lane;
     float ay = (float)j + 0.5f;
     /* A lane whose own texel holds surface at depth w_s (a floor on the slice plane, the
-     * inside of a solid) has every ray blocked at its start. */
+     * inside of a solid) has every ray blocked at its start; a lane with no occupied texel
+     * in the box of all its rays (the slice's sample bounds) has none blocked. */
+    float4 sb = bounds[n];
+    int words = (nx + 31) / 32;
     float open[W];
-    int any_open = 0;
+    int any_open = 0, near = 0;
     for (int l = 0; l < W; ++l) {
         float2 z = (l <= last) ? zr[i0 + l + nx * j] : (float2)(EMPTY_Z, -EMPTY_Z);
         open[l] = (z.x <= w_s + tol && z.y >= w_s - tol) ? 0.0f : 1.0f;
         any_open |= open[l] > 0.0f;
+        float a = (float)(i0 + l) + 0.5f;
+        float u_lo = fmin(a, a + (sb.x - a) * f), u_hi = fmax(a, a + (sb.z - a) * f);
+        float v_lo = fmin(ay, ay + (sb.y - ay) * f), v_hi = fmax(ay, ay + (sb.w - ay) * f);
+        int u0 = max((int)floor(u_lo - 1e-3f), 0), u1 = min((int)floor(u_hi + 1e-3f), nx - 1);
+        int v0 = max((int)floor(v_lo - 1e-3f), 0), v1 = min((int)floor(v_hi + 1e-3f), ny - 1);
+        if (l <= last && open[l] > 0.0f && u0 <= u1 && v0 <= v1 &&
+            box_any(occ_s, words, u0, v0, u1, v1))
+            near |= 1 << l;
     }
     vecw open_v = vload16(0, open);
     bool vector_ok = f * (float)(W - 1) < 0.999f;
@@ -244,7 +283,9 @@ __kernel void propagate_slow(__global float *vis, __global const float2 *zrange,
             int k = (int)floor(bx.s0 - 0.5f) - i0;
             vecw value;
             if (vector_ok && i0 + k - 1 >= -PADX && i0 + k + W <= stride - PADX - 1) {
-                value = zoom_read(prev, stride, ny, i0, bx, by);
+                float fy;
+                int jy = zoom_row(by, ny, &fy);
+                value = zoom_read(prev, stride, i0, bx, jy, fy);
             } else {  /* long rays (slices next to the light) or far off the grid: per texel */
                 float tmp[W];
                 for (int l = 0; l < W; ++l) {
@@ -254,18 +295,12 @@ __kernel void propagate_slow(__global float *vis, __global const float2 *zrange,
                 }
                 value = vload16(0, tmp);
             }
-            int y0 = max((int)floor(fmin(ay, by) - 1e-3f), 0);
-            int y1 = min((int)floor(fmax(ay, by) + 1e-3f), ny - 1);
             float keep[W];
             for (int l = 0; l < W; ++l) {
+                keep[l] = 1.0f;
+                if (!((near >> l) & 1)) continue;
                 float2 a = (float2)((float)(i0 + l) + 0.5f, ay);
-                float2 b = a + (y - a) * f;
-                int u0 = max((int)floor(fmin(a.x, b.x) - 1e-3f), 0);
-                int u1 = min((int)floor(fmax(a.x, b.x) + 1e-3f), nx - 1);
-                /* This lane's own box first: most lanes of a block near an occluder see none. */
-                keep[l] = (l <= last && open[l] > 0.0f && u0 <= u1 && y0 <= y1 &&
-                           box_count(sat_s, nx, u0, y0, u1, y1) > 0 &&
-                           segment_blocked(zr, nx, ny, a, b, w_s, delta)) ? 0.0f : 1.0f;
+                if (segment_blocked(zr, nx, ny, a, a + (y - a) * f, w_s, delta)) keep[l] = 0.0f;
             }
             sum += value * vload16(0, keep);
         }
@@ -274,38 +309,39 @@ __kernel void propagate_slow(__global float *vis, __global const float2 *zrange,
     }
 }
 
-/* Summed-area table of each slab's occupancy, pass 1 of 2: per (slab, row) the prefix sums
- * along x. sat is (S, ny+1, nx+1) ints; row 0 and column 0 are zero. */
-__kernel void sat_rows(__global const float2 *zrange, int nx, int ny, int s_count,
-                       __global int *sat)
+/* One launch per slice: work-items [0, pairs) run propagate_fast, the next blocks ones
+ * propagate_slow (pairs = ceil(nv / 2) * ny, blocks = nv * ny). */
+__kernel void propagate(__global float *vis, __global const float2 *zrange,
+                        __global const uint *occ, __global const float2 *samples,
+                        __global const float4 *bounds, int channels, int per_region,
+                        int sample_offset, int n, int s, int nx, int ny, int stride,
+                        float w_s, float delta)
 {
     int gid = get_global_id(0);
-    if (gid >= s_count * (ny + 1)) return;
-    int s = gid / (ny + 1), j = gid % (ny + 1);
-    __global int *out = sat + (size_t)s * (nx + 1) * (ny + 1) + j * (nx + 1);
-    out[0] = 0;
-    int run = 0;
-    for (int i = 0; i < nx; ++i) {
-        if (j > 0) {
-            float2 z = zrange[i + nx * ((j - 1) + ny * s)];
-            run += z.x <= z.y;
-        }
-        out[i + 1] = run;
-    }
+    int nv = (nx + W - 1) / W, pairs = (nv + 1) / 2 * ny;
+    if (gid < pairs)
+        propagate_fast(gid, vis, occ, samples, bounds, channels, per_region, sample_offset, n,
+                       s, nx, ny, stride, w_s, delta);
+    else
+        propagate_slow(gid - pairs, vis, zrange, occ, samples, bounds, channels, per_region,
+                       sample_offset, n, s, nx, ny, stride, w_s, delta);
 }
 
-/* Pass 2: per (slab, column) the prefix sums of pass 1 along y. */
-__kernel void sat_cols(int nx, int ny, int s_count, __global int *sat)
+/* Occupancy bits of every slab (see box_any): one work-item per (slab, row, word). */
+__kernel void occupancy(__global const float2 *zrange, int nx, int ny, int s_count,
+                        __global uint *occ)
 {
     int gid = get_global_id(0);
-    if (gid >= s_count * (nx + 1)) return;
-    int s = gid / (nx + 1), i = gid % (nx + 1);
-    __global int *col = sat + (size_t)s * (nx + 1) * (ny + 1) + i;
-    int run = 0;
-    for (int j = 0; j <= ny; ++j) {
-        run += col[j * (nx + 1)];
-        col[j * (nx + 1)] = run;
+    int words = (nx + 31) / 32;
+    if (gid >= s_count * ny * words) return;
+    int w = gid % words, row = gid / words;  /* row = j + ny * s */
+    __global const float2 *z = zrange + (size_t)row * nx;
+    uint bits = 0;
+    for (int b = 0; b < 32 && 32 * w + b < nx; ++b) {
+        float2 v = z[32 * w + b];
+        bits |= (v.x <= v.y ? 1u : 0u) << b;
     }
+    occ[gid] = bits;
 }
 
 /* A float's bits as an unsigned key that orders like the float (negative ones included). */
