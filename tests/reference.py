@@ -221,10 +221,44 @@ def segment_blocked(zrange, a, b, w_s, delta, tol=1e-3):
     return blocked
 
 
-def propagate_slice(prev, zrange, samples, w_s, delta):
+def fast_blocks(occupied, bounds, w_s, delta, block=16, pad=16):
+    """The kernel's block_is_fast for every 16-texel row block: (ny, nv) bool. occupied:
+    (ny, nx) bool occupancy of the slab; bounds: (min x, min y, max x, max y) of the slice's
+    light samples in texel units."""
+    ny, nx = occupied.shape
+    nv = -(-nx // block)
+    stride = pad + block * nv + pad
+    f = delta / w_s
+    if f * (block - 1) >= 0.999:
+        return np.zeros((ny, nv), bool)
+    i0 = block * np.arange(nv)
+    a0, a1 = i0 + 0.5, i0 + block - 0.5
+    b0, b1 = a0 + (bounds[0] - a0) * f, a1 + (bounds[2] - a1) * f
+    bl = a0 + (bounds[2] - a0) * f
+    inside = (np.floor(b0 - 0.5) - 1 >= -pad) & (np.floor(bl - 0.5) + block <= stride - pad - 1)
+    ay = np.arange(ny) + 0.5
+    y_lo = np.minimum(ay, ay + (bounds[1] - ay) * f)
+    y_hi = np.maximum(ay, ay + (bounds[3] - ay) * f)
+    x0 = np.maximum(np.floor(np.minimum(a0, b0) - 1e-3), 0).astype(int)
+    x1 = np.minimum(np.floor(np.maximum(a1, b1) + 1e-3), nx - 1).astype(int)
+    y0 = np.maximum(np.floor(y_lo - 1e-3), 0).astype(int)
+    y1 = np.minimum(np.floor(y_hi + 1e-3), ny - 1).astype(int)
+    sat = np.zeros((ny + 1, nx + 1), int)
+    sat[1:, 1:] = occupied.cumsum(0).cumsum(1)
+    count = (sat[y1[:, None] + 1, x1[None] + 1] - sat[y0[:, None], x1[None] + 1] -
+             sat[y1[:, None] + 1, x0[None]] + sat[y0[:, None], x0[None]])
+    return inside[None] & (count == 0)
+
+
+def propagate_slice(prev, zrange, samples, w_s, delta, merge=True):
     """One slice of the propagate kernel in numpy. prev: (C, ny, nx) visibility of slice s-1;
     zrange: (ny, nx, 2) slab s; samples: (C, R, 2) light points in texel units (region-major).
-    Tests every ray (no occupancy skip, which must not change the result)."""
+
+    Every ray: blocked (segment_blocked) -> 0, else the bilinear read where it lands; a
+    channel is the mean of its rays. With ``merge`` (what the kernel does), texels of 16-texel
+    blocks that no ray of the slice can reach an occluder from (fast_blocks) instead read once,
+    where the mean of their region's samples lands: the rays there are all unblocked and land
+    within delta / w_s times the region's size of each other."""
     channels, ny, nx = prev.shape
     j, i = np.mgrid[0:ny, 0:nx]
     a = np.stack([i.ravel() + 0.5, j.ravel() + 0.5], axis=1)
@@ -235,7 +269,16 @@ def propagate_slice(prev, zrange, samples, w_s, delta):
             b = a + (y - a) * f
             blocked = segment_blocked(zrange, a, b, w_s, delta)
             out[c] += np.where(blocked, 0.0, slice_bilinear(prev[c], b - 0.5))
-    return (out / samples.shape[1]).reshape(channels, ny, nx)
+    out /= samples.shape[1]
+    if merge:
+        flat = samples.reshape(-1, 2)
+        bounds = np.concatenate([flat.min(axis=0), flat.max(axis=0)])
+        fast = fast_blocks(zrange[..., 0] <= zrange[..., 1], bounds, w_s, delta)
+        fast = np.repeat(fast, 16, axis=1)[:, :nx].ravel()
+        for c in range(channels):
+            b = a + (samples[c].mean(axis=0) - a) * f
+            out[c] = np.where(fast, slice_bilinear(prev[c], b - 0.5), out[c])
+    return out.reshape(channels, ny, nx)
 
 
 def stack_lookup(vis, coords):

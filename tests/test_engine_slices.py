@@ -155,6 +155,15 @@ def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
                                           depths[s], depths[1] - depths[0])
     # Fed the kernel's own previous slice, so only one slice's float32 rounding shows: 1e-6.
     ref.compare('slices_propagate', got, expected, max_abs=1e-4, mean_abs=1e-6)
+    # Reading once at the mean landing point where no ray can meet an occluder is close to
+    # averaging every ray's read; measured here (random slabs: sharp structure, the worst
+    # case for it) max 0.035, mean 1.6e-4 over all slices.
+    every_ray = np.ones_like(got, np.float64)
+    for s in range(1, s_count):
+        samples = slices.light_samples(frame, stack, 2, 2, s).reshape(4, 2, 2)
+        every_ray[s] = ref.propagate_slice(got[s - 1].astype(np.float64), zr[s], samples,
+                                           depths[s], depths[1] - depths[0], merge=False)
+    ref.compare('slices_propagate_every_ray', got, every_ray, max_abs=0.05, mean_abs=5e-4)
     # The random slabs do block some rays (measured 0.39 and 0.88).
     assert 0.2 < got[-1].mean() < 0.95 if occupancy > 0.1 else 0.8 < got[-1].mean() < 0.97
     coords = np.column_stack([rng.uniform(-1, nx, 50), rng.uniform(-1, ny, 50),

@@ -503,7 +503,10 @@ def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_M
 
     A ray is blocked when it touches an occupied texel of the slab at a depth inside that
     texel's [zmin, zmax]; every texel it crosses is tested once, exactly (``max_march`` is
-    kept for callers and unused: the old sampled march needed it).
+    kept for callers and unused: the old sampled march needed it). Where a block of texels
+    has no occupied texel within reach of any of its rays (most of a slab), each region's
+    rays are all unblocked and land close together: one read where their mean lands stands
+    for them (cl/slices.cl, propagate_fast).
 
     Refreshes slices s >= 1 with s % stride == phase % stride (stride 1: all), in order, each
     reading slice s-1 as it is now; a stale stack (another light position) can thus be brought
@@ -532,19 +535,21 @@ def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_M
     _occupancy_bits(queue, program, stack)
     samples = light_samples(stack.frame, stack, per_region, regions, np.array(todo))
     bounds = np.concatenate([samples.min(axis=1), samples.max(axis=1)], axis=1)
+    means = samples.reshape(len(todo), channels, per_region, 2).mean(axis=2)
     samples_buf, bounds_buf = _upload(ctx, samples), _upload(ctx, bounds.astype(np.float32))
+    means_buf = _upload(ctx, means.astype(np.float32))
     blocks = -(-nx // W)
     items = padded((-(-blocks // 2) + blocks) * ny)  # fast pairs, then slow blocks
     for n, s in enumerate(todo):
         program.propagate(queue, items, (LOCAL_SIZE,), stack.vis, stack.zrange,
-                          stack.occupancy, samples_buf, bounds_buf, np.int32(channels),
+                          stack.occupancy, samples_buf, means_buf, bounds_buf, np.int32(channels),
                           np.int32(per_region), np.int32(n * channels * per_region),
                           np.int32(n), np.int32(s), np.int32(nx), np.int32(ny),
                           np.int32(stack.row_stride), np.float32(stack.depths[s]),
                           np.float32(stack.delta))
     queue.finish()
-    samples_buf.release()
-    bounds_buf.release()
+    for buf in (samples_buf, means_buf, bounds_buf):
+        buf.release()
     return stack
 
 

@@ -184,9 +184,17 @@ inline void store_block(__global float *row, vecw out, int i0, int v, int nv, in
  * samples[sample_offset ..] in texel units on the light's plane (depth 0), region-major.
  * A ray reaches slice s-1 at b = a + (sample - a) * delta / w_s; if it passes through an
  * occluder of slab s (segment_blocked) it carries 0, else slice s-1's visibility of the same
- * region at b (bilinear). Each channel: mean over its rays. */
+ * region at b (bilinear). Each channel: mean over its rays.
+ *
+ * In a fast block no ray can be blocked, and the rays of one region land within f times the
+ * region's size of each other (0.2 texel for a 1 m light split in two at 256^2): there the
+ * mean of their reads is taken as one read where the mean of their samples lands, `means`
+ * (exact where slice s-1 is linear; that spread is well inside the bilinear read's own
+ * blur). This is "rays through empty space only zoom and blur", a quarter of the reads at
+ * 4 rays per region; measured against Cycles it changes nothing (bench/bench_slices.py). */
 inline void propagate_fast(int gid, __global float *vis, __global const uint *occ,
-                           __global const float2 *samples, __global const float4 *bounds,
+                           __global const float2 *samples, __global const float2 *means,
+                           __global const float4 *bounds,
                            int channels, int per_region, int sample_offset, int n, int s,
                            int nx, int ny, int stride, float w_s, float delta)
 {
@@ -213,20 +221,16 @@ inline void propagate_fast(int gid, __global float *vis, __global const uint *oc
     vecw ax0 = fast_a ? ax : ax1;
     for (int c = 0; c < channels; ++c) {
         __global const float *prev = vis + (size_t)((s - 1) * channels + c) * plane + PADX;
-        vecw sa = (vecw)(0.0f), sbv = (vecw)(0.0f);
-        for (int r = 0; r < per_region; ++r) {
-            float2 y = samples[sample_offset + c * per_region + r];
-            float fy;
-            int jy = zoom_row(ay + (y.y - ay) * f, ny, &fy);
-            sa += zoom_read(prev, stride, ia, ax0 + ((vecw)(y.x) - ax0) * f, jy, fy);
-            sbv += zoom_read(prev, stride, i1, ax1 + ((vecw)(y.x) - ax1) * f, jy, fy);
-        }
-        float scale = 1.0f / (float)per_region;
+        float2 y = means[n * channels + c];
+        float fy;
+        int jy = zoom_row(ay + (y.y - ay) * f, ny, &fy);
+        vecw sa = zoom_read(prev, stride, ia, ax0 + ((vecw)(y.x) - ax0) * f, jy, fy);
+        vecw sbv = zoom_read(prev, stride, i1, ax1 + ((vecw)(y.x) - ax1) * f, jy, fy);
         __global float *row = vis + (size_t)(s * channels + c) * plane + PADX + j * stride;
         if (fast_a)
-            store_block(row, sa * scale, i0, v, nv, min(nx - i0, W) - 1, stride);
+            store_block(row, sa, i0, v, nv, min(nx - i0, W) - 1, stride);
         if (fast_b)
-            store_block(row, sbv * scale, i0 + W, v + 1, nv, min(nx - i0 - W, W) - 1, stride);
+            store_block(row, sbv, i0 + W, v + 1, nv, min(nx - i0 - W, W) - 1, stride);
     }
 }
 
@@ -313,6 +317,7 @@ inline void propagate_slow(int gid, __global float *vis, __global const float2 *
  * propagate_slow (pairs = ceil(nv / 2) * ny, blocks = nv * ny). */
 __kernel void propagate(__global float *vis, __global const float2 *zrange,
                         __global const uint *occ, __global const float2 *samples,
+                        __global const float2 *means,
                         __global const float4 *bounds, int channels, int per_region,
                         int sample_offset, int n, int s, int nx, int ny, int stride,
                         float w_s, float delta)
@@ -320,7 +325,7 @@ __kernel void propagate(__global float *vis, __global const float2 *zrange,
     int gid = get_global_id(0);
     int nv = (nx + W - 1) / W, pairs = (nv + 1) / 2 * ny;
     if (gid < pairs)
-        propagate_fast(gid, vis, occ, samples, bounds, channels, per_region, sample_offset, n,
+        propagate_fast(gid, vis, occ, samples, means, bounds, channels, per_region, sample_offset, n,
                        s, nx, ny, stride, w_s, delta);
     else
         propagate_slow(gid - pairs, vis, zrange, occ, samples, bounds, channels, per_region,
