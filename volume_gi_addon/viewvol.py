@@ -304,33 +304,41 @@ def bin_lights(records, radii, dims, tangents, w_near, dw, taps=1):
     w0 = w_near + k * dw
     z_lo, z_hi = 1.0 / (w0 + half), 1.0 / np.maximum(w0 - half, 1e-12)  # slab's depth range
     gap = np.maximum(np.maximum(z_lo - zc, zc - z_hi), 0.0)  # (L, S) light to slab distance
-    R = radii[:, None]
+    # Only the (light, slice) pairs the sphere reaches, in light-major order: with many
+    # lights each reaches few slices, and the rest is work on these alone.
+    li, sk = np.nonzero(gap < radii[:, None])
+    gap = gap[li, sk]
+    R = radii[li]
     rho = np.sqrt(np.maximum(R * R - gap * gap, 0.0))
-    reach = gap < R
+    z_lo, z_hi = z_lo[0, sk], z_hi[0, sk]
     # The sphere's cross-section in a plane of depth z spans x in [xc - rho, xc + rho]; in
     # image coordinates u = x / (z tx), monotonic in 1/z, so the slab's ends bound it.
     def span(c, t, n):
-        """First and last tile (clipped to the image; last < first when none) whose voxel
-        centres, at continuous index (u + 1) n / 2 - 1/2, fall in the cross-section."""
-        with np.errstate(invalid='ignore', over='ignore', divide='ignore'):
-            a = np.minimum((c - rho) / (z_lo * t), (c - rho) / (z_hi * t))
-            b = np.maximum((c + rho) / (z_lo * t), (c + rho) / (z_hi * t))
-            # floor(floor(x) / TILE) == floor(floor(x) // TILE), exactly (TILE a power of 2),
-            # and float64 true division is 5x faster than numpy's floor division.
-            lo = np.floor(np.floor((a + 1) * 0.5 * n - 0.5) / TILE)
-            hi = np.floor(np.ceil((b + 1) * 0.5 * n - 0.5) / TILE)
-        inf = np.isinf(R) | ~np.isfinite(lo) | ~np.isfinite(hi)
-        last = -(-n // TILE) - 1
-        lo = np.where(inf, 0, np.maximum(np.nan_to_num(lo), 0))
-        hi = np.where(inf, last, np.minimum(np.nan_to_num(hi), last))
-        return lo, hi
+        """First and last tile (first clipped at 0, last at the image's last tile; last <
+        first when none) whose voxel centres, at continuous index (u + 1) n / 2 - 1/2, fall in
+        the cross-section. An infinite radius spans the image (fmax/fmin also map NaN so)."""
+        s_lo, s_hi = (0.5 * n / t) / z_lo, (0.5 * n / t) / z_hi
+        off = 0.5 * n - 0.5
+        with np.errstate(invalid='ignore', over='ignore'):
+            a, b = c - rho, c + rho
+            lo = np.minimum(a * s_lo, a * s_hi)
+            hi = np.maximum(b * s_lo, b * s_hi)
+            # floor(floor(x) / TILE) == floor(x / TILE) exactly (TILE a power of 2), and
+            # true division is 5x faster than numpy's float floor division.
+            lo += off
+            lo *= 1.0 / TILE
+            np.floor(lo, out=lo)
+            hi += off
+            np.ceil(hi, out=hi)
+            hi *= 1.0 / TILE
+            np.floor(hi, out=hi)
+        return np.fmax(lo, 0.0), np.fmin(hi, -(-n // TILE) - 1.0)
 
-    ix0, ix1 = span(xc, tx, nx)
-    iy0, iy1 = span(yc, ty, ny)
-    cx = np.where(reach, ix1 - ix0 + 1, 0).clip(0).astype(np.int64)
-    cy = np.where(reach, iy1 - iy0 + 1, 0).clip(0).astype(np.int64)
-    counts = (cx * cy).ravel()
-    total = int(counts.sum())
+    ix0, ix1 = span(xc[li, 0], tx, nx)
+    iy0, iy1 = span(yc[li, 0], ty, ny)
+    cx = np.maximum(ix1 - ix0 + 1, 0).astype(np.int64)
+    cy = np.maximum(iy1 - iy0 + 1, 0).astype(np.int64)
+    total = int((cx * cy).sum())
     bins = tiles_x * tiles_y * nz
     if total == 0:
         return np.zeros(bins + 1, np.int32), np.zeros(1, np.int32), (tiles_x, tiles_y)
@@ -338,15 +346,14 @@ def bin_lights(records, radii, dims, tangents, w_near, dw, taps=1):
     # into entries: a row is a run of consecutive bins, so an entry's bin is its own index
     # plus its row's (first bin - first entry). Entries keep the pair order (light, slice),
     # so each bin's lights come out in light order after the stable sort.
-    first = (ix0 + tiles_x * (iy0 + tiles_y * k)).astype(np.int64).ravel()
-    width = cx.ravel()
-    rows = np.where(width > 0, cy.ravel(), 0)
+    first = ix0.astype(np.int64) + tiles_x * (iy0.astype(np.int64) + tiles_y * sk)
+    rows = np.where(cx > 0, cy, 0)
     row_pair = np.repeat(np.arange(rows.size), rows)
     row_in_pair = np.arange(row_pair.size) - np.repeat(np.cumsum(rows) - rows, rows)
-    row_width = width[row_pair]
+    row_width = cx[row_pair]
     row_shift = first[row_pair] + tiles_x * row_in_pair - (np.cumsum(row_width) - row_width)
     bin_id = (np.arange(total) + np.repeat(row_shift, row_width)).astype(np.int32)
-    light = np.repeat((row_pair // nz).astype(np.int32), row_width)
+    light = np.repeat(li[row_pair].astype(np.int32), row_width)
     # Fewer than 2^16 bins: a stable argsort of 16-bit keys is numpy's radix sort, O(P).
     order = np.argsort(bin_id.astype(np.uint16) if bins < 65536 else bin_id, kind='stable')
     start = np.zeros(bins + 1, np.int64)
