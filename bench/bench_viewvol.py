@@ -2,7 +2,9 @@
 the exact per-light sum's time and the volume's error against it.
 
 Run from the repository root:  .venv/bin/python -m bench.bench_viewvol [--runs N]
-Prints medians and ratios and writes bench/results/viewvol.json. No Blender needed: a floor
+Prints medians and ratios and writes bench/results/viewvol.json; the accuracy columns are
+relative RMSE against the exact sum and the ratio of mean baked to mean exact light, with
+the default cut-off and without one (the model's own error). No Blender needed: a floor
 seen by a camera 10 m away, lit by random point (70%), spot (20%) and area (10%) lights in a
 slab 0.5 to 2.5 m above it (a '2.5D' scene, as the talk assumes).
 """
@@ -118,6 +120,19 @@ def main():
             row[f'speedup_vs_numpy_{m}'] = row[f'exact_numpy_{m}'] / row[f'total_{m}']
             row[f'speedup_vs_cl_{m}'] = row[f'exact_cl_{m}'] / row[f'total_{m}']
         vol.release()
+        # Accuracy without the cut-off (every light into every voxel: the model's own error,
+        # formula (2) and discretisation) and the share of light the cut-off keeps, on the
+        # first EXACT_SUBSET receivers.
+        pts, nrm = pts_all[:EXACT_SUBSET], nrm_all[:EXACT_SUBSET]
+        exact_sub = vv.exact_irradiance(pts, nrm, scene_lights)
+        for key, cutoff in (('', vv.DEFAULT_CUTOFF), ('_no_cutoff', 0.0)):
+            vol = vv.build_volume(queue, program, records, camera, near, far, cutoff=cutoff)
+            colors, _ = vv.shade(queue, program, vol, pts, nrm)
+            vol.release()
+            err = colors - exact_sub
+            row[f'rel_rmse{key}_{EXACT_SUBSET}'] = float(np.sqrt(np.mean(err ** 2))
+                                                         / exact_sub.mean())
+            row[f'mean_ratio{key}_{EXACT_SUBSET}'] = float(colors.mean() / exact_sub.mean())
         results['lights'][str(n)] = row
         print_row(n, row)
     base = results['lights']['100']
@@ -142,6 +157,10 @@ def print_row(n, row):
               f"  exact numpy {ms(row[f'exact_numpy_{m}'])} (x{row[f'speedup_vs_numpy_{m}']:.1f})"
               f"  exact CL {ms(row[f'exact_cl_{m}'])} (x{row[f'speedup_vs_cl_{m}']:.1f})"
               f"  rel RMSE {row[f'rel_rmse_{m}']:.3f}")
+    k = EXACT_SUBSET
+    print(f"  {k} receivers: rel RMSE {row[f'rel_rmse_{k}']:.3f}"
+          f" (mean x{row[f'mean_ratio_{k}']:.3f}), without cut-off {row[f'rel_rmse_no_cutoff_{k}']:.3f}"
+          f" (mean x{row[f'mean_ratio_no_cutoff_{k}']:.3f})")
 
 
 if __name__ == '__main__':
