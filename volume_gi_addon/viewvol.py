@@ -92,7 +92,13 @@ the blend, 0.89 for (1)). Both use G of the mean channel for the direction and s
 channel's A, exact for one light of any colour. ``mode='gradient'`` gives (1). What is left
 for one light is reconstruction: the trilinear A blurs a spot's cone edge over a slice
 spacing (inside the cone the spot is as exact as a point light), and 1/r^2 near a light is
-coarsely sampled by 16 slices; both fall with slice count and resolution.
+coarsely sampled by 16 slices; both fall with slice count and resolution. For many lights
+all above the receivers (the benchmark's floor) (2) itself over-counts: there every c_i > 0,
+so sum_i A_i |c_i| = n . V, and the added half-remainder is surplus. Evaluated on exact A,
+B and G (numpy, no volume) it errs 0.25 with the mean 1.23x the exact at 1,000 lights; the
+volume now gives the same (0.25). The finite-difference gradient under-estimated |grad A|,
+hence s, which offset this by chance (0.13 there, while 0.46 on the four-light scene of
+test_engine_viewvol).
 
 Cut-off
 -------
@@ -102,7 +108,11 @@ fitted frustum's bounding sphere, D its radius): R_i = sqrt(Imax_i / (cutoff * L
 light reaches 1/sqrt(cutoff) bounding radii, covering the view; with n equal lights each
 reaches D / sqrt(cutoff * n), so splat work per light falls as n grows and the total stays
 roughly fixed (the fixed-cost property of the talk). The price is the dropped tails: each
-light's error is at most about 1.1 * cutoff * Lv at any point.
+light's error is at most about 1.1 * cutoff * Lv at any point, but n lights drop n tails,
+and over a floor (1/r^2 integrated over a plane grows like log r) they add up: on the
+benchmark's floor the bake keeps 0.91, 0.32 and 0.025 of the exact mean light at 100, 1,000
+and 10,000 lights (relative RMSE 0.24, 0.70, 1.00; without a cut-off 0.31, 0.25, 0.25,
+which is formula (2)'s own error there). A cut-off that bounds the summed tail is open.
 
 Filtering (the talk's aliasing warning)
 ----------------------------------------
