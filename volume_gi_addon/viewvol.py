@@ -93,11 +93,12 @@ channel's A, exact for one light of any colour. ``mode='gradient'`` gives (1). W
 for one light is reconstruction: the trilinear A blurs a spot's cone edge over a slice
 spacing (inside the cone the spot is as exact as a point light), and 1/r^2 near a light is
 coarsely sampled by 16 slices; both fall with slice count and resolution. For many lights
-all above the receivers (the benchmark's floor) (2) itself over-counts: there every c_i > 0,
-so sum_i A_i |c_i| = n . V, and the added half-remainder is surplus. Evaluated on exact A,
-B and G (numpy, no volume) it errs 0.25 with the mean 1.23x the exact at 1,000 lights; the
-volume now gives the same (0.25). The finite-difference gradient under-estimated |grad A|,
-hence s, which offset this by chance (0.13 there, while 0.46 on the four-light scene of
+all above the receivers (the benchmark's floor) (2) itself over-counts: there almost every
+c_i > 0, so sum_i A_i |c_i| ~ n . V, and the added half-remainder is surplus. Evaluated on
+exact A, B and G (numpy, no volume) it errs 0.25 with the mean 1.23x the exact at 1,000
+lights; the volume now gives the same (0.25). The finite-difference gradient
+under-estimated |grad A|, hence s (mean 0.53 against 0.67 exact, 0.66 now), which offset
+this by chance (0.13 there, while 0.46 on the four-light scene of
 test_engine_viewvol).
 
 Cut-off
