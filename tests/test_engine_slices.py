@@ -308,6 +308,12 @@ def test_partial_update_refreshes_only_its_slices():
     after = slices.stack_array(e.queue, cache[0])
     changed = np.abs(after - before).reshape(len(before), -1).max(axis=1) > 0
     assert changed[1::4].all() and not changed[0::4].any() and not changed[2::4].any()
+    # Only the refreshed slabs were rasterised again, and they are the moved light's.
+    fresh_cache = {}
+    bake(tris, pts, nrm, [moved], cache=fresh_cache, slice_count=12)
+    slabs, fresh_slabs = (slices.slab_array(e.queue, c[0]) for c in (cache, fresh_cache))
+    assert np.array_equal(slabs[1::4], fresh_slabs[1::4])
+    fresh_cache[0].release()
     # Four phases later the stack is a full update of the moved light, up to stale inputs that
     # the next round replaces: a second round of four makes it exact.
     # Each round of four phases brings at least four more slices up to date (slice s reads

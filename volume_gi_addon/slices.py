@@ -318,13 +318,18 @@ def fit_stack(frame, light_tris, lit_points, slice_count, slice_res):
     return depths, origin, float(texel), (int(dims[0]), int(dims[1]))
 
 
-def _slab_buffers(queue, program, light_tris, depths, origin, texel, dims):
-    """Rasterise on the device: (zrange buffer (S, ny, nx) float2, inside buffer (S, ny, nx)
-    uint8). light_tris: (T, 3, 3) light-space corners (u, v, w), metres."""
+def _slab_buffers(queue, program, light_tris, depths, origin, texel, dims, slab_stride=1,
+                  slab_phase=0, zr=None, want_inside=False):
+    """Rasterise on the device into zr (a zrange buffer (S, ny, nx) float2, made when None):
+    only slabs k % slab_stride == slab_phase (a partial update; the others keep what zr
+    held). Returns (zr, inside buffer (S, ny, nx) uint8 or None). light_tris: (T, 3, 3)
+    light-space corners (u, v, w), metres."""
     ctx = queue.context
     nx, ny = dims
     s_count = len(depths)
     plane = nx * ny
+    slab_stride = max(1, int(slab_stride))
+    slab_phase = int(slab_phase) % slab_stride
     tris = np.asarray(light_tris, np.float64).reshape(-1, 3, 3)
     e1, e2 = tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
     facing = np.where(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0, 1.0, -1.0)  # +1: faces the light
@@ -342,13 +347,20 @@ def _slab_buffers(queue, program, light_tris, depths, origin, texel, dims):
     corners, lo, hi = corners[keep], lo[keep], hi[keep]
     tiles = ((hi - lo) // 8 + 1).prod(axis=1)
     count = int(tiles.sum())
-    zr = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 8 * s_count * plane)
-    cl.enqueue_fill_buffer(queue, zr, np.array([EMPTY, -EMPTY], np.float32), 0, 8 * s_count * plane)
+    empty = np.array([EMPTY, -EMPTY], np.float32)
+    if zr is None:
+        zr = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 8 * s_count * plane)
+    if slab_stride == 1:
+        cl.enqueue_fill_buffer(queue, zr, empty, 0, 8 * s_count * plane)
+    else:
+        for k in range(slab_phase, s_count, slab_stride):
+            cl.enqueue_fill_buffer(queue, zr, empty, 8 * plane * k, 8 * plane)
     counts = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * plane)
     cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * plane)
     keys = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * MAX_CROSSINGS * plane)
     depth_buf = _upload(ctx, np.asarray(depths, np.float32))
     temps = [counts, keys, depth_buf]
+    slabs = (np.int32(slab_stride), np.int32(slab_phase))
     if count:
         owner = np.repeat(np.arange(len(tiles)), tiles)
         local = np.arange(count) - np.repeat(np.cumsum(tiles) - tiles, tiles)
@@ -358,15 +370,20 @@ def _slab_buffers(queue, program, light_tris, depths, origin, texel, dims):
         temps += bufs
         program.raster(queue, padded(count), (LOCAL_SIZE,), bufs[0], bufs[1], bufs[2],
                        np.int32(count), depth_buf, np.int32(s_count), np.int32(nx),
-                       np.int32(ny), zr, counts, keys)
-    inside = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, s_count * plane)
-    cl.enqueue_fill_buffer(queue, inside, np.uint8(0), 0, s_count * plane)
+                       np.int32(ny), *slabs, zr, counts, keys)
+    if want_inside:
+        inside = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, s_count * plane)
+        cl.enqueue_fill_buffer(queue, inside, np.uint8(0), 0, s_count * plane)
+    else:
+        inside = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 1)
+        temps.append(inside)
     program.raster_finish(queue, padded(plane), (LOCAL_SIZE,), zr, counts, keys, depth_buf,
-                          np.int32(s_count), np.int32(nx), np.int32(ny), inside)
+                          np.int32(s_count), np.int32(nx), np.int32(ny), *slabs, inside,
+                          np.int32(want_inside))
     queue.finish()
     for buf in temps:
         buf.release()
-    return zr, inside
+    return zr, (inside if want_inside else None)
 
 
 def rasterise_slabs(queue, program, light_tris, depths, origin, texel, dims):
@@ -392,7 +409,8 @@ def rasterise_slabs(queue, program, light_tris, depths, origin, texel, dims):
     count this stays right with open meshes (a floor plane, a table top) in the column; a slab
     that starts or ends inside then extends its interval to that slice.
     """
-    zr, inside = _slab_buffers(queue, program, light_tris, depths, origin, texel, dims)
+    zr, inside = _slab_buffers(queue, program, light_tris, depths, origin, texel, dims,
+                               want_inside=True)
     nx, ny = dims
     zrange = np.empty((len(depths), ny, nx, 2), np.float32)
     flags = np.empty((len(depths), ny, nx), np.uint8)
@@ -403,11 +421,17 @@ def rasterise_slabs(queue, program, light_tris, depths, origin, texel, dims):
     return zrange, flags.astype(bool)
 
 
-def build_stack(queue, program, frame, light_tris, lit_points, slice_count=64, slice_res=256):
+def build_stack(queue, program, frame, light_tris, lit_points, slice_count=64, slice_res=256,
+                old=None, stride=1, phase=0):
     """The geometry of one light's stack (slabs on the device; ``propagate`` makes ``vis``).
 
     frame: LightFrame; light_tris: (T, 3, 3) light-space occluder corners (T may be 0);
     lit_points: (M, 3) light-space lookup points of the receivers the light reaches.
+    old: the light's previous SliceStack or None. When it has the same grid and slice count,
+    its visibility and slab buffers move to the new stack (no new allocation); then with
+    ``stride`` > 1 (a partial update) only the slabs s % stride == phase % stride are
+    rasterised again, the ones the partial propagate reads. Returns (stack, partial: whether
+    only those slabs were made).
     """
     if slice_count < 2 or slice_res < 4:
         raise ValueError("Irradiance slices need at least 2 slices of 4 x 4 texels")
@@ -417,9 +441,20 @@ def build_stack(queue, program, frame, light_tris, lit_points, slice_count=64, s
     pierce = (tris[..., 2].min(axis=1) < 0) & (tris[..., 2].max(axis=1) > 0) & \
         np.all(tris[..., :2].max(axis=1) >= poly.min(axis=0), axis=1) & \
         np.all(tris[..., :2].min(axis=1) <= poly.max(axis=0), axis=1)
-    zr, inside = _slab_buffers(queue, program, tris, depths, origin, texel, dims)
-    inside.release()
-    return SliceStack(frame, depths, origin, texel, dims, zr, crosses_light=bool(pierce.any()))
+    stack = SliceStack(frame, depths, origin, texel, dims, None, crosses_light=bool(pierce.any()))
+    reuse = (old is not None and old.dims == dims and len(old.depths) == len(depths) and
+             isinstance(old.zrange, cl.MemoryObjectHolder) and old.occupancy is not None)
+    partial = reuse and stride > 1 and old.vis is not None
+    zr = None
+    if reuse:  # the buffers are the right size: keep them (no allocation, no page faults)
+        stack.vis, stack.regions, stack.occupancy, zr = old.vis, old.regions, old.occupancy, old.zrange
+        old.vis = old.occupancy = old.zrange = None
+    if not partial:
+        stride, phase = 1, 0
+    stack.zrange, _ = _slab_buffers(queue, program, tris, depths, origin, texel, dims, stride,
+                                    phase, zr)
+    _occupancy_bits(queue, program, stack, stride, phase, always=True)
+    return stack, partial
 
 
 def slab_array(queue, stack):
@@ -476,18 +511,23 @@ def _upload(ctx, array):
                      hostbuf=np.ascontiguousarray(array))
 
 
-def _occupancy_bits(queue, program, stack):
-    """Upload a host zrange if need be, and make the slabs' occupancy bits (one per texel)."""
+def _occupancy_bits(queue, program, stack, stride=1, phase=0, always=False):
+    """Upload a host zrange if need be, and make the slabs' occupancy bits (one per texel)
+    if there are none (or ``always``): slabs s % stride == phase only, when there were."""
     ctx = queue.context
     nx, ny = stack.dims
     s_count = len(stack.depths)
     if isinstance(stack.zrange, np.ndarray):
         stack.zrange = _upload(ctx, np.asarray(stack.zrange, np.float32))
+    words = s_count * ny * (-(-nx // 32))
     if stack.occupancy is None:
-        words = s_count * ny * (-(-nx // 32))
         stack.occupancy = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * words)
-        program.occupancy(queue, padded(words), (LOCAL_SIZE,), stack.zrange, np.int32(nx),
-                          np.int32(ny), np.int32(s_count), stack.occupancy)
+        stride, phase = 1, 0
+    elif not always:
+        return
+    program.occupancy(queue, padded(words), (LOCAL_SIZE,), stack.zrange, np.int32(nx),
+                      np.int32(ny), np.int32(s_count), np.int32(stride),
+                      np.int32(phase % stride), stack.occupancy)
 
 
 def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_MARCH,
@@ -646,14 +686,15 @@ def bake_slices(queue, program, triangles, points, normals, lights, slice_count=
         delta = float(depths[1] - depths[0])
         look = lookup_points(frame, points[lit], normals[lit], texel, delta, normal_bias,
                              depth_bias)
-        stack = build_stack(queue, program, frame, tris_l, np.concatenate([probe, look]),
-                            slice_count, slice_res)
+        old = cache.get(index) if cache is not None else None
+        if old is not None and old.regions != regions:
+            old.release()  # another channel count: a full update
+            old = None
+        stack, _ = build_stack(queue, program, frame, tris_l, np.concatenate([probe, look]),
+                               slice_count, slice_res, old, stride, phase)
         if stack.crosses_light:
             warnings.append(f"Area light {name} intersects geometry: shadows near it are "
                             "approximate")
-        old = cache.get(index) if cache is not None else None
-        if old is not None and old.dims == stack.dims and len(old.depths) == len(stack.depths):
-            stack.vis, stack.regions, old.vis = old.vis, old.regions, None
         if old is not None:
             old.release()
         t2 = time.perf_counter()

@@ -332,14 +332,16 @@ __kernel void propagate(__global float *vis, __global const float2 *zrange,
                        sample_offset, n, s, nx, ny, stride, w_s, delta);
 }
 
-/* Occupancy bits of every slab (see box_any): one work-item per (slab, row, word). */
+/* Occupancy bits of every slab (see box_any): one work-item per (slab, row, word); only
+ * slabs s % slab_stride == slab_phase. */
 __kernel void occupancy(__global const float2 *zrange, int nx, int ny, int s_count,
-                        __global uint *occ)
+                        int slab_stride, int slab_phase, __global uint *occ)
 {
     int gid = get_global_id(0);
     int words = (nx + 31) / 32;
     if (gid >= s_count * ny * words) return;
     int w = gid % words, row = gid / words;  /* row = j + ny * s */
+    if ((row / ny) % slab_stride != slab_phase) return;
     __global const float2 *z = zrange + (size_t)row * nx;
     uint bits = 0;
     for (int b = 0; b < 32 && 32 * w + b < nx; ++b) {
@@ -369,13 +371,15 @@ inline uint ordered_bits(float x)
  * [depths[0], depths[S-1]] >= 0, where int order is float order, and the caller fills zr
  * with (1e30, -1e30), whose bits order right too); a surface on a slice plane lands in the
  * slabs on both sides.
+ * Only slabs k with k % slab_stride == slab_phase are written (a partial update refreshes
+ * those; slab_stride 1: all).
  * The crossing of the texel centre's column (for inside/outside) is appended to the
  * column's list (at most MAX_CROSSINGS kept) as a key that orders like its depth, with the
  * lowest bit replaced by its facing (1: toward the light). */
 __kernel void raster(__global const float4 *tris, __global const int4 *boxes,
                      __global const int2 *pairs, int pair_count, __global const float *depths,
-                     int s_count, int nx, int ny, __global int *zr,
-                     __global int *cross_count, __global uint *cross_key)
+                     int s_count, int nx, int ny, int slab_stride, int slab_phase,
+                     __global int *zr, __global int *cross_count, __global uint *cross_key)
 {
     int gid = get_global_id(0);
     if (gid >= pair_count) return;
@@ -461,7 +465,9 @@ __kernel void raster(__global const float4 *tris, __global const int4 *boxes,
                 if (lo <= hi) {
                     int ka = clamp((int)ceil((lo - w0) / delta - 1e-5f), 1, s_count - 1);
                     int kb = clamp((int)floor((hi - w0) / delta + 1e-5f) + 1, 1, s_count - 1);
-                    for (int k = ka; k <= kb; ++k) {
+                    if (slab_stride > 1)  /* partial update: only slabs k % stride == phase */
+                        ka += (slab_phase - ka % slab_stride + slab_stride) % slab_stride;
+                    for (int k = ka; k <= kb; k += slab_stride) {
                         float z0 = fmax(lo, depths[k - 1]), z1 = fmin(hi, depths[k]);
                         if (z0 <= z1) {
                             int idx = ii + nx * jj + plane * k;
@@ -498,8 +504,8 @@ __kernel void raster(__global const float4 *tris, __global const int4 *boxes,
  * the inside planes are, for each consecutive (entry, exit) pair, those from the entry's
  * bucket to before the exit's. A slab that starts or ends inside extends its interval to that
  * slice (zr holds floats here: pass 1 fills it with (EMPTY, -EMPTY), whose int bits order
- * right for the atomics). `inside` (zeroed by the caller) gets a 1 per inside plane. Cost is
- * per crossing and per inside plane, not per slice. */
+ * right for the atomics). `inside` (zeroed by the caller) gets a 1 per inside plane if
+ * write_inside. Cost is per crossing and per inside plane, not per slice. Slabs as in pass 1. */
 inline int crossing_bucket(uint k, float w0, float delta, int s_count)
 {
     uint u = (k & 0x80000000u) ? (k & 0x7fffffffu) : ~k;  /* undo ordered_bits */
@@ -508,7 +514,8 @@ inline int crossing_bucket(uint k, float w0, float delta, int s_count)
 
 __kernel void raster_finish(__global float2 *zr, __global const int *cross_count,
                             __global uint *cross_key, __global const float *depths,
-                            int s_count, int nx, int ny, __global uchar *inside)
+                            int s_count, int nx, int ny, int slab_stride, int slab_phase,
+                            __global uchar *inside, int write_inside)
 {
     int col = get_global_id(0);
     int plane = nx * ny;
@@ -527,12 +534,14 @@ __kernel void raster_finish(__global float2 *zr, __global const int *cross_count
         if (!(keys[c] & 1u) || (keys[c + 1] & 1u)) continue;
         int s1 = crossing_bucket(keys[c + 1], w0, delta, s_count);
         for (int s = crossing_bucket(keys[c], w0, delta, s_count); s < s1; ++s) {
-            inside[col + plane * s] = 1;
-            if (s >= 1) zr[col + plane * s].y = fmax(zr[col + plane * s].y, depths[s]);
-            if (s + 1 < s_count) zr[col + plane * (s + 1)].x = fmin(zr[col + plane * (s + 1)].x, depths[s]);
+            if (write_inside) inside[col + plane * s] = 1;
+            if (s >= 1 && s % slab_stride == slab_phase)
+                zr[col + plane * s].y = fmax(zr[col + plane * s].y, depths[s]);
+            if (s + 1 < s_count && (s + 1) % slab_stride == slab_phase)
+                zr[col + plane * (s + 1)].x = fmin(zr[col + plane * (s + 1)].x, depths[s]);
         }
     }
-    zr[col] = (float2)(EMPTY_Z, -EMPTY_Z);  /* slab 0 stays empty */
+    if (slab_phase == 0) zr[col] = (float2)(EMPTY_Z, -EMPTY_Z);  /* slab 0 stays empty */
 }
 
 /* Trilinear read of the stack at coords[gid] = (centre-based texel x, y, slice index),
