@@ -1,12 +1,19 @@
-"""The view-aligned irradiance volume through the Bake operator: the camera capture and what
-a bake refuses."""
+"""The view-aligned irradiance volume through the Bake operator: the camera capture, the
+bake against the exact unshadowed sum over lights and against Cycles, and what it refuses."""
 
 import math
 
 import numpy as np
 import pytest
 
+from blender_scenes import read_color
 from test_blender_slices import grid_plane
+from tools.cycles import bake_diffuse_direct
+
+# Measured (2026-12, defaults 160 x 90 x 16, three point lights and a wide-blend spot):
+# relative RMSE 0.097 against the exact sum and against Cycles at 256 samples (shadows off);
+# the exact sum itself is 0.003 from Cycles.
+RELATIVE_RMSE_BOUND = 0.12
 
 
 def camera(bpy, location=(0.0, -7.0, 6.0), lens=30.0):
@@ -52,6 +59,24 @@ def lights_over_floor(bpy):
     camera(bpy)
     bpy.context.view_layer.update()
     return floor
+
+
+def test_many_lights_match_the_exact_sum_and_cycles(bpy, volume_gi):
+    floor = lights_over_floor(bpy)
+    bpy.context.scene.volume_gi.method = 'VIEW_VOLUME'
+    assert bpy.ops.volume_gi.bake() == {'FINISHED'}
+    ours = read_color(floor.data, 'VolumeGI')[:, :3]
+    captured = volume_gi.ops.capture.capture(bpy.context.evaluated_depsgraph_get())
+    exact = volume_gi.volume_gi_addon.viewvol.exact_irradiance(
+        captured.scene.receiver_points, captured.scene.receiver_normals, captured.scene.lights)
+    reference, _ = bake_diffuse_direct(bpy, [floor], samples=256)
+    cycles = reference['Floor']
+    rel = lambda a, b: float(np.sqrt(np.mean((a - b) ** 2)) / b.mean())
+    print(f"view volume: vs exact {rel(ours, exact):.3f}, vs Cycles {rel(ours, cycles):.3f}, "
+          f"exact vs Cycles {rel(exact, cycles):.3f}")
+    assert rel(exact, cycles) < 0.01, "the exact sum is in Cycles' units"
+    assert rel(ours, exact) <= RELATIVE_RMSE_BOUND
+    assert rel(ours, cycles) <= RELATIVE_RMSE_BOUND
 
 
 def test_view_volume_without_a_camera_refuses_and_writes_nothing(bpy):
