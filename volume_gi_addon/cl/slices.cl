@@ -11,9 +11,6 @@
  * padded by PADX columns on the left and by (stride - PADX - nx) on the right that repeat its
  * edge value, so a bilinear read past the edge equals a clamped one, and rows can be read
  * with unaligned vector loads without bounds tests. stride = PADX + W*ceil(nx/W) + PADX. */
-#pragma OPENCL EXTENSION cl_khr_int64_base_atomics : enable
-#pragma OPENCL EXTENSION cl_khr_int64_extended_atomics : enable
-
 #include "common.h"
 
 #define W 16            /* texels of a row per propagate work-item (one float16) */
@@ -48,11 +45,8 @@ inline float2 axis_span(float a, float d, float k)
     return (float2)(fmax(fmin(u, v), 0.0f), fmin(fmax(u, v), 1.0f));
 }
 
-/* Does segment a -> b (texel units; depth w_s at a, w_s - delta at b) pass through an
- * occluder of the slab? Every texel the segment touches is tested once, with the depth
- * interval the segment has inside it against the texel's [zmin, zmax]: exact for the
- * rasterised slabs, however long the segment (rows are walked, then the columns the segment
- * spans within each row). Texels outside the grid hold nothing. */
+/* Does the part of segment a + t d inside texel (c, r) (ty: its t-span in row r) meet the
+ * texel's occluders, at the depths w_s - delta t it has there? */
 inline bool texel_blocks(__global const float2 *zr, int nx, float2 a, float2 d, int c, int r,
                          float2 ty, float w_s, float delta, float tol)
 {
@@ -63,6 +57,11 @@ inline bool texel_blocks(__global const float2 *zr, int nx, float2 a, float2 d, 
     return z.x <= w_s - delta * t0 + tol && z.y >= w_s - delta * t1 - tol;
 }
 
+/* Does segment a -> b (texel units; depth w_s at a, w_s - delta at b) pass through an
+ * occluder of the slab? Every texel the segment touches is tested once, with the depth
+ * interval the segment has inside it against the texel's [zmin, zmax]: exact for the
+ * rasterised slabs, however long the segment (rows are walked, then the columns the segment
+ * spans within each row). Texels outside the grid hold nothing. */
 inline bool segment_blocked(__global const float2 *zr, int nx, int ny, float2 a, float2 b,
                             float w_s, float delta)
 {
@@ -342,11 +341,20 @@ __kernel void occupancy(__global const float2 *zrange, int nx, int ny, int s_cou
     if (gid >= s_count * ny * words) return;
     int w = gid % words, row = gid / words;  /* row = j + ny * s */
     if ((row / ny) % slab_stride != slab_phase) return;
-    __global const float2 *z = zrange + (size_t)row * nx;
+    __global const float *z = (__global const float *)(zrange + (size_t)row * nx + 32 * w);
     uint bits = 0;
-    for (int b = 0; b < 32 && 32 * w + b < nx; ++b) {
-        float2 v = z[32 * w + b];
-        bits |= (v.x <= v.y ? 1u : 0u) << b;
+    if (32 * w + 32 <= nx) {  /* a whole word: 8 texels (16 floats) per vector compare */
+        const int8 weight = (int8)(1, 2, 4, 8, 16, 32, 64, 128);
+        for (int q = 0; q < 4; ++q) {
+            float16 v = vload16(q, z);
+            int8 m = (v.even <= v.odd) & weight;
+            int4 h = m.lo + m.hi;
+            int2 g = h.lo + h.hi;
+            bits |= (uint)(g.x + g.y) << (8 * q);
+        }
+    } else {
+        for (int b = 0; 32 * w + b < nx; ++b)
+            bits |= (z[2 * b] <= z[2 * b + 1] ? 1u : 0u) << b;
     }
     occ[gid] = bits;
 }
