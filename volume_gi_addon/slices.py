@@ -579,7 +579,7 @@ def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_M
     samples_buf, bounds_buf = _upload(ctx, samples), _upload(ctx, bounds.astype(np.float32))
     means_buf = _upload(ctx, means.astype(np.float32))
     blocks = -(-nx // W)
-    items = padded((-(-blocks // 2) + blocks) * ny)  # fast pairs, then slow blocks
+    items = padded(-(-blocks // 2) * ny)  # pairs of blocks
     for n, s in enumerate(todo):
         program.propagate(queue, items, (LOCAL_SIZE,), stack.vis, stack.zrange,
                           stack.occupancy, samples_buf, means_buf, bounds_buf, np.int32(channels),

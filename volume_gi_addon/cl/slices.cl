@@ -191,7 +191,7 @@ inline void store_block(__global float *row, vecw out, int i0, int v, int nv, in
  * (exact where slice s-1 is linear; that spread is well inside the bilinear read's own
  * blur). This is "rays through empty space only zoom and blur", a quarter of the reads at
  * 4 rays per region; measured against Cycles it changes nothing (bench/bench_slices.py). */
-inline void propagate_fast(int gid, __global float *vis, __global const uint *occ,
+inline int propagate_fast(int gid, __global float *vis, __global const uint *occ,
                            __global const float2 *samples, __global const float2 *means,
                            __global const float4 *bounds,
                            int channels, int per_region, int sample_offset, int n, int s,
@@ -199,7 +199,6 @@ inline void propagate_fast(int gid, __global float *vis, __global const uint *oc
 {
     /* Two W-blocks per work-item (v, v + 1), sharing each ray's setup and row reads. */
     int nv = (nx + W - 1) / W, np2 = (nv + 1) / 2;
-    if (gid >= np2 * ny) return;
     int v = 2 * (gid % np2), j = gid / np2;
     int i0 = v * W;
     float f = delta / w_s;
@@ -207,7 +206,8 @@ inline void propagate_fast(int gid, __global float *vis, __global const uint *oc
     float4 sb = bounds[n];
     bool fast_a = block_is_fast(occ_s, sb, i0, j, nx, ny, stride, f);
     bool fast_b = v + 1 < nv && block_is_fast(occ_s, sb, i0 + W, j, nx, ny, stride, f);
-    if (!fast_a && !fast_b) return;
+    int slow = (fast_a ? 0 : 1) | ((fast_b || v + 1 >= nv) ? 0 : 2);
+    if (!fast_a && !fast_b) return slow;
     int plane = stride * ny;
     const vecw lane = (vecw)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
     vecw ax = (vecw)((float)i0 + 0.5f) + lane, bx = ax + (float)W;
@@ -231,22 +231,19 @@ inline void propagate_fast(int gid, __global float *vis, __global const uint *oc
         if (fast_b)
             store_block(row, sbv, i0 + W, v + 1, nv, min(nx - i0 - W, W) - 1, stride);
     }
+    return slow;
 }
 
-inline void propagate_slow(int gid, __global float *vis, __global const float2 *zrange,
+inline void propagate_slow(int v, int j, __global float *vis, __global const float2 *zrange,
                            __global const uint *occ, __global const float2 *samples,
                            __global const float4 *bounds, int channels, int per_region,
                            int sample_offset, int n, int s, int nx, int ny, int stride,
                            float w_s, float delta)
 {
     int nv = (nx + W - 1) / W;
-    if (gid >= nv * ny) return;
-    int v = gid % nv, j = gid / nv;
     int i0 = v * W;
     float f = delta / w_s;
     __global const uint *occ_s = occ + (size_t)s * ny * ((nx + 31) / 32);
-    if (block_is_fast(occ_s, bounds[n], i0, j, nx, ny, stride, f))
-        return;
     int plane = stride * ny;
     int last = min(nx - i0, W) - 1;  /* last lane inside the grid */
     __global const float2 *zr = zrange + (size_t)s * nx * ny;
@@ -312,8 +309,8 @@ inline void propagate_slow(int gid, __global float *vis, __global const float2 *
     }
 }
 
-/* One launch per slice: work-items [0, pairs) run propagate_fast, the next blocks ones
- * propagate_slow (pairs = ceil(nv / 2) * ny, blocks = nv * ny). */
+/* One launch per slice, a work-item per pair of W-blocks: propagate_fast does the fast ones,
+ * then propagate_slow each of the others. */
 __kernel void propagate(__global float *vis, __global const float2 *zrange,
                         __global const uint *occ, __global const float2 *samples,
                         __global const float2 *means,
@@ -322,13 +319,15 @@ __kernel void propagate(__global float *vis, __global const float2 *zrange,
                         float w_s, float delta)
 {
     int gid = get_global_id(0);
-    int nv = (nx + W - 1) / W, pairs = (nv + 1) / 2 * ny;
-    if (gid < pairs)
-        propagate_fast(gid, vis, occ, samples, means, bounds, channels, per_region, sample_offset, n,
-                       s, nx, ny, stride, w_s, delta);
-    else
-        propagate_slow(gid - pairs, vis, zrange, occ, samples, bounds, channels, per_region,
-                       sample_offset, n, s, nx, ny, stride, w_s, delta);
+    int nv = (nx + W - 1) / W, np2 = (nv + 1) / 2;
+    if (gid >= np2 * ny) return;
+    int slow = propagate_fast(gid, vis, occ, samples, means, bounds, channels, per_region,
+                              sample_offset, n, s, nx, ny, stride, w_s, delta);
+    int v = 2 * (gid % np2), j = gid / np2;
+    for (int h = 0; h < 2; ++h)
+        if ((slow >> h) & 1)
+            propagate_slow(v + h, j, vis, zrange, occ, samples, bounds, channels, per_region,
+                           sample_offset, n, s, nx, ny, stride, w_s, delta);
 }
 
 /* Occupancy bits of every slab (see box_any): one work-item per (slab, row, word); only
