@@ -260,12 +260,39 @@ class SliceStack:
         return np.stack([x, y, z], axis=1).astype(np.float32)
 
     def release(self):
-        """Free the device buffers (visibility, slabs, occupancy)."""
+        """Give back the device buffers (visibility, slabs, occupancy) to the buffer pool."""
         for name in ('vis', 'occupancy', 'zrange'):
             buf = getattr(self, name)
             if isinstance(buf, cl.MemoryObjectHolder):
-                buf.release()
+                _recycle(buf)
                 setattr(self, name, None)
+
+
+# Device buffers are kept for reuse between bakes (same context and size): a fresh one costs
+# its page faults on first touch, about 30 % of a 64 x 256^2 bake on PoCL's CPU device.
+_POOL = {}  # (context pointer, bytes) -> free READ_WRITE buffers
+POOL_LIMIT = 512 << 20  # bytes kept at most; beyond, buffers are released
+
+
+def _device_buffer(ctx, nbytes):
+    free = _POOL.get((ctx.int_ptr, int(nbytes)))
+    return free.pop() if free else cl.Buffer(ctx, cl.mem_flags.READ_WRITE, int(nbytes))
+
+
+def _recycle(buf):
+    kept = sum(b.size for bufs in _POOL.values() for b in bufs)
+    if buf.flags != cl.mem_flags.READ_WRITE or kept + buf.size > POOL_LIMIT:
+        buf.release()
+    else:
+        _POOL.setdefault((buf.context.int_ptr, buf.size), []).append(buf)
+
+
+def release_pool():
+    """Release every pooled device buffer (the pool refills as stacks are released)."""
+    for bufs in _POOL.values():
+        for buf in bufs:
+            buf.release()
+    _POOL.clear()
 
 
 def row_stride(nx):
@@ -349,17 +376,17 @@ def _slab_buffers(queue, program, light_tris, depths, origin, texel, dims, slab_
     count = int(tiles.sum())
     empty = np.array([EMPTY, -EMPTY], np.float32)
     if zr is None:
-        zr = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 8 * s_count * plane)
+        zr = _device_buffer(ctx, 8 * s_count * plane)
     if slab_stride == 1:
         cl.enqueue_fill_buffer(queue, zr, empty, 0, 8 * s_count * plane)
     else:
         for k in range(slab_phase, s_count, slab_stride):
             cl.enqueue_fill_buffer(queue, zr, empty, 8 * plane * k, 8 * plane)
-    counts = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * plane)
+    counts = _device_buffer(ctx, 4 * plane)
     cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * plane)
-    keys = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * MAX_CROSSINGS * plane)
+    keys = _device_buffer(ctx, 4 * MAX_CROSSINGS * plane)
     depth_buf = _upload(ctx, np.asarray(depths, np.float32))
-    temps = [counts, keys, depth_buf]
+    pooled, temps = [counts, keys], [depth_buf]
     slabs = (np.int32(slab_stride), np.int32(slab_phase))
     if count:
         owner = np.repeat(np.arange(len(tiles)), tiles)
@@ -375,14 +402,16 @@ def _slab_buffers(queue, program, light_tris, depths, origin, texel, dims, slab_
         inside = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, s_count * plane)
         cl.enqueue_fill_buffer(queue, inside, np.uint8(0), 0, s_count * plane)
     else:
-        inside = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 1)
-        temps.append(inside)
+        inside = _device_buffer(ctx, 1)
+        pooled.append(inside)
     program.raster_finish(queue, padded(plane), (LOCAL_SIZE,), zr, counts, keys, depth_buf,
                           np.int32(s_count), np.int32(nx), np.int32(ny), *slabs, inside,
                           np.int32(want_inside))
     queue.finish()
     for buf in temps:
         buf.release()
+    for buf in pooled:
+        _recycle(buf)
     return zr, (inside if want_inside else None)
 
 
@@ -416,7 +445,7 @@ def rasterise_slabs(queue, program, light_tris, depths, origin, texel, dims):
     flags = np.empty((len(depths), ny, nx), np.uint8)
     cl.enqueue_copy(queue, zrange, zr)
     cl.enqueue_copy(queue, flags, inside)
-    zr.release()
+    _recycle(zr)
     inside.release()
     return zrange, flags.astype(bool)
 
@@ -521,7 +550,7 @@ def _occupancy_bits(queue, program, stack, stride=1, phase=0, always=False):
         stack.zrange = _upload(ctx, np.asarray(stack.zrange, np.float32))
     words = s_count * ny * (-(-nx // 32))
     if stack.occupancy is None:
-        stack.occupancy = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * words)
+        stack.occupancy = _device_buffer(ctx, 4 * words)
         stride, phase = 1, 0
     elif not always:
         return
@@ -562,8 +591,8 @@ def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_M
     size = 4 * s_count * channels * plane
     if stack.vis is None or stack.vis.size != size or stack.regions != regions:
         if stack.vis is not None:
-            stack.vis.release()
-        stack.vis = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, size)
+            _recycle(stack.vis)
+        stack.vis = _device_buffer(ctx, size)
         # Slice 0 sees the whole light; a full update writes every other slice.
         cl.enqueue_fill_buffer(queue, stack.vis, np.float32(1.0), 0, 4 * channels * plane)
         stride, phase = 1, 0
