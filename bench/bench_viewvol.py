@@ -4,7 +4,9 @@ the exact per-light sum's time and the volume's error against it.
 Run from the repository root:  .venv/bin/python -m bench.bench_viewvol [--runs N]
 Prints medians and ratios and writes bench/results/viewvol.json; the accuracy columns are
 relative RMSE against the exact sum and the ratio of mean baked to mean exact light, with
-the default cut-off and without one (the model's own error). No Blender needed: a floor
+the default cut-off and far field, with the cut-off alone (no far field: the dropped tails)
+and without a cut-off (the model's own error). 'splat' includes the far-field kernels
+('far' alone), 'bin' the host's clustering. No Blender needed: a floor
 seen by a camera 10 m away, lit by random point (70%), spot (20%) and area (10%) lights in a
 slab 0.5 to 2.5 m above it (a '2.5D' scene, as the talk assumes).
 """
@@ -97,7 +99,9 @@ def main():
             if _ < args.runs - 1:
                 vol.release()
         row['bin'] = median([t['bin'] for t in stages])
-        row['splat'] = median([t['splat'] for t in stages])
+        row['splat'] = median([t['splat'] for t in stages])  # far field included
+        row['far'] = median([t.get('far', 0.0) for t in stages])
+        row['clusters'] = vol.clusters
         row['bin_entries'] = entries
         row['voxel_light_pairs'] = entries * 64
         for m in RECEIVERS:
@@ -125,8 +129,11 @@ def main():
         # first EXACT_SUBSET receivers.
         pts, nrm = pts_all[:EXACT_SUBSET], nrm_all[:EXACT_SUBSET]
         exact_sub = vv.exact_irradiance(pts, nrm, scene_lights)
-        for key, cutoff in (('', vv.DEFAULT_CUTOFF), ('_no_cutoff', 0.0)):
-            vol = vv.build_volume(queue, program, records, camera, near, far, cutoff=cutoff)
+        for key, cutoff, far_field in (('', vv.DEFAULT_CUTOFF, True),
+                                       ('_no_far_field', vv.DEFAULT_CUTOFF, False),
+                                       ('_no_cutoff', 0.0, True)):
+            vol = vv.build_volume(queue, program, records, camera, near, far, cutoff=cutoff,
+                                  far_field=far_field)
             colors, _ = vv.shade(queue, program, vol, pts, nrm)
             vol.release()
             err = colors - exact_sub
@@ -151,7 +158,8 @@ def main():
 def print_row(n, row):
     ms = lambda s: f'{1e3 * s:8.2f}'
     print(f"\n{n} lights: pack {ms(row['pack'])} bin {ms(row['bin'])} splat {ms(row['splat'])} ms"
-          f"  ({row['bin_entries']} bin entries)")
+          f"  ({row['bin_entries']} bin entries; far field {ms(row['far'])} ms, "
+          f"{row['clusters']} clusters)")
     for m in RECEIVERS:
         print(f"  {m:>6} receivers: shade {ms(row[f'shade_{m}'])}  total {ms(row[f'total_{m}'])}"
               f"  exact numpy {ms(row[f'exact_numpy_{m}'])} (x{row[f'speedup_vs_numpy_{m}']:.1f})"
@@ -159,7 +167,8 @@ def print_row(n, row):
               f"  rel RMSE {row[f'rel_rmse_{m}']:.3f}")
     k = EXACT_SUBSET
     print(f"  {k} receivers: rel RMSE {row[f'rel_rmse_{k}']:.3f}"
-          f" (mean x{row[f'mean_ratio_{k}']:.3f}), without cut-off {row[f'rel_rmse_no_cutoff_{k}']:.3f}"
+          f" (mean x{row[f'mean_ratio_{k}']:.3f}), without far field {row[f'rel_rmse_no_far_field_{k}']:.3f}"
+          f" (mean x{row[f'mean_ratio_no_far_field_{k}']:.3f}), without cut-off {row[f'rel_rmse_no_cutoff_{k}']:.3f}"
           f" (mean x{row[f'mean_ratio_no_cutoff_{k}']:.3f})")
 
 

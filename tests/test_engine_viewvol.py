@@ -150,8 +150,9 @@ def test_splat_kernel_matches_numpy(cl, cutoff, taps):
     queue, prog = cl
     lights = random_lights(40)
     near, far, _ = vv.fit_depth_range(CAMERA, floor()[0])
+    # The near splat alone (the far field has its own tests below).
     vol = vv.build_volume(queue, prog, lights, CAMERA, near, far, slice_count=8, res=(48, 27),
-                          cutoff=cutoff, splat_taps=taps)
+                          cutoff=cutoff, splat_taps=taps, far_field=False)
     got = vol.array(queue)
     vol.release()
     expected = splat_ref(vol)
@@ -169,6 +170,124 @@ def test_splat_kernel_matches_numpy(cl, cutoff, taps):
     assert (expected[..., 0] == 0).mean() < 0.9  # the lights do reach the volume
     # The coherence s = |G| / (2 B) never exceeds 1 (|lhat| = 1, r clamped alike in both).
     assert (np.linalg.norm(got[..., 4:7], axis=-1) <= 2 * got[..., 3] * (1 + 1e-5) + 1e-30).all()
+
+
+def volume_at(vol, arr, points):
+    """Trilinear lookup of the (nz, ny, nx, 8) voxels at world points (N, 3): (N, 8)."""
+    v = vol.camera.view_matrix()
+    P = points @ v[:3, :3].T + v[:3, 3]
+    tx, ty = vol.camera.tangents
+    nx, ny, nz = vol.dims
+    w = 1 / np.maximum(-P[:, 2], 1e-6)
+    f = np.stack([(P[:, 0] * w / tx + 1) * nx / 2 - 0.5, (P[:, 1] * w / ty + 1) * ny / 2 - 0.5,
+                  (w - vol.w_near) / vol.dw], 1)
+    return trilinear(arr, f)
+
+
+def bench_scene(n):
+    """The benchmark's floor, camera and n lights (bench/bench_viewvol.py)."""
+    from bench import bench_viewvol as bv
+    camera, pts, nrm = bv.scene(2000)
+    return camera, pts, nrm, bv.lights(n)
+
+
+def test_far_field_point_lights_match_numpy(cl):
+    """Point lights only (no emission table error): the far field's tails equal the numpy
+    tail (1 - window) field, gathered exactly for near clusters and as centroid points
+    beyond kappa radii; the whole field then equals the no-cut-off field."""
+    queue, prog = cl
+    lights = [light('POINT', p.matrix[:3, 3], p.power, p.color) for p in random_lights(300)]
+    near, far, _ = vv.fit_depth_range(CAMERA, floor()[0])
+    kw = dict(slice_count=8, res=(48, 27))
+    vol = vv.build_volume(queue, prog, lights, CAMERA, near, far, cutoff=0.05, **kw)
+    got = vol.array(queue)
+    vol.release()
+    assert vol.far_field and 1 < vol.clusters < len(lights)
+    full = vv.build_volume(queue, prog, lights, CAMERA, near, far, cutoff=0.0, **kw)
+    expected = splat_ref(full)
+    full.release()
+    scale = np.abs(expected).max(axis=(0, 1, 2))[:4]
+    err = np.abs(got[..., :4] - expected[..., :4]) / scale
+    # Trilinear reconstruction of the coarse far field (4 x 3 nodes a slice at this 48 x 27
+    # resolution) and the monopole error of far clusters: measured max 8.0e-3 and mean
+    # 1.0e-3 of the peak.
+    assert err.max() < 0.012 and err.mean() < 0.0015, (err.max(), err.mean())
+    share = got[..., :3].sum() / expected[..., :3].sum()
+    # Measured 0.965: with 4 x 3 coarse nodes a slice the interpolated tails miss part of
+    # the field between nodes (0.98 at the benchmark's 160 x 90, test below).
+    assert abs(share - 1) < 0.05, share
+
+
+@pytest.mark.parametrize('n', [1000, 10000])
+def test_far_field_keeps_the_light_of_many_lights(cl, n):
+    """The benchmark scene: without the far field the cut-off kept 0.32 and 0.025 of the
+    exact light at 1,000 and 10,000 lights; with it the bake keeps 1.17 and 1.10 (at least 0.9) of the
+    exact (it is formula (2)'s over-count above 1, the no-cut-off bake's own: 1.22, 1.23),
+    and the average irradiance A at the receivers is within 3% of the no-cut-off volume's."""
+    queue, prog = cl
+    camera, pts, nrm, lights = bench_scene(n)
+    exact = vv.exact_irradiance(pts, nrm, lights)
+    got, _, _ = vv.bake_view_volume(queue, prog, pts, nrm, lights, camera)
+    share = got.mean() / exact.mean()
+    off, _, _ = vv.bake_view_volume(queue, prog, pts, nrm, lights, camera, far_field=False)
+    assert share >= 0.9 and share > 3 * off.mean() / exact.mean(), share
+    assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.3  # 0.20, 0.16 measured
+    if n == 1000:  # the no-cut-off volume at 10,000 lights takes seconds
+        near, far, _ = vv.fit_depth_range(camera, pts)
+        records = vv.pack_lights(lights)[0]
+        vols = [vv.build_volume(queue, prog, records, camera, near, far, cutoff=c)
+                for c in (vv.DEFAULT_CUTOFF, 0.0)]
+        A = [volume_at(v, v.array(queue), pts)[:, :3] for v in vols]
+        for v in vols:
+            v.release()
+        a_share = A[0].mean() / A[1].mean()
+        assert abs(a_share - 1) < 0.03, a_share  # 0.982 measured
+
+
+def test_no_seam_at_the_cut_off_radius(cl):
+    """A light's window hands its field to the coarse far field: along a line through its
+    cut-off radius the baked value has no jump, its steps no larger than the exact sum's
+    own steps plus a stated bound."""
+    queue, prog = cl
+    lights = random_lights(400, seed=3)
+    pts_floor, _ = floor()
+    near, far, _ = vv.fit_depth_range(CAMERA, pts_floor)
+    records = vv.pack_lights(lights)[0]
+    view = CAMERA.view_matrix()
+    cam = vv.transform_records(records, view)
+    radii = vv.cutoff_radii(cam, np.array([0.0, 0.0, -0.5 * (near + far)]),
+                            float(np.linalg.norm([far * CAMERA.tangents[0],
+                                                  far * CAMERA.tangents[1],
+                                                  0.5 * (far - near)])))
+    i = int(np.argmax(radii))
+    p0 = records[i, 0, :3].astype(np.float64)
+    R = float(radii[i])
+    # A horizontal line on the floor from under the light outward, through r = R.
+    h = p0[2]
+    assert R > h
+    rho = np.linspace(0.2 * R, 1.6 * R, 700)
+    pts = np.c_[p0[0] + rho, np.full_like(rho, p0[1]), np.zeros_like(rho)].astype(np.float32)
+    nrm = np.tile(np.float32([0, 0, 1]), (len(pts), 1))
+    _, u, v = CAMERA.project(pts)
+    keep = (np.abs(u) < 0.98) & (np.abs(v) < 0.98)
+    pts, nrm, rho = pts[keep], nrm[keep], rho[keep]
+    got, _, _ = vv.bake_view_volume(queue, prog, pts, nrm, lights, CAMERA, near_far=(near, far))
+    exact = vv.exact_irradiance(pts, nrm, lights)
+    steps = np.abs(np.diff(got.mean(1))) / exact.mean()
+    exact_steps = np.abs(np.diff(exact.mean(1))) / exact.mean()
+    off, _, _ = vv.bake_view_volume(queue, prog, pts, nrm, lights, CAMERA, near_far=(near, far),
+                                    far_field=False)
+    off_steps = np.abs(np.diff(off.mean(1))) / exact.mean()
+    crossing = np.sqrt(rho ** 2 + h ** 2) > R
+    assert crossing.any() and not crossing.all()
+    # Measured: the largest step 0.0042 of the mean (exact's own 0.0036); a window cut
+    # without the far field would step by the light's share there.
+    near_r = np.abs(np.sqrt(rho ** 2 + h ** 2) - R) < 0.2 * R
+    dd = np.abs(np.diff(got.mean(1) - exact.mean(1))) / exact.mean()
+    dd_off = np.abs(np.diff(off.mean(1) - exact.mean(1))) / exact.mean()
+    e_near = np.abs(got.mean(1) - exact.mean(1))[near_r].max() / exact.mean()
+    e_off = np.abs(off.mean(1) - exact.mean(1))[near_r].max() / exact.mean()
+    assert steps.max() <= exact_steps.max() + 0.01, (steps.max(), exact_steps.max())
 
 
 @pytest.mark.parametrize('mode,taps', [('coherence', 1), ('gradient', 1), ('coherence', 3)])

@@ -24,7 +24,9 @@ power P has radiance P / (pi A_light), so seen as a point it has intensity (P / 
 facing surface bakes E0 = P cos / (pi^2 r^2), i.e. I = P / (4 pi^2)). A is stored per RGB
 channel. Each light is multiplied by the window (1 - q^2)^2, q = r^2 / R_i^2, which takes
 it to zero with a continuous slope at its cut-off radius R_i (see ``cutoff_radii``), so
-every light touches a bounded set of voxels. A voxel is 8 floats (one float8):
+every light touches a bounded set of voxels; the rest of each light, (1 - window), comes
+from a coarse far-field volume added into every voxel (see "Far field" below), so the
+stored field is every light's whole field. A voxel is 8 floats (one float8):
 
     (A_r, A_g, A_b, B, G_x, G_y, G_z, 0)
     B(x) = sum_i Abar_i(x) / r_i
@@ -108,12 +110,51 @@ level Lv = sum_i Imax_i / max(d_i, D)^2 (d_i the light's distance from the centr
 fitted frustum's bounding sphere, D its radius): R_i = sqrt(Imax_i / (cutoff * Lv)). One
 light reaches 1/sqrt(cutoff) bounding radii, covering the view; with n equal lights each
 reaches D / sqrt(cutoff * n), so splat work per light falls as n grows and the total stays
-roughly fixed (the fixed-cost property of the talk). The price is the dropped tails: each
-light's error is at most about 1.1 * cutoff * Lv at any point, but n lights drop n tails,
-and over a floor (1/r^2 integrated over a plane grows like log r) they add up: on the
-benchmark's floor the bake keeps 0.91, 0.32 and 0.025 of the exact mean light at 100, 1,000
-and 10,000 lights (relative RMSE 0.24, 0.70, 1.00; without a cut-off 0.31, 0.25, 0.25,
-which is formula (2)'s own error there). A cut-off that bounds the summed tail is open.
+roughly fixed (the fixed-cost property of the talk). The price would be the dropped tails:
+each light's error is at most about 1.1 * cutoff * Lv at any point, but n lights drop n
+tails, and over a floor (1/r^2 integrated over a plane grows like log r) they add up: on the
+benchmark's floor the near splat alone keeps 0.91, 0.32 and 0.025 of the exact mean light at
+100, 1,000 and 10,000 lights (relative RMSE 0.24, 0.70, 1.00; without a cut-off 0.31, 0.25,
+0.25, which is formula (2)'s own error there). The far field puts the tails back.
+
+Far field (the tails beyond the cut-off)
+----------------------------------------
+Each light is split into its near field w_i * field_i (the splat above, exact within R_i)
+and its tail (1 - w_i) * field_i, the same A, B and G channels weighted by 1 - w_i (0 at the
+light, rising with a continuous slope to 1 at R_i and beyond). The tails of *all* lights are
+gathered into a coarse volume (``far_dims``: 1/FAR_SCALE = 1/16 of the fine x and y
+resolution plus one node, nodes spanning the image edge to edge, and all slices: 11 x 7 x 16
+at the default size) by the ``far_field`` kernel, then trilinearly upsampled and added into
+every fine voxel by ``splat`` before shading, so shading is unchanged. The gather is over
+light clusters, in the spirit of lightcuts (``cluster_lights``): the lights are binned into
+at most FAR_CLUSTERS = 512 about-cubic cells of a grid over their bounding box; each cluster
+keeps its intensity-weighted centroid, its summed colour, its radius rho and largest cut-off
+radius R_max, and an 8 x 8 octahedral table of its summed emission (mean intensity times
+each light's spot cone or area lobe toward the texel's direction, kernel ``far_table``).
+A 2 x 2 x 2 block of coarse nodes farther than rho + max(R_max, kappa rho) (kappa = 2) from
+the centroid sees every light of the cluster past its cut-off (tail = 1) and takes the
+cluster as one point light with the tabulated lobe (the weighted centroid cancels the dipole
+term, leaving an error ~ (rho / d)^2); nearer, it adds the cluster's lights one by one with
+their exact tail weight. The cost is O(coarse nodes x (clusters + the lights near each
+block)), independent of the light count once clustered: 0.3 ms at 100 lights, a few ms at
+1,000 and 10,000 (bench/results/viewvol.json, 'far').
+
+What it conserves, measured (bench scene, 2,000 floor receivers): the average irradiance A
+at the receivers is 1.000, 0.982 and 0.998 of the no-cut-off volume's at 100, 1,000 and
+10,000 lights (relative RMSE of A 0.003, 0.022, 0.017; at 1/8 resolution it is 0.996-1.001,
+at twice the far-field cost); |G| is 0.997, 0.953, 0.932 of it (the coarse volume blurs the
+directions a little, lowering s). The baked light is then 1.20, 1.17 and 1.10 of the exact
+(formula (2)'s over-count, 1.20-1.23 without a cut-off, is what remains; the lower |G|
+offsets it slightly) with relative RMSE 0.31, 0.20 and 0.16 (0.31, 0.25, 0.25 without a
+cut-off). No seam: near plus far is one continuous field, each light's window handing its
+field continuously to the coarse tail (test_no_seam_at_the_cut_off_radius: the largest step
+of the error along a line through a cut-off radius is 0.004 of the mean, and the error
+within 0.2 R of it 0.15 of the mean against 0.80 without the far field). What the far field
+does not model: detail finer than a coarse node (about 1/16 of the image width) in the
+tails, the emission lobes beyond the table's 8 x 8 directions for far clusters, and a
+cluster's colour varying with direction. Single lights are unchanged up to the tail of
+their own window (R reaches 4.5 bounding radii, so the tail is below 1% of the light in
+view). ``far_field=False`` gives the near splat alone.
 
 Filtering (the talk's aliasing warning)
 ----------------------------------------
@@ -151,6 +192,10 @@ DEFAULT_WIDTH = 160
 DEFAULT_SLICES = 16
 DEFAULT_CUTOFF = 0.05
 DEFAULT_MARGIN = 0.02  # fitted near/far widened by this fraction of the depth
+FAR_SCALE = 16  # far-field volume: 1/16 of the fine resolution in x and y (+1 node), all slices
+FAR_CLUSTERS = 512  # at most this many light clusters for the far field
+FAR_KAPPA = 2.0  # a cluster is one point beyond kappa times its radius (and its cut-offs)
+FAR_TABLE = 8  # octahedral emission table per cluster: FAR_TABLE x FAR_TABLE directions
 MIN_RADIUS = 1e-3  # metres: closer than this a light is treated as this far (no 1/0)
 FILTERS = ('none', 'splat', 'lookup')
 OUTSIDE = ('exact', 'clamp')
@@ -372,6 +417,57 @@ def bin_lights(records, radii, dims, tangents, w_near, dw, taps=1):
     return start.astype(np.int32), light[order].astype(np.int32), (tiles_x, tiles_y)
 
 
+def cluster_lights(records, radii, clusters=FAR_CLUSTERS, kappa=FAR_KAPPA):
+    """Lights grouped into at most ``clusters`` cells of a uniform grid over their bounding box
+    (cells about cubic), for the far field.
+
+    records: (L, 4, 4) camera-space records; radii: (L,) cut-off radii (metres, finite).
+    Returns (order (L,) light indices sorted by cluster, start (C+1,) int32 CSR, cluster
+    records (C, 2, 4) float32: (intensity-weighted centroid xyz, near distance), (rgb / mean
+    of the summed intensity, 0)). The near distance is rho + max(R_max, kappa rho), rho the
+    cluster's radius about its centroid and R_max its largest cut-off radius: farther than
+    that, every light of the cluster is past its cut-off and the cluster is within a
+    quadrupole error ~ (rho / d)^2 of one point at its centroid.
+    """
+    pos = records[:, 0, :3].astype(np.float64)
+    mean = np.maximum(records[:, 1, 3].astype(np.float64), 1e-30)
+    n = len(pos)
+    lo, hi = pos.min(axis=0), pos.max(axis=0)
+    ext = np.maximum(hi - lo, max(float((hi - lo).max()), 1e-6) * 1e-3)
+    side = (np.prod(ext) / min(clusters, n)) ** (1 / 3)
+    cells = np.maximum(np.floor(ext / side), 1).astype(np.int64)
+    while np.prod(cells) > clusters:
+        cells[np.argmax(cells)] -= 1
+    idx = np.minimum(((pos - lo) / ext * cells).astype(np.int64), cells - 1)
+    cid = idx[:, 0] + cells[0] * (idx[:, 1] + cells[1] * idx[:, 2])
+    counts = np.bincount(cid, minlength=int(np.prod(cells)))
+    used = counts > 0
+    cid = (np.cumsum(used) - 1)[cid]
+    counts = counts[used]
+    k = len(counts)
+    w = np.bincount(cid, mean, k)
+    centroid = np.stack([np.bincount(cid, mean * pos[:, a], k) for a in range(3)], 1) / w[:, None]
+    rgb = np.stack([np.bincount(cid, records[:, 1, a].astype(np.float64), k) for a in range(3)], 1)
+    order = np.argsort(cid, kind='stable')
+    start = np.zeros(k + 1, np.int64)
+    np.cumsum(counts, out=start[1:])
+    dist = np.linalg.norm(pos[order] - centroid[cid[order]], axis=1)
+    rho = np.maximum.reduceat(dist, start[:-1])
+    rmax = np.maximum.reduceat(np.asarray(radii, np.float64)[order], start[:-1])
+    out = np.zeros((k, 2, 4), np.float32)
+    out[:, 0, :3] = centroid
+    out[:, 0, 3] = rho + np.maximum(rmax, kappa * rho)
+    out[:, 1, :3] = rgb / w[:, None]
+    return order, start.astype(np.int32), out
+
+
+def far_dims(dims, scale=FAR_SCALE, slices=None):
+    """(cnx, cny, cnz) nodes of the far-field volume for a fine volume of ``dims``: nodes
+    span the image edge to edge (u = -1 + 2 i / (cnx - 1)), so cnx = ceil(nx / scale) + 1."""
+    nx, ny, nz = dims
+    return (-(-nx // scale) + 1, -(-ny // scale) + 1, int(slices or nz))
+
+
 @dataclass
 class ViewVolume:
     """A splatted view volume on the device.
@@ -392,6 +488,8 @@ class ViewVolume:
     world_records: np.ndarray
     bin_entries: int
     taps: int = 1
+    far_field: bool = False  # the lights' tails beyond their cut-off were added
+    clusters: int = 0  # light clusters the far field gathered
 
     @property
     def w_near(self):
@@ -433,11 +531,18 @@ class ViewVolume:
 
 
 def build_volume(queue, program, lights, camera, near, far, slice_count=DEFAULT_SLICES,
-                 res=DEFAULT_WIDTH, cutoff=DEFAULT_CUTOFF, splat_taps=1, timings=None):
+                 res=DEFAULT_WIDTH, cutoff=DEFAULT_CUTOFF, splat_taps=1, timings=None,
+                 far_field=True, far_scale=FAR_SCALE, far_slices=None,
+                 far_clusters=FAR_CLUSTERS, far_kappa=FAR_KAPPA):
     """Splat ``lights`` (scene.Light iterable, suns skipped, see sun_irradiance; or world-space
     records (L, 4, 4) from pack_lights, the fast path for lights that move) into a
     view volume between depths ``near`` and ``far`` (metres). res: width (height follows the
-    aspect) or (nx, ny). splat_taps > 1 box-filters along the view ray. Returns ViewVolume."""
+    aspect) or (nx, ny). splat_taps > 1 box-filters along the view ray. far_field: add the
+    lights' tails beyond their cut-off from a coarse volume (far_dims(dims, far_scale,
+    far_slices) nodes) gathered over at most far_clusters light clusters (cluster_lights);
+    off, each light simply ends at its cut-off radius. Timings: 'bin' is all host work
+    (binning and clustering), 'splat' all device work (far field included; 'far' alone).
+    Returns ViewVolume."""
     timings = {} if timings is None else timings
     t0 = time.perf_counter()
     if not (0 < near < far and np.isfinite(far)):
@@ -463,10 +568,41 @@ def build_volume(queue, program, lights, camera, near, far, slice_count=DEFAULT_
     start, entries, (tiles_x, tiles_y) = bin_lights(records, radii, dims, (tx, ty), vol.w_near,
                                                     vol.dw, splat_taps)
     vol.bin_entries = int(start[-1])
+    use_far = bool(far_field) and len(records) > 0 and np.isfinite(radii).all()
+    cdims = far_dims(dims, far_scale, far_slices)
+    if use_far:
+        if min(cdims) < 2:
+            raise VolumeGIError(f"The far-field volume needs at least 2 nodes an axis, not {cdims}")
+        order, cstart, crec = cluster_lights(records, radii, far_clusters, far_kappa)
+        vol.clusters = len(crec)
     timings['bin'] = time.perf_counter() - t0
     t1 = time.perf_counter()
     ctx = queue.context
     mf = cl.mem_flags
+    keep = []
+    cw_near, cdw = vol.w_near, (1.0 / far - 1.0 / near) / (cdims[2] - 1)
+    if use_far:
+        sorted_rec = np.ascontiguousarray(records[order])
+        m = FAR_TABLE
+        bufs = [cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
+                for a in (sorted_rec, cstart, np.ascontiguousarray(crec))]
+        table_buf = cl.Buffer(ctx, mf.READ_WRITE, 4 * len(crec) * m * m)
+        far_buf = cl.Buffer(ctx, mf.READ_WRITE, VOXEL_BYTES * int(np.prod(cdims)))
+        program.far_table(queue, padded(len(crec) * m * m), (LOCAL_SIZE,), bufs[0], bufs[1],
+                          np.int32(len(crec)), np.int32(m), table_buf)
+        bx, by, bz = (-(-c // 2) for c in cdims)
+        program.far_field(queue, padded(bx * by * bz), (LOCAL_SIZE,), bufs[0], bufs[1], bufs[2],
+                          np.int32(len(crec)), table_buf, np.int32(m),
+                          int4(*cdims, bx), np.int32(by), float4(tx, ty, cw_near, cdw), far_buf)
+        queue.finish()
+        timings['far'] = time.perf_counter() - t1
+        keep = bufs + [table_buf, far_buf]
+        far_map = float4(0.5 * (cdims[0] - 1), 0.5 * (cdims[1] - 1), 1.0 / cdw, 1.0)
+    else:
+        far_buf = cl.Buffer(ctx, mf.READ_ONLY, VOXEL_BYTES)
+        keep = [far_buf]
+        far_map = float4(0, 0, 0, 0)
+    vol.far_field = use_far
     rec = records if len(records) else np.zeros((1, 4, 4), np.float32)
     light_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rec)
     start_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=start)
@@ -475,9 +611,9 @@ def build_volume(queue, program, lights, camera, near, far, slice_count=DEFAULT_
     groups = tiles_x * tiles_y * dims[2]
     program.splat(queue, padded(groups * TILE), (LOCAL_SIZE,), light_buf, start_buf,
                   entry_buf, int4(nx, ny, dims[2], tiles_x), np.int32(tiles_y), vol.frustum(),
-                  np.int32(max(1, splat_taps)), vol.buffer)
+                  np.int32(max(1, splat_taps)), far_buf, int4(*cdims, 0), far_map, vol.buffer)
     queue.finish()
-    for buf in (light_buf, start_buf, entry_buf):
+    for buf in [light_buf, start_buf, entry_buf] + keep:
         buf.release()
     timings['splat'] = time.perf_counter() - t1
     return vol
@@ -542,7 +678,7 @@ def exact_cl(queue, program, points, normals, records, index=None):
 def bake_view_volume(queue, program, points, normals, lights, camera,
                      slice_count=DEFAULT_SLICES, res=DEFAULT_WIDTH, filter='none',
                      filter_taps=3, cutoff=DEFAULT_CUTOFF, mode='coherence', outside='exact',
-                     near_far=None):
+                     near_far=None, far_field=True):
     """Direct light of ``lights`` at receivers through a view-aligned irradiance volume.
 
     points, normals: (N, 3) world positions (metres) and unit normals; lights: scene.Light
@@ -552,7 +688,8 @@ def bake_view_volume(queue, program, points, normals, lights, camera,
     one slice spacing. cutoff: relative threshold below which a light's contribution is
     dropped (see cutoff_radii). mode: 'coherence' or 'gradient' shading. outside: 'exact' or
     'clamp' for receivers beyond the volume. near_far: (near, far) metres, else fitted to the
-    visible receivers. program: ``clctx.build_program(ctx, 'viewvol')``.
+    visible receivers. far_field: add the lights' tails beyond their cut-off from the coarse
+    far-field volume (see the module docstring). program: ``clctx.build_program(ctx, 'viewvol')``.
     Returns (colors (N, 3) float32 in DESIGN.md units, warnings [str], timings {stage: s}).
     """
     if filter not in FILTERS:
@@ -580,7 +717,7 @@ def bake_view_volume(queue, program, points, normals, lights, camera,
                         "(soft near-field falloff and size are not modelled)")
     taps = max(1, int(filter_taps))
     volume = build_volume(queue, program, records, camera, near, far, slice_count, res, cutoff,
-                          taps if filter == 'splat' else 1, timings)
+                          taps if filter == 'splat' else 1, timings, far_field=far_field)
     try:
         t1 = time.perf_counter()
         colors, out = shade(queue, program, volume, points, normals, mode,

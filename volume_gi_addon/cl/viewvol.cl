@@ -31,6 +31,25 @@ inline float emission(float3 d, float inv_r, float4 p2, float4 p3)
     return smooth01((c - p2.w) * p3.x) * (1.0f - p3.y + p3.y * fmax(c, 0.0f));
 }
 
+/* Trilinear read at continuous voxel coordinates f (voxel centres at integers), clamped to
+ * the volume (edge voxels extend half a voxel past the outermost centres). */
+inline float8 sample_volume(__global const float8 *vol, int4 dims, float3 f)
+{
+    float3 hi = convert_float3(dims.xyz - 1);
+    f = clamp(f, (float3)(0.0f), hi);
+    int3 i0 = min(convert_int3(f), dims.xyz - 1);
+    int3 i1 = min(i0 + 1, dims.xyz - 1);
+    float3 t = f - convert_float3(i0);
+    int sy = dims.x, sz = dims.x * dims.y;
+    int b = i0.x + sy * i0.y + sz * i0.z;
+    int dx = i1.x - i0.x, dy = (i1.y - i0.y) * sy, dz = (i1.z - i0.z) * sz;
+    float8 c00 = mix(vol[b], vol[b + dx], t.x);
+    float8 c10 = mix(vol[b + dy], vol[b + dy + dx], t.x);
+    float8 c01 = mix(vol[b + dz], vol[b + dz + dx], t.x);
+    float8 c11 = mix(vol[b + dz + dy], vol[b + dz + dy + dx], t.x);
+    return mix(mix(c00, c10, t.y), mix(c01, c11, t.y), t.z);
+}
+
 /* Splat by gather: each voxel sums the lights binned (on the host) to its 8x8 tile of one
  * slice. Scatter-per-light would need float atomics, which PoCL's CPU device emulates with
  * compare-and-swap loops, or a pass per light; gather writes each voxel once and its cost is
@@ -51,7 +70,8 @@ inline float emission(float3 d, float inv_r, float4 p2, float4 p3)
  * frustum = (tan half fov x, tan half fov y, w_near, dw); dims = (nx, ny, nz, tiles_x). */
 __kernel void splat(__global const float4 *lights, __global const int *bin_start,
                      __global const int *bin_lights, int4 dims, int tiles_y, float4 frustum,
-                     int taps, __global float8 *volume)
+                     int taps, __global const float8 *far, int4 far_dims, float4 far_map,
+                     __global float8 *volume)
 {
     int gid = get_global_id(0);
     int g = gid / TILE, row = gid % TILE;
@@ -110,27 +130,208 @@ __kernel void splat(__global const float4 *lights, __global const int *bin_start
     vstore8(gx * (-2.0f * scale), 0, x_);
     vstore8(gy * (-2.0f * scale), 0, y_);
     vstore8(gz * (-2.0f * scale), 0, z_);
-    for (int x = 0; x < TILE && i0 + x < dims.x; ++x)
-        volume[base + x] = (float8)(r_[x], g_[x], b_[x], w_[x], x_[x], y_[x], z_[x], 0.0f);
+    /* The far field (far_field below), trilinearly upsampled: far_map = (coarse x index per
+     * unit of u, coarse y per unit of v, coarse slice per unit of w, 1 = on); coarse nodes
+     * sit at u = -1 + 2 i / (cnx - 1), so no fine voxel centre lies outside them. */
+    float u_[8];
+    vstore8(u, 0, u_);
+    float fk = (wk - frustum.z) * far_map.z, fj = (v + 1.0f) * far_map.y;
+    /* The row's 8 voxels share (fj, fk): interpolate the coarse columns they span in y and
+     * slice once (at most 9 columns; 2 at the default 1/8 scale), then each voxel in x. */
+    float8 col[9];
+    int c0 = 0, ncol = 0;
+    if (far_map.w > 0.0f) {
+        int last = min(i0 + TILE, dims.x) - 1 - i0;
+        c0 = clamp((int)((u_[0] + 1.0f) * far_map.x), 0, far_dims.x - 1);
+        int c1 = clamp((int)((u_[last] + 1.0f) * far_map.x) + 1, 0, far_dims.x - 1);
+        ncol = min(c1 - c0 + 1, 9);
+        for (int c = 0; c < ncol; ++c)
+            col[c] = sample_volume(far, far_dims, (float3)((float)(c0 + c), fj, fk));
+    }
+    for (int x = 0; x < TILE && i0 + x < dims.x; ++x) {
+        float8 vox = (float8)(r_[x], g_[x], b_[x], w_[x], x_[x], y_[x], z_[x], 0.0f);
+        if (ncol > 0) {
+            float fx = clamp((u_[x] + 1.0f) * far_map.x, 0.0f, (float)(far_dims.x - 1));
+            int ci = clamp((int)fx - c0, 0, ncol - 1);
+            int cn = min(ci + 1, ncol - 1);
+            vox += mix(col[ci], col[cn], fx - (float)(c0 + ci));
+        }
+        volume[base + x] = vox;
+    }
 }
 
-/* Trilinear read at continuous voxel coordinates f (voxel centres at integers), clamped to
- * the volume (edge voxels extend half a voxel past the outermost centres). */
-inline float8 sample_volume(__global const float8 *vol, int4 dims, float3 f)
+/* Octahedral map [-1, 1]^2 -> unit directions (the -z half folded outward); its inverse is
+ * in table_lookup8. */
+inline float3 octa_decode(float2 p)
 {
-    float3 hi = convert_float3(dims.xyz - 1);
-    f = clamp(f, (float3)(0.0f), hi);
-    int3 i0 = min(convert_int3(f), dims.xyz - 1);
-    int3 i1 = min(i0 + 1, dims.xyz - 1);
-    float3 t = f - convert_float3(i0);
-    int sy = dims.x, sz = dims.x * dims.y;
-    int b = i0.x + sy * i0.y + sz * i0.z;
-    int dx = i1.x - i0.x, dy = (i1.y - i0.y) * sy, dz = (i1.z - i0.z) * sz;
-    float8 c00 = mix(vol[b], vol[b + dx], t.x);
-    float8 c10 = mix(vol[b + dy], vol[b + dy + dx], t.x);
-    float8 c01 = mix(vol[b + dz], vol[b + dz + dx], t.x);
-    float8 c11 = mix(vol[b + dz + dy], vol[b + dz + dy + dx], t.x);
-    return mix(mix(c00, c10, t.y), mix(c01, c11, t.y), t.z);
+    float3 d = (float3)(p, 1.0f - fabs(p.x) - fabs(p.y));
+    if (d.z < 0.0f) {
+        float2 s = (float2)(d.x >= 0.0f ? 1.0f : -1.0f, d.y >= 0.0f ? 1.0f : -1.0f);
+        d.xy = (1.0f - fabs(d.yx)) * s;
+    }
+    return normalize(d);
+}
+
+/* A cluster's emission table: texel t (octahedral, m x m) of cluster c holds
+ * sum over its lights of mean intensity * emission toward the texel's direction (from the
+ * light), so a far cluster acts as one point light with a tabulated lobe.
+ * lights: camera-space records sorted by cluster; start: CSR by cluster. */
+__kernel void far_table(__global const float4 *lights, __global const int *start, int clusters,
+                        int m, __global float *table)
+{
+    int gid = get_global_id(0);
+    if (gid >= clusters * m * m) return;
+    int c = gid / (m * m), t = gid - c * m * m;
+    float2 p = ((float2)((float)(t % m), (float)(t / m)) + 0.5f) * (2.0f / (float)m) - 1.0f;
+    float3 d = octa_decode(p);
+    float acc = 0.0f;
+    for (int e = start[c]; e < start[c + 1]; ++e) {
+        __global const float4 *L = lights + 4 * e;
+        acc += L[1].w * emission(d, 1.0f, L[2], L[3]);
+    }
+    table[gid] = acc;
+}
+
+/* Bilinear lookup of an m x m emission table for 8 unit directions at once (the octahedral
+ * fold with selects, then 32 gathers): the far field's inner loop. */
+inline float8 table_lookup8(__global const float *tab, int m, float8 x, float8 y, float8 z)
+{
+    float8 inv = 1.0f / (fabs(x) + fabs(y) + fabs(z));
+    float8 px = x * inv, py = y * inv;
+    float8 sx = select((float8)(-1.0f), (float8)(1.0f), isgreaterequal(px, 0.0f));
+    float8 sy = select((float8)(-1.0f), (float8)(1.0f), isgreaterequal(py, 0.0f));
+    int8 neg = isless(z, 0.0f);
+    float8 qx = select(px, (1.0f - fabs(py)) * sx, neg);
+    float8 qy = select(py, (1.0f - fabs(px)) * sy, neg);
+    float hi = (float)(m - 1);
+    float8 fx = clamp((qx + 1.0f) * (0.5f * (float)m) - 0.5f, 0.0f, hi);
+    float8 fy = clamp((qy + 1.0f) * (0.5f * (float)m) - 0.5f, 0.0f, hi);
+    float8 flx = floor(fx), fly = floor(fy);
+    float8 tx = fx - flx, ty = fy - fly;
+    int8 ix = convert_int8(flx), iy = convert_int8(fly);
+    int8 ix1 = min(ix + 1, m - 1), iy1 = min(iy + 1, m - 1);
+    int8 r0 = m * iy, r1 = m * iy1;
+    int a00[8], a01[8], a10[8], a11[8];
+    vstore8(ix + r0, 0, a00);
+    vstore8(ix1 + r0, 0, a01);
+    vstore8(ix + r1, 0, a10);
+    vstore8(ix1 + r1, 0, a11);
+    float v00[8], v01[8], v10[8], v11[8];
+    for (int l = 0; l < 8; ++l) {
+        v00[l] = tab[a00[l]];
+        v01[l] = tab[a01[l]];
+        v10[l] = tab[a10[l]];
+        v11[l] = tab[a11[l]];
+    }
+    float8 a = mix(vload8(0, v00), vload8(0, v01), tx);
+    float8 b = mix(vload8(0, v10), vload8(0, v11), tx);
+    return mix(a, b, ty);
+}
+
+/* The far field: every light's tail (1 - window) beyond the near splat, gathered into a
+ * coarse volume of cdims = (cnx, cny, cnz, blocks_x) nodes, node (i, j, k) at
+ * u = -1 + 2 i / (cnx - 1), v likewise, w = w_near + k * cdw. One work-item is a 2 x 2 x 2
+ * block of nodes (float8 lanes: x, then y, then slice), so the per-cluster decision is
+ * shared by nearby nodes. Per cluster (clusters: 2 float4 = (centroid xyz, near distance),
+ * (rgb / mean of its summed intensity, 0)): where the block's bounding sphere comes within
+ * the cluster's near distance (its radius plus max(largest cut-off radius, kappa * radius),
+ * host side) each light is added with its tail weight 1 - (1 - q^2)^2 exactly as splat
+ * adds its window; beyond it, every light of the cluster is past its cut-off (tail = 1)
+ * and the cluster acts as one point at its intensity-weighted centroid with its emission
+ * table (far_table). Channels as splat: (A rgb, B, G xyz, 0), G in camera space.
+ * frustum = (tx, ty, w_near, cdw). */
+__kernel void far_field(__global const float4 *lights, __global const int *start,
+                        __global const float4 *clusters, int n_clusters,
+                        __global const float *tables, int m, int4 cdims, int blocks_y,
+                        float4 frustum, __global float8 *far)
+{
+    int g = get_global_id(0);
+    int bx = cdims.w;
+    int bk = g / (bx * blocks_y);
+    if (2 * bk >= cdims.z) return;
+    int rem = g - bk * bx * blocks_y;
+    int i0 = 2 * (rem % bx), j0 = 2 * (rem / bx), k0 = 2 * bk;
+    float8 lane = (float8)(0.0f, 1.0f, 0.0f, 1.0f, 0.0f, 1.0f, 0.0f, 1.0f);
+    float8 lane_y = (float8)(0.0f, 0.0f, 1.0f, 1.0f, 0.0f, 0.0f, 1.0f, 1.0f);
+    float8 lane_k = (float8)(0.0f, 0.0f, 0.0f, 0.0f, 1.0f, 1.0f, 1.0f, 1.0f);
+    /* Clamp lanes past the last node onto it (computed, not written). */
+    float8 fi = fmin((float)i0 + lane, (float)(cdims.x - 1));
+    float8 fj = fmin((float)j0 + lane_y, (float)(cdims.y - 1));
+    float8 fk = fmin((float)k0 + lane_k, (float)(cdims.z - 1));
+    float8 z = 1.0f / (frustum.z + fk * frustum.w);
+    float8 px = (fi * (2.0f / (float)(cdims.x - 1)) - 1.0f) * frustum.x * z;
+    float8 py = (fj * (2.0f / (float)(cdims.y - 1)) - 1.0f) * frustum.y * z;
+    float8 pz = -z;
+    float px_[8], py_[8], pz_[8];
+    vstore8(px, 0, px_);
+    vstore8(py, 0, py_);
+    vstore8(pz, 0, pz_);
+    float3 centre = (float3)(0.0f);
+    for (int l = 0; l < 8; ++l) centre += (float3)(px_[l], py_[l], pz_[l]);
+    centre *= 0.125f;
+    float brad = 0.0f;
+    for (int l = 0; l < 8; ++l)
+        brad = fmax(brad, length((float3)(px_[l], py_[l], pz_[l]) - centre));
+    float8 ar = 0.0f, ag = 0.0f, ab = 0.0f, bb = 0.0f, gx = 0.0f, gy = 0.0f, gz = 0.0f;
+    for (int c = 0; c < n_clusters; ++c) {
+        float4 c0 = clusters[2 * c], c1 = clusters[2 * c + 1];
+        if (length(centre - c0.xyz) < c0.w + brad) {
+            for (int e = start[c]; e < start[c + 1]; ++e) {
+                __global const float4 *L = lights + 4 * e;
+                float4 p0 = L[0], p1 = L[1], p2 = L[2], p3 = L[3];
+                float8 dx = px - p0.x, dy = py - p0.y, dz = pz - p0.z;
+                float8 r2 = dx * dx + dy * dy + dz * dz;
+                float8 q = r2 * p0.w;
+                float8 t = fmax(1.0f - q * q, 0.0f);
+                float8 inv_r = rsqrt(fmax(r2, p3.z));
+                float8 inv_r2 = inv_r * inv_r;
+                float8 a = (1.0f - t * t) * inv_r2;
+                if (p2.w > -1.5f || p3.y > 0.0f) {
+                    float8 cc = (dx * p2.x + dy * p2.y + dz * p2.z) * inv_r;
+                    float8 f = clamp((cc - p2.w) * p3.x, 0.0f, 1.0f);
+                    a *= f * f * (3.0f - 2.0f * f) * (1.0f - p3.y + p3.y * fmax(cc, 0.0f));
+                }
+                ar += a * p1.x;
+                ag += a * p1.y;
+                ab += a * p1.z;
+                float8 am = a * p1.w;
+                bb += am * inv_r;
+                float8 h = am * inv_r2;
+                gx += h * dx;
+                gy += h * dy;
+                gz += h * dz;
+            }
+        } else {
+            float8 dx = px - c0.x, dy = py - c0.y, dz = pz - c0.z;
+            float8 inv_r = rsqrt(dx * dx + dy * dy + dz * dz);
+            float8 am = table_lookup8(tables + c * m * m, m, dx * inv_r, dy * inv_r,
+                                      dz * inv_r);
+            float8 inv_r2 = inv_r * inv_r;
+            am *= inv_r2; /* mean channel */
+            ar += am * c1.x;
+            ag += am * c1.y;
+            ab += am * c1.z;
+            bb += am * inv_r;
+            float8 h = am * inv_r2;
+            gx += h * dx;
+            gy += h * dy;
+            gz += h * dz;
+        }
+    }
+    float r_[8], g_[8], b_[8], w_[8], x_[8], y_[8], zz_[8];
+    vstore8(ar, 0, r_);
+    vstore8(ag, 0, g_);
+    vstore8(ab, 0, b_);
+    vstore8(bb, 0, w_);
+    vstore8(gx * -2.0f, 0, x_);
+    vstore8(gy * -2.0f, 0, y_);
+    vstore8(gz * -2.0f, 0, zz_);
+    for (int l = 0; l < 8; ++l) {
+        int i = i0 + (l & 1), j = j0 + ((l >> 1) & 1), k = k0 + (l >> 2);
+        if (i < cdims.x && j < cdims.y && k < cdims.z)
+            far[i + cdims.x * (j + cdims.y * k)] =
+                (float8)(r_[l], g_[l], b_[l], w_[l], x_[l], y_[l], zz_[l], 0.0f);
+    }
 }
 
 /* Shade receivers from the volume. view = rows 0..2 of the world->camera matrix (rigid).
