@@ -136,8 +136,9 @@ the centroid sees every light of the cluster past its cut-off (tail = 1) and tak
 cluster as one point light with the tabulated lobe (the weighted centroid cancels the dipole
 term, leaving an error ~ (rho / d)^2); nearer, it adds the cluster's lights one by one with
 their exact tail weight. The cost is O(coarse nodes x (clusters + the lights near each
-block)), independent of the light count once clustered: 0.3 ms at 100 lights, a few ms at
-1,000 and 10,000 (bench/results/viewvol.json, 'far').
+block)), independent of the light count once clustered: 0.5, 2.6 and 5.9 ms at 100, 1,000 and
+10,000 lights (bench/results/viewvol.json, 'far', on a loaded machine), plus about 1 ms for
+clustering and the upsampling in splat.
 
 What it conserves, measured (bench scene, 2,000 floor receivers): the average irradiance A
 at the receivers is 1.000, 0.982 and 0.998 of the no-cut-off volume's at 100, 1,000 and
