@@ -1,18 +1,24 @@
 """Render a .blend with Workbench showing colour attributes unshaded, as baked.
 
 Run in its own process (tools/demo.py does): without a working GL a render aborts the process.
-Usage: python -m tools.render_workbench BLEND PNG [WIDTH HEIGHT]
+Usage: python -m tools.render_workbench BLEND PNG [--attribute NAME] [--size W H]
 """
 
-import sys
+import argparse
 import time
 
 
-def render(blend, png, width=960, height=540):
+def render(blend, png, width=960, height=540, attribute=None):
+    """Render ``blend`` to ``png``; with ``attribute``, show that colour attribute of every
+    mesh that has it instead of each mesh's active one."""
     import bpy
 
     bpy.ops.wm.open_mainfile(filepath=str(blend))
     scene = bpy.context.scene
+    if attribute:
+        for mesh in bpy.data.meshes:
+            if attribute in mesh.color_attributes:
+                mesh.color_attributes.active_color = mesh.color_attributes[attribute]
     scene.render.engine = 'BLENDER_WORKBENCH'
     shading = scene.display.shading
     # FLAT lighting and no effects: each pixel is the interpolated attribute value itself.
@@ -34,7 +40,12 @@ def render(blend, png, width=960, height=540):
 
 
 if __name__ == '__main__':
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('blend')
+    parser.add_argument('png')
+    parser.add_argument('--attribute', help='colour attribute to show')
+    parser.add_argument('--size', type=int, nargs=2, default=(960, 540), metavar=('W', 'H'))
+    args = parser.parse_args()
     start = time.perf_counter()
-    blend, png, *size = sys.argv[1:]
-    render(blend, png, *map(int, size))
-    print(f"render: {time.perf_counter() - start:.2f} s -> {png}")
+    render(args.blend, args.png, *args.size, attribute=args.attribute)
+    print(f"render: {time.perf_counter() - start:.2f} s -> {args.png}")
