@@ -52,8 +52,8 @@ def main():
         png = OUT / f'demo_{method.lower()}.png'
         subprocess.run([sys.executable, '-m', 'tools.render_workbench', str(blend), str(png),
                         '--attribute', attribute], cwd=ROOT, check=True)
-        panels.append((png, f"{title}\n{timings[f'bake {method}']:.2f} s, first bake in this "
-                            "process (OpenCL compile included)"))
+        panels.append((png, f"{title}\nbaked in {timings[f'bake {method}']:.2f} s "
+                            "(first bake of a process: kernels load too)"))
     timings['render (subprocess)'] = time.perf_counter() - start
     side_by_side(panels, OUT / 'demo.png')
 
@@ -81,7 +81,7 @@ def side_by_side(panels, png):
         ax.axis('off')
     fig.suptitle('Volume GI demo scene, 13,740 vertices: each method baked by bpy.ops.volume_gi.bake()',
                  fontsize=11)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
     fig.savefig(png, dpi=100)
 
 
