@@ -20,6 +20,7 @@ def register():
 
 
 def unregister():
+    ops.preview.stop()
     del bpy.types.Object.volume_gi
     del bpy.types.Scene.volume_gi
     for package in reversed(_PACKAGES):

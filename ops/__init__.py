@@ -2,6 +2,7 @@
 
 from .bake import VOLUME_GI_OT_bake
 from .demo import VOLUME_GI_OT_demo_scene
+from .preview import VOLUME_GI_OT_preview
 from .props import VolumeGILightSettings, VolumeGISceneSettings
 
 # The PropertyGroups first: Scene.volume_gi and Object.volume_gi point at them.
@@ -10,4 +11,5 @@ CLASSES = (
     VolumeGISceneSettings,
     VOLUME_GI_OT_bake,
     VOLUME_GI_OT_demo_scene,
+    VOLUME_GI_OT_preview,
 )

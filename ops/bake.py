@@ -1,6 +1,7 @@
 """The Bake operator: settings -> capture -> engine -> write back, all or nothing."""
 
 import time
+from dataclasses import replace
 
 import bpy
 
@@ -61,32 +62,43 @@ class VOLUME_GI_OT_bake(bpy.types.Operator):
         return context.scene is not None
 
     def execute(self, context):
-        props = context.scene.volume_gi
         try:
-            settings = BakeSettings.from_object(props)
-            start = time.perf_counter()
-            captured = capture(context.evaluated_depsgraph_get(), props.only_selected,
-                               props.only_selected_lights)
-            capture_s = time.perf_counter() - start
-            for receiver in captured.receivers:
-                check_target(receiver.object.data, props.attribute_name)
             with _Progress(context) as progress:
-                result = get_engine(settings.device).bake(captured.scene, settings, progress)
-            colors = result.colors.reshape(-1, 3)
-            if len(colors) != len(captured.scene.receiver_points):
-                raise VolumeGIError(f"The engine returned {len(colors)} colours for "
-                                    f"{len(captured.scene.receiver_points)} vertices")
+                captured, result, timings = bake_scene(context.scene,
+                                                       context.evaluated_depsgraph_get(), progress)
         except VolumeGIError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-
-        start = time.perf_counter()
-        for receiver in captured.receivers:
-            write_colors(receiver.object.data, props.attribute_name,
-                         colors[receiver.start:receiver.start + receiver.count])
-        timings = {'capture': capture_s, **result.timings, 'write': time.perf_counter() - start}
         for warning in captured.warnings + list(result.warnings):
             self.report({'WARNING'}, warning)
-        self.report({'INFO'}, f"Volume GI: baked {len(colors)} vertices of "
+        self.report({'INFO'}, f"Volume GI: baked {len(result.colors)} vertices of "
                               f"{len(captured.receivers)} objects ({_format_timings(timings)})")
         return {'FINISHED'}
+
+
+def bake_scene(scene, depsgraph, progress=None, camera=None):
+    """Capture, bake with ``scene.volume_gi`` and write the colours back: all or nothing.
+
+    ``camera`` (a ViewCamera) stands in for the scene camera, as the live preview does with
+    the viewport's view. Returns (capture, BakeResult, timings); raises VolumeGIError before
+    anything is written.
+    """
+    props = scene.volume_gi
+    settings = BakeSettings.from_object(props)
+    start = time.perf_counter()
+    captured = capture(depsgraph, props.only_selected, props.only_selected_lights)
+    capture_s = time.perf_counter() - start
+    for receiver in captured.receivers:
+        check_target(receiver.object.data, props.attribute_name)
+    data = captured.scene if camera is None else replace(captured.scene, camera=camera)
+    result = get_engine(settings.device).bake(data, settings, progress)
+    colors = result.colors.reshape(-1, 3)
+    if len(colors) != len(captured.scene.receiver_points):
+        raise VolumeGIError(f"The engine returned {len(colors)} colours for "
+                            f"{len(captured.scene.receiver_points)} vertices")
+    start = time.perf_counter()
+    for receiver in captured.receivers:
+        write_colors(receiver.object.data, props.attribute_name,
+                     colors[receiver.start:receiver.start + receiver.count])
+    timings = {'capture': capture_s, **result.timings, 'write': time.perf_counter() - start}
+    return captured, result, timings

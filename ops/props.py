@@ -145,6 +145,12 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         description="Colour attribute (per vertex) that receives the baked light",
         default="VolumeGI",
     )
+    preview: BoolProperty(
+        name="Live Preview",
+        description="Re-bake whenever lights, the camera, the world or objects move "
+                    "(set by the Live Preview button)",
+        default=False,
+    )
     only_selected_lights: BoolProperty(
         name="Only Selected Lights",
         description="Use only the selected lights (that are also enabled for Volume GI)",

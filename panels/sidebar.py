@@ -2,6 +2,8 @@
 
 import bpy
 
+from ..ops import preview
+
 
 class VolumeGIPanelMixin:
     bl_space_type = 'VIEW_3D'
@@ -27,6 +29,12 @@ class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
         col.prop(props, "only_selected")
         layout.use_property_split = False
         layout.operator("volume_gi.bake", icon='RENDER_STILL')
+        layout.operator("volume_gi.preview", icon='PLAY' if not props.preview else 'PAUSE',
+                        text="Stop Live Preview" if props.preview else "Live Preview",
+                        depress=props.preview)
+        error = preview.last_error() if props.preview else ''
+        if error:
+            layout.label(text=error, icon='ERROR')
         layout.operator("volume_gi.demo_scene", icon='SCENE_DATA')
 
 

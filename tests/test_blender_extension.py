@@ -12,7 +12,7 @@ import pytest
 from tools.build_extension import ROOT, build, extension_cli
 from volume_gi_addon import BakeSettings
 
-UI_ONLY_PROPS = {'attribute_name', 'only_selected', 'only_selected_lights'}
+UI_ONLY_PROPS = {'attribute_name', 'only_selected', 'only_selected_lights', 'preview'}
 
 
 def test_manifest_validates_with_blender_cli():
@@ -58,7 +58,7 @@ def test_registration_exposes_settings_and_operators(bpy, volume_gi):
     assert props.attribute_name == 'VolumeGI' and props.only_selected is False
     assert [item.identifier for item in props.bl_rna.properties['method'].enum_items] == \
         ['SKY', 'SLICES', 'VIEW_VOLUME']
-    for op in (bpy.ops.volume_gi.bake, bpy.ops.volume_gi.demo_scene):
+    for op in (bpy.ops.volume_gi.bake, bpy.ops.volume_gi.demo_scene, bpy.ops.volume_gi.preview):
         op.get_rna_type()  # KeyError when the operator is not registered
     assert bpy.ops.volume_gi.bake.get_rna_type().bl_rna.identifier == 'VOLUME_GI_OT_bake'
     assert bpy.types.VIEW3D_PT_volume_gi_advanced.bl_parent_id == 'VIEW3D_PT_volume_gi'
@@ -111,9 +111,11 @@ def test_panels_draw_every_setting_once_and_both_operators(bpy):
                                       'settings': getattr(panel, 'settings', ())})()
         panel.draw(stand_in, bpy.context)
     drawn = [name for kind, name in log if kind == 'prop']
-    assert sorted(drawn) == sorted({f.name for f in fields(BakeSettings)} | UI_ONLY_PROPS)
-    assert [name for kind, name in log if kind == 'operator'] == ['volume_gi.bake',
-                                                                  'volume_gi.demo_scene']
+    # 'preview' is shown as the Live Preview button, which toggles it.
+    assert sorted(drawn) == sorted({f.name for f in fields(BakeSettings)} |
+                                   UI_ONLY_PROPS - {'preview'})
+    assert [name for kind, name in log if kind == 'operator'] == [
+        'volume_gi.bake', 'volume_gi.preview', 'volume_gi.demo_scene']
 
 
 def test_method_panels_follow_the_method_and_lights_list_each_light(bpy):

@@ -1,0 +1,117 @@
+"""Live preview: re-bake whenever a light, the camera, the world or an object's transform
+changes, so an artist sees the lighting follow while dragging things in the viewport.
+
+A thin UI layer (DESIGN.md: background mode has no timers, but does run depsgraph handlers)
+over ``bake_scene``. With the View Volume method the volume follows the 3D Viewport's view
+instead of the scene camera, polled by a timer while a viewport exists.
+"""
+
+import math
+
+import bpy
+import numpy as np
+
+from ..volume_gi_addon import ViewCamera, VolumeGIError
+from .bake import bake_scene
+
+VIEW_POLL_SECONDS = 0.25
+# Changes to these data types can change the light; mesh edits (and our own attribute
+# writes) come as geometry updates of Mesh data and do not trigger a re-bake.
+LIGHTING_TYPES = (bpy.types.Light, bpy.types.Camera, bpy.types.World)
+
+_state = {'busy': False, 'error': '', 'view': None}
+
+
+def viewport_camera(region_3d, aspect=None):
+    """The ViewCamera of a 3D Viewport's perspective view, from its view and projection
+    matrices (window_matrix[0][0] = 1 / tan(fov_x / 2)); None for an orthographic view."""
+    if not region_3d.is_perspective:
+        return None
+    proj = np.array(region_3d.window_matrix, np.float64)
+    matrix = np.linalg.inv(np.array(region_3d.view_matrix, np.float64))
+    fov = 2 * math.atan(1.0 / proj[0, 0])
+    return ViewCamera(matrix, fov, aspect or proj[1, 1] / proj[0, 0])
+
+
+def _viewport_region():
+    for window in getattr(bpy.context.window_manager, 'windows', ()):
+        for area in window.screen.areas:
+            if area.type == 'VIEW_3D':
+                return area.spaces.active.region_3d
+    return None
+
+
+def rebake(scene, depsgraph, camera=None):
+    """One preview bake; a failure is kept for the panel instead of raised."""
+    _state['busy'] = True
+    try:
+        bake_scene(scene, depsgraph, camera=camera)
+        _state['error'] = ''
+    except VolumeGIError as error:
+        _state['error'] = str(error)
+    finally:
+        _state['busy'] = False
+
+
+def _lighting_changed(depsgraph):
+    return any(isinstance(u.id, LIGHTING_TYPES) or
+               (isinstance(u.id, bpy.types.Object) and u.is_updated_transform)
+               for u in depsgraph.updates)
+
+
+@bpy.app.handlers.persistent
+def on_depsgraph_update(scene, depsgraph):
+    if scene.volume_gi.preview and not _state['busy'] and _lighting_changed(depsgraph):
+        rebake(scene, depsgraph, _state['view'])
+
+
+def _poll_view():
+    """Timer: follow the viewport's view with the View Volume method."""
+    scene = bpy.context.scene
+    if scene is None or not scene.volume_gi.preview:
+        return None  # unregisters the timer
+    region = _viewport_region()
+    if region is not None and scene.volume_gi.method == 'VIEW_VOLUME':
+        key = tuple(map(tuple, region.view_matrix)) + (region.is_perspective,)
+        if key != _state.get('view_key'):
+            _state['view_key'], _state['view'] = key, viewport_camera(region)
+            rebake(scene, bpy.context.evaluated_depsgraph_get(), _state['view'])
+    return VIEW_POLL_SECONDS
+
+
+def start(scene, depsgraph):
+    if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
+    if not bpy.app.timers.is_registered(_poll_view):
+        bpy.app.timers.register(_poll_view, first_interval=VIEW_POLL_SECONDS)
+    rebake(scene, depsgraph)
+
+
+def stop():
+    if on_depsgraph_update in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.remove(on_depsgraph_update)
+    if bpy.app.timers.is_registered(_poll_view):
+        bpy.app.timers.unregister(_poll_view)
+    _state.update(view=None, view_key=None, error='')
+
+
+def last_error():
+    return _state['error']
+
+
+class VOLUME_GI_OT_preview(bpy.types.Operator):
+    """Start or stop the live preview: re-bake as lights, camera, world or objects move"""
+
+    bl_idname = "volume_gi.preview"
+    bl_label = "Live Preview"
+
+    def execute(self, context):
+        props = context.scene.volume_gi
+        props.preview = not props.preview
+        if props.preview:
+            start(context.scene, context.evaluated_depsgraph_get())
+            if last_error():
+                self.report({'WARNING'}, last_error())
+        else:
+            stop()
+        return {'FINISHED'}

@@ -1,0 +1,66 @@
+"""Live preview: re-bakes when lighting changes (depsgraph handler), follows a viewport view."""
+
+import math
+
+import numpy as np
+import pytest
+
+from blender_scenes import read_color
+from test_blender_slices import box_under_area_light
+
+
+@pytest.fixture
+def preview(bpy):
+    yield bpy
+    if bpy.context.scene.volume_gi.preview:
+        bpy.ops.volume_gi.preview()  # stop, so no handler outlives the test
+
+
+def test_moving_a_light_rebakes_and_stopping_ends_it(preview, volume_gi):
+    bpy = preview
+    floor, light = box_under_area_light(bpy)
+    bpy.context.scene.volume_gi.method = 'SLICES'
+    handlers = bpy.app.handlers.depsgraph_update_post
+    assert bpy.ops.volume_gi.preview() == {'FINISHED'}
+    assert bpy.context.scene.volume_gi.preview and len(handlers) == 1
+    first = read_color(floor.data, 'VolumeGI')[:, 0].copy()
+    light.location.x += 0.8
+    bpy.context.view_layer.update()  # in background mode this is when handlers run
+    moved = read_color(floor.data, 'VolumeGI')[:, 0]
+    assert np.abs(moved - first).max() > 0.05, "the bake followed the light"
+    # Our own attribute writes do not set off another bake: a plain update changes nothing.
+    bpy.context.view_layer.update()
+    assert np.array_equal(read_color(floor.data, 'VolumeGI')[:, 0], moved)
+    bpy.ops.volume_gi.preview()
+    assert not bpy.context.scene.volume_gi.preview and len(handlers) == 0
+    light.location.x -= 0.8
+    bpy.context.view_layer.update()
+    assert np.array_equal(read_color(floor.data, 'VolumeGI')[:, 0], moved)
+
+
+class _Region:
+    """A 3D Viewport's region data as viewport_camera reads it."""
+
+    def __init__(self, view, fov, aspect, perspective=True):
+        self.view_matrix, self.is_perspective = view, perspective
+        t = math.tan(fov / 2)
+        self.window_matrix = np.diag([1 / t, aspect / t, -1.0, 0.0])
+
+
+def test_viewport_view_becomes_the_volume_camera(preview, volume_gi):
+    world = np.eye(4)
+    world[:3, 3] = (1.0, -2.0, 3.0)
+    region = _Region(np.linalg.inv(world), math.radians(50), 1.6)
+    cam = volume_gi.ops.preview.viewport_camera(region)
+    assert np.allclose(cam.matrix, world)
+    assert cam.fov == pytest.approx(math.radians(50)) and cam.aspect == pytest.approx(1.6)
+    region.is_perspective = False
+    assert volume_gi.ops.preview.viewport_camera(region) is None
+
+
+def test_preview_failure_is_kept_for_the_panel_not_raised(preview, volume_gi):
+    bpy = preview
+    box_under_area_light(bpy, kind='POINT')
+    bpy.context.scene.volume_gi.method = 'SLICES'
+    bpy.ops.volume_gi.preview()
+    assert 'none is chosen' in volume_gi.ops.preview.last_error()
