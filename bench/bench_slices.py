@@ -100,20 +100,20 @@ def relative_rmse(values, reference):
     return float(np.sqrt(np.mean((values - reference) ** 2)) / reference.mean())
 
 
-def time_config(engine, scene, slice_count, res, runs):
+def time_config(engine, scene, slice_count, res, runs, regions=2):
     """Medians over ``runs`` bakes (no cache: every one a full update) of each stage."""
     from volume_gi_addon import slices
     tris, points, normals, light = scene
     program = engine.program('slices')
     slices.bake_slices(engine.queue, program, tris, points, normals, [light],
-                       slice_count=slice_count, slice_res=res)  # warm up (kernel compile)
+                       slice_count=slice_count, slice_res=res, regions=regions)  # warm up
     stages, walls, colors = [], [], None
     for _ in range(runs):
         timings = {}
         start = time.perf_counter()
         colors, warnings = slices.bake_slices(engine.queue, program, tris, points, normals,
                                               [light], slice_count=slice_count, slice_res=res,
-                                              timings=timings)
+                                              regions=regions, timings=timings)
         walls.append(time.perf_counter() - start)
         stages.append(timings)
         assert not warnings, warnings
@@ -193,7 +193,20 @@ def main():
                        max_abs_error=float(np.abs(ours - reference).max() / exact.max()))
             results['configs'].append(row)
             print(f"  {count:4d} x {res}^2: full update {row['full_update'] * 1e3:7.1f} ms", flush=True)
+    results['regions'] = []
+    for regions in (1, 2, 4):
+        row, ours = time_config(engine, scene, 64, 256, args.runs, regions)
+        row.update(regions=regions, relative_rmse=relative_rmse(ours, reference),
+                   shadow_relative_rmse=shadow_rmse(ours))
+        results['regions'].append(row)
     results['partial_update_64x256_stride4'] = partial_update(engine, scene, args.runs)
+    # A bake that finds no pooled device buffers (the first of a process) pays their page
+    # faults on first touch.
+    slices.release_pool()
+    start = time.perf_counter()
+    slices.bake_slices(engine.queue, engine.program('slices'), tris, points, normals, [light],
+                       slice_count=64, slice_res=256)
+    results['bake_64x256_fresh_buffers'] = time.perf_counter() - start
     results['machine']['load_average_at_end'] = os.getloadavg()
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(results, indent=1))
@@ -219,8 +232,13 @@ def print_table(results):
               f"{r['max_abs_error']:6.3f}")
     for c in results['cycles']:
         print(f"Cycles {c['samples']:4d} spp: {c['seconds']:6.2f} s  rel. RMSE {c['relative_rmse']:.4f}")
+    for r in results['regions']:
+        print(f"64 x 256^2, light in {r['regions']}x{r['regions']} regions: full update "
+              f"{r['full_update'] * 1e3:.1f} ms, rel. RMSE {r['relative_rmse']:.4f}, shadow "
+              f"{r['shadow_relative_rmse']:.4f}")
     print(f"partial update (64 x 256^2, a quarter of the slices): "
-          f"{results['partial_update_64x256_stride4'] * 1e3:.1f} ms")
+          f"{results['partial_update_64x256_stride4'] * 1e3:.1f} ms; a bake with fresh device "
+          f"buffers: {results['bake_64x256_fresh_buffers'] * 1e3:.1f} ms")
 
 
 def chart(results):
@@ -235,6 +253,12 @@ def chart(results):
         for r in pts:
             ax.annotate(str(r['slice_count']), (r['full_update'], r['relative_rmse']),
                         textcoords='offset points', xytext=(4, 4), fontsize=7)
+    reg = results.get('regions', [])
+    ax.plot([r['full_update'] for r in reg], [r['relative_rmse'] for r in reg], marker='D',
+            ls=':', color='purple', label='64 x 256$^2$, light split in n x n regions')
+    for r in reg:
+        ax.annotate(f"{r['regions']}x{r['regions']}", (r['full_update'], r['relative_rmse']),
+                    textcoords='offset points', xytext=(4, -10), fontsize=7, color='purple')
     cyc = results['cycles']
     ax.plot([c['seconds'] for c in cyc], [c['relative_rmse'] for c in cyc], marker='^',
             color='grey', label='Cycles bake (samples)')
@@ -254,7 +278,7 @@ def chart(results):
     ax.set_title(f"Irradiance slices: {results['scene']['receivers']} floor vertices, "
                  f"{results['scene']['triangles']} triangles, 1 area light", fontsize=9)
     ax.grid(True, which='both', alpha=0.3)
-    ax.legend(fontsize=7, loc='center right')
+    ax.legend(fontsize=7, loc='lower left')
     fig.tight_layout()
     CHART.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(CHART, dpi=110)

@@ -4,16 +4,23 @@ talk, "repeated zoom and blur").
 Per area light:
   1. ``light_frame``: an orthonormal light space (u, v along the light, w = distance in front
      of it along its emission normal) and the light's polygon.
-  2. ``build_stack``: ``slice_count`` planes w_0 < ... < w_{S-1} parallel to the light over the
-     occluders' (and receivers') depth range, each an nx x ny grid of square texels over the
-     receivers' and the light's footprint; per texel of slab s (between slice s-1 and s) the
-     front and back depth [zmin, zmax] of the occluders in it, rasterised from the triangles.
-  3. ``propagate`` (OpenCL): slice 0 sees the whole light; slice s traces ``rays`` rays per
-     texel toward points on the light, only as far as slice s-1; a ray is blocked where it
-     passes through a texel's [zmin, zmax] in slab s, else it takes slice s-1's visibility
-     where it lands (bilinear). Visibility in [0, 1] per texel per slice.
-  4. ``shade``: trilinear lookup of that visibility times the exact unoccluded irradiance of
-     the light (``rect_irradiance``, Lambert's polygon formula).
+  2. ``build_stack`` (OpenCL kernels 'raster', 'raster_finish', 'occupancy'): ``slice_count``
+     planes w_0 < ... < w_{S-1} parallel to the light over the occluders' (and receivers')
+     depth range, each an nx x ny grid of square texels over the receivers' and the light's
+     footprint; per texel of slab s (between slice s-1 and s) the front and back depth
+     [zmin, zmax] of the occluders in it, rasterised from the triangles, and a bit per texel
+     saying whether it holds any.
+  3. ``propagate`` (kernel 'propagate', one launch per slice): slice 0 sees the whole light;
+     slice s traces ``rays`` rays per texel toward points on the light, only as far as slice
+     s-1; a ray is blocked where it passes through a texel's [zmin, zmax] in slab s, else it
+     takes slice s-1's visibility where it lands (bilinear). Rows are done 16 texels at a
+     time with vector loads; blocks no ray can reach an occluder from (most) take one read per
+     light region. Visibility in [0, 1] per texel per slice.
+  4. shading (kernel 'lookup'): trilinear lookup of that visibility times the exact unoccluded
+     irradiance of the light (``rect_irradiance``, Lambert's polygon formula).
+
+Speed (bench/bench_slices.py, 2-core CPU under PoCL): 64 slices of 256^2 for one light and
+1,280 triangles, a full update in about 0.1 s, 20k receivers shaded in about 10 ms.
 
 Units (DESIGN.md): values are what Cycles' DIFFUSE direct bake with colour off gives, i.e.
 irradiance / pi: a white upward surface under a uniform world of strength s bakes to s.
