@@ -194,7 +194,7 @@ def main():
             results['configs'].append(row)
             print(f"  {count:4d} x {res}^2: full update {row['full_update'] * 1e3:7.1f} ms", flush=True)
     results['regions'] = []
-    for regions in (1, 2, 4):
+    for regions in (1, 2, 3, 4):
         row, ours = time_config(engine, scene, 64, 256, args.runs, regions)
         row.update(regions=regions, relative_rmse=relative_rmse(ours, reference),
                    shadow_relative_rmse=shadow_rmse(ours))
