@@ -105,6 +105,12 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         description="Rays per texel toward the light, per slice: more give smoother penumbrae",
         default=DEFAULT.rays, min=1, max=256, soft_max=64,
     )
+    light_regions: IntProperty(
+        name="Light Regions",
+        description="Split each area light into n x n parts with their own visibility: more "
+                    "give truer wide penumbrae, at more memory and time",
+        default=DEFAULT.light_regions, min=1, max=4,
+    )
     view_slice_count: IntProperty(
         name="View Slices",
         description="Slices parallel to the camera's image, evenly spaced in 1/depth",

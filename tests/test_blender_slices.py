@@ -9,9 +9,31 @@ import pytest
 from blender_scenes import mesh_object, read_color
 from tools.cycles import bake_diffuse_direct
 
-# Measured (2026-12, defaults 32 slices x 128 texels x 16 rays): relative RMSE 0.012 against
-# Cycles at 256 samples on this scene; most of the floor is unshadowed and exact.
-RELATIVE_RMSE_BOUND = 0.03
+# Measured (2026-12, defaults 32 slices x 256 texels x 16 rays, 3 x 3 light regions):
+# relative RMSE 0.007 against Cycles at 256 samples on this scene (most of the floor is
+# unshadowed and exact); in the shade the visibility is within 0.012 (mean) and 0.043 (max)
+# of a ray-traced one (2 x 2 regions at 32 x 128: 0.024 and 0.054).
+RELATIVE_RMSE_BOUND = 0.015
+SHADOW_MEAN_BOUND = 0.025
+SHADOW_MAX_BOUND = 0.08
+
+
+def traced_visibility(points, light_centre, size, box, n=48):
+    """Cosine-weighted share of a downward size x size light each point sees past an
+    axis-aligned box, by n x n rays (slab test): the shadow the slices approximate."""
+    u = (np.arange(n) + 0.5) / n - 0.5
+    lx, ly = np.meshgrid(u * size, u * size, indexing='ij')
+    light = np.stack([lx.ravel(), ly.ravel(), np.zeros(n * n)], axis=1) + light_centre
+    d = light[None, :, :] - points[:, None, :]  # (P, L, 3) from point to light
+    lo, hi = (np.array(b, float) for b in box)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t0, t1 = (lo - points[:, None, :]) / d, (hi - points[:, None, :]) / d
+    near = np.nanmax(np.minimum(t0, t1), axis=2)
+    far = np.nanmin(np.maximum(t0, t1), axis=2)
+    blocked = (near < far) & (far > 1e-6) & (near < 1 - 1e-6)
+    r2 = np.einsum('plk,plk->pl', d, d)
+    weight = d[..., 2] ** 2 / r2 ** 2  # cos at the floor times cos at the light over r^2
+    return (weight * ~blocked).sum(axis=1) / weight.sum(axis=1)
 
 
 def grid_plane(bpy, name, size, cuts, z=0.0):
@@ -52,9 +74,16 @@ def test_area_light_shadow_matches_analytic_light_and_cycles(bpy, volume_gi):
     # Far from the box nothing occludes: the bake is the analytic irradiance.
     open_floor = np.linalg.norm(co[:, :2], axis=1) > 1.2
     assert np.allclose(ours[open_floor, 0], exact[open_floor], rtol=1e-3, atol=1e-6)
-    # Under the box's shadow (away from the light's offset) the floor is dark.
-    shadow = (np.abs(co[:, 0] + 0.35) < 0.05) & (np.abs(co[:, 1] + 0.3) < 0.05)
-    assert shadow.any() and (ours[shadow, 0] < 0.3 * exact[shadow]).all()
+    # In the box's shadow the slices' visibility follows a ray-traced one.
+    visibility = ours[:, 0] / np.maximum(exact, 1e-12)
+    traced = traced_visibility(co, light_centre=(0.3, 0.2, 2.0), size=1.0,
+                               box=((-0.25, -0.25, 0.0), (0.25, 0.25, 0.5)))
+    shade = (traced < 0.95) & (np.abs(co[:, :2]).max(axis=1) > 0.3)  # off the box's foot
+    assert shade.sum() > 20
+    err = np.abs(visibility[shade] - traced[shade])
+    print(f"shadow visibility vs ray traced: mean {err.mean():.3f}, max {err.max():.3f}")
+    assert err.mean() < SHADOW_MEAN_BOUND and err.max() < SHADOW_MAX_BOUND
+    assert (visibility[traced < 0.1] < 0.2).all(), "the umbra is dark"
 
     floor.data.color_attributes.active_color = floor.data.color_attributes['VolumeGI']
     reference, _ = bake_diffuse_direct(bpy, [floor], samples=256)

@@ -108,7 +108,8 @@ class Engine:
         colors, warnings = slices.bake_slices(
             self.queue, self.program('slices'), scene.triangles, scene.receiver_points,
             scene.receiver_normals, scene.lights, slice_count=settings.slice_count,
-            slice_res=settings.slice_resolution, rays=settings.rays, timings=result.timings)
+            slice_res=settings.slice_resolution, rays=settings.rays,
+            regions=settings.light_regions, timings=result.timings)
         result.warnings.extend(warnings)
         return colors
 

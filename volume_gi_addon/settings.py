@@ -29,6 +29,8 @@ class BakeSettings:
     slice_count:    SLICES: slices per area light, parallel to it
     slice_resolution: SLICES: texels along the longer side of each slice
     rays:           SLICES: rays per texel toward the light, per slice
+    light_regions:  SLICES: the light is split into n x n parts, each with its own visibility
+                    channel (1 is the talk's single channel, which narrows wide penumbrae)
     view_slice_count: VIEW_VOLUME: slices parallel to the image, evenly spaced in 1/z
     view_resolution:  VIEW_VOLUME: voxels across the image; the height follows the aspect
     view_filter:    VIEW_VOLUME: 'NONE', or 'SPLAT' to blur each light over a slice spacing
@@ -51,8 +53,9 @@ class BakeSettings:
     bleeding: bool = False
     bleed_strength: float = 2.0
     slice_count: int = 32
-    slice_resolution: int = 128
+    slice_resolution: int = 256
     rays: int = 16
+    light_regions: int = 3
     view_slice_count: int = 16
     view_resolution: int = 160
     view_filter: str = 'NONE'
@@ -69,6 +72,8 @@ class BakeSettings:
             raise VolumeGIError(f"Step count {self.steps} is outside 1..10")
         if not 2 <= self.slice_count <= 512 or not 8 <= self.slice_resolution <= 2048:
             raise VolumeGIError("Slices need 2..512 slices of 8..2048 texels")
+        if not 1 <= self.light_regions <= 4:
+            raise VolumeGIError("Light regions must be 1..4 per side")
         if self.rays < 1:
             raise VolumeGIError("At least one ray per texel is needed")
         if self.view_filter not in VIEW_FILTERS or self.view_outside not in VIEW_OUTSIDE:
