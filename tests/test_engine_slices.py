@@ -345,3 +345,25 @@ def test_lights_add_up_and_bad_lights_are_reported():
     assert "1 point light(s) ignored" in text
     colors, warnings = bake(tris, pts, nrm, [up])
     assert np.all(colors == 0) and len(warnings) == 1
+
+
+def test_thin_occluders_shadow_and_a_light_inside_geometry_is_reported():
+    pts, nrm = floor_points(400)
+    floor = primitives.plane((0, 0, 0), (4, 4), (2, 2))
+    # A sheet of zero thickness, far thinner than the spacing of 8 slices over 2 m.
+    sheet = primitives.plane((0, 0, 1.0), (1.0, 1.0))
+    light = area_light((0.3, 0.3), (0, 0, 2.0), 100.0)
+    colors, warnings = bake(np.concatenate([floor, sheet]), pts, nrm, [light], slice_count=8)
+    under = np.abs(pts[:, :2]).max(axis=1) < 0.3  # the sheet's umbra on the floor
+    open_floor = np.abs(pts[:, :2]).max(axis=1) > 1.5
+    exact = slices.rect_irradiance(pts, nrm, light)
+    assert under.sum() > 5 and (colors[under, 0] < 0.05 * exact[under]).all()
+    assert np.allclose(colors[open_floor, 0], exact[open_floor], rtol=1e-3)
+    assert warnings == []
+    # A wall straight through the light: still a defined result (the wall's shadow splits the
+    # floor), and the report says shadows near the light are approximate.
+    wall = primitives.box((-0.02, -1.0, 1.5), (0.02, 1.0, 2.5))
+    colors, warnings = bake(np.concatenate([floor, wall]), pts, nrm, [light], slice_count=8)
+    assert np.isfinite(colors).all() and (colors >= 0).all()
+    assert (colors[open_floor, 0] <= exact[open_floor] * (1 + 1e-3)).all()
+    assert any('intersects geometry' in w for w in warnings), warnings
