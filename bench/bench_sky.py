@@ -12,6 +12,7 @@ import statistics
 import time
 from pathlib import Path
 
+from bench.chart import cycles_line, labelled_line
 from tools.blender_env import install
 from tools.build_extension import ROOT
 from tools.cycles import bake_diffuse_direct
@@ -173,18 +174,10 @@ def chart(results):
     for ax, name in zip(axes[0], names):
         acc = results['scenes'][name]['accuracy']
         for cones, marker in zip(SWEEP_CONES, 'os'):
-            pts = [e for e in acc['volume_gi'] if e['cones'] == cones]
-            ax.plot([e['seconds'] for e in pts], [e['relative_rmse'] for e in pts],
-                    marker=marker, label=f"Volume GI, {cones} cone{'s' * (cones > 1)}")
-            for e in pts:
-                ax.annotate(str(e['resolution']), (e['seconds'], e['relative_rmse']),
-                            textcoords='offset points', xytext=(4, 4), fontsize=7)
-        cyc = acc['cycles']
-        ax.plot([e['seconds'] for e in cyc], [e['relative_rmse'] for e in cyc], marker='^',
-                color='grey', label='Cycles bake (samples)')
-        for e in cyc:
-            ax.annotate(f"{e['samples']} spp", (e['seconds'], e['relative_rmse']),
-                        textcoords='offset points', xytext=(4, 4), fontsize=7)
+            labelled_line(ax, [e for e in acc['volume_gi'] if e['cones'] == cones], 'seconds',
+                          'relative_rmse', lambda e: str(e['resolution']), marker=marker,
+                          label=f"Volume GI, {cones} cone{'s' * (cones > 1)}")
+        cycles_line(ax, acc['cycles'])
         row = results['scenes'][name]
         ax.set_xscale('log')
         ax.set_xlabel('bake time, s (log)')

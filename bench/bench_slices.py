@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from bench.chart import cycles_line, labelled_line
 from tools.blender_env import install
 from tools.build_extension import ROOT
 from tools.cycles import bake_diffuse_direct
@@ -247,24 +248,13 @@ def chart(results):
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(7, 4.6))
     for res, marker in zip(RESOLUTIONS, 'os'):
-        pts = [r for r in results['configs'] if r['slice_res'] == res]
-        ax.plot([r['full_update'] for r in pts], [r['relative_rmse'] for r in pts],
-                marker=marker, label=f'slices, {res}$^2$ texels (labels: slice count)')
-        for r in pts:
-            ax.annotate(str(r['slice_count']), (r['full_update'], r['relative_rmse']),
-                        textcoords='offset points', xytext=(4, 4), fontsize=7)
-    reg = results.get('regions', [])
-    ax.plot([r['full_update'] for r in reg], [r['relative_rmse'] for r in reg], marker='D',
-            ls=':', color='purple', label='64 x 256$^2$, light split in n x n regions')
-    for r in reg:
-        ax.annotate(f"{r['regions']}x{r['regions']}", (r['full_update'], r['relative_rmse']),
-                    textcoords='offset points', xytext=(4, -10), fontsize=7, color='purple')
-    cyc = results['cycles']
-    ax.plot([c['seconds'] for c in cyc], [c['relative_rmse'] for c in cyc], marker='^',
-            color='grey', label='Cycles bake (samples)')
-    for c in cyc:
-        ax.annotate(f"{c['samples']} spp", (c['seconds'], c['relative_rmse']),
-                    textcoords='offset points', xytext=(4, 4), fontsize=7)
+        labelled_line(ax, [r for r in results['configs'] if r['slice_res'] == res],
+                      'full_update', 'relative_rmse', lambda r: str(r['slice_count']),
+                      marker=marker, label=f'slices, {res}$^2$ texels (labels: slice count)')
+    labelled_line(ax, results.get('regions', []), 'full_update', 'relative_rmse',
+                  lambda r: f"{r['regions']}x{r['regions']}", offset=(4, -10), marker='D',
+                  ls=':', color='purple', label='64 x 256$^2$, light split in n x n regions')
+    cycles_line(ax, results['cycles'])
     ref = results['reference']
     ax.axhline(ref['relative_rmse_noise'], color='grey', ls=':', lw=1,
                label=f"noise of the {ref['samples']} spp reference")
