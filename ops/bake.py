@@ -76,15 +76,17 @@ class VOLUME_GI_OT_bake(bpy.types.Operator):
         return {'FINISHED'}
 
 
-def bake_scene(scene, depsgraph, progress=None, camera=None):
+def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False):
     """Capture, bake with ``scene.volume_gi`` and write the colours back: all or nothing.
 
     ``camera`` (a ViewCamera) stands in for the scene camera, as the live preview does with
-    the viewport's view. Returns (capture, BakeResult, timings); raises VolumeGIError before
-    anything is written.
+    the viewport's view; only a ``preview`` bake refreshes part of the slices. Returns
+    (capture, BakeResult, timings); raises VolumeGIError before anything is written.
     """
     props = scene.volume_gi
     settings = BakeSettings.from_object(props)
+    if not preview:
+        settings = settings.replace(slice_refresh='ALL')
     start = time.perf_counter()
     captured = capture(depsgraph, props.only_selected, props.only_selected_lights)
     capture_s = time.perf_counter() - start

@@ -45,7 +45,7 @@ def rebake(scene, depsgraph, camera=None):
     """One preview bake; a failure is kept for the panel instead of raised."""
     _state['busy'] = True
     try:
-        bake_scene(scene, depsgraph, camera=camera)
+        bake_scene(scene, depsgraph, camera=camera, preview=True)
         _state['error'] = ''
     except VolumeGIError as error:
         _state['error'] = str(error)

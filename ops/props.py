@@ -111,6 +111,16 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
                     "give truer wide penumbrae, at more memory and time",
         default=DEFAULT.light_regions, min=1, max=4,
     )
+    slice_refresh: EnumProperty(
+        name="Preview Refresh",
+        description="Share of the slices the live preview redoes per update (the Bake button "
+                    "always redoes all of them)",
+        items=[('ALL', "All", "Every update redoes every slice"),
+               ('HALF', "Half", "Every other slice per update: faster, shadows lag a little"),
+               ('QUARTER', "Quarter", "A quarter of the slices per update, as the talk's demo "
+                "did: fastest, shadows lag behind moving lights")],
+        default=DEFAULT.slice_refresh,
+    )
     view_slice_count: IntProperty(
         name="View Slices",
         description="Slices parallel to the camera's image, evenly spaced in 1/depth",

@@ -64,3 +64,22 @@ def test_preview_failure_is_kept_for_the_panel_not_raised(preview, volume_gi):
     bpy.context.scene.volume_gi.method = 'SLICES'
     bpy.ops.volume_gi.preview()
     assert 'none is chosen' in volume_gi.ops.preview.last_error()
+
+
+def test_preview_refreshes_part_of_the_slices_and_bake_all_of_them(preview, volume_gi):
+    bpy = preview
+    floor, light = box_under_area_light(bpy)
+    props = bpy.context.scene.volume_gi
+    props.method, props.slice_refresh, props.slice_count = 'SLICES', 'QUARTER', 8
+    bpy.ops.volume_gi.preview()
+    light.location.x += 0.8
+    bpy.context.view_layer.update()  # a preview update: a quarter of the slices
+    lagging = read_color(floor.data, 'VolumeGI')[:, 0].copy()
+    bpy.ops.volume_gi.preview()  # stop
+    bpy.ops.volume_gi.bake()  # the button, right after the preview's partial updates
+    after_preview = read_color(floor.data, 'VolumeGI')[:, 0].copy()
+    volume_gi.ops.bake.get_engine(props.device).clear_slices()
+    bpy.ops.volume_gi.bake()  # the same, from nothing kept: certainly every slice
+    fresh = read_color(floor.data, 'VolumeGI')[:, 0]
+    assert np.abs(lagging - fresh).max() > 1e-3, "the preview's shadow lags the light"
+    assert np.allclose(after_preview, fresh, rtol=0, atol=1e-7), "the button redoes every slice"

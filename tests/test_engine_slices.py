@@ -367,3 +367,29 @@ def test_thin_occluders_shadow_and_a_light_inside_geometry_is_reported():
     assert np.isfinite(colors).all() and (colors >= 0).all()
     assert (colors[open_floor, 0] <= exact[open_floor] * (1 + 1e-3)).all()
     assert any('intersects geometry' in w for w in warnings), warnings
+
+
+def test_engine_refreshes_a_quarter_of_the_slices_per_bake_and_catches_up():
+    from volume_gi_addon import BakeSettings, Engine, SceneData
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (2, 2)),
+                           primitives.box((-0.3, -0.3, 0), (0.3, 0.3, 0.6))])
+    pts, nrm = floor_points(200)
+    albedo = np.full((len(tris), 3), 0.8)
+    scene = lambda light: SceneData(tris, albedo, pts, nrm, lights=(light,))
+    here = area_light((0.6, 0.6), (0, 0, 2.0), 100.0)
+    there = area_light((0.6, 0.6), (0.5, 0, 2.0), 100.0)
+    settings = BakeSettings(method='SLICES', slice_count=8, slice_refresh='QUARTER')
+    e = Engine()
+    first = e.bake(scene(here), settings)
+    assert first.info['slice_stride'] == 1, "nothing kept yet: a full update"
+    full_there = Engine().bake(scene(there), settings.replace(slice_refresh='ALL')).colors
+    lagging = e.bake(scene(there), settings)
+    assert lagging.info['slice_stride'] == 4 and lagging.info['slice_phase'] == 1
+    # The shadow lags behind the light ...
+    assert np.abs(lagging.colors - full_there).max() > 1e-3
+    # ... and catches up: 8 slices take two rounds of four phases (slice s reads slice s-1).
+    for _ in range(8):
+        caught = e.bake(scene(there), settings).colors
+    ref.compare('slices_refresh_catch_up', caught, full_there, max_abs=1e-5 * full_there.max())
+    # Other settings start over with a full update.
+    assert e.bake(scene(there), settings.replace(rays=8)).info['slice_stride'] == 1

@@ -8,6 +8,7 @@ import numpy as np
 
 from . import clctx, grid as gridmod
 from .errors import VolumeGIError
+from .settings import SLICE_REFRESH
 
 
 @dataclass
@@ -33,6 +34,7 @@ class Engine:
         self._programs = {}
         self._volume_key = None
         self._volume = None
+        self._stacks, self._stacks_key, self._phase = {}, None, 0  # slices kept between bakes
 
     @property
     def queue(self):
@@ -105,11 +107,23 @@ class Engine:
             raise VolumeGIError("Irradiance slices light a scene with area lights, and none "
                                 "is chosen; add one, or switch it on under Lights")
         report(0.1, f"Slicing {len(scene.triangles)} triangles for {areas} area light(s)")
+        # A partial refresh continues the kept stacks only while they are the same kind of
+        # stack for the same lights; anything else starts over with a full update.
+        stride = SLICE_REFRESH[settings.slice_refresh]
+        key = (settings.slice_count, settings.slice_resolution, settings.rays,
+               settings.light_regions, tuple(light.kind for light in scene.lights))
+        if stride == 1 or key != self._stacks_key:
+            self.clear_slices()
+            stride, self._stacks_key = 1, key
+        phase = self._phase % stride
         colors, warnings = slices.bake_slices(
             self.queue, self.program('slices'), scene.triangles, scene.receiver_points,
             scene.receiver_normals, scene.lights, slice_count=settings.slice_count,
             slice_res=settings.slice_resolution, rays=settings.rays,
-            regions=settings.light_regions, timings=result.timings)
+            regions=settings.light_regions, phase=phase, stride=stride, cache=self._stacks,
+            timings=result.timings)
+        self._phase = phase + 1
+        result.info.update(slice_phase=phase, slice_stride=stride)
         result.warnings.extend(warnings)
         return colors
 
@@ -137,6 +151,12 @@ class Engine:
         if bleed:
             digest.update(scene.triangle_albedo.tobytes())
         return digest.hexdigest(), grid, bleed
+
+    def clear_slices(self):
+        """Forget the kept slice stacks: the next slices bake is a full update."""
+        for stack in self._stacks.values():
+            stack.release()
+        self._stacks, self._stacks_key, self._phase = {}, None, 0
 
     def clear_cache(self):
         """Forget the cached volume: the next bake voxelises again."""

@@ -5,6 +5,7 @@ from dataclasses import dataclass, fields, replace
 from .errors import VolumeGIError
 
 METHODS = ('SKY', 'SLICES', 'VIEW_VOLUME')
+SLICE_REFRESH = {'ALL': 1, 'HALF': 2, 'QUARTER': 4}  # share of the slices each bake redoes
 VIEW_FILTERS = ('NONE', 'SPLAT')
 VIEW_OUTSIDE = ('EXACT', 'CLAMP')
 
@@ -31,6 +32,9 @@ class BakeSettings:
     rays:           SLICES: rays per texel toward the light, per slice
     light_regions:  SLICES: the light is split into n x n parts, each with its own visibility
                     channel (1 is the talk's single channel, which narrows wide penumbrae)
+    slice_refresh:  SLICES: 'ALL', or 'HALF' / 'QUARTER' of the slices per bake, the rest kept
+                    from the previous bakes (the talk's demo updated a quarter per frame; for
+                    a live preview: faster, with a short lag behind moving lights)
     view_slice_count: VIEW_VOLUME: slices parallel to the image, evenly spaced in 1/z
     view_resolution:  VIEW_VOLUME: voxels across the image; the height follows the aspect
     view_filter:    VIEW_VOLUME: 'NONE', or 'SPLAT' to blur each light over a slice spacing
@@ -56,6 +60,7 @@ class BakeSettings:
     slice_resolution: int = 256
     rays: int = 16
     light_regions: int = 3
+    slice_refresh: str = 'ALL'
     view_slice_count: int = 16
     view_resolution: int = 160
     view_filter: str = 'NONE'
@@ -72,6 +77,8 @@ class BakeSettings:
             raise VolumeGIError(f"Step count {self.steps} is outside 1..10")
         if not 2 <= self.slice_count <= 512 or not 8 <= self.slice_resolution <= 2048:
             raise VolumeGIError("Slices need 2..512 slices of 8..2048 texels")
+        if self.slice_refresh not in SLICE_REFRESH:
+            raise VolumeGIError(f"Slice refresh must be one of {', '.join(SLICE_REFRESH)}")
         if not 1 <= self.light_regions <= 4:
             raise VolumeGIError("Light regions must be 1..4 per side")
         if self.rays < 1:
