@@ -111,6 +111,22 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
                     "give truer wide penumbrae, at more memory and time",
         default=DEFAULT.light_regions, min=1, max=4,
     )
+    ray_pattern: EnumProperty(
+        name="Ray Pattern",
+        description="Where each texel's rays meet the light; both patterns are fixed, so "
+                    "bakes never flicker",
+        items=[('HAMMERSLEY', "Stratified", "Hammersley points, shifted from slice to slice so "
+                "the slices' errors do not line up"),
+               ('GRID', "Grid", "One regular grid for every slice, as the talk's block of "
+                "rays: can band in wide penumbrae")],
+        default=DEFAULT.ray_pattern,
+    )
+    shadow_filter: FloatProperty(
+        name="Shadow Filter",
+        description="Box filter over this many texels when reading the slices: hides texel "
+                    "steps along hard shadow edges, softens contact shadows",
+        default=DEFAULT.shadow_filter, min=0.0, soft_max=4.0,
+    )
     slice_refresh: EnumProperty(
         name="Preview Refresh",
         description="Share of the slices the live preview redoes per update (the Bake button "

@@ -84,7 +84,8 @@ class VIEW3D_PT_volume_gi_sky(_MethodPanel, bpy.types.Panel):
 class VIEW3D_PT_volume_gi_slices(_MethodPanel, bpy.types.Panel):
     bl_label = "Slices"
     methods = ('SLICES',)
-    settings = ('slice_count', 'slice_resolution', 'rays', 'light_regions', 'slice_refresh')
+    settings = ('slice_count', 'slice_resolution', 'rays', 'light_regions', 'ray_pattern',
+                'shadow_filter', 'slice_refresh')
 
 
 class VIEW3D_PT_volume_gi_view(_MethodPanel, bpy.types.Panel):

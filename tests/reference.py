@@ -281,18 +281,23 @@ def propagate_slice(prev, zrange, samples, w_s, delta, merge=True):
     return out.reshape(channels, ny, nx)
 
 
-def stack_lookup(vis, coords):
-    """The lookup kernel in numpy: vis (S, C, ny, nx), coords (P, 3) (x, y, slice)."""
+def stack_lookup(vis, coords, blur=0.0):
+    """The lookup kernel in numpy: vis (S, C, ny, nx), coords (P, 3) (x, y, slice); blur > 0
+    averages four lookups at (+-blur/2, +-blur/2) texels."""
     s_count = vis.shape[0]
     z = np.clip(coords[:, 2], 0, s_count - 1)
     s0 = np.minimum(z.astype(int), s_count - 1)
     s1 = np.minimum(s0 + 1, s_count - 1)
+    offsets = [(0.0, 0.0)] if blur <= 0 else [(dx * blur, dy * blur) for dy in (-0.5, 0.5)
+                                             for dx in (-0.5, 0.5)]
     total = np.zeros(len(coords))
-    for c in range(vis.shape[1]):
-        a = np.array([slice_bilinear(vis[s, c], coords[k:k + 1, :2])[0] for k, s in enumerate(s0)])
-        b = np.array([slice_bilinear(vis[s, c], coords[k:k + 1, :2])[0] for k, s in enumerate(s1)])
-        total += a + (b - a) * (z - s0)
-    return total / vis.shape[1]
+    for off in offsets:
+        xy = coords[:, :2] + off
+        for c in range(vis.shape[1]):
+            a = np.array([slice_bilinear(vis[s, c], xy[k:k + 1])[0] for k, s in enumerate(s0)])
+            b = np.array([slice_bilinear(vis[s, c], xy[k:k + 1])[0] for k, s in enumerate(s1)])
+            total += a + (b - a) * (z - s0)
+    return total / (vis.shape[1] * len(offsets))
 
 
 # The irradiance slices' slab rasteriser in numpy (it ran on the host before the OpenCL

@@ -168,6 +168,9 @@ def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
     assert 0.2 < got[-1].mean() < 0.95 if occupancy > 0.1 else 0.8 < got[-1].mean() < 0.97
     coords = np.column_stack([rng.uniform(-1, nx, 50), rng.uniform(-1, ny, 50),
                               rng.uniform(-0.5, s_count, 50)]).astype(np.float32)
+    blurred = slices.stack_visibility(e.queue, program(), stack, coords, blur=1.5)
+    ref.compare('slices_lookup_blur', blurred,
+                ref.stack_lookup(got.astype(np.float64), coords, blur=1.5), max_abs=1e-5)
     looked = slices.stack_visibility(e.queue, program(), stack, coords)
     ref.compare('slices_lookup', looked, ref.stack_lookup(got.astype(np.float64), coords),
                 max_abs=1e-5)
@@ -393,3 +396,23 @@ def test_engine_refreshes_a_quarter_of_the_slices_per_bake_and_catches_up():
     ref.compare('slices_refresh_catch_up', caught, full_there, max_abs=1e-5 * full_there.max())
     # Other settings start over with a full update.
     assert e.bake(scene(there), settings.replace(rays=8)).info['slice_stride'] == 1
+
+
+@pytest.mark.parametrize('pattern', ['HAMMERSLEY', 'GRID'])
+def test_ray_patterns_and_shadow_filter_keep_the_light_and_the_shadow(pattern):
+    pts, nrm = floor_points(400)
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (2, 2)),
+                           primitives.box((-0.3, -0.3, 0), (0.3, 0.3, 0.6))])
+    light = area_light((1.0, 1.0), (0, 0, 2.0), 100.0)
+    base, _ = bake(tris, pts, nrm, [light], slice_count=16)
+    other, _ = bake(tris, pts, nrm, [light], slice_count=16, pattern=pattern, shadow_blur=1.0)
+    exact = slices.rect_irradiance(pts, nrm, light)
+    far = np.abs(pts[:, :2]).max(axis=1) > 1.6
+    assert np.allclose(other[far, 0], exact[far], rtol=1e-3), "unshadowed: still exact"
+    near = ~far & (np.abs(pts[:, :2]).max(axis=1) > 0.35)
+    # Same shadow up to sampling and filtering (measured mean 0.0004 / 0.0015 of the peak).
+    assert np.abs(other[near, 0] - base[near, 0]).mean() < 0.005 * exact.max()
+    grid = slices.light_samples(slices.light_frame(light), type('S', (), {
+        'origin': np.zeros(2), 'texel': 1.0})(), 16, 1, np.array([0, 5]), 'GRID')
+    if pattern == 'GRID':
+        assert np.array_equal(grid[0], grid[1]), "the grid is the same for every slice"

@@ -111,7 +111,8 @@ class Engine:
         # stack for the same lights; anything else starts over with a full update.
         stride = SLICE_REFRESH[settings.slice_refresh]
         key = (settings.slice_count, settings.slice_resolution, settings.rays,
-               settings.light_regions, tuple(light.kind for light in scene.lights))
+               settings.light_regions, settings.ray_pattern,
+               tuple(light.kind for light in scene.lights))
         if stride == 1 or key != self._stacks_key:
             self.clear_slices()
             stride, self._stacks_key = 1, key
@@ -121,7 +122,8 @@ class Engine:
             scene.receiver_normals, scene.lights, slice_count=settings.slice_count,
             slice_res=settings.slice_resolution, rays=settings.rays,
             regions=settings.light_regions, phase=phase, stride=stride, cache=self._stacks,
-            timings=result.timings)
+            timings=result.timings, shadow_blur=settings.shadow_filter,
+            pattern=settings.ray_pattern)
         self._phase = phase + 1
         result.info.update(slice_phase=phase, slice_stride=stride)
         result.warnings.extend(warnings)

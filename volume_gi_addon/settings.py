@@ -5,6 +5,7 @@ from dataclasses import dataclass, fields, replace
 from .errors import VolumeGIError
 
 METHODS = ('SKY', 'SLICES', 'VIEW_VOLUME')
+RAY_PATTERNS = ('HAMMERSLEY', 'GRID')
 SLICE_REFRESH = {'ALL': 1, 'HALF': 2, 'QUARTER': 4}  # share of the slices each bake redoes
 VIEW_FILTERS = ('NONE', 'SPLAT')
 VIEW_OUTSIDE = ('EXACT', 'CLAMP')
@@ -32,6 +33,9 @@ class BakeSettings:
     rays:           SLICES: rays per texel toward the light, per slice
     light_regions:  SLICES: the light is split into n x n parts, each with its own visibility
                     channel (1 is the talk's single channel, which narrows wide penumbrae)
+    ray_pattern:    SLICES: 'HAMMERSLEY' (stratified, shifted from slice to slice) or 'GRID'
+                    (one regular grid, like the talk's block of rays); both deterministic
+    shadow_filter:  SLICES: box filter on the visibility lookup, texels (0: bilinear only)
     slice_refresh:  SLICES: 'ALL', or 'HALF' / 'QUARTER' of the slices per bake, the rest kept
                     from the previous bakes (the talk's demo updated a quarter per frame; for
                     a live preview: faster, with a short lag behind moving lights)
@@ -60,6 +64,8 @@ class BakeSettings:
     slice_resolution: int = 256
     rays: int = 16
     light_regions: int = 3
+    ray_pattern: str = 'HAMMERSLEY'
+    shadow_filter: float = 0.0
     slice_refresh: str = 'ALL'
     view_slice_count: int = 16
     view_resolution: int = 160
@@ -77,6 +83,9 @@ class BakeSettings:
             raise VolumeGIError(f"Step count {self.steps} is outside 1..10")
         if not 2 <= self.slice_count <= 512 or not 8 <= self.slice_resolution <= 2048:
             raise VolumeGIError("Slices need 2..512 slices of 8..2048 texels")
+        if self.ray_pattern not in RAY_PATTERNS or self.shadow_filter < 0:
+            raise VolumeGIError(f"Ray pattern must be one of {', '.join(RAY_PATTERNS)} and the "
+                                "shadow filter not negative")
         if self.slice_refresh not in SLICE_REFRESH:
             raise VolumeGIError(f"Slice refresh must be one of {', '.join(SLICE_REFRESH)}")
         if not 1 <= self.light_regions <= 4:

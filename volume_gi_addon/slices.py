@@ -503,7 +503,7 @@ def slab_array(queue, stack):
     return out
 
 
-def light_samples(frame, stack, per_region, grid, slice_index):
+def light_samples(frame, stack, per_region, grid, slice_index, pattern='HAMMERSLEY'):
     """(grid*grid*per_region, 2) float32 stratified points on the light, in the stack's texel
     units, region-major: region (gx, gy) of a grid x grid split of the light's parameter
     square gets per_region points. An array of slice indices gives one such set per index
@@ -514,18 +514,26 @@ def light_samples(frame, stack, per_region, grid, slice_index):
     different but fixed points: deterministic (no flicker), and the slices' blurs do not stack
     up aligned. The square maps to the parallelogram of the light's axes; disks go through
     Shirley's concentric map, which keeps areas, so regions stay equal in area.
+    ``pattern='GRID'`` instead puts the points on a regular grid of ceil(sqrt(R)) columns,
+    the same for every slice (the talk's block of rays).
     """
     k = np.arange(per_region)
-    bits = k.astype(np.uint32)
-    rad = np.zeros(per_region)
-    scale = 0.5
-    while bits.any():
-        rad += scale * (bits & 1)
-        bits >>= 1
-        scale *= 0.5
-    xi = np.stack([(k + 0.5) / per_region, rad + 0.5 / per_region], axis=1)
     index = np.asarray(slice_index, np.float64)
-    xi = (xi + index[..., None, None] * np.array([0.7548776662466927, 0.5698402909980532])) % 1.0
+    if pattern == 'GRID':
+        cols = int(np.ceil(np.sqrt(per_region)))
+        rows = -(-per_region // cols)
+        xi = np.stack([(k % cols + 0.5) / cols, (k // cols + 0.5) / rows], axis=1)
+        xi = np.broadcast_to(xi, index.shape + xi.shape)
+    else:
+        bits = k.astype(np.uint32)
+        rad = np.zeros(per_region)
+        scale = 0.5
+        while bits.any():
+            rad += scale * (bits & 1)
+            bits >>= 1
+            scale *= 0.5
+        xi = np.stack([(k + 0.5) / per_region, rad + 0.5 / per_region], axis=1)
+        xi = (xi + index[..., None, None] * np.array([0.7548776662466927, 0.5698402909980532])) % 1.0
     gy, gx = np.divmod(np.arange(grid * grid), grid)
     cell = np.stack([gx, gy], axis=1)[:, None, :]
     p = 2 * ((cell + xi[..., None, :, :]) / grid).reshape(index.shape + (-1, 2)) - 1
@@ -567,7 +575,7 @@ def _occupancy_bits(queue, program, stack, stride=1, phase=0, always=False):
 
 
 def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_MARCH,
-              regions=2):
+              regions=2, pattern='HAMMERSLEY'):
     """Carry visibility through ``stack`` from the light outward, on the device.
 
     rays: rays per texel, spread over regions x regions equal parts of the light (rounded up
@@ -609,7 +617,7 @@ def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_M
     if not todo:
         return stack
     _occupancy_bits(queue, program, stack)
-    samples = light_samples(stack.frame, stack, per_region, regions, np.array(todo))
+    samples = light_samples(stack.frame, stack, per_region, regions, np.array(todo), pattern)
     bounds = np.concatenate([samples.min(axis=1), samples.max(axis=1)], axis=1)
     means = samples.reshape(len(todo), channels, per_region, 2).mean(axis=2)
     samples_buf, bounds_buf = _upload(ctx, samples), _upload(ctx, bounds.astype(np.float32))
@@ -629,9 +637,10 @@ def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_M
     return stack
 
 
-def stack_visibility(queue, program, stack, coords, scale=None):
+def stack_visibility(queue, program, stack, coords, scale=None, blur=0.0):
     """Trilinear visibility of the stack at (N, 3) float32 ``coords`` (from texel_coords),
-    times ``scale`` (N,) if given; returns (N,) float32."""
+    times ``scale`` (N,) if given; ``blur`` > 0 box-filters it over that many texels (four
+    taps). Returns (N,) float32."""
     ctx = queue.context
     n = len(coords)
     nx, ny = stack.dims
@@ -642,7 +651,8 @@ def stack_visibility(queue, program, stack, coords, scale=None):
     out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n, 1))
     program.lookup(queue, padded(n), (LOCAL_SIZE,), stack.vis, coords_buf, np.int32(n),
                    np.int32(nx), np.int32(ny), np.int32(stack.row_stride),
-                   np.int32(len(stack.depths)), np.int32(stack.regions ** 2), out_buf)
+                   np.int32(len(stack.depths)), np.int32(stack.regions ** 2), np.float32(blur),
+                   out_buf)
     out = np.empty(n, np.float32)
     cl.enqueue_copy(queue, out, out_buf)
     coords_buf.release()
@@ -666,7 +676,8 @@ def _light_name(light, index):
 
 def bake_slices(queue, program, triangles, points, normals, lights, slice_count=64,
                 slice_res=256, rays=16, phase=0, stride=1, cache=None, normal_bias=2.0,
-                depth_bias=1.0, max_march=MAX_MARCH, regions=2, timings=None):
+                depth_bias=1.0, max_march=MAX_MARCH, regions=2, timings=None, shadow_blur=0.0,
+                pattern='HAMMERSLEY'):
     """Direct light of every area light in ``lights`` with irradiance-slice shadows.
 
     queue: pyopencl CommandQueue; program: ``clctx.build_program(ctx, 'slices')``;
@@ -682,6 +693,10 @@ def bake_slices(queue, program, triangles, points, normals, lights, slice_count=
     normal_bias (texels), depth_bias (slices): see lookup_points.
     ``timings`` (a dict) gets 'slices_geometry' (fit and rasterise), 'slices_propagate' and
     'slices_shade' (unoccluded irradiance and the stack lookup) seconds.
+    shadow_blur: texels of box filter on the visibility lookup (0: bilinear only).
+    pattern: the rays' points on the light, 'HAMMERSLEY' (stratified, shifted per slice) or
+    'GRID' (the same regular grid for every slice, like the talk's 4 x 4 block); both are
+    deterministic, so bakes do not flicker.
 
     Returns (colors (N, 3) float32 in DESIGN.md units: sum over lights of visibility x
     rect_irradiance x colour; warnings: list of strings for the operator's report). Cost is
@@ -736,7 +751,7 @@ def bake_slices(queue, program, triangles, points, normals, lights, slice_count=
         if old is not None:
             old.release()
         t2 = time.perf_counter()
-        propagate(queue, program, stack, rays, phase, stride, max_march, regions)
+        propagate(queue, program, stack, rays, phase, stride, max_march, regions, pattern)
         t3 = time.perf_counter()
         # Recompute the lookups against the final stack (its texel/delta may differ slightly
         # from the probe fit because the lookup points widened it).
@@ -749,7 +764,7 @@ def bake_slices(queue, program, triangles, points, normals, lights, slice_count=
         if outside.any():
             warnings.append(f"{int(outside.sum())} receivers lie outside area light {name}'s "
                             "slices; they read its nearest edge")
-        shaded = stack_visibility(queue, program, stack, coords, irradiance[lit])
+        shaded = stack_visibility(queue, program, stack, coords, irradiance[lit], shadow_blur)
         colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
         t4 = time.perf_counter()
         timings['slices_geometry'] += t2 - t1

@@ -554,8 +554,10 @@ __kernel void raster_finish(__global float2 *zr, __global const int *cross_count
 /* Trilinear read of the stack at coords[gid] = (centre-based texel x, y, slice index),
  * clamped to the stack (receivers are fitted inside it), averaged over the light's regions
  * (equal areas); times irradiance[gid]. */
+/* blur > 0: average four lookups at (+-blur/2, +-blur/2) texels, a box filter of that width
+ * on top of the bilinear one, which hides the texel steps of hard shadow edges. */
 __kernel void lookup(__global const float *vis, __global const float4 *coords, int n, int nx,
-                     int ny, int stride, int ns, int regions, __global float *out)
+                     int ny, int stride, int ns, int regions, float blur, __global float *out)
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
@@ -563,11 +565,16 @@ __kernel void lookup(__global const float *vis, __global const float4 *coords, i
     float z = clamp(c.z, 0.0f, (float)(ns - 1));
     int s0 = min((int)z, ns - 1), s1 = min(s0 + 1, ns - 1);
     int plane = stride * ny;
+    int taps = blur > 0.0f ? 4 : 1;
     float total = 0.0f;
-    for (int r = 0; r < regions; ++r) {
-        float a = slice_bilinear(vis + (size_t)(s0 * regions + r) * plane + PADX, stride, nx, ny, c.xy);
-        float b = slice_bilinear(vis + (size_t)(s1 * regions + r) * plane + PADX, stride, nx, ny, c.xy);
-        total += mix(a, b, z - (float)s0);
+    for (int t = 0; t < taps; ++t) {
+        float2 xy = c.xy;
+        if (taps > 1) xy += (float2)((t & 1) ? 0.5f : -0.5f, (t & 2) ? 0.5f : -0.5f) * blur;
+        for (int r = 0; r < regions; ++r) {
+            float a = slice_bilinear(vis + (size_t)(s0 * regions + r) * plane + PADX, stride, nx, ny, xy);
+            float b = slice_bilinear(vis + (size_t)(s1 * regions + r) * plane + PADX, stride, nx, ny, xy);
+            total += mix(a, b, z - (float)s0);
+        }
     }
-    out[gid] = total / (float)regions * c.w;
+    out[gid] = total / (float)(regions * taps) * c.w;
 }
