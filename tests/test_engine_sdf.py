@@ -5,6 +5,7 @@ import pyopencl as cl
 import pytest
 
 from volume_gi_addon import primitives, sdf
+from volume_gi_addon.clctx import upload
 from volume_gi_addon.grid import fit_grid
 
 import reference as ref
@@ -13,7 +14,7 @@ import reference as ref
 def run_band(tris, grid):
     e = ref.engine()
     tris = tris.astype(np.float32)
-    buf = sdf._upload(e.queue.context, tris)
+    buf = upload(e.queue.context, tris)
     seed, seed_tri = sdf.narrow_band(e.queue, e.program('sdf'), buf, tris, grid)
     return e, buf, seed, seed_tri
 

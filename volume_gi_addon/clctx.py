@@ -81,6 +81,19 @@ def build_program(ctx, name):
     return Kernels(program)
 
 
+def upload(ctx, array):
+    """A read-only device buffer holding a contiguous copy of ``array``."""
+    cl = _cl()
+    return cl.Buffer(ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                     hostbuf=np.ascontiguousarray(array))
+
+
+def xyz0(points):
+    """(N, 3) vectors as (N, 4) float32 rows with w = 0, the layout float4 kernels read."""
+    return np.ascontiguousarray(np.pad(np.asarray(points, np.float32).reshape(-1, 3),
+                                       ((0, 0), (0, 1))))
+
+
 def padded(n):
     """Global size for ``n`` work-items: a multiple of LOCAL_SIZE (kernels bound-check)."""
     return (max(1, -(-int(n) // LOCAL_SIZE)) * LOCAL_SIZE,)

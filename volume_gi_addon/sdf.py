@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
-from .clctx import float4, int4, padded, LOCAL_SIZE
+from .clctx import float4, int4, padded, upload, LOCAL_SIZE
 from .errors import VolumeGIError
 
 BAND = 1.5  # exact distances within this many voxels of a surface; swept beyond
@@ -38,11 +38,6 @@ class Pyramid:
         out = np.empty((nz, ny, nx, 4), np.float32)
         cl.enqueue_copy(queue, out, self.buffer, src_offset=16 * offset)
         return out
-
-
-def _upload(ctx, array):
-    return cl.Buffer(ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                     hostbuf=np.ascontiguousarray(array))
 
 
 def _lines(grid):
@@ -130,7 +125,7 @@ def build_pyramid(queue, program, tris, albedo, grid, bleed=0.0, timings=None):
     timings = {} if timings is None else timings
     ctx = queue.context
     t0 = time.perf_counter()
-    tris_buf = _upload(ctx, tris)
+    tris_buf = upload(ctx, tris)
     seed, seed_tri = narrow_band(queue, program, tris_buf, tris, grid)
     t1 = time.perf_counter()
     timings['voxelise'] = t1 - t0
@@ -140,7 +135,7 @@ def build_pyramid(queue, program, tris, albedo, grid, bleed=0.0, timings=None):
     levels = pyramid_levels(grid.dims)
     total = int(levels[-1, 3] + levels[-1, :3].prod())
     pyramid = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 16 * total)
-    albedo_buf = _upload(ctx, albedo.astype(np.float32))
+    albedo_buf = upload(ctx, albedo.astype(np.float32))
     program.finalize_sdf(queue, padded(grid.voxels), (LOCAL_SIZE,), seed, seed_tri, label,
                          tris_buf, albedo_buf, int4(*grid.dims), float4(*grid.origin, grid.h),
                          np.float32(bleed), pyramid)
@@ -152,7 +147,7 @@ def build_pyramid(queue, program, tris, albedo, grid, bleed=0.0, timings=None):
         program.downsample(queue, padded(coarse[:3].prod()), (LOCAL_SIZE,), pyramid,
                            np.int32(fine[3]), int4(*fine[:3]), np.float32(grid.h * 2**level),
                            np.int32(coarse[3]), int4(*coarse[:3]))
-    levels_buf = _upload(ctx, levels)
+    levels_buf = upload(ctx, levels)
     queue.finish()
     timings['pyramid'] = time.perf_counter() - t2
     for buf in (tris_buf, seed, seed_tri, label, albedo_buf):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pyopencl as cl
 
-from .clctx import float4, padded, LOCAL_SIZE
+from .clctx import float4, padded, upload, xyz0, LOCAL_SIZE
 
 
 def trace_reach(settings):
@@ -20,12 +20,9 @@ def sky_visibility(queue, program, pyramid, points, normals, settings):
     red, green, blue; they differ only with colour bleeding. Returns (N, 3) float32.
     """
     ctx = queue.context
-    mf = cl.mem_flags
     n = len(points)
-    as4 = lambda a: np.ascontiguousarray(np.pad(a, ((0, 0), (0, 1))), np.float32)
-    points_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=as4(points))
-    normals_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=as4(normals))
-    out_buf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * max(n, 1))
+    points_buf, normals_buf = upload(ctx, xyz0(points)), upload(ctx, xyz0(normals))
+    out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))
     grid = pyramid.grid
     program.sky_trace(queue, padded(n), (LOCAL_SIZE,), points_buf, normals_buf, np.int32(n),
                       pyramid.buffer, pyramid.levels_buffer, np.int32(len(pyramid.levels)),

@@ -34,7 +34,7 @@ import numpy as np
 
 import pyopencl as cl
 
-from .clctx import padded, LOCAL_SIZE
+from .clctx import padded, upload, LOCAL_SIZE
 
 # Blender's area light of power P watts and area A has radiance L = P / (pi A) per unit
 # colour in Cycles (a one-sided Lambertian emitter giving out all P watts), and the DIFFUSE
@@ -392,7 +392,7 @@ def _slab_buffers(queue, program, light_tris, depths, origin, texel, dims, slab_
     counts = _device_buffer(ctx, 4 * plane)
     cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * plane)
     keys = _device_buffer(ctx, 4 * MAX_CROSSINGS * plane)
-    depth_buf = _upload(ctx, np.asarray(depths, np.float32))
+    depth_buf = upload(ctx, np.asarray(depths, np.float32))
     pooled, temps = [counts, keys], [depth_buf]
     slabs = (np.int32(slab_stride), np.int32(slab_phase))
     if count:
@@ -400,7 +400,7 @@ def _slab_buffers(queue, program, light_tris, depths, origin, texel, dims, slab_
         local = np.arange(count) - np.repeat(np.cumsum(tiles) - tiles, tiles)
         pairs = np.stack([owner, local], axis=1).astype(np.int32)
         boxes = np.concatenate([lo, hi], axis=1).astype(np.int32)
-        bufs = [_upload(ctx, corners), _upload(ctx, boxes), _upload(ctx, pairs)]
+        bufs = [upload(ctx, corners), upload(ctx, boxes), upload(ctx, pairs)]
         temps += bufs
         program.raster(queue, padded(count), (LOCAL_SIZE,), bufs[0], bufs[1], bufs[2],
                        np.int32(count), depth_buf, np.int32(s_count), np.int32(nx),
@@ -550,11 +550,6 @@ def light_samples(frame, stack, per_region, grid, slice_index, pattern='HAMMERSL
     return ((uv - stack.origin) / stack.texel).astype(np.float32)
 
 
-def _upload(ctx, array):
-    return cl.Buffer(ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                     hostbuf=np.ascontiguousarray(array))
-
-
 def _occupancy_bits(queue, program, stack, stride=1, phase=0, always=False):
     """Upload a host zrange if need be, and make the slabs' occupancy bits (one per texel)
     if there are none (or ``always``): slabs s % stride == phase only, when there were."""
@@ -562,7 +557,7 @@ def _occupancy_bits(queue, program, stack, stride=1, phase=0, always=False):
     nx, ny = stack.dims
     s_count = len(stack.depths)
     if isinstance(stack.zrange, np.ndarray):
-        stack.zrange = _upload(ctx, np.asarray(stack.zrange, np.float32))
+        stack.zrange = upload(ctx, np.asarray(stack.zrange, np.float32))
     words = s_count * ny * (-(-nx // 32))
     if stack.occupancy is None:
         stack.occupancy = _device_buffer(ctx, 4 * words)
@@ -620,8 +615,8 @@ def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_M
     samples = light_samples(stack.frame, stack, per_region, regions, np.array(todo), pattern)
     bounds = np.concatenate([samples.min(axis=1), samples.max(axis=1)], axis=1)
     means = samples.reshape(len(todo), channels, per_region, 2).mean(axis=2)
-    samples_buf, bounds_buf = _upload(ctx, samples), _upload(ctx, bounds.astype(np.float32))
-    means_buf = _upload(ctx, means.astype(np.float32))
+    samples_buf, bounds_buf = upload(ctx, samples), upload(ctx, bounds.astype(np.float32))
+    means_buf = upload(ctx, means.astype(np.float32))
     blocks = -(-nx // W)
     items = padded(-(-blocks // 2) * ny)  # pairs of blocks
     for n, s in enumerate(todo):
@@ -647,7 +642,7 @@ def stack_visibility(queue, program, stack, coords, scale=None, blur=0.0):
     packed = np.empty((max(n, 1), 4), np.float32)
     packed[:n, :3] = coords
     packed[:n, 3] = 1.0 if scale is None else scale
-    coords_buf = _upload(ctx, packed)
+    coords_buf = upload(ctx, packed)
     out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n, 1))
     program.lookup(queue, padded(n), (LOCAL_SIZE,), stack.vis, coords_buf, np.int32(n),
                    np.int32(nx), np.int32(ny), np.int32(stack.row_stride),

@@ -183,7 +183,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
-from .clctx import LOCAL_SIZE, float4, int4, padded
+from .clctx import LOCAL_SIZE, float4, int4, padded, upload, xyz0
 from .errors import VolumeGIError
 from .scene import ViewCamera  # noqa: F401  (re-exported: the camera the volume follows)
 
@@ -585,8 +585,7 @@ def build_volume(queue, program, lights, camera, near, far, slice_count=DEFAULT_
     if use_far:
         sorted_rec = np.ascontiguousarray(records[order])
         m = FAR_TABLE
-        bufs = [cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
-                for a in (sorted_rec, cstart, np.ascontiguousarray(crec))]
+        bufs = [upload(ctx, a) for a in (sorted_rec, cstart, crec)]
         table_buf = cl.Buffer(ctx, mf.READ_WRITE, 4 * len(crec) * m * m)
         far_buf = cl.Buffer(ctx, mf.READ_WRITE, VOXEL_BYTES * int(np.prod(cdims)))
         program.far_table(queue, padded(len(crec) * m * m), (LOCAL_SIZE,), bufs[0], bufs[1],
@@ -605,9 +604,9 @@ def build_volume(queue, program, lights, camera, near, far, slice_count=DEFAULT_
         far_map = float4(0, 0, 0, 0)
     vol.far_field = use_far
     rec = records if len(records) else np.zeros((1, 4, 4), np.float32)
-    light_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rec)
-    start_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=start)
-    entry_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=entries)
+    light_buf = upload(ctx, rec)
+    start_buf = upload(ctx, start)
+    entry_buf = upload(ctx, entries)
     vol.buffer = cl.Buffer(ctx, mf.READ_WRITE, VOXEL_BYTES * nx * ny * dims[2])
     groups = tiles_x * tiles_y * dims[2]
     program.splat(queue, padded(groups * TILE), (LOCAL_SIZE,), light_buf, start_buf,
@@ -618,10 +617,6 @@ def build_volume(queue, program, lights, camera, near, far, slice_count=DEFAULT_
         buf.release()
     timings['splat'] = time.perf_counter() - t1
     return vol
-
-
-def _as4(a):
-    return np.ascontiguousarray(np.pad(np.asarray(a, np.float32).reshape(-1, 3), ((0, 0), (0, 1))))
 
 
 def shade(queue, program, volume, points, normals, mode='coherence', lookup_taps=1):
@@ -639,8 +634,8 @@ def shade(queue, program, volume, points, normals, mode='coherence', lookup_taps
     mf = cl.mem_flags
     n = len(points)
     view = volume.camera.view_matrix().astype(np.float32)
-    points_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=_as4(points))
-    normals_buf = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=_as4(normals))
+    points_buf = upload(ctx, xyz0(points))
+    normals_buf = upload(ctx, xyz0(normals))
     out_buf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * max(n, 1))
     program.shade(queue, padded(n), (LOCAL_SIZE,), points_buf, normals_buf, np.int32(n),
                   view[0].copy(), view[1].copy(), view[2].copy(), volume.buffer,
@@ -663,8 +658,8 @@ def exact_cl(queue, program, points, normals, records, index=None):
         return np.zeros((n, 3), np.float32)
     ctx = queue.context
     mf = cl.mem_flags
-    bufs = [cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a) for a in
-            (_as4(points), _as4(normals), np.ascontiguousarray(index, np.int32),
+    bufs = [upload(ctx, a) for a in
+            (xyz0(points), xyz0(normals), np.ascontiguousarray(index, np.int32),
              np.ascontiguousarray(records, np.float32))]
     out_buf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * n)
     program.exact(queue, padded(n), (LOCAL_SIZE,), bufs[0], bufs[1], bufs[2], np.int32(n),
