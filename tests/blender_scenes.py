@@ -38,3 +38,28 @@ def read_color(mesh, name):
     rgba = np.empty(len(mesh.vertices) * 4, dtype=np.float32)
     attr.data.foreach_get('color', rgba)
     return rgba.reshape(-1, 4)
+
+
+def grid_plane(bpy, name, size, cuts, z=0.0):
+    """A size x size floor of cuts x cuts quads at height z, facing +Z."""
+    u = np.linspace(-size / 2, size / 2, cuts + 1)
+    xs, ys = np.meshgrid(u, u, indexing='ij')
+    verts = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, z)], axis=1)
+    idx = np.arange(verts.shape[0]).reshape(cuts + 1, cuts + 1)
+    faces = [(idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1])
+             for i in range(cuts) for j in range(cuts)]
+    return mesh_object(bpy, name, verts, faces)
+
+
+def box_under_area_light(bpy, light_size=1.0, kind='AREA'):
+    floor = grid_plane(bpy, 'Floor', 4.0, 40)
+    mesh_object(bpy, 'Box', location=(0, 0, 0.25), scale=(0.5, 0.5, 0.5))
+    light = bpy.data.lights.new('Key', kind)
+    light.energy = 200.0
+    if kind == 'AREA':
+        light.size = light_size
+    obj = bpy.data.objects.new('Key', light)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.location = (0.3, 0.2, 2.0)
+    bpy.context.view_layer.update()
+    return floor, obj

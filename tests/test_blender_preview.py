@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from blender_scenes import read_color
-from test_blender_slices import box_under_area_light
+from blender_scenes import box_under_area_light, read_color
 
 
 @pytest.fixture

@@ -1,12 +1,11 @@
 """Irradiance slices through the Bake operator: area light shadows, against the analytic
 irradiance and against a Cycles DIFFUSE direct bake of the same light."""
 
-import math
 
 import numpy as np
 import pytest
 
-from blender_scenes import mesh_object, read_color
+from blender_scenes import box_under_area_light, read_color
 from tools.cycles import bake_diffuse_direct
 
 # Measured (2026-12, defaults 32 slices x 256 texels x 16 rays, 3 x 3 light regions):
@@ -34,31 +33,6 @@ def traced_visibility(points, light_centre, size, box, n=48):
     r2 = np.einsum('plk,plk->pl', d, d)
     weight = d[..., 2] ** 2 / r2 ** 2  # cos at the floor times cos at the light over r^2
     return (weight * ~blocked).sum(axis=1) / weight.sum(axis=1)
-
-
-def grid_plane(bpy, name, size, cuts, z=0.0):
-    """A size x size floor of cuts x cuts quads at height z, facing +Z."""
-    u = np.linspace(-size / 2, size / 2, cuts + 1)
-    xs, ys = np.meshgrid(u, u, indexing='ij')
-    verts = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, z)], axis=1)
-    idx = np.arange(verts.shape[0]).reshape(cuts + 1, cuts + 1)
-    faces = [(idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1])
-             for i in range(cuts) for j in range(cuts)]
-    return mesh_object(bpy, name, verts, faces)
-
-
-def box_under_area_light(bpy, light_size=1.0, kind='AREA'):
-    floor = grid_plane(bpy, 'Floor', 4.0, 40)
-    mesh_object(bpy, 'Box', location=(0, 0, 0.25), scale=(0.5, 0.5, 0.5))
-    light = bpy.data.lights.new('Key', kind)
-    light.energy = 200.0
-    if kind == 'AREA':
-        light.size = light_size
-    obj = bpy.data.objects.new('Key', light)
-    bpy.context.scene.collection.objects.link(obj)
-    obj.location = (0.3, 0.2, 2.0)
-    bpy.context.view_layer.update()
-    return floor, obj
 
 
 def test_area_light_shadow_matches_analytic_light_and_cycles(bpy, volume_gi):

@@ -6,8 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from blender_scenes import read_color
-from test_blender_slices import grid_plane
+from blender_scenes import grid_plane, read_color
 from tools.cycles import bake_diffuse_direct
 
 # Measured (2026-12, defaults 160 x 90 x 16, three point lights and a wide-blend spot):
