@@ -1,7 +1,6 @@
 """Irradiance slices through the Bake operator: area light shadows, against the analytic
 irradiance and against a Cycles DIFFUSE direct bake of the same light."""
 
-
 import numpy as np
 import pytest
 
