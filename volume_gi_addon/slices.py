@@ -46,7 +46,6 @@ from .clctx import padded, upload, LOCAL_SIZE
 AREA_RADIANCE_PER_WATT = 1.0 / math.pi  # times 1/A
 DISK_SIDES = 16  # disk and ellipse lights become area-preserving 16-gons (see light_frame)
 EMPTY = 1e30  # zmin of a texel with nothing in its slab (zmax is -EMPTY)
-MAX_MARCH = 24  # kept for callers of propagate/bake_slices; rays now test each texel once
 MAX_CROSSINGS = 16  # cl/slices.cl: surfaces kept per texel column for inside/outside
 W, PADX = 16, 16  # cl/slices.cl: texels per propagate work-item, padding columns per row side
 
@@ -569,8 +568,8 @@ def _occupancy_bits(queue, program, stack, stride=1, phase=0, always=False):
                       np.int32(phase % stride), stack.occupancy)
 
 
-def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_MARCH,
-              regions=2, pattern='HAMMERSLEY'):
+def propagate(queue, program, stack, rays=16, phase=0, stride=1, regions=2,
+              pattern='HAMMERSLEY'):
     """Carry visibility through ``stack`` from the light outward, on the device.
 
     rays: rays per texel, spread over regions x regions equal parts of the light (rounded up
@@ -581,8 +580,7 @@ def propagate(queue, program, stack, rays=16, phase=0, stride=1, max_march=MAX_M
     a ray came from. regions=1 is the talk's single channel.
 
     A ray is blocked when it touches an occupied texel of the slab at a depth inside that
-    texel's [zmin, zmax]; every texel it crosses is tested once, exactly (``max_march`` is
-    kept for callers and unused: the old sampled march needed it). Where a block of texels
+    texel's [zmin, zmax]; every texel it crosses is tested once, exactly. Where a block of texels
     has no occupied texel within reach of any of its rays (most of a slab), each region's
     rays are all unblocked and land close together: one read where their mean lands stands
     for them (cl/slices.cl, propagate_fast).
@@ -671,7 +669,7 @@ def _light_name(light, index):
 
 def bake_slices(queue, program, triangles, points, normals, lights, slice_count=64,
                 slice_res=256, rays=16, phase=0, stride=1, cache=None, normal_bias=2.0,
-                depth_bias=1.0, max_march=MAX_MARCH, regions=2, timings=None, shadow_blur=0.0,
+                depth_bias=1.0, regions=2, timings=None, shadow_blur=0.0,
                 pattern='HAMMERSLEY'):
     """Direct light of every area light in ``lights`` with irradiance-slice shadows.
 
@@ -746,7 +744,7 @@ def bake_slices(queue, program, triangles, points, normals, lights, slice_count=
         if old is not None:
             old.release()
         t2 = time.perf_counter()
-        propagate(queue, program, stack, rays, phase, stride, max_march, regions, pattern)
+        propagate(queue, program, stack, rays, phase, stride, regions, pattern)
         t3 = time.perf_counter()
         # Recompute the lookups against the final stack (its texel/delta may differ slightly
         # from the probe fit because the lookup points widened it).
