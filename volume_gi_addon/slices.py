@@ -293,14 +293,6 @@ def _recycle(buf):
         _POOL.setdefault((buf.context.int_ptr, buf.size), []).append(buf)
 
 
-def release_pool():
-    """Release every pooled device buffer (the pool refills as stacks are released)."""
-    for bufs in _POOL.values():
-        for buf in bufs:
-            buf.release()
-    _POOL.clear()
-
-
 def row_stride(nx):
     """Floats per stored row of a visibility plane: the texels rounded up to whole W-blocks,
     and PADX replicated edge columns on each side (cl/slices.cl)."""
