@@ -21,6 +21,7 @@ def register():
 
 def unregister():
     ops.preview.stop()
+    ops.bake.release_engine()
     del bpy.types.Object.volume_gi
     del bpy.types.Scene.volume_gi
     for package in reversed(_PACKAGES):

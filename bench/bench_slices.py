@@ -101,46 +101,48 @@ def relative_rmse(values, reference):
     return float(np.sqrt(np.mean((values - reference) ** 2)) / reference.mean())
 
 
-def time_config(engine, scene, slice_count, res, runs, regions=2):
-    """Medians over ``runs`` bakes (no cache: every one a full update) of each stage."""
-    from volume_gi_addon import slices
+def _scene_data(scene):
+    from volume_gi_addon import SceneData
     tris, points, normals, light = scene
-    program = engine.program('slices')
-    slices.bake_slices(engine.queue, program, tris, points, normals, [light],
-                       slice_count=slice_count, slice_res=res, regions=regions)  # warm up
+    return SceneData(tris, np.zeros((len(tris), 3)), points, normals, (light,))
+
+
+def time_config(engine, scene, slice_count, res, runs, regions=2):
+    """Medians over ``runs`` bakes (refresh ALL: every one a full update) of each stage."""
+    from volume_gi_addon import BakeSettings, slices
+
+    data = _scene_data(scene)
+    settings = BakeSettings(method='SLICES', slice_count=slice_count, slice_resolution=res,
+                            light_regions=regions)
+    slices.bake(data, settings, engine)  # warm up
     stages, walls, colors = [], [], None
     for _ in range(runs):
-        timings = {}
         start = time.perf_counter()
-        colors, warnings = slices.bake_slices(engine.queue, program, tris, points, normals,
-                                              [light], slice_count=slice_count, slice_res=res,
-                                              regions=regions, timings=timings)
+        result = slices.bake(data, settings, engine)
         walls.append(time.perf_counter() - start)
-        stages.append(timings)
-        assert not warnings, warnings
+        stages.append(result.timings)
+        colors = result.colors
+        assert not result.warnings, result.warnings
     row = {key: median([t[key] for t in stages]) for key in stages[0]}
     row['full_update'] = median([t['slices_geometry'] + t['slices_propagate'] for t in stages])
     row['bake'] = median(walls)
     return row, colors[:, 0]
 
 
-def partial_update(engine, scene, runs, slice_count=64, res=256, stride=4):
+def partial_update(engine, scene, runs, slice_count=64, res=256):
     """Median wall time of a bake refreshing a quarter of the slices (the talk's demo)."""
-    from volume_gi_addon import slices
-    tris, points, normals, light = scene
-    program = engine.program('slices')
-    cache = {}
-    slices.bake_slices(engine.queue, program, tris, points, normals, [light],
-                       slice_count=slice_count, slice_res=res, cache=cache)
+    from volume_gi_addon import BakeSettings, slices
+
+    data = _scene_data(scene)
+    settings = BakeSettings(method='SLICES', slice_count=slice_count, slice_resolution=res,
+                            slice_refresh='QUARTER')
+    slices.bake(data, settings, engine)  # the full update that the quarters then refresh
     times = []
-    for i in range(runs):
+    for _ in range(runs):
         start = time.perf_counter()
-        slices.bake_slices(engine.queue, program, tris, points, normals, [light],
-                           slice_count=slice_count, slice_res=res, cache=cache,
-                           phase=i % stride, stride=stride)
+        slices.bake(data, settings, engine)
         times.append(time.perf_counter() - start)
-    for stack in cache.values():
-        stack.release()
+    engine.clear_cache('SLICES')
     return median(times)
 
 
@@ -152,7 +154,7 @@ def main():
     install(ROOT / 'out' / 'bench_slices_user')
     import bpy
 
-    from volume_gi_addon import Engine, slices
+    from volume_gi_addon import BakeSettings, Engine, slices
 
     engine = Engine()
     scene = scene_arrays()
@@ -203,10 +205,10 @@ def main():
     results['partial_update_64x256_stride4'] = partial_update(engine, scene, args.runs)
     # A bake that finds no pooled device buffers (the first of a process) pays their page
     # faults on first touch.
-    slices.release_pool()
+    engine.release()
     start = time.perf_counter()
-    slices.bake_slices(engine.queue, engine.program('slices'), tris, points, normals, [light],
-                       slice_count=64, slice_res=256)
+    slices.bake(_scene_data(scene), BakeSettings(method='SLICES', slice_count=64,
+                                                 slice_resolution=256), engine)
     results['bake_64x256_fresh_buffers'] = time.perf_counter() - start
     results['machine']['load_average_at_end'] = os.getloadavg()
     RESULTS.parent.mkdir(parents=True, exist_ok=True)

@@ -5,20 +5,30 @@ from dataclasses import replace
 
 import bpy
 
-from ..volume_gi_addon import BakeSettings, Engine, VolumeGIError
+from ..volume_gi_addon import Engine, VolumeGIError
 from .capture import capture
+from .prefs import bake_settings
 from .writeback import check_target, write_colors
 
 # One engine for the session: it keeps the OpenCL context, compiled programs and the last
-# volumes, so a second bake of an unchanged scene skips voxelisation.
+# volumes, so a second bake of an unchanged scene skips voxelisation. It follows the
+# device setting of each bake itself.
 _engine = None
 
 
-def get_engine(device):
+def get_engine():
     global _engine
-    if _engine is None or _engine.device != device:
-        _engine = Engine(device=device)
+    if _engine is None:
+        _engine = Engine()
     return _engine
+
+
+def release_engine():
+    """Free every device buffer the session's engine keeps (the extension is disabled)."""
+    global _engine
+    if _engine is not None:
+        _engine.release()
+    _engine = None
 
 
 class _Progress:
@@ -84,7 +94,7 @@ def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False):
     (capture, BakeResult, timings); raises VolumeGIError before anything is written.
     """
     props = scene.volume_gi
-    settings = BakeSettings.from_object(props)
+    settings = bake_settings(scene)
     if not preview:
         settings = settings.replace(slice_refresh='ALL')
     start = time.perf_counter()
@@ -93,7 +103,7 @@ def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False):
     for receiver in captured.receivers:
         check_target(receiver.object.data, props.attribute_name)
     data = captured.scene if camera is None else replace(captured.scene, camera=camera)
-    result = get_engine(settings.device).bake(data, settings, progress)
+    result = get_engine().bake(data, settings, progress)
     colors = result.colors.reshape(-1, 3)
     if len(colors) != len(captured.scene.receiver_points):
         raise VolumeGIError(f"The engine returned {len(colors)} colours for "

@@ -1,9 +1,11 @@
 """Live preview: re-bake whenever a light, the camera, the world or an object's transform
 changes, so an artist sees the lighting follow while dragging things in the viewport.
 
-A thin UI layer (DESIGN.md: background mode has no timers, but does run depsgraph handlers)
-over ``bake_scene``. With the View Volume method the volume follows the 3D Viewport's view
-instead of the scene camera, polled by a timer while a viewport exists.
+A thin UI layer over ``bake_scene`` (docs/design.md, Blender platform facts: background mode
+has no timers, but does run depsgraph handlers). With the View Volume method the volume
+follows the 3D Viewport's view instead of the scene camera, polled by a timer while a
+viewport exists. Whether the preview runs is state of this Blender process, never saved in
+a .blend: loading a file stops it.
 """
 
 import math
@@ -19,7 +21,7 @@ VIEW_POLL_SECONDS = 0.25
 # writes) come as geometry updates of Mesh data and do not trigger a re-bake.
 LIGHTING_TYPES = (bpy.types.Light, bpy.types.Camera, bpy.types.World)
 
-_state = {'busy': False, 'error': '', 'view': None}
+_state = {'running': False, 'busy': False, 'error': '', 'view': None}
 
 
 def viewport_camera(region_3d, aspect=None):
@@ -61,14 +63,14 @@ def _lighting_changed(depsgraph):
 
 @bpy.app.handlers.persistent
 def on_depsgraph_update(scene, depsgraph):
-    if scene.volume_gi.preview and not _state['busy'] and _lighting_changed(depsgraph):
+    if _state['running'] and not _state['busy'] and _lighting_changed(depsgraph):
         rebake(scene, depsgraph, _state['view'])
 
 
 def _poll_view():
     """Timer: follow the viewport's view with the View Volume method."""
     scene = bpy.context.scene
-    if scene is None or not scene.volume_gi.preview:
+    if scene is None or not _state['running']:
         return None  # unregisters the timer
     region = _viewport_region()
     if region is not None and scene.volume_gi.method == 'VIEW_VOLUME':
@@ -79,7 +81,20 @@ def _poll_view():
     return VIEW_POLL_SECONDS
 
 
+@bpy.app.handlers.persistent
+def on_load_post(*args):
+    """A file was loaded: its scene is not the one the preview followed."""
+    stop()
+
+
+def is_running():
+    return _state['running']
+
+
 def start(scene, depsgraph):
+    _state['running'] = True
+    if on_load_post not in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.append(on_load_post)
     if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
     if not bpy.app.timers.is_registered(_poll_view):
@@ -88,6 +103,9 @@ def start(scene, depsgraph):
 
 
 def stop():
+    _state['running'] = False
+    if on_load_post in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.remove(on_load_post)
     if on_depsgraph_update in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.remove(on_depsgraph_update)
     if bpy.app.timers.is_registered(_poll_view):
@@ -106,9 +124,7 @@ class VOLUME_GI_OT_preview(bpy.types.Operator):
     bl_label = "Live Preview"
 
     def execute(self, context):
-        props = context.scene.volume_gi
-        props.preview = not props.preview
-        if props.preview:
+        if not is_running():
             start(context.scene, context.evaluated_depsgraph_get())
             if last_error():
                 self.report({'WARNING'}, last_error())

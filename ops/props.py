@@ -1,4 +1,5 @@
-"""Scene-level bake settings; names match volume_gi_addon.settings.BakeSettings field for field."""
+"""Scene-level bake settings; names match volume_gi_addon.settings.BakeSettings field for field
+(but the per-machine ones, which live in the preferences: ops/prefs.py)."""
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
@@ -162,26 +163,10 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
                ('CLAMP', "Clamp", "The volume's value at its nearest point")],
         default=DEFAULT.view_outside,
     )
-    memory_mb: IntProperty(
-        name="Memory Limit (MB)",
-        description="Refuse to bake when the volumes would need more memory than this",
-        default=DEFAULT.memory_mb, min=64, soft_max=16384,
-    )
-    device: StringProperty(
-        name="OpenCL Device",
-        description="Part of an OpenCL device name; empty uses PoCL's CPU device",
-        default=DEFAULT.device,
-    )
     attribute_name: StringProperty(
         name="Attribute",
         description="Colour attribute (per vertex) that receives the baked light",
         default="VolumeGI",
-    )
-    preview: BoolProperty(
-        name="Live Preview",
-        description="Re-bake whenever lights, the camera, the world or objects move "
-                    "(set by the Live Preview button)",
-        default=False,
     )
     only_selected_lights: BoolProperty(
         name="Only Selected Lights",

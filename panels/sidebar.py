@@ -3,6 +3,7 @@
 import bpy
 
 from ..ops import preview
+from ..ops.prefs import MACHINE_SETTINGS, preferences
 
 
 class VolumeGIPanelMixin:
@@ -29,10 +30,10 @@ class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
         col.prop(props, "only_selected")
         layout.use_property_split = False
         layout.operator("volume_gi.bake", icon='RENDER_STILL')
-        layout.operator("volume_gi.preview", icon='PLAY' if not props.preview else 'PAUSE',
-                        text="Stop Live Preview" if props.preview else "Live Preview",
-                        depress=props.preview)
-        error = preview.last_error() if props.preview else ''
+        running = preview.is_running()
+        layout.operator("volume_gi.preview", icon='PAUSE' if running else 'PLAY',
+                        text="Stop Live Preview" if running else "Live Preview", depress=running)
+        error = preview.last_error() if running else ''
         if error:
             layout.label(text=error, icon='ERROR')
         layout.operator("volume_gi.demo_scene", icon='SCENE_DATA')
@@ -124,6 +125,8 @@ class VIEW3D_PT_volume_gi_advanced(VolumeGIPanelMixin, bpy.types.Panel):
     bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context):
-        props, layout = self.split_layout(context)
-        layout.prop(props, "memory_mb")
-        layout.prop(props, "device")
+        _, layout = self.split_layout(context)
+        prefs = preferences(context)
+        for name in MACHINE_SETTINGS:
+            layout.prop(prefs, name)
+        layout.label(text="Kept in the preferences, for every file", icon='PREFERENCES')

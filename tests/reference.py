@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from volume_gi_addon import Engine
+from volume_gi_addon.viewvol.lights import pack_lights, sun_irradiance
 
 FAILURES = Path(__file__).resolve().parent.parent / 'out' / 'test-failures'
 
@@ -471,3 +472,73 @@ def rasterise_slabs(light_tris, depths, origin, texel, dims):
     empty = ~(zmin <= zmax)
     zrange = np.stack([np.where(empty, EMPTY, zmin), np.where(empty, -EMPTY, zmax)], axis=-1)
     return zrange.astype(np.float32), inside
+
+
+def box_visibility(points, light_centre, size, box, n=48):
+    """Cosine-weighted share of a downward size x size light each point sees past an
+    axis-aligned box, by n x n rays (slab test): the shadow the slices approximate."""
+    u = (np.arange(n) + 0.5) / n - 0.5
+    lx, ly = np.meshgrid(u * size, u * size, indexing='ij')
+    light = np.stack([lx.ravel(), ly.ravel(), np.zeros(n * n)], axis=1) + light_centre
+    d = light[None, :, :] - points[:, None, :]  # (P, L, 3) from point to light
+    lo, hi = (np.array(b, float) for b in box)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t0, t1 = (lo - points[:, None, :]) / d, (hi - points[:, None, :]) / d
+    near = np.nanmax(np.minimum(t0, t1), axis=2)
+    far = np.nanmin(np.maximum(t0, t1), axis=2)
+    blocked = (near < far) & (far > 1e-6) & (near < 1 - 1e-6)
+    r2 = np.einsum('plk,plk->pl', d, d)
+    weight = d[..., 2] ** 2 / r2 ** 2  # cos at the floor times cos at the light over r^2
+    return (weight * ~blocked).sum(axis=1) / weight.sum(axis=1)
+
+
+def hemisphere_visibility(points, normals, boxes, n=4096, seed=0):
+    """Cosine-weighted share of the hemisphere about each normal that no axis-aligned box
+    (lo, hi) blocks: what Cycles' DIFFUSE direct bake gives under a uniform white world when
+    the scene is those boxes. n cosine-distributed rays per point (noise about 0.4/sqrt(n))."""
+    rng = np.random.default_rng(seed)
+    u1, u2 = rng.random(n), rng.random(n)
+    r, phi = np.sqrt(u1), 2 * np.pi * u2
+    local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - u1)], axis=1)
+    out = []
+    for p, nz in zip(np.asarray(points, float), np.asarray(normals, float)):
+        nz = nz / np.linalg.norm(nz)
+        t1 = np.cross(nz, [1.0, 0, 0] if abs(nz[0]) < 0.9 else [0, 1.0, 0])
+        t1 /= np.linalg.norm(t1)
+        d = local[:, :1] * t1 + local[:, 1:2] * np.cross(nz, t1) + local[:, 2:] * nz
+        blocked = np.zeros(n, bool)
+        for lo, hi in boxes:
+            with np.errstate(divide='ignore', invalid='ignore'):
+                ta, tb = (np.asarray(lo) - p) / d, (np.asarray(hi) - p) / d
+            near = np.nanmax(np.minimum(ta, tb), axis=1)
+            far = np.nanmin(np.maximum(ta, tb), axis=1)
+            blocked |= (near < far) & (far > 1e-6)
+        out.append(1 - blocked.mean())
+    return np.array(out)
+
+
+def exact_irradiance(points, normals, lights, chunk=1 << 22):
+    """The exact unshadowed per-light sum the view volume approximates, float64, vectorised
+    over chunks of lights (the reference of its kernels, its bakes and its benchmark).
+
+    points, normals: (N, 3) world positions (metres) and unit normals; lights: scene.Light
+    iterable (point, spot, area as points, sun). Returns (N, 3) float32 in docs/design.md
+    units (Units): sum_i 4 I_i f_i max(0, n . l_i) / max(r_i, r_min)^2.
+    """
+    records, suns, _ = pack_lights(lights)
+    rec = records.astype(np.float64)
+    p = np.asarray(points, np.float64)
+    n = np.asarray(normals, np.float64)
+    out = np.zeros((len(p), 3))
+    step = max(1, chunk // max(len(p), 1))
+    for s in range(0, len(rec), step):
+        r = rec[s:s + step]
+        d = p[:, None, :] - r[None, :, 0, :3]  # (N, L, 3) from the light to the point
+        rr = np.maximum(np.einsum('nlk,nlk->nl', d, d), r[None, :, 3, 2])
+        inv_r = 1.0 / np.sqrt(rr)
+        c = np.einsum('nlk,lk->nl', d, r[:, 2, :3]) * inv_r
+        t = np.clip((c - r[None, :, 2, 3]) * r[None, :, 3, 0], 0.0, 1.0)
+        f = t * t * (3 - 2 * t) * (1 - r[None, :, 3, 1] + r[None, :, 3, 1] * np.maximum(c, 0))
+        cosn = np.maximum(-np.einsum('nlk,nk->nl', d, n) * inv_r, 0.0)
+        out += (4 * cosn * f * inv_r * inv_r) @ r[:, 1, :3]
+    return (out + sun_irradiance(n, suns)).astype(np.float32)

@@ -78,17 +78,22 @@ def test_bake_scales_with_world_strength(bpy):
     assert np.allclose(read_color(box.data, NAME)[:, :3], once * 0.5, rtol=1e-4, atol=1e-6)
 
 
-def test_engine_is_kept_between_bakes_and_replaced_for_another_device(bpy, volume_gi):
+def test_engine_is_kept_between_bakes_and_follows_the_device_preference(bpy, volume_gi):
     _box_on_floor(bpy)
     bake = _bake_module(volume_gi)
     bpy.ops.volume_gi.bake()
     first = bake._engine
     bpy.ops.volume_gi.bake()
     assert bake._engine is first
-    bpy.context.scene.volume_gi.device = 'no such device anywhere'
-    with pytest.raises(RuntimeError, match="No OpenCL device"):
-        bpy.ops.volume_gi.bake()
-    assert bake._engine is not first and bake._engine.device == 'no such device anywhere'
+    prefs = volume_gi.ops.prefs.preferences()
+    prefs.device = 'no such device anywhere'
+    try:
+        with pytest.raises(RuntimeError, match="No OpenCL device"):
+            bpy.ops.volume_gi.bake()
+        assert bake._engine is first and first.device == 'no such device anywhere'
+    finally:
+        prefs.device = ''
+    assert bpy.ops.volume_gi.bake() == {'FINISHED'} and first.device == ''
 
 
 def _existing_colors(mesh):

@@ -12,7 +12,8 @@ import pytest
 from tools.build_extension import ROOT, build, extension_cli
 from volume_gi_addon import BakeSettings
 
-UI_ONLY_PROPS = {'attribute_name', 'only_selected', 'only_selected_lights', 'preview'}
+UI_ONLY_PROPS = {'attribute_name', 'only_selected', 'only_selected_lights'}
+MACHINE_SETTINGS = {'memory_mb', 'device'}  # in the preferences, not the scene
 
 
 def test_manifest_validates_with_blender_cli():
@@ -47,10 +48,12 @@ def test_registration_exposes_settings_and_operators(bpy, volume_gi):
     assert volume_gi.__name__ == 'bl_ext.user_default.volume_gi'
     props = bpy.context.scene.volume_gi
     names = set(props.bl_rna.properties.keys()) - {'rna_type', 'name'}
-    assert names == {f.name for f in fields(BakeSettings)} | UI_ONLY_PROPS
+    assert names == {f.name for f in fields(BakeSettings)} - MACHINE_SETTINGS | UI_ONLY_PROPS
+    prefs = volume_gi.ops.prefs.preferences()
+    assert set(prefs.bl_rna.properties.keys()) - {'rna_type', 'bl_idname'} == MACHINE_SETTINGS
     # Blender's defaults are the engine's defaults, so an untouched scene bakes as documented.
     # (Float properties hold float32, so compare those to float32 precision.)
-    got, want = BakeSettings.from_object(props), BakeSettings()
+    got, want = volume_gi.ops.prefs.bake_settings(bpy.context.scene), BakeSettings()
     for f in fields(BakeSettings):
         value = getattr(want, f.name)
         expected = pytest.approx(value, rel=1e-6) if isinstance(value, float) else value
@@ -66,8 +69,15 @@ def test_registration_exposes_settings_and_operators(bpy, volume_gi):
 
 def test_unregister_removes_everything_and_register_restores(bpy, volume_gi):
     module = volume_gi.__name__
+    plane = bpy.data.objects.new('Floor', bpy.data.meshes.new('Floor'))
+    plane.data.from_pydata([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], [], [(0, 1, 2, 3)])
+    bpy.context.scene.collection.objects.link(plane)
+    bpy.ops.volume_gi.bake()
+    engine = volume_gi.ops.bake._engine
+    assert engine.memory.kept('SKY').items, "the bake keeps its volume for the next one"
     bpy.ops.preferences.addon_disable(module=module)
     try:
+        assert volume_gi.ops.bake._engine is None and not engine.memory.kept('SKY').items
         assert not hasattr(bpy.types.Scene, 'volume_gi')
         assert not hasattr(bpy.types, 'VIEW3D_PT_volume_gi')
         with pytest.raises(KeyError):
@@ -111,9 +121,7 @@ def test_panels_draw_every_setting_once_and_both_operators(bpy):
                                       'settings': getattr(panel, 'settings', ())})()
         panel.draw(stand_in, bpy.context)
     drawn = [name for kind, name in log if kind == 'prop']
-    # 'preview' is shown as the Live Preview button, which toggles it.
-    assert sorted(drawn) == sorted({f.name for f in fields(BakeSettings)} |
-                                   UI_ONLY_PROPS - {'preview'})
+    assert sorted(drawn) == sorted({f.name for f in fields(BakeSettings)} | UI_ONLY_PROPS)
     assert [name for kind, name in log if kind == 'operator'] == [
         'volume_gi.bake', 'volume_gi.preview', 'volume_gi.demo_scene']
 

@@ -11,8 +11,13 @@ from blender_scenes import box_under_area_light, read_color
 @pytest.fixture
 def preview(bpy):
     yield bpy
-    if bpy.context.scene.volume_gi.preview:
+    if running():
         bpy.ops.volume_gi.preview()  # stop, so no handler outlives the test
+
+
+def running():
+    import bl_ext.user_default.volume_gi.ops.preview as preview
+    return preview.is_running()
 
 
 def test_moving_a_light_rebakes_and_stopping_ends_it(preview, volume_gi):
@@ -21,7 +26,7 @@ def test_moving_a_light_rebakes_and_stopping_ends_it(preview, volume_gi):
     bpy.context.scene.volume_gi.method = 'SLICES'
     handlers = bpy.app.handlers.depsgraph_update_post
     assert bpy.ops.volume_gi.preview() == {'FINISHED'}
-    assert bpy.context.scene.volume_gi.preview and len(handlers) == 1
+    assert running() and len(handlers) == 1
     first = read_color(floor.data, 'VolumeGI')[:, 0].copy()
     light.location.x += 0.8
     bpy.context.view_layer.update()  # in background mode this is when handlers run
@@ -31,7 +36,7 @@ def test_moving_a_light_rebakes_and_stopping_ends_it(preview, volume_gi):
     bpy.context.view_layer.update()
     assert np.array_equal(read_color(floor.data, 'VolumeGI')[:, 0], moved)
     bpy.ops.volume_gi.preview()
-    assert not bpy.context.scene.volume_gi.preview and len(handlers) == 0
+    assert not running() and len(handlers) == 0
     light.location.x -= 0.8
     bpy.context.view_layer.update()
     assert np.array_equal(read_color(floor.data, 'VolumeGI')[:, 0], moved)
@@ -77,8 +82,23 @@ def test_preview_refreshes_part_of_the_slices_and_bake_all_of_them(preview, volu
     bpy.ops.volume_gi.preview()  # stop
     bpy.ops.volume_gi.bake()  # the button, right after the preview's partial updates
     after_preview = read_color(floor.data, 'VolumeGI')[:, 0].copy()
-    volume_gi.ops.bake.get_engine(props.device).clear_slices()
+    volume_gi.ops.bake.get_engine().clear_cache('SLICES')
     bpy.ops.volume_gi.bake()  # the same, from nothing kept: certainly every slice
     fresh = read_color(floor.data, 'VolumeGI')[:, 0]
     assert np.abs(lagging - fresh).max() > 1e-3, "the preview's shadow lags the light"
     assert np.allclose(after_preview, fresh, rtol=0, atol=1e-7), "the button redoes every slice"
+
+
+def test_loading_a_file_stops_the_preview(preview, volume_gi, tmp_path):
+    # The running state belongs to this Blender process: a file saved while the preview ran
+    # opens with it stopped and no handler left behind.
+    bpy = preview
+    box_under_area_light(bpy)
+    bpy.context.scene.volume_gi.method = 'SLICES'
+    bpy.ops.volume_gi.preview()
+    assert running()
+    path = str(tmp_path / 'previewing.blend')
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert not running()
+    assert volume_gi.ops.preview.on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post

@@ -4,6 +4,7 @@ irradiance and against a Cycles DIFFUSE direct bake of the same light."""
 import numpy as np
 import pytest
 
+import reference as ref
 from blender_scenes import box_under_area_light, read_color
 from tools.cycles import bake_diffuse_direct
 
@@ -14,24 +15,6 @@ from tools.cycles import bake_diffuse_direct
 RELATIVE_RMSE_BOUND = 0.015
 SHADOW_MEAN_BOUND = 0.025
 SHADOW_MAX_BOUND = 0.08
-
-
-def traced_visibility(points, light_centre, size, box, n=48):
-    """Cosine-weighted share of a downward size x size light each point sees past an
-    axis-aligned box, by n x n rays (slab test): the shadow the slices approximate."""
-    u = (np.arange(n) + 0.5) / n - 0.5
-    lx, ly = np.meshgrid(u * size, u * size, indexing='ij')
-    light = np.stack([lx.ravel(), ly.ravel(), np.zeros(n * n)], axis=1) + light_centre
-    d = light[None, :, :] - points[:, None, :]  # (P, L, 3) from point to light
-    lo, hi = (np.array(b, float) for b in box)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        t0, t1 = (lo - points[:, None, :]) / d, (hi - points[:, None, :]) / d
-    near = np.nanmax(np.minimum(t0, t1), axis=2)
-    far = np.nanmin(np.maximum(t0, t1), axis=2)
-    blocked = (near < far) & (far > 1e-6) & (near < 1 - 1e-6)
-    r2 = np.einsum('plk,plk->pl', d, d)
-    weight = d[..., 2] ** 2 / r2 ** 2  # cos at the floor times cos at the light over r^2
-    return (weight * ~blocked).sum(axis=1) / weight.sum(axis=1)
 
 
 def test_area_light_shadow_matches_analytic_light_and_cycles(bpy, volume_gi):
@@ -49,7 +32,7 @@ def test_area_light_shadow_matches_analytic_light_and_cycles(bpy, volume_gi):
     assert np.allclose(ours[open_floor, 0], exact[open_floor], rtol=1e-3, atol=1e-6)
     # In the box's shadow the slices' visibility follows a ray-traced one.
     visibility = ours[:, 0] / np.maximum(exact, 1e-12)
-    traced = traced_visibility(co, light_centre=(0.3, 0.2, 2.0), size=1.0,
+    traced = ref.box_visibility(co, light_centre=(0.3, 0.2, 2.0), size=1.0,
                                box=((-0.25, -0.25, 0.0), (0.25, 0.25, 0.5)))
     shade = (traced < 0.95) & (np.abs(co[:, :2]).max(axis=1) > 0.3)  # off the box's foot
     assert shade.sum() > 20

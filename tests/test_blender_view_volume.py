@@ -8,6 +8,7 @@ import pytest
 
 from blender_scenes import grid_plane, read_color
 from tools.cycles import bake_diffuse_direct
+from reference import exact_irradiance
 
 # Measured (2026-12, defaults 160 x 90 x 16, three point lights and a wide-blend spot):
 # relative RMSE 0.097 against the exact sum and against Cycles at 256 samples (shadows off);
@@ -66,8 +67,8 @@ def test_many_lights_match_the_exact_sum_and_cycles(bpy, volume_gi):
     assert bpy.ops.volume_gi.bake() == {'FINISHED'}
     ours = read_color(floor.data, 'VolumeGI')[:, :3]
     captured = volume_gi.ops.capture.capture(bpy.context.evaluated_depsgraph_get())
-    exact = volume_gi.volume_gi_addon.viewvol.exact_irradiance(
-        captured.scene.receiver_points, captured.scene.receiver_normals, captured.scene.lights)
+    exact = exact_irradiance(captured.scene.receiver_points, captured.scene.receiver_normals,
+                             captured.scene.lights)
     reference, _ = bake_diffuse_direct(bpy, [floor], samples=256)
     cycles = reference['Floor']
     rel = lambda a, b: float(np.sqrt(np.mean((a - b) ** 2)) / b.mean())

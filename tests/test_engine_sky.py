@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from volume_gi_addon import BakeSettings, Engine, SceneData, VolumeGIError, primitives, sdf, sky
-from volume_gi_addon.grid import fit_grid
+from volume_gi_addon.grid import BYTES_PER_VOXEL, fit_grid
 
 import reference as ref
 
@@ -132,10 +132,10 @@ def test_bad_input_gets_a_clear_error():
     bad[3, 1, 2] = np.nan
     with pytest.raises(VolumeGIError, match='1 triangles have NaN'):
         e.bake(SceneData(bad, albedo, pts, nrm), BakeSettings())
-    with pytest.raises(VolumeGIError, match=r'over the 64 MB budget; resolution \d+ fits'):
+    with pytest.raises(VolumeGIError, match=r'over the 64 MB limit; Resolution \d+ fits'):
         e.bake(SceneData(tris, albedo, pts, nrm), BakeSettings(resolution=512, memory_mb=64))
     with pytest.raises(VolumeGIError, match='No OpenCL device matches'):
-        Engine(device='no such device').bake(SceneData(tris, albedo, pts, nrm), BakeSettings())
+        Engine().bake(SceneData(tris, albedo, pts, nrm), BakeSettings(device='no such device'))
     with pytest.raises(VolumeGIError, match='Resolution 4 is outside'):
         BakeSettings(resolution=4)
 
@@ -146,9 +146,11 @@ def test_memory_refusal_names_a_resolution_that_fits():
     scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, nrm)
     with pytest.raises(VolumeGIError) as err:
         ref.engine().bake(scene, BakeSettings(resolution=512, memory_mb=64))
-    fits = int(str(err.value).split('resolution ')[1].split()[0])
+    fits = int(str(err.value).split("Resolution ")[1].split()[0])
     r = ref.engine().bake(scene, BakeSettings(resolution=fits, memory_mb=64))
-    assert fits >= 100 and np.prod(r.info['dims']) * 39 < 64 * 2**20
+    need = lambda res: sky.estimate_bytes(scene.validated(), BakeSettings(resolution=res))
+    assert fits >= 100 and np.prod(r.info['dims']) * BYTES_PER_VOXEL <= need(fits) <= 64 * 2**20
+    assert need(fits + 1) > 64 * 2**20, "the message names the largest resolution that fits"
 
 
 def test_zero_area_faces_are_dropped_with_a_warning():

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from volume_gi_addon import primitives, slices
+from volume_gi_addon import BakeSettings, Engine, SceneData, primitives, slices
 from volume_gi_addon.scene import Light
 
 import reference as ref
@@ -27,7 +27,7 @@ def rot_x(angle):
 
 
 def program():
-    return ref.engine().program('slices')
+    return ref.engine().program('slices', slices.DEFINES)
 
 
 def brute_force(points, normals, frame, cells=300):
@@ -65,7 +65,7 @@ def test_polygon_formula_matches_numerical_integration():
 
 def test_units_match_cycles_far_field_and_disk_axis():
     # Far away a Blender area light of power P facing a surface is a point of intensity P/pi:
-    # bake = P / (pi^2 r^2) (Cycles measured in slices.py; DESIGN.md's units).
+    # bake = P / (pi^2 r^2) (docs/design.md, Units).
     light = area_light((0.02, 0.02), (0, 0, 3.0), 50.0)
     got = slices.rect_irradiance([[0, 0, 0]], [[0, 0, 1]], light)[0]
     assert got == pytest.approx(50.0 / (math.pi ** 2 * 9.0), rel=1e-4)
@@ -89,7 +89,7 @@ def test_rasterised_slabs_hold_every_surface_point():
     depths = np.linspace(0.2, 1.8, 9)
     origin, texel, dims = np.array([-1.1, -1.1]), 2.2 / 24, (24, 24)
     e = ref.engine()
-    zrange, _ = slices.rasterise_slabs(e.queue, program(), tris, depths, origin, texel, dims)
+    zrange, _ = slices.rasterise_slabs(e.queue, program(), e.memory.pool, tris, depths, origin, texel, dims)
     w = rng.dirichlet([1, 1, 1], (len(tris), 4000))
     p = np.einsum('tnc,tcd->tnd', w, tris).reshape(-1, 3)
     ti = np.floor((p[:, 0] - origin[0]) / texel).astype(int)
@@ -99,7 +99,7 @@ def test_rasterised_slabs_hold_every_surface_point():
     z = zrange[k, tj, ti]
     assert np.all(z[:, 0] <= p[:, 2] + 1e-5) and np.all(p[:, 2] <= z[:, 1] + 1e-5)
     # The flat triangle alone, at w = 1.0 = a slice plane: in the slabs on both sides, exactly.
-    zrange, _ = slices.rasterise_slabs(e.queue, program(), tris[12:13], depths, origin, texel, dims)
+    zrange, _ = slices.rasterise_slabs(e.queue, program(), e.memory.pool, tris[12:13], depths, origin, texel, dims)
     assert np.all(zrange[4:6, 12, 12] == np.float32(1.0))
     assert np.all(zrange[[3, 6], 12, 12, 0] > zrange[[3, 6], 12, 12, 1])
     assert np.all(zrange[0, ..., 0] > zrange[0, ..., 1])  # slab 0 is always empty
@@ -117,7 +117,7 @@ def test_slices_inside_a_solid_block_and_open_planes_do_not():
     tris = np.concatenate([box, plane])
     depths = np.linspace(0.3, 1.5, 13)
     e = ref.engine()
-    zrange, inside = slices.rasterise_slabs(e.queue, program(), tris, depths, np.array([-1.0, -1.0]),
+    zrange, inside = slices.rasterise_slabs(e.queue, program(), e.memory.pool, tris, depths, np.array([-1.0, -1.0]),
                                             2 / 32, (32, 32))
     centre = zrange[:, 16, 16]
     for s in range(3, 12):  # slabs strictly inside the box (0.5 < w < 1.5)
@@ -145,7 +145,8 @@ def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
     hi = lo + rng.uniform(0, 0.05, lo.shape)
     zr[1:, ..., 0] = np.where(occupied[1:], lo, slices.EMPTY)
     zr[1:, ..., 1] = np.where(occupied[1:], hi, -slices.EMPTY)
-    stack = slices.SliceStack(frame, depths, np.array([-1.0, -0.7]), 0.1, (nx, ny), zr)
+    stack = slices.SliceStack(frame, depths, np.array([-1.0, -0.7]), 0.1, (nx, ny), zr,
+                              pool=e.memory.pool)
     slices.propagate(e.queue, program(), stack, rays=8, regions=2)
     got = slices.stack_array(e.queue, stack)
     expected = np.ones_like(got, np.float64)
@@ -191,7 +192,7 @@ def test_rasteriser_kernels_match_numpy():
     # (origin off the geometry's round coordinates: no edge lies on a texel boundary, where
     # the reference's float64 box may drop a texel the edge touches)
     origin, texel, dims = np.array([-1.6037, -1.5981]), 3.2 / 40, (40, 37)
-    got, inside = slices.rasterise_slabs(e.queue, program(), tris, depths, origin, texel, dims)
+    got, inside = slices.rasterise_slabs(e.queue, program(), e.memory.pool, tris, depths, origin, texel, dims)
     expected, inside_ref = ref.rasterise_slabs(tris, depths, origin, texel, dims)
     occ, occ_ref = got[..., 0] <= got[..., 1], expected[..., 0] <= expected[..., 1]
     assert np.all(occ[occ_ref]) and (occ & ~occ_ref).sum() <= 0.01 * occ_ref.sum()
@@ -209,10 +210,14 @@ def test_rasteriser_kernels_match_numpy():
     assert np.array_equal(inside[~on_plane], inside_ref[~on_plane]) and inside.sum() > 1000
 
 
-def bake(tris, pts, nrm, lights, **kw):
-    e = ref.engine()
-    kw = dict(dict(slice_count=32, slice_res=128), **kw)
-    return slices.bake_slices(e.queue, program(), tris, pts, nrm, lights, **kw)
+def bake(tris, pts, nrm, lights, engine=None, **settings):
+    """(colors, warnings) of one slices bake through the technique's entry point, which (unlike
+    Engine.bake) takes a scene with no occluders."""
+    settings = BakeSettings(method='SLICES', **dict(dict(slice_count=32, slice_resolution=128),
+                                                    **settings))
+    scene = SceneData(tris, np.zeros((len(tris), 3)), pts, nrm, tuple(lights))
+    result = slices.bake(scene, settings, engine or ref.engine())
+    return result.colors, result.warnings
 
 
 def floor_points(n=400, half=1.5):
@@ -247,8 +252,8 @@ def box_profile(size, regions, slice_count=32, slice_res=128):
     q = np.linspace(0, 0.6, 241)
     pts = np.column_stack([BOX / 2 + q, np.zeros_like(q), np.zeros_like(q)])
     nrm = np.tile([0.0, 0.0, 1.0], (len(q), 1))
-    colors, warnings = bake(tris, pts, nrm, [light], slice_count=slice_count, regions=regions,
-                            rays=16, slice_res=slice_res)
+    colors, warnings = bake(tris, pts, nrm, [light], slice_count=slice_count,
+                            light_regions=regions, rays=16, slice_resolution=slice_res)
     assert warnings == []
     vis = colors[:, 0] / slices.rect_irradiance(pts, nrm, light)
     k = (LIGHT_Z - HEIGHT) / HEIGHT
@@ -298,35 +303,37 @@ def test_one_channel_narrows_the_penumbra():
 
 
 def test_partial_update_refreshes_only_its_slices():
-    e = ref.engine()
+    # A QUARTER refresh: the first bake of a fresh engine is a full update, the next ones
+    # redo slices s % 4 == 1, 2, 3, 0 in turn.
+    e = Engine()
     tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (2, 2)),
                            primitives.box((-0.3, -0.3, 0), (0.3, 0.3, 0.6))])
     pts, nrm = floor_points(200)
     light = area_light((0.6, 0.6), (0, 0, 2.0), 100.0)
     moved = area_light((0.6, 0.6), (0.4, 0, 2.0), 100.0)
-    cache = {}
-    bake(tris, pts, nrm, [light], cache=cache, slice_count=12)
-    before = slices.stack_array(e.queue, cache[0])
-    bake(tris, pts, nrm, [moved], cache=cache, phase=1, stride=4, slice_count=12)
-    after = slices.stack_array(e.queue, cache[0])
+    kept = e.memory.kept('SLICES').items
+    quarter = dict(engine=e, slice_count=12, slice_refresh='QUARTER')
+    bake(tris, pts, nrm, [light], **quarter)
+    before = slices.stack_array(e.queue, kept[0])
+    bake(tris, pts, nrm, [moved], **quarter)  # phase 1
+    after = slices.stack_array(e.queue, kept[0])
     changed = np.abs(after - before).reshape(len(before), -1).max(axis=1) > 0
     assert changed[1::4].all() and not changed[0::4].any() and not changed[2::4].any()
     # Only the refreshed slabs were rasterised again, and they are the moved light's.
-    fresh_cache = {}
-    bake(tris, pts, nrm, [moved], cache=fresh_cache, slice_count=12)
-    slabs, fresh_slabs = (slices.slab_array(e.queue, c[0]) for c in (cache, fresh_cache))
+    fresh = Engine()
+    bake(tris, pts, nrm, [moved], engine=fresh, slice_count=12)
+    slabs = slices.slab_array(e.queue, kept[0])
+    fresh_slabs = slices.slab_array(fresh.queue, fresh.memory.kept('SLICES').items[0])
     assert np.array_equal(slabs[1::4], fresh_slabs[1::4])
-    fresh_cache[0].release()
-    # Four phases later the stack is a full update of the moved light, up to stale inputs that
-    # the next round replaces: a second round of four makes it exact.
+    fresh.release()
     # Each round of four phases brings at least four more slices up to date (slice s reads
     # s-1, refreshed this round only if its phase came first), so 12 slices need 3 rounds.
-    for phase in [2, 3, 0] + [1, 2, 3, 0] * 2:
-        bake(tris, pts, nrm, [moved], cache=cache, phase=phase, stride=4, slice_count=12)
-    fresh, _ = bake(tris, pts, nrm, [moved], slice_count=12)
-    result, _ = bake(tris, pts, nrm, [moved], cache=cache, phase=1, stride=4, slice_count=12)
-    ref.compare('slices_partial', result, fresh, max_abs=1e-6)
-    cache[0].release()
+    for _ in [2, 3, 0] + [1, 2, 3, 0] * 2:
+        bake(tris, pts, nrm, [moved], **quarter)
+    full, _ = bake(tris, pts, nrm, [moved], slice_count=12)
+    result, _ = bake(tris, pts, nrm, [moved], **quarter)  # phase 1 again
+    ref.compare('slices_partial', result, full, max_abs=1e-6)
+    e.release()
 
 
 def test_lights_add_up_and_bad_lights_are_reported():
@@ -405,7 +412,8 @@ def test_ray_patterns_and_shadow_filter_keep_the_light_and_the_shadow(pattern):
                            primitives.box((-0.3, -0.3, 0), (0.3, 0.3, 0.6))])
     light = area_light((1.0, 1.0), (0, 0, 2.0), 100.0)
     base, _ = bake(tris, pts, nrm, [light], slice_count=16)
-    other, _ = bake(tris, pts, nrm, [light], slice_count=16, pattern=pattern, shadow_blur=1.0)
+    other, _ = bake(tris, pts, nrm, [light], slice_count=16, ray_pattern=pattern,
+                    shadow_filter=1.0)
     exact = slices.rect_irradiance(pts, nrm, light)
     far = np.abs(pts[:, :2]).max(axis=1) > 1.6
     assert np.allclose(other[far, 0], exact[far], rtol=1e-3), "unshadowed: still exact"

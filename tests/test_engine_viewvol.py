@@ -1,23 +1,49 @@
 """View-aligned irradiance volume: kernels against numpy, and the lighting against the exact
-unshadowed per-light sum (DESIGN.md units)."""
+unshadowed per-light sum (docs/design.md, Units)."""
 
 import math
+import re
 
 import numpy as np
 import pytest
 
-from volume_gi_addon import VolumeGIError, clctx, viewvol as vv
-from volume_gi_addon.scene import Light
+from volume_gi_addon import BakeSettings, SceneData, VolumeGIError, primitives, viewvol as vv
+from volume_gi_addon.scene import Light, ViewCamera
+from volume_gi_addon.viewvol import TUNING, Tuning
+from volume_gi_addon.viewvol.lights import pack_lights
+from volume_gi_addon.viewvol.shading import exact_sum, shade
+from volume_gi_addon.viewvol.volume import build_volume, fit_depth_range, plan_volume, resolution
 
+import many_lights
 import reference as ref
 
-CAMERA = vv.ViewCamera.look_at((0.0, -8.0, 3.0), (0.0, 0.0, 0.5), fov=math.radians(60))
+CAMERA = ViewCamera.look_at((0.0, -8.0, 3.0), (0.0, 0.0, 0.5), fov=math.radians(60))
+DEFAULT = BakeSettings(method='VIEW_VOLUME')
 
 
 @pytest.fixture(scope='module')
 def cl():
     e = ref.engine()
-    return e.queue, clctx.build_program(e.queue.context, 'viewvol')
+    return e.queue, e.program('viewvol', vv.DEFINES)
+
+
+def scene_of(pts, nrm, lights, camera=CAMERA):
+    """SceneData of receivers (N, 3) under ``lights``; viewvol.bake reads no triangles."""
+    return SceneData(np.zeros((0, 3, 3)), np.zeros((0, 3)), np.asarray(pts, np.float32),
+                     np.asarray(nrm, np.float32), tuple(lights), camera=camera)
+
+
+def bake(pts, nrm, lights, camera=CAMERA, tuning=TUNING, **settings):
+    """viewvol.bake with BakeSettings(method='VIEW_VOLUME', **settings): (colors (N, 3),
+    warnings, timings)."""
+    result = vv.bake(scene_of(pts, nrm, lights, camera), DEFAULT.replace(**settings),
+                     ref.engine(), tuning=tuning)
+    return result.colors, result.warnings, result.timings
+
+
+def default_dims(camera):
+    """(nx, ny, nz) of a bake at the default settings."""
+    return (*resolution(camera, DEFAULT.view_resolution), DEFAULT.view_slice_count)
 
 
 def light(kind, pos, power=100.0, color=(1.0, 1.0, 1.0), aim=None, **kw):
@@ -148,11 +174,11 @@ def rel_errors(got, exact):
 @pytest.mark.parametrize('cutoff,taps', [(0.0, 1), (0.05, 1), (0.2, 3)])
 def test_splat_kernel_matches_numpy(cl, cutoff, taps):
     queue, prog = cl
-    lights = random_lights(40)
-    near, far, _ = vv.fit_depth_range(CAMERA, floor()[0])
+    records = pack_lights(random_lights(40))[0]
+    near, far, _ = fit_depth_range(CAMERA, floor()[0])
     # The near splat alone (the far field has its own tests below).
-    vol = vv.build_volume(queue, prog, lights, CAMERA, near, far, slice_count=8, res=(48, 27),
-                          cutoff=cutoff, splat_taps=taps, far_field=False)
+    vol = build_volume(queue, prog, records, CAMERA, near, far, (48, 27, 8), cutoff, taps,
+                       far_field=False)
     got = vol.array(queue)
     vol.release()
     expected = splat_ref(vol)
@@ -185,10 +211,9 @@ def volume_at(vol, arr, points):
 
 
 def bench_scene(n):
-    """The benchmark's floor, camera and n lights (bench/bench_viewvol.py)."""
-    from bench import bench_viewvol as bv
-    camera, pts, nrm = bv.scene(2000)
-    return camera, pts, nrm, bv.lights(n)
+    """The benchmark's floor, camera and n lights (tests/many_lights.py)."""
+    camera, pts, nrm = many_lights.scene(2000)
+    return camera, pts, nrm, many_lights.lights(n)
 
 
 def test_far_field_point_lights_match_numpy(cl):
@@ -197,13 +222,14 @@ def test_far_field_point_lights_match_numpy(cl):
     beyond kappa radii; the whole field then equals the no-cut-off field."""
     queue, prog = cl
     lights = [light('POINT', p.matrix[:3, 3], p.power, p.color) for p in random_lights(300)]
-    near, far, _ = vv.fit_depth_range(CAMERA, floor()[0])
-    kw = dict(slice_count=8, res=(48, 27))
-    vol = vv.build_volume(queue, prog, lights, CAMERA, near, far, cutoff=0.05, **kw)
+    records = pack_lights(lights)[0]
+    near, far, _ = fit_depth_range(CAMERA, floor()[0])
+    dims = (48, 27, 8)
+    vol = build_volume(queue, prog, records, CAMERA, near, far, dims, 0.05)
     got = vol.array(queue)
     vol.release()
     assert vol.far_field and 1 < vol.clusters < len(lights)
-    full = vv.build_volume(queue, prog, lights, CAMERA, near, far, cutoff=0.0, **kw)
+    full = build_volume(queue, prog, records, CAMERA, near, far, dims, 0.0)
     expected = splat_ref(full)
     full.release()
     scale = np.abs(expected).max(axis=(0, 1, 2))[:4]
@@ -226,17 +252,17 @@ def test_far_field_keeps_the_light_of_many_lights(cl, n):
     and the average irradiance A at the receivers is within 3% of the no-cut-off volume's."""
     queue, prog = cl
     camera, pts, nrm, lights = bench_scene(n)
-    exact = vv.exact_irradiance(pts, nrm, lights)
-    got, _, _ = vv.bake_view_volume(queue, prog, pts, nrm, lights, camera)
+    exact = ref.exact_irradiance(pts, nrm, lights)
+    got, _, _ = bake(pts, nrm, lights, camera)
     share = got.mean() / exact.mean()
-    off, _, _ = vv.bake_view_volume(queue, prog, pts, nrm, lights, camera, far_field=False)
+    off, _, _ = bake(pts, nrm, lights, camera, Tuning(far_field=False))
     assert share >= 0.9 and share > 3 * off.mean() / exact.mean(), share
     assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.3  # 0.20, 0.16 measured
     if n == 1000:  # the no-cut-off volume at 10,000 lights takes seconds
-        near, far, _ = vv.fit_depth_range(camera, pts)
-        records = vv.pack_lights(lights)[0]
-        vols = [vv.build_volume(queue, prog, records, camera, near, far, cutoff=c)
-                for c in (vv.DEFAULT_CUTOFF, 0.0)]
+        near, far, _ = fit_depth_range(camera, pts)
+        records = pack_lights(lights)[0]
+        vols = [build_volume(queue, prog, records, camera, near, far, default_dims(camera), c)
+                for c in (TUNING.cutoff, 0.0)]
         A = [volume_at(v, v.array(queue), pts)[:, :3] for v in vols]
         for v in vols:
             v.release()
@@ -244,21 +270,16 @@ def test_far_field_keeps_the_light_of_many_lights(cl, n):
         assert abs(a_share - 1) < 0.03, a_share  # 0.982 measured
 
 
-def test_no_seam_at_the_cut_off_radius(cl):
+def test_no_seam_at_the_cut_off_radius():
     """A light's window hands its field to the coarse far field: along a line through its
     cut-off radius the baked value has no jump, its steps no larger than the exact sum's
-    own steps plus a stated bound."""
-    queue, prog = cl
+    own steps plus a stated bound, and near the radius it keeps the light the cut-off alone
+    drops."""
     lights = random_lights(400, seed=3)
     pts_floor, _ = floor()
-    near, far, _ = vv.fit_depth_range(CAMERA, pts_floor)
-    records = vv.pack_lights(lights)[0]
-    view = CAMERA.view_matrix()
-    cam = vv.transform_records(records, view)
-    radii = vv.cutoff_radii(cam, np.array([0.0, 0.0, -0.5 * (near + far)]),
-                            float(np.linalg.norm([far * CAMERA.tangents[0],
-                                                  far * CAMERA.tangents[1],
-                                                  0.5 * (far - near)])))
+    near, far, _ = fit_depth_range(CAMERA, pts_floor)
+    records = pack_lights(lights)[0]
+    radii = plan_volume(records, CAMERA, near, far, default_dims(CAMERA), TUNING.cutoff).radii
     i = int(np.argmax(radii))
     p0 = records[i, 0, :3].astype(np.float64)
     R = float(radii[i])
@@ -271,23 +292,26 @@ def test_no_seam_at_the_cut_off_radius(cl):
     _, u, v = CAMERA.project(pts)
     keep = (np.abs(u) < 0.98) & (np.abs(v) < 0.98)
     pts, nrm, rho = pts[keep], nrm[keep], rho[keep]
-    got, _, _ = vv.bake_view_volume(queue, prog, pts, nrm, lights, CAMERA, near_far=(near, far))
-    exact = vv.exact_irradiance(pts, nrm, lights)
-    steps = np.abs(np.diff(got.mean(1))) / exact.mean()
-    exact_steps = np.abs(np.diff(exact.mean(1))) / exact.mean()
-    off, _, _ = vv.bake_view_volume(queue, prog, pts, nrm, lights, CAMERA, near_far=(near, far),
-                                    far_field=False)
-    off_steps = np.abs(np.diff(off.mean(1))) / exact.mean()
+    got, _, _ = bake(pts, nrm, lights, tuning=Tuning(near_far=(near, far)))
+    exact = ref.exact_irradiance(pts, nrm, lights)
+    mean = exact.mean()
     crossing = np.sqrt(rho ** 2 + h ** 2) > R
     assert crossing.any() and not crossing.all()
-    # Measured: the largest step 0.0042 of the mean (exact's own 0.0036); a window cut
-    # without the far field would step by the light's share there.
-    near_r = np.abs(np.sqrt(rho ** 2 + h ** 2) - R) < 0.2 * R
-    dd = np.abs(np.diff(got.mean(1) - exact.mean(1))) / exact.mean()
-    dd_off = np.abs(np.diff(off.mean(1) - exact.mean(1))) / exact.mean()
-    e_near = np.abs(got.mean(1) - exact.mean(1))[near_r].max() / exact.mean()
-    e_off = np.abs(off.mean(1) - exact.mean(1))[near_r].max() / exact.mean()
+    # Measured: the largest step of the baked value 0.0074 of the mean (the exact sum's own
+    # 0.0085), and of its error 0.0043: a window cut without a continuous slope would step
+    # by the light's share there.
+    steps = np.abs(np.diff(got.mean(1))) / mean
+    exact_steps = np.abs(np.diff(exact.mean(1))) / mean
     assert steps.max() <= exact_steps.max() + 0.01, (steps.max(), exact_steps.max())
+    error = got.mean(1) - exact.mean(1)
+    assert np.abs(np.diff(error)).max() / mean < 0.01
+    # Within 0.2 R of the cut-off radius, the largest error: measured 0.15 of the mean with
+    # the far field, 0.80 without it (the tails the cut-off drops, every light's together).
+    off, _, _ = bake(pts, nrm, lights, tuning=Tuning(near_far=(near, far), far_field=False))
+    near_r = np.abs(np.sqrt(rho ** 2 + h ** 2) - R) < 0.2 * R
+    e_near = np.abs(error)[near_r].max() / mean
+    e_off = np.abs(off.mean(1) - exact.mean(1))[near_r].max() / mean
+    assert e_near < 0.25 and e_near < 0.3 * e_off, (e_near, e_off)
 
 
 @pytest.mark.parametrize('mode,taps', [('coherence', 1), ('gradient', 1), ('coherence', 3)])
@@ -295,14 +319,14 @@ def test_shade_kernel_matches_numpy(cl, mode, taps):
     queue, prog = cl
     pts, nrm = floor(3000, tilt=0.5)
     # Some receivers beyond the volume (behind the camera, outside the image): flagged alike.
-    near, far, _ = vv.fit_depth_range(CAMERA, pts)
+    near, far, _ = fit_depth_range(CAMERA, pts)
     # ... and beyond the far plane fitted to the others.
     pts = np.concatenate([pts, [[0, -9, 3], [40, 0, 0], [0, 60, 0]]]).astype(np.float32)
     nrm = np.concatenate([nrm, [[0, 0, 1]] * 3]).astype(np.float32)
-    vol = vv.build_volume(queue, prog, random_lights(30), CAMERA, near, far, slice_count=12,
-                          res=96)
+    vol = build_volume(queue, prog, pack_lights(random_lights(30))[0], CAMERA, near, far,
+                       (*resolution(CAMERA, 96), 12), TUNING.cutoff)
     arr = vol.array(queue).astype(np.float64)
-    got, outside = vv.shade(queue, prog, vol, pts, nrm, mode, taps)
+    got, outside = shade(queue, prog, vol, pts, nrm, mode, taps)
     vol.release()
     expected, expected_out = shade_ref(vol, arr, pts.astype(np.float64), nrm.astype(np.float64),
                                        mode, taps)
@@ -316,84 +340,83 @@ def test_exact_kernel_and_numpy_sum_agree(cl):
     queue, prog = cl
     pts, nrm = floor(2000, tilt=0.7)
     lights = random_lights(50)
-    expected = vv.exact_irradiance(pts, nrm, lights)
-    got = vv.exact_cl(queue, prog, pts, nrm, vv.pack_lights(lights)[0])
+    expected = ref.exact_irradiance(pts, nrm, lights)
+    got = exact_sum(queue, prog, pts, nrm, pack_lights(lights)[0])
     ref.compare('viewvol_exact', got / expected.max(), expected / expected.max(), max_abs=1e-5)
 
 
 def test_exact_sum_is_design_units():
     # A 100 W point light 2 m above an upward surface: P / (4 pi^2 r^2); tilted 60 deg: half.
     lights = [light('POINT', (0, 0, 2), 100.0)]
-    got = vv.exact_irradiance([[0, 0, 0], [0, 0, 0]], [[0, 0, 1], [0, math.sin(math.pi / 3), 0.5]],
+    got = ref.exact_irradiance([[0, 0, 0], [0, 0, 0]], [[0, 0, 1], [0, math.sin(math.pi / 3), 0.5]],
                               lights)
     expected = 100 / (4 * math.pi ** 2 * 4)
     assert np.allclose(got, [[expected] * 3, [expected / 2] * 3], rtol=1e-5)
     # An area light of power P facing the point, as a point: P / (pi^2 r^2) (radiance P/(pi A)).
-    got = vv.exact_irradiance([[0, 0, 0]], [[0, 0, 1]], [light('AREA', (0, 0, 2), 100.0)])
+    got = ref.exact_irradiance([[0, 0, 0]], [[0, 0, 1]], [light('AREA', (0, 0, 2), 100.0)])
     assert np.allclose(got, 100 / (math.pi ** 2 * 4), rtol=1e-5)
     # A sun of 3 W/m^2 straight down: 3 / pi.
-    got = vv.exact_irradiance([[0, 0, 0]], [[0, 0, 1]], [light('SUN', (0, 0, 5), 3.0)])
+    got = ref.exact_irradiance([[0, 0, 0]], [[0, 0, 1]], [light('SUN', (0, 0, 5), 3.0)])
     assert np.allclose(got, 3 / math.pi, rtol=1e-5)
 
 
 # ----- the lighting against the exact sum -----
 
-def test_single_point_light_equals_exact(cl):
-    queue, prog = cl
+def test_single_point_light_equals_exact():
     pts, nrm = floor(8000, tilt=0.4)
     lights = [light('POINT', (0.4, 0.7, 1.2), 80.0, (1.0, 0.6, 0.3))]
-    got, warnings, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA)
-    exact = vv.exact_irradiance(pts, nrm, lights)
+    got, warnings, _ = bake(pts, nrm, lights)
+    exact = ref.exact_irradiance(pts, nrm, lights)
     worst, mean = rel_errors(got, exact)
     # Discretisation only (160x90x16, the light between slices): measured max 4.5% of the
     # peak, mean 1.5% of the mean. Formulas (1) and (2) agree for one light.
     assert worst < 0.07 and mean < 0.025, (worst, mean)
-    talk, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, mode='gradient')
+    talk, _, _ = bake(pts, nrm, lights, tuning=Tuning(mode='gradient'))
     assert rel_errors(talk, exact)[1] < 0.02
     assert warnings == []
 
 
-def test_many_lights_against_exact_sum(cl):
+def test_many_lights_against_exact_sum():
     lights = random_lights(100)
     pts, nrm = floor(8000, tilt=0.4)
-    exact = vv.exact_irradiance(pts, nrm, lights)
+    exact = ref.exact_irradiance(pts, nrm, lights)
     errors = {}
     for mode in ('coherence', 'gradient'):
-        got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, mode=mode, cutoff=0.0)
+        got, _, _ = bake(pts, nrm, lights, tuning=Tuning(mode=mode, cutoff=0.0))
         errors[mode] = float(np.sqrt(np.mean((got - exact) ** 2)) / exact.mean())
     # Relative RMSE, measured: 0.145 with formula (2), 0.49 with the talk's (1) (0.18 and
     # 0.43 with the finite-difference gradient, which spot cones and the window bent). Many
     # lights from many directions are where the gradient is an approximation.
     assert errors['coherence'] < 0.2 and errors['gradient'] > 1.5 * errors['coherence'], errors
-    got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA)
+    got, _, _ = bake(pts, nrm, lights)
     # The default cut-off drops each light's tail below 5% of the view's level: measured 0.18
     # (0.26 when the window's slope entered the direction).
     assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.25
 
 
-def test_error_falls_with_slices_and_resolution(cl):
+def test_error_falls_with_slices_and_resolution():
     pts, nrm = floor(6000, tilt=0.3)
     lights = [light('POINT', (0.3, 0.5, 0.8), 50.0)]  # one light: discretisation error only
-    exact = vv.exact_irradiance(pts, nrm, lights)
+    exact = ref.exact_irradiance(pts, nrm, lights)
     errors = []
     for slices, res in ((4, 40), (8, 80), (16, 160), (32, 320)):
-        got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, slice_count=slices,
-                                        res=res, cutoff=0.0)
+        got, _, _ = bake(pts, nrm, lights, tuning=Tuning(cutoff=0.0), view_slice_count=slices,
+                         view_resolution=res)
         errors.append(rel_errors(got, exact)[1])
     # Mean relative error measured 0.47, 0.10, 0.028, 0.0062 at 4/40, 8/80, 16/160, 32/320.
     assert all(b < 0.7 * a for a, b in zip(errors, errors[1:])), errors
     # Slices alone (resolution fixed) also matter.
-    few, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, slice_count=4, cutoff=0.0)
-    many, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, slice_count=32, cutoff=0.0)
+    few, _, _ = bake(pts, nrm, lights, tuning=Tuning(cutoff=0.0), view_slice_count=4)
+    many, _, _ = bake(pts, nrm, lights, tuning=Tuning(cutoff=0.0), view_slice_count=32)
     assert rel_errors(many, exact)[1] < 0.5 * rel_errors(few, exact)[1]
 
 
-def test_spot_cone_is_respected(cl):
+def test_spot_cone_is_respected():
     pts, nrm = floor(8000)
     spot = light('SPOT', (0.0, 1.0, 2.0), 200.0, aim=(0.0, 1.0, 0.0), spot_size=math.radians(50),
                  spot_blend=0.1)
-    got, _, _ = vv.bake_view_volume(*cl, pts, nrm, [spot], CAMERA)
-    exact = vv.exact_irradiance(pts, nrm, [spot])
+    got, _, _ = bake(pts, nrm, [spot])
+    exact = ref.exact_irradiance(pts, nrm, [spot])
     radial = np.hypot(pts[:, 0], pts[:, 1] - 1.0) / 2.0  # tan of the angle off the axis
     inside, outside = radial < math.tan(math.radians(15)), radial > math.tan(math.radians(28))
     assert inside.sum() > 100 and outside.sum() > 1000
@@ -425,7 +448,7 @@ def blender_scene():
     pts = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1).astype(np.float32)
     nrm = np.tile(np.float32([0.0, 0.0, 1.0]), (len(pts), 1))
     eye, tilt = np.array([0.0, -7.0, 6.0]), math.radians(50)
-    camera = vv.ViewCamera.look_at(eye, eye + (0.0, math.sin(tilt), -math.cos(tilt)),
+    camera = ViewCamera.look_at(eye, eye + (0.0, math.sin(tilt), -math.cos(tilt)),
                                    fov=2 * math.atan(18 / 30), aspect=16 / 9)
     lights = []
     for kind, pos, power, color in BLENDER_LIGHTS:
@@ -444,17 +467,17 @@ BLENDER_BOUNDS = {0: 0.08, 1: 0.22, 2: 0.02, 3: 0.22, 'all': 0.13}
 
 
 @pytest.mark.parametrize('which', list(BLENDER_BOUNDS))
-def test_blender_scene_lights_against_exact(cl, which):
+def test_blender_scene_lights_against_exact(which):
     pts, nrm, camera, lights = blender_scene()
     chosen = lights if which == 'all' else [lights[which]]
-    exact = vv.exact_irradiance(pts, nrm, chosen)
-    got, warnings, _ = vv.bake_view_volume(*cl, pts, nrm, chosen, camera)
+    exact = ref.exact_irradiance(pts, nrm, chosen)
+    got, warnings, _ = bake(pts, nrm, chosen, camera)
     err = float(np.sqrt(np.mean((got - exact) ** 2)) / exact.mean())
     assert err < BLENDER_BOUNDS[which], (which, err)
     assert warnings == []
 
 
-def test_wide_blend_spot_is_as_good_as_a_point(cl):
+def test_wide_blend_spot_is_as_good_as_a_point():
     """A lone spot with a wide smoothstep blend (70 deg, blend 0.3: the factor rises from 29
     to 35 deg off the axis) is exact where a point light at the same place is: the cone
     factor scales the light, it no longer steers its direction. Its error is left at the
@@ -467,8 +490,8 @@ def test_wide_blend_spot_is_as_good_as_a_point(cl):
     edge = (angle >= 26) & (angle < 39)
     got = {}
     for name, one in (('spot', spot), ('point', point)):
-        exact = vv.exact_irradiance(pts, nrm, [one])
-        got[name] = exact, vv.bake_view_volume(*cl, pts, nrm, [one], camera)[0]
+        exact = ref.exact_irradiance(pts, nrm, [one])
+        got[name] = exact, bake(pts, nrm, [one], camera)[0]
     (exact, spot_got), (point_exact, point_got) = got['spot'], got['point']
     rmse = float(np.sqrt(np.mean((spot_got - exact) ** 2)) / exact.mean())
     # Measured 0.177 (1.175 with the finite-difference gradient): as large as the point
@@ -483,21 +506,20 @@ def test_wide_blend_spot_is_as_good_as_a_point(cl):
     assert se[edge].sum() > 0.9 * se.sum()
 
 
-@pytest.mark.parametrize('policy', ['exact', 'clamp'])
-def test_receivers_outside_the_view(cl, policy):
+@pytest.mark.parametrize('policy', ['EXACT', 'CLAMP'])
+def test_receivers_outside_the_view(policy):
     pts, nrm = floor(2000)
     # Receivers behind the camera and far off to the side.
     extra = np.array([[0, -10, 1], [8, 0, 0], [-9, 3, 0.5]], np.float32)
     all_pts = np.concatenate([pts, extra])
     all_nrm = np.concatenate([nrm, [[0, 0, 1]] * 3]).astype(np.float32)
     lights = [l for l in random_lights(20) if l.kind != 'AREA']
-    got, warnings, timings = vv.bake_view_volume(*cl, all_pts, all_nrm, lights, CAMERA,
-                                                 outside=policy)
-    exact = vv.exact_irradiance(all_pts, all_nrm, lights)
+    got, warnings, timings = bake(all_pts, all_nrm, lights, view_outside=policy)
+    exact = ref.exact_irradiance(all_pts, all_nrm, lights)
     assert len(warnings) == 1 and '3 receivers' in warnings[0] and 'outside' in warnings[0]
     assert np.isfinite(got).all() and (got >= 0).all()
-    if policy == 'exact':
-        assert 'exactly' in warnings[0] and 'outside' in timings
+    if policy == 'EXACT':
+        assert 'exactly' in warnings[0] and 'view_outside' in timings
         ref.compare('viewvol_outside_exact', got[-3:] / exact.max(), exact[-3:] / exact.max(),
                     max_abs=1e-5)
     else:
@@ -506,48 +528,80 @@ def test_receivers_outside_the_view(cl, policy):
         assert got[-3:].max() <= 4 * got[:-3].max()
 
 
-def test_filters_run_and_stay_close(cl):
+def test_filters_run_and_stay_close():
     pts, nrm = floor(4000)
     lights = random_lights(20)
-    exact = vv.exact_irradiance(pts, nrm, lights)
-    for f in vv.FILTERS:
-        got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, filter=f, cutoff=0.0)
+    exact = ref.exact_irradiance(pts, nrm, lights)
+    # 'lookup' is the talk's other filter, averaging lookups at shading time (not a setting).
+    for name, view_filter, lookup_taps in (('none', 'NONE', 1), ('splat', 'SPLAT', 1),
+                                           ('lookup', 'NONE', TUNING.splat_taps)):
+        got, _, _ = bake(pts, nrm, lights, tuning=Tuning(cutoff=0.0, lookup_taps=lookup_taps),
+                         view_filter=view_filter)
         # Relative RMSE measured 0.12 for each filter (0.22 with the finite-difference
         # gradient).
-        assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.18, f
+        assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.18, name
     with pytest.raises(VolumeGIError):
-        vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, filter='gauss')
+        DEFAULT.replace(view_filter='GAUSS')
 
 
-def test_splat_filter_steadies_a_light_moving_in_depth(cl):
+def test_splat_filter_steadies_a_light_moving_in_depth():
     """The talk's aliasing: a light sliding through 8 slices makes the baked total flicker.
     Box-filtering along the view ray at splat time steadies it (at some cost in error)."""
     pts, nrm = floor(3000)
-    near, far, _ = vv.fit_depth_range(CAMERA, pts)
+    near, far, _ = fit_depth_range(CAMERA, pts)
     flicker = {}
-    for f in ('none', 'splat'):
+    for f in ('NONE', 'SPLAT'):
         ratio = []
         for y in np.linspace(0.0, 2.0, 17):
             lights = [light('POINT', (0.2, y, 0.6), 30.0)]
-            got, _, _ = vv.bake_view_volume(*cl, pts, nrm, lights, CAMERA, slice_count=8,
-                                            filter=f, near_far=(near, far))
-            ratio.append(got.sum() / vv.exact_irradiance(pts, nrm, lights).sum())
+            got, _, _ = bake(pts, nrm, lights, tuning=Tuning(near_far=(near, far)),
+                             view_slice_count=8, view_filter=f)
+            ratio.append(got.sum() / ref.exact_irradiance(pts, nrm, lights).sum())
         flicker[f] = float(np.abs(np.diff(ratio)).max())
     # Largest step of baked/exact total between positions: measured 0.104 -> 0.052 (0.086 ->
     # 0.040 with the finite-difference gradient, whose stencil smoothed a little more).
-    assert flicker['splat'] < 0.7 * flicker['none'], flicker
+    assert flicker['SPLAT'] < 0.7 * flicker['NONE'], flicker
 
 
 def test_camera_and_depth_fit():
-    cam = vv.ViewCamera.look_at((0, -5, 0), (0, 0, 0), fov=math.radians(90), aspect=2.0)
+    cam = ViewCamera.look_at((0, -5, 0), (0, 0, 0), fov=math.radians(90), aspect=2.0)
     # Looking down -Z: a point 5 m ahead has depth 5 and sits at the image centre.
     z, u, v = cam.project([[0, 0, 0], [5, 0, 0], [0, 0, 2.5], [0, -6, 0]])
     assert np.allclose(z[:3], 5) and np.allclose(u[:3], [0, 1, 0]) and np.allclose(v[:3], [0, 0, 1])
     assert z[3] < 0
-    near, far, visible = vv.fit_depth_range(cam, [[0, 0, 0], [0, 5, 0], [0, -6, 0], [50, 0, 0]],
+    near, far, visible = fit_depth_range(cam, [[0, 0, 0], [0, 5, 0], [0, -6, 0], [50, 0, 0]],
                                             margin=0.0)
     assert (near, far) == (5.0, 10.0) and visible.tolist() == [True, True, False, False]
-    assert vv.resolution(cam) == (160, 80) and vv.resolution(cam, (64, 48)) == (64, 48)
-    assert math.isclose(vv.ViewCamera.from_lens(np.eye(4), 18.0, 36.0).fov, math.pi / 2)
+    assert resolution(cam, 160) == (160, 80)
+    assert math.isclose(ViewCamera.from_lens(np.eye(4), 18.0, 36.0).fov, math.pi / 2)
     with pytest.raises(VolumeGIError):
-        vv.fit_depth_range(cam, [[0, -9, 0]])
+        fit_depth_range(cam, [[0, -9, 0]])
+
+
+def test_bake_refuses_a_scene_without_camera_or_lights():
+    pts, nrm = floor(100)
+    lights = random_lights(3)
+    # The estimate leaves both to bake, whose messages say what to do.
+    for camera, chosen, message in ((None, lights, 'perspective camera'),
+                                    (CAMERA, [], 'none is chosen')):
+        assert vv.estimate_bytes(scene_of(pts, nrm, chosen, camera), DEFAULT) == 0
+        with pytest.raises(VolumeGIError, match=message):
+            bake(pts, nrm, chosen, camera)
+
+
+def test_a_view_resolution_over_the_memory_limit_is_refused_naming_one_that_fits():
+    """4096 voxels across (4096 x 2304 x 16 float8, 4.8 GB) is refused before any buffer is
+    made, naming the largest resolution within the limit; that one bakes."""
+    pts, nrm = floor(500)
+    scene = SceneData(primitives.plane((0, 1, 0), (6, 6), (1, 1)), np.full((2, 3), 0.8), pts,
+                      nrm, (light('POINT', (0.3, 0.5, 0.8), 50.0),), camera=CAMERA)
+    settings = DEFAULT.replace(view_resolution=4096, memory_mb=512)
+    with pytest.raises(VolumeGIError, match=r'View Resolution \d+ fits') as refused:
+        ref.engine().bake(scene, settings)
+    fits = int(re.search(r'View Resolution (\d+) fits', str(refused.value)).group(1))
+    budget = settings.memory_mb * 2 ** 20
+    assert vv.estimate_bytes(scene, settings.replace(view_resolution=fits)) <= budget
+    assert vv.estimate_bytes(scene, settings.replace(view_resolution=fits + 1)) > budget
+    result = ref.engine().bake(scene, settings.replace(view_resolution=fits))
+    assert result.info['dims'][0] == fits and np.isfinite(result.colors).all()
+    assert result.colors.mean() > 0

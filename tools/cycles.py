@@ -1,7 +1,7 @@
 """Cycles reference bakes: what Volume GI's results are measured against.
 
 DIFFUSE bake, direct light only, colour pass off, adaptive sampling and denoising off, into a
-FLOAT_COLOR point attribute of each object: the irradiance DESIGN.md's units describe.
+FLOAT_COLOR point attribute of each object: the irradiance of docs/design.md, Units.
 """
 
 import time

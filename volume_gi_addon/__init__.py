@@ -1,6 +1,7 @@
 """Volume GI engine: numpy + pyopencl, no bpy. See README.md for the techniques."""
 
-from .engine import BakeResult, Engine
+from .engine import Engine
+from .result import BakeResult
 from .errors import VolumeGIError
 from .scene import Light, SceneData, ViewCamera
 from .settings import METHODS, BakeSettings

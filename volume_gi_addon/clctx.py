@@ -1,6 +1,7 @@
 """OpenCL context selection and program building. Nothing here runs at import time."""
 
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -69,13 +70,27 @@ class Kernels:
         return self._kernels[name]
 
 
-def build_program(ctx, name):
-    """Build ``cl/<name>.cl`` for ``ctx`` with ``cl/`` on the include path; returns Kernels."""
+def program_source(name):
+    """``cl/<name>.cl`` with its ``#include "x.h"`` lines replaced by ``cl/x.h``. Inlined rather
+    than found through ``-I``, so the build options (and PoCL's kernel cache key) do not
+    depend on where the extension is installed."""
+    def inline(match):
+        return (CL_DIR / match.group(1)).read_text()
+    return re.sub(r'^#include "([\w.]+)"[ \t]*$', inline, (CL_DIR / f'{name}.cl').read_text(),
+                  flags=re.M)
+
+
+def build_options(defines):
+    """Build options: relaxed maths and one ``-D NAME=value`` per constant the kernels share
+    with Python, so each such number is written once, in the Python module that owns it."""
+    return ['-cl-fast-relaxed-math'] + [f'-D{key}={value}' for key, value in sorted(defines.items())]
+
+
+def build_program(ctx, name, defines=None):
+    """Build ``cl/<name>.cl`` for ``ctx`` with ``defines`` ({NAME: value}); returns Kernels."""
     cl = _cl()
-    source = (CL_DIR / f'{name}.cl').read_text()
     try:
-        program = cl.Program(ctx, source).build(options=['-I', str(CL_DIR),
-                                                         '-cl-fast-relaxed-math'])
+        program = cl.Program(ctx, program_source(name)).build(options=build_options(defines or {}))
     except cl.Error as exc:
         raise VolumeGIError(f"OpenCL kernels '{name}.cl' failed to build: {exc}") from exc
     return Kernels(program)

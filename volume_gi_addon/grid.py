@@ -61,19 +61,6 @@ def fit_grid(lo, hi, resolution, margin):
     return Grid(tuple(float(o) for o in origin), float(h), tuple(int(n) for n in dims))
 
 
-def check_memory(lo, hi, resolution, margin_of, budget_mb, extra_bytes=0):
-    """Fit a grid and refuse it when its estimated memory passes ``budget_mb``, naming the
-    largest resolution that fits. ``margin_of(resolution)`` gives the margin in voxels."""
-    grid = fit_grid(lo, hi, resolution, margin_of(resolution))
-    need = estimate_bytes(grid, extra_bytes)
-    if need <= budget_mb * 2**20:
-        return grid
-    fits = [r for r in range(resolution - 1, 7, -1)
-            if estimate_bytes(fit_grid(lo, hi, r, margin_of(r)), extra_bytes) <= budget_mb * 2**20]
-    hint = f"resolution {fits[0]} fits" if fits else "no resolution fits"
-    raise VolumeGIError(f"A {'x'.join(map(str, grid.dims))} volume needs about "
-                        f"{need / 2**20:.0f} MB, over the {budget_mb} MB budget; {hint}")
-
-
 def estimate_bytes(grid, extra_bytes=0):
+    """Device bytes of an SDF pyramid over ``grid`` plus ``extra_bytes`` (per-triangle data)."""
     return int(grid.voxels * BYTES_PER_VOXEL + extra_bytes)

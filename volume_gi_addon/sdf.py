@@ -39,6 +39,10 @@ class Pyramid:
         cl.enqueue_copy(queue, out, self.buffer, src_offset=16 * offset)
         return out
 
+    def release(self):
+        self.buffer.release()
+        self.levels_buffer.release()
+
 
 def _lines(grid):
     """Work-items of a sweep along each axis: one per line of voxels."""

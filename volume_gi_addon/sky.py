@@ -1,16 +1,79 @@
-"""SDF sky light: cone traces through the blurred SDF pyramid (technique 2 of the talk)."""
+"""SDF sky light: cone traces through the blurred SDF pyramid (technique 2 of the talk;
+docs/design.md, Sky light (SDF))."""
 
+import hashlib
 import math
+import time
 
 import numpy as np
 import pyopencl as cl
 
+from . import grid as gridmod, sdf
 from .clctx import float4, padded, upload, xyz0, LOCAL_SIZE
+from .result import BakeResult, silent
+
+SIZE_SETTING, SIZE_LABEL, SIZE_MIN = 'resolution', 'Resolution', 8
+TRIANGLE_BYTES = 60  # device bytes per triangle while voxelising: corners (36) + albedo + ids
 
 
 def trace_reach(settings):
     """How far the farthest sample lies from the surface, in voxels."""
     return settings.normal_offset + settings.d0 * 2 ** (settings.steps - 1)
+
+
+def fit(scene, settings):
+    """The grid a bake of ``scene`` with ``settings`` voxelises into."""
+    reach = trace_reach(settings)
+    lo, hi = scene.triangles.min(axis=(0, 1)), scene.triangles.max(axis=(0, 1))
+    return gridmod.fit_grid(lo, hi, settings.resolution,
+                            gridmod.margin_voxels(settings.resolution, reach))
+
+
+def estimate_bytes(scene, settings):
+    return gridmod.estimate_bytes(fit(scene, settings), TRIANGLE_BYTES * len(scene.triangles))
+
+
+def _volume_key(scene, grid, bleed):
+    digest = hashlib.blake2b(scene.triangles.tobytes(), digest_size=16)
+    if bleed:
+        digest.update(scene.triangle_albedo.tobytes())
+    return digest.hexdigest(), grid, bleed
+
+
+def bake(scene, settings, engine, progress=silent):
+    """Sky light of ``scene``'s world at its receivers. The pyramid is kept in
+    ``engine.memory.kept('SKY')`` and reused while the triangles, grid and bleeding match,
+    so changing only the trace settings (k, steps, skew, cones) re-traces without voxelising."""
+    result = BakeResult(None)
+    t0 = time.perf_counter()
+    progress(0.05, 'Fitting the volume')
+    grid = fit(scene, settings)
+    bleed = settings.bleed_strength * grid.h if settings.bleeding else 0.0
+    key = _volume_key(scene, grid, bleed)
+    kept = engine.memory.kept('SKY')
+    result.timings['prepare'] = time.perf_counter() - t0
+    result.info.update(dims=grid.dims, voxel_size=grid.h, cached=key == kept.key)
+    if key != kept.key:
+        progress(0.15, f"Voxelising {len(scene.triangles)} triangles into "
+                       f"{'x'.join(map(str, grid.dims))}")
+        kept.release()
+        kept.items['pyramid'] = sdf.build_pyramid(engine.queue, engine.program('sdf'),
+                                                  scene.triangles, scene.triangle_albedo, grid,
+                                                  bleed, result.timings)
+        kept.key = key
+    progress(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
+    t1 = time.perf_counter()
+    visibility = sky_visibility(engine.queue, engine.program('sky'), kept.items['pyramid'],
+                                scene.receiver_points, scene.receiver_normals, settings)
+    result.timings['trace'] = time.perf_counter() - t1
+    outside = ~np.all((scene.receiver_points >= grid.origin) &
+                      (scene.receiver_points <= grid.upper), axis=1)
+    if outside.any():
+        result.warnings.append(f"{int(outside.sum())} receivers lie outside the volume; "
+                               "they see empty space around it")
+    sky_rgb = np.asarray(scene.world_color, np.float32) * np.float32(scene.world_strength)
+    result.colors = visibility * sky_rgb
+    return result
 
 
 def sky_visibility(queue, program, pyramid, points, normals, settings):

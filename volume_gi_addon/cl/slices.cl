@@ -13,10 +13,12 @@
  * with unaligned vector loads without bounds tests. stride = PADX + W*ceil(nx/W) + PADX. */
 #include "common.h"
 
-#define W 16            /* texels of a row per propagate work-item (one float16) */
-#define PADX 16         /* replicated edge columns on each side of a stored row */
-#define EMPTY_Z 1e30f
-#define MAX_CROSSINGS 16 /* surfaces kept per texel column for inside/outside (more: ignored) */
+/* Built with -D from slices/stack.py (DEFINES): W texels of a row per propagate work-item,
+ * PADX replicated edge columns on each side of a stored row, EMPTY_Z the zmin of an empty
+ * texel, MAX_CROSSINGS surfaces kept per texel column for inside/outside. */
+#if W != 16
+#error "propagate reads a row block as one float16: W must be 16"
+#endif
 #define DEPTH_TOL 1e-3f /* of a slab: a ray ending on a slice plane meets what lies on it */
 
 typedef float16 vecw;

@@ -1,21 +1,26 @@
-/* View-aligned irradiance volume (technique 3 of the talk). See viewvol.py for the units and
- * the derivation of the shading formula.
+/* View-aligned irradiance volume (technique 3 of the talk). Units and the derivation of the
+ * stored field and the shading formulas: docs/design.md, View-aligned irradiance volume.
  *
  * The volume is nz slices of nx*ny voxels, x-fastest: index = i + nx*(j + ny*k). Voxel (i,j,k)
  * sits on the view ray through pixel centre (i+0.5, j+0.5) at depth z_k = 1/w_k, where
  * w_k = w_near + k*dw (evenly spaced in 1/z, slice 0 at the near plane). Everything here is
  * in camera space: the camera at the origin looking down -Z, +Y up; depth z = -Z.
  *
- * A light is 4 float4s (see pack_lights in viewvol.py):
+ * A light is 4 float4s (see pack_lights in viewvol/lights.py):
  *   p0 = (position xyz, 1/R^2)          R = cut-off radius, metres
  *   p1 = (avg intensity r, g, b, mean)  average irradiance at 1 m (bake units * m^2)
- *   p2 = (emission axis xyz, cos_half)  spot: cosine of half the cone; others -2
+ *   p2 = (emission axis xyz, cos_half)  spot: cosine of half the cone; others NO_CONE
  *   p3 = (inv_spread, lobe, r_min^2, 0) spot blend 1/((1-cos_half)*blend); lobe 1 = area
  *                                       light's cosine lobe; r_min = the light's radius floor
  */
 #include "common.h"
 
-#define TILE 8 /* a work-group of LOCAL_SIZE = 64 items is one 8x8 tile of one slice */
+/* Built with -D from viewvol/__init__.py (DEFINES): TILE the edge in voxels of a screen tile,
+ * one slice of which is a bin of lights (viewvol/binning.py); NO_CONE the cos_half of a light
+ * without a cone, below every cosine. */
+#if TILE != 8
+#error "splat computes a row of a tile as one float8: TILE must be 8"
+#endif
 
 inline float smooth01(float x)
 {
@@ -50,23 +55,23 @@ inline float8 sample_volume(__global const float8 *vol, int4 dims, float3 f)
     return mix(mix(c00, c10, t.y), mix(c01, c11, t.y), t.z);
 }
 
-/* Splat by gather: each voxel sums the lights binned (on the host) to its 8x8 tile of one
+/* Splat by gather: each voxel sums the lights binned (on the host) to its tile of one
  * slice. Scatter-per-light would need float atomics, which PoCL's CPU device emulates with
  * compare-and-swap loops, or a pass per light; gather writes each voxel once and its cost is
  * bounded by the bin's list length, which the cut-off radius keeps short.
  * Each light adds, per voxel, a = window * emission / max(r, r_min)^2 with the window
  * (1 - q^2)^2, q = r^2 / R^2 (continuous slope at the cut-off radius R), to the float8 voxel
- * (A r, g, b, B, G x, y, z, 0) of viewvol.py: A += a * rgb, B += a * mean / r, and
+ * (A r, g, b, B, G x, y, z, 0) of viewvol/volume.py: A += a * rgb, B += a * mean / r, and
  * G += 2 a mean (l - x) / max(r, r_min)^2 = 2 A_i lhat_i / r_i, the gradient of the light's
  * unmasked 1/r^2 field times its window and emission (camera space). G costs one multiply and
  * three FMAs per light-voxel pair; the factor -2 is applied once at the end.
- * Point lights (cos_half = -2 and lobe 0) skip the emission factor, which is 1 for them;
+ * Point lights (cos_half = NO_CONE and lobe 0) skip the emission factor, which is 1 for them;
  * the branch is uniform over the 8 lanes (one light at a time).
- * One work-item computes a row of 8 voxels of its tile with float8 arithmetic: PoCL runs
+ * One work-item computes a row of TILE voxels of its tile with float8 arithmetic: PoCL runs
  * work-items one after another on a core and does not vectorise across them while each
  * walks a light loop, so the vector width is written into the kernel (4x faster, measured).
- * Work-item gid handles row gid % 8 of bin gid / 8. taps > 1 box-filters along the view ray
- * over one slice spacing ("blur at splat time").
+ * Work-item gid handles row gid % TILE of bin gid / TILE. taps > 1 box-filters along the
+ * view ray over one slice spacing ("blur at splat time").
  * frustum = (tan half fov x, tan half fov y, w_near, dw); dims = (nx, ny, nz, tiles_x). */
 __kernel void splat(__global const float4 *lights, __global const int *bin_start,
                      __global const int *bin_lights, int4 dims, int tiles_y, float4 frustum,
@@ -104,7 +109,7 @@ __kernel void splat(__global const float4 *lights, __global const int *bin_start
             float8 inv_r = rsqrt(fmax(r2, p3.z));
             float8 inv_r2 = inv_r * inv_r;
             float8 a = t * t * inv_r2;
-            if (p2.w > -1.5f || p3.y > 0.0f) { /* spot or area: the emission factor */
+            if (p2.w > NO_CONE || p3.y > 0.0f) { /* spot or area: the emission factor */
                 float8 c = (dx * p2.x + (dy * p2.y + dz * p2.z)) * inv_r;
                 float8 f = clamp((c - p2.w) * p3.x, 0.0f, 1.0f);
                 a *= f * f * (3.0f - 2.0f * f) * (1.0f - p3.y + p3.y * fmax(c, 0.0f));
@@ -136,15 +141,16 @@ __kernel void splat(__global const float4 *lights, __global const int *bin_start
     float u_[8];
     vstore8(u, 0, u_);
     float fk = (wk - frustum.z) * far_map.z, fj = (v + 1.0f) * far_map.y;
-    /* The row's 8 voxels share (fj, fk): interpolate the coarse columns they span in y and
-     * slice once (at most 9 columns; 2 at the default 1/8 scale), then each voxel in x. */
-    float8 col[9];
+    /* The row's TILE voxels share (fj, fk): interpolate the coarse columns they span in y and
+     * slice once (at most TILE + 1 columns, the far field being no finer than the volume; 2
+     * at the default 1/16 scale), then each voxel in x. */
+    float8 col[TILE + 1];
     int c0 = 0, ncol = 0;
     if (far_map.w > 0.0f) {
         int last = min(i0 + TILE, dims.x) - 1 - i0;
         c0 = clamp((int)((u_[0] + 1.0f) * far_map.x), 0, far_dims.x - 1);
         int c1 = clamp((int)((u_[last] + 1.0f) * far_map.x) + 1, 0, far_dims.x - 1);
-        ncol = min(c1 - c0 + 1, 9);
+        ncol = min(c1 - c0 + 1, TILE + 1);
         for (int c = 0; c < ncol; ++c)
             col[c] = sample_volume(far, far_dims, (float3)((float)(c0 + c), fj, fk));
     }
@@ -286,7 +292,7 @@ __kernel void far_field(__global const float4 *lights, __global const int *start
                 float8 inv_r = rsqrt(fmax(r2, p3.z));
                 float8 inv_r2 = inv_r * inv_r;
                 float8 a = (1.0f - t * t) * inv_r2;
-                if (p2.w > -1.5f || p3.y > 0.0f) {
+                if (p2.w > NO_CONE || p3.y > 0.0f) {
                     float8 cc = (dx * p2.x + dy * p2.y + dz * p2.z) * inv_r;
                     float8 f = clamp((cc - p2.w) * p3.x, 0.0f, 1.0f);
                     a *= f * f * (3.0f - 2.0f * f) * (1.0f - p3.y + p3.y * fmax(cc, 0.0f));
@@ -337,10 +343,10 @@ __kernel void far_field(__global const float4 *lights, __global const int *start
 /* Shade receivers from the volume. view = rows 0..2 of the world->camera matrix (rigid).
  * frustum as in splat, range = (w_far, margin, 0, 0): a receiver is inside when its depth is
  * within [near, far] widened by the fraction `margin` and |u|, |v| <= 1.
- * mode 0: the talk's formula E = 4 A max(0, N.G^); mode 1 (default) formula (2) of
- * viewvol.py with coherence s = |G| / (2 B). G is the splatted gradient (camera space),
- * trilinearly interpolated like A. taps > 1 supersamples the lookup along the view ray over
- * one slice spacing.
+ * mode (its index in MODES of viewvol/shading.py) 0: the talk's formula (1),
+ * E = 4 A max(0, N.G^); 1 (default): formula (2), with coherence s = |G| / (2 B). G is the
+ * splatted gradient (camera space), trilinearly interpolated like A. taps > 1 supersamples
+ * the lookup along the view ray over one slice spacing.
  * out.xyz = baked value per channel, out.w = 1 if the receiver lies outside the volume
  * (its value is then the clamped lookup; the host applies the out-of-frustum policy). */
 __kernel void shade(__global const float4 *points, __global const float4 *normals, int n,

@@ -1,0 +1,173 @@
+"""Irradiance slices: direct light of planar area lights with soft shadows (technique 1 of
+the talk, "repeated zoom and blur"; docs/design.md, Irradiance slices).
+
+Per area light: its frame and exact unoccluded irradiance (area_light), a stack of slices
+parallel to it with the occluders' depth intervals per slab (stack, raster), visibility
+carried slice by slice from the light outward (sampling, propagate), and each receiver's
+visibility read back from the stack (lookup). The entry point is ``bake``.
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import VolumeGIError
+from ..result import BakeResult, silent
+from ..settings import SLICE_REFRESH
+from .area_light import LightFrame, light_frame, polygon_form_factor, rect_irradiance
+from .lookup import lookup_points, stack_visibility
+from .propagate import propagate
+from .raster import build_stack, rasterise_slabs
+from .sampling import light_samples
+from .stack import DEFINES, EMPTY, PADX, W, SliceStack, fit_stack, row_stride, slab_array, \
+    stack_array
+
+__all__ = ['DEFINES', 'EMPTY', 'PADX', 'W', 'LightFrame', 'SliceStack', 'Tuning', 'bake',
+           'build_stack', 'estimate_bytes', 'fit_stack', 'light_frame', 'light_samples',
+           'lookup_points', 'polygon_form_factor', 'propagate', 'rasterise_slabs',
+           'rect_irradiance', 'row_stride', 'slab_array', 'stack_array', 'stack_visibility']
+
+SIZE_SETTING, SIZE_LABEL, SIZE_MIN = 'slice_resolution', 'Slice Resolution', 8
+
+
+@dataclass(frozen=True)
+class Tuning:
+    """Internal knobs, not user settings. normal_bias (texels) and depth_bias (slices): how
+    far a receiver's lookup sits from its own surface (see lookup.lookup_points)."""
+
+    normal_bias: float = 2.0
+    depth_bias: float = 1.0
+
+
+TUNING = Tuning()
+
+
+def estimate_bytes(scene, settings):
+    """Device bytes at most: per area light a stack of square slices (visibility planes, one
+    channel per light region; slab intervals; occupancy bits) kept between bakes, plus the
+    rasteriser's per-texel scratch and its per-triangle records."""
+    res, count = settings.slice_resolution, settings.slice_count
+    plane = res * res
+    stack = count * (4 * settings.light_regions ** 2 * res * row_stride(res) + 8 * plane +
+                     4 * res * -(-res // 32))
+    scratch = 4 * plane * (1 + 16) + 64 * len(scene.triangles)
+    areas = sum(light.kind == 'AREA' for light in scene.lights)
+    return areas * stack + scratch
+
+
+def _light_name(light, index):
+    return f"'{light.name}'" if light.name else f"#{index + 1}"
+
+
+def bake(scene, settings, engine, progress=silent, tuning=TUNING):
+    """Direct light of every area light in ``scene.lights`` with irradiance-slice shadows.
+
+    Each light gets ``settings.slice_count`` slices of at most ``slice_resolution`` squared
+    texels, ``rays`` rays per texel spread over ``light_regions`` squared parts of the light
+    (each with its own visibility channel), placed by ``ray_pattern``; the lookup is
+    box-filtered over ``shadow_filter`` texels. The stacks are kept in
+    ``engine.memory.kept('SLICES')``: with ``slice_refresh`` HALF or QUARTER a bake redoes
+    only that share of each stack's slices (the next share next time), while the stack
+    settings and the lights' kinds stay the same; anything else is a full update.
+
+    Colours are the sum over lights of visibility x rect_irradiance x colour, in
+    docs/design.md units (Units). Timings: 'slices_geometry' (fit and rasterise),
+    'slices_propagate', 'slices_shade' (unoccluded irradiance and lookup). Cost is linear in
+    the number of area lights.
+    """
+    lights = scene.lights
+    areas = sum(light.kind == 'AREA' for light in lights)
+    if not areas:
+        raise VolumeGIError("Irradiance slices light a scene with area lights, and none "
+                            "is chosen; add one, or switch it on under Lights")
+    progress(0.1, f"Slicing {len(scene.triangles)} triangles for {areas} area light(s)")
+    kept = engine.memory.kept('SLICES')
+    stride = SLICE_REFRESH[settings.slice_refresh]
+    key = (settings.slice_count, settings.slice_resolution, settings.rays,
+           settings.light_regions, settings.ray_pattern, tuple(light.kind for light in lights))
+    if stride == 1 or key != kept.key:
+        kept.release()
+        stride, kept.key = 1, key
+    phase = kept.state.get('phase', 0) % stride
+    result = BakeResult(None, {key: 0.0 for key in
+                               ('slices_geometry', 'slices_propagate', 'slices_shade')})
+    points = np.asarray(scene.receiver_points, np.float64).reshape(-1, 3)
+    normals = np.asarray(scene.receiver_normals, np.float64).reshape(-1, 3)
+    triangles = np.asarray(scene.triangles, np.float64).reshape(-1, 3, 3)
+    result.colors = np.zeros((len(points), 3), np.float32)
+    others = [light for light in lights if light.kind != 'AREA']
+    if others:
+        kinds = sorted({light.kind.lower() for light in others})
+        result.warnings.append(f"{len(others)} {'/'.join(kinds)} light(s) ignored: irradiance "
+                               "slices only handle area lights")
+    program = engine.program('slices', DEFINES)
+    for index, light in enumerate(lights):
+        if light.kind == 'AREA':
+            _bake_light(engine.queue, program, engine.memory.pool, kept, index, light,
+                        triangles, points, normals, settings, phase, stride, tuning, result)
+    kept.state['phase'] = phase + 1
+    result.info.update(slice_phase=phase, slice_stride=stride)
+    return result
+
+
+def _bake_light(queue, program, pool, kept, index, light, triangles, points, normals,
+                settings, phase, stride, tuning, result):
+    """Add one area light's shadowed light to ``result.colors``; its stack goes to ``kept``."""
+    timings, warnings = result.timings, result.warnings
+    name = _light_name(light, index)
+    t0 = time.perf_counter()
+    frame = light_frame(light)
+    if frame is None:
+        warnings.append(f"Area light {name} has no area or no power; it adds no light")
+        return
+    irradiance = rect_irradiance(points, normals, frame)
+    lit = irradiance > 0
+    t1 = time.perf_counter()
+    timings['slices_shade'] += t1 - t0
+    if not lit.any():
+        warnings.append(f"Area light {name} faces away from every receiver; it adds no light")
+        return
+    # The stack's texel and slice spacing depend on the fit; fit once without the biases
+    # to learn them, then fit to the biased lookup points.
+    probe = frame.to_light(points[lit])
+    tris_l = frame.to_light(triangles)
+    depths, _, texel, _ = fit_stack(frame, tris_l, probe, settings.slice_count,
+                                    settings.slice_resolution)
+    delta = float(depths[1] - depths[0])
+    look = lookup_points(frame, points[lit], normals[lit], texel, delta, tuning.normal_bias,
+                         tuning.depth_bias)
+    old = kept.items.pop(index, None)
+    if old is not None and old.regions != settings.light_regions:
+        old.release()  # another channel count: a full update
+        old = None
+    stack, _ = build_stack(queue, program, pool, frame, tris_l, np.concatenate([probe, look]),
+                           settings.slice_count, settings.slice_resolution, old, stride, phase)
+    if stack.crosses_light:
+        warnings.append(f"Area light {name} intersects geometry: shadows near it are "
+                        "approximate")
+    if old is not None:
+        old.release()
+    t2 = time.perf_counter()
+    propagate(queue, program, stack, settings.rays, phase, stride, settings.light_regions,
+              settings.ray_pattern)
+    t3 = time.perf_counter()
+    # Recompute the lookups against the final stack (its texel/delta may differ slightly
+    # from the probe fit because the lookup points widened it).
+    look = lookup_points(frame, points[lit], normals[lit], stack.texel, stack.delta,
+                         tuning.normal_bias, tuning.depth_bias)
+    coords = stack.texel_coords(look)
+    nx, ny = stack.dims
+    outside = ((coords[:, 0] < -0.5) | (coords[:, 0] > nx - 0.5) | (coords[:, 1] < -0.5) |
+               (coords[:, 1] > ny - 0.5) | (coords[:, 2] > len(stack.depths) - 1 + 1e-3))
+    if outside.any():
+        warnings.append(f"{int(outside.sum())} receivers lie outside area light {name}'s "
+                        "slices; they read its nearest edge")
+    shaded = stack_visibility(queue, program, stack, coords, irradiance[lit],
+                              settings.shadow_filter)
+    result.colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
+    t4 = time.perf_counter()
+    timings['slices_geometry'] += t2 - t1
+    timings['slices_propagate'] += t3 - t2
+    timings['slices_shade'] += t4 - t3
+    kept.items[index] = stack

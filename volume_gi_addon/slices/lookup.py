@@ -1,0 +1,47 @@
+"""Receivers read the stack: where each one looks (clear of its own surface) and the
+trilinear, optionally box-filtered, visibility there (kernel 'lookup')."""
+
+import numpy as np
+import pyopencl as cl
+
+from ..clctx import padded, upload, LOCAL_SIZE
+
+
+def lookup_points(frame, points, normals, texel, delta, normal_bias=2.0, depth_bias=1.0):
+    """Where each receiver reads the stack, in light space (N, 3) float64.
+
+    A receiver's own surface lies in the slab it sits in, so the slice just behind it is dark;
+    read ``normal_bias`` texels out along the normal (clear of the conservatively rasterised
+    texel of its own surface) and then ``depth_bias`` slice spacings back along the line to the
+    light's centre (clear of its own slab). This ignores occluders nearer than about that to the
+    receiver: contact shadows start a slice or two from the contact.
+    """
+    q = frame.to_light(np.asarray(points, np.float64) +
+                       normal_bias * texel * np.asarray(normals, np.float64))
+    alpha = np.clip(depth_bias * delta / np.maximum(q[:, 2], 1e-12), 0.0, 1.0)
+    return q * (1.0 - alpha)[:, None]
+
+
+
+
+def stack_visibility(queue, program, stack, coords, scale=None, blur=0.0):
+    """Trilinear visibility of the stack at (N, 3) float32 ``coords`` (from texel_coords),
+    times ``scale`` (N,) if given; ``blur`` > 0 box-filters it over that many texels (four
+    taps). Returns (N,) float32."""
+    ctx = queue.context
+    n = len(coords)
+    nx, ny = stack.dims
+    packed = np.empty((max(n, 1), 4), np.float32)
+    packed[:n, :3] = coords
+    packed[:n, 3] = 1.0 if scale is None else scale
+    coords_buf = upload(ctx, packed)
+    out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n, 1))
+    program.lookup(queue, padded(n), (LOCAL_SIZE,), stack.vis, coords_buf, np.int32(n),
+                   np.int32(nx), np.int32(ny), np.int32(stack.row_stride),
+                   np.int32(len(stack.depths)), np.int32(stack.regions ** 2), np.float32(blur),
+                   out_buf)
+    out = np.empty(n, np.float32)
+    cl.enqueue_copy(queue, out, out_buf)
+    coords_buf.release()
+    out_buf.release()
+    return out

@@ -1,0 +1,143 @@
+"""View-aligned irradiance volume: many moving lights at fixed cost, unshadowed (technique 3
+of the talk; docs/design.md, View-aligned irradiance volume).
+
+Point, spot and area lights become records (lights), are binned to the screen tiles and
+slices their cut-off spheres reach and clustered for the far field (binning), splatted into
+slices that follow the camera (volume), and read back at each receiver (shading). Suns are
+added exactly. The entry point is ``bake``.
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import VolumeGIError
+from ..result import BakeResult, silent
+from .binning import TILE, tile_spans
+from .lights import NO_CONE, pack_lights, sun_irradiance
+from .shading import exact_sum, shade
+from .volume import RECORD_BYTES, build_volume, device_bytes, fit_depth_range, plan_volume, \
+    resolution
+
+SIZE_SETTING, SIZE_LABEL, SIZE_MIN = 'view_resolution', 'View Resolution', 8
+DEFINES = {'TILE': TILE, 'NO_CONE': NO_CONE}  # cl/viewvol.cl is built with these
+
+
+@dataclass(frozen=True)
+class Tuning:
+    """Internal knobs, not user settings.
+
+    cutoff:      a light's splat ends where it falls below this fraction of the view's light
+                 level (lights.cutoff_radii); 0 splats every light into every voxel
+    far_field:   add each light's tail beyond its cut-off from the coarse far-field volume
+    mode:        shading formula, 'coherence' (formula (2)) or 'gradient' (the talk's (1))
+    near_far:    (near, far) depths in metres, else fitted to the receivers the camera sees
+    splat_taps:  depths each voxel averages over one slice spacing when view_filter is 'SPLAT'
+    lookup_taps: lookups each receiver averages over one slice spacing along the view ray
+                 (the talk's super-sampling at surface render time); 1 point-samples
+    """
+
+    cutoff: float = 0.05
+    far_field: bool = True
+    mode: str = 'coherence'
+    near_far: tuple = None
+    splat_taps: int = 3
+    lookup_taps: int = 1
+
+
+TUNING = Tuning()
+
+
+def _depth_range(scene, tuning):
+    if tuning.near_far is None:
+        return fit_depth_range(scene.camera, scene.receiver_points)[:2]
+    return tuple(float(v) for v in tuning.near_far)
+
+
+def _splat_taps(settings, tuning):
+    return max(1, int(tuning.splat_taps)) if settings.view_filter == 'SPLAT' else 1
+
+
+def estimate_bytes(scene, settings, tuning=TUNING):
+    """Device bytes a bake of ``scene`` with ``settings`` needs at most: the volume with its
+    light records and bin lists (counted: volume.device_bytes), and the exact sum's buffers
+    for every receiver. 0 without a camera or lights: ``bake`` refuses those."""
+    if scene.camera is None or not scene.lights:
+        return 0
+    near, far = _depth_range(scene, tuning)
+    records = pack_lights(scene.lights)[0]
+    dims = (*resolution(scene.camera, settings.view_resolution), settings.view_slice_count)
+    vol = plan_volume(records, scene.camera, near, far, dims, tuning.cutoff,
+                      _splat_taps(settings, tuning))
+    *_, across, down = tile_spans(vol.records, vol.radii, vol.dims, scene.camera.tangents,
+                                  vol.w_near, vol.dw, vol.taps)
+    receivers = 52 * len(scene.receiver_points)  # points, normals, index and output
+    return (device_bytes(vol.dims, len(records), int((across * down).sum()), tuning.far_field)
+            + receivers + RECORD_BYTES * len(records))
+
+
+def bake(scene, settings, engine, progress=silent, tuning=TUNING):
+    """Direct light of ``scene.lights`` at the receivers through a view-aligned volume.
+
+    The volume follows ``scene.camera``: ``settings.view_slice_count`` slices of
+    ``view_resolution`` voxels across (the height follows the aspect); ``view_filter``
+    'SPLAT' box-filters each light along the view ray; receivers outside the volume get
+    ``view_outside`` 'EXACT' (the exact sum over lights) or 'CLAMP' (the nearest voxel).
+    Point, spot and area lights (as points) are splatted, suns added exactly, others
+    skipped with a warning. Unshadowed.
+
+    Returns a BakeResult: colors (N, 3) float32 in docs/design.md units (Units); timings
+    view_fit, view_pack, view_bin, view_splat (view_far: the far field's part of it),
+    view_shade and, when receivers lie outside, view_outside; info dims, near_far (metres)
+    and clusters (of the far field).
+    """
+    if scene.camera is None:
+        raise VolumeGIError("The view volume follows the scene's perspective camera, and "
+                            "the scene has none: set one in Scene Properties")
+    if not scene.lights:
+        raise VolumeGIError("The view volume lights a scene with its lights, and none is "
+                            "chosen; add one, or switch it on under Lights")
+    progress(0.1, f"Splatting {len(scene.lights)} lights into the view volume")
+    t0 = time.perf_counter()
+    timings, warnings = {}, []
+    camera, points, normals = scene.camera, scene.receiver_points, scene.receiver_normals
+    near, far = _depth_range(scene, tuning)
+    timings['fit'] = time.perf_counter() - t0
+    t_pack = time.perf_counter()
+    records, suns, skipped = pack_lights(scene.lights)
+    timings['pack'] = time.perf_counter() - t_pack
+    if skipped:
+        warnings.append(f"{len(skipped)} lights without power or of an unsupported kind were "
+                        f"skipped: {', '.join(skipped[:5])}{' ...' if len(skipped) > 5 else ''}")
+    if any(light.kind == 'AREA' for light in scene.lights):
+        warnings.append("Area lights are treated as points at their centre with a cosine lobe "
+                        "(soft near-field falloff and size are not modelled)")
+    queue, program = engine.queue, engine.program('viewvol', DEFINES)
+    dims = (*resolution(camera, settings.view_resolution), settings.view_slice_count)
+    volume = build_volume(queue, program, records, camera, near, far, dims, tuning.cutoff,
+                          _splat_taps(settings, tuning), tuning.far_field, timings)
+    try:
+        t1 = time.perf_counter()
+        colors, out = shade(queue, program, volume, points, normals, tuning.mode,
+                            tuning.lookup_taps)
+        timings['shade'] = time.perf_counter() - t1
+        if out.any():
+            t2 = time.perf_counter()
+            count = int(out.sum())
+            if settings.view_outside == 'EXACT':
+                idx = np.flatnonzero(out)
+                colors[idx] = exact_sum(queue, program, points, normals, volume.world_records, idx)
+                warnings.append(f"{count} receivers lie outside the camera's view volume; their "
+                                "light was summed exactly over every light (slower)")
+            else:
+                warnings.append(f"{count} receivers lie outside the camera's view volume; they "
+                                "took the light at the nearest point of the volume (approximate)")
+            timings['outside'] = time.perf_counter() - t2
+    finally:
+        volume.release()
+    if suns:
+        colors = colors + sun_irradiance(normals, suns)
+        warnings.append(f"{len(suns)} sun lights were added exactly (not splatted)")
+    return BakeResult(colors, {f'view_{k}': v for k, v in timings.items()}, warnings,
+                      dict(dims=volume.dims, near_far=(near, far), clusters=volume.clusters))
