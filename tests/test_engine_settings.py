@@ -1,0 +1,344 @@
+"""Every BakeSettings field changes what the engine gives, in the direction it promises.
+
+One check per field, run through Engine.bake as a script would; a new field without a check
+here fails ``test_every_setting_has_a_check``. Each check compares two bakes that differ in
+that field alone, so replacing the field's use inside the engine by a constant turns it red.
+"""
+
+from dataclasses import fields
+
+import numpy as np
+import pytest
+
+from volume_gi_addon import BakeSettings, Engine, Light, SceneData, VolumeGIError, ViewCamera, \
+    primitives
+
+import reference as ref
+
+
+def bake(scene, **settings):
+    return ref.engine().bake(scene, BakeSettings(**settings))
+
+
+# --- Sky light: a white floor, a wall standing on it, a red wall beside --------------------
+
+def sky_scene():
+    floor = primitives.plane((0, 0, 0), (4, 4), (8, 8))
+    wall = primitives.box((-0.1, -2, 0), (0.1, 2, 2), 4) + [-1.0, 0, 0]
+    red = primitives.box((-0.1, -2, 0), (0.1, 2, 2), 4) + [1.0, 0, 0]
+    tris = np.concatenate([floor, wall, red])
+    albedo = np.concatenate([np.full((len(floor) + len(wall), 3), 0.9),
+                             np.tile([0.9, 0.05, 0.05], (len(red), 1))])
+    # Floor points along x (the first near the grey wall, the last near the red one), and
+    # points on the grey wall's face, looking +x, at several heights.
+    x = np.linspace(-0.85, 0.85, 9)
+    floor_pts = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    z = np.linspace(0.05, 1.0, 5)
+    wall_pts = np.column_stack([np.full_like(z, -0.9), np.zeros_like(z), z])
+    pts = np.concatenate([floor_pts, wall_pts])
+    nrm = np.concatenate([np.tile([0.0, 0, 1], (len(x), 1)), np.tile([1.0, 0, 0], (len(z), 1))])
+    return SceneData(tris, albedo, pts, nrm)
+
+
+SKY = sky_scene()
+NEAR_WALL = 0  # floor point 0.15 m from the grey wall
+NEAR_RED = 8  # floor point 0.15 m from the red wall
+WALL_FACE = slice(9, 14)
+
+
+def sky(**settings):
+    return bake(SKY, **dict(dict(method='SKY', resolution=48), **settings)).colors
+
+
+def check_k():
+    dim, dark = sky(k=0.03), sky(k=0.12)
+    assert (dark <= dim + 1e-6).all() and dark[NEAR_WALL, 1] < dim[NEAR_WALL, 1] - 0.05
+
+
+def check_steps():
+    # Each step adds a non-negative term to the extinction sum: more steps, never brighter.
+    few, many = sky(steps=3), sky(steps=7)
+    assert (many <= few + 1e-6).all() and many[NEAR_WALL, 1] < few[NEAR_WALL, 1] - 0.02
+
+
+def check_d0():
+    # Samples start farther out and reach farther: the wall beside the floor point counts
+    # more (samples at 1..64 voxels against 0.25..16).
+    near, far = sky(d0=0.25), sky(d0=1.0)
+    assert far[NEAR_WALL, 1] < near[NEAR_WALL, 1] - 0.02
+
+
+def check_sky_skew():
+    # One cone along N' = normalize(N + skew Z) from a wall's face looking +x, 0.3 m above
+    # the floor: straight out it runs along the floor, bent up 45 degrees it leaves it.
+    wall = primitives.box((-0.2, -2, 0), (0.0, 2, 2.0), 4)
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)), wall])
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), [[0.0, 0.0, 0.3]], [[1.0, 0, 0]])
+    flat, up = (bake(scene, method='SKY', resolution=64, cones=1, sky_skew=skew).colors[0, 1]
+                for skew in (0.0, 1.0))
+    assert up > flat + 0.1, (flat, up)
+
+
+SKY_BOXES = [((-1.1, -2, 0), (-0.9, 2, 2)), ((0.9, -2, 0), (1.1, 2, 2))]
+
+
+def check_cones():
+    # More cones over the hemisphere approach the cosine-weighted sky visibility a path
+    # tracer measures (the floor between the two walls, 2,048 rays a point).
+    truth = ref.hemisphere_visibility(SKY.receiver_points[:9] + [0, 0, 1e-4],
+                                      SKY.receiver_normals[:9], SKY_BOXES, 2048)
+    one, ring = sky(cones=1)[:9, 1], sky(cones=9)[:9, 1]
+    assert np.abs(ring - truth).mean() < 0.8 * np.abs(one - truth).mean()
+
+
+def check_cone_angle():
+    # The outer cones lean further from the normal; their excess is measured against the
+    # receiver's tangent plane, so leaning cones add less: wider is brighter on the open
+    # floor (measured 0.33 at 20 degrees, 0.80 at 70, mid-floor).
+    narrow, wide = sky(cone_angle=20.0), sky(cone_angle=70.0)
+    assert (wide[1:8, 1] > narrow[1:8, 1] + 0.2).all()
+
+
+def check_normal_offset():
+    # The start point moves off the surface by the offset and the excess gets it added back,
+    # so an open plane is unchanged in principle; near another surface the start point comes
+    # closer to it, which darkens (measured near the wall 0.44 at 0, 0.001 at 2 voxels).
+    close, off = sky(normal_offset=0.0), sky(normal_offset=2.0)
+    assert off[NEAR_WALL, 1] < close[NEAR_WALL, 1] - 0.1
+
+
+def check_resolution():
+    # Voxels along the longest side: the grid's longest axis has that many (margin included),
+    # and since trace distances are in voxels the bake changes with it (issue: sky reach in
+    # metres).
+    coarse = bake(SKY, method='SKY', resolution=32)
+    fine = bake(SKY, method='SKY', resolution=96)
+    assert max(coarse.info['dims']) == 32 and max(fine.info['dims']) == 96
+    assert np.abs(fine.colors - coarse.colors).mean() > 0.05
+
+
+def check_bleeding():
+    plain, bled = sky(cones=5), sky(cones=5, bleeding=True)
+    assert np.allclose(plain[:, 0], plain[:, 1])
+    assert bled[NEAR_RED, 0] > bled[NEAR_RED, 1] + 0.05
+
+
+def check_bleed_strength():
+    weak = sky(cones=5, bleeding=True, bleed_strength=0.5)
+    strong = sky(cones=5, bleeding=True, bleed_strength=3.0)
+    assert strong[NEAR_RED, 0] - strong[NEAR_RED, 1] > weak[NEAR_RED, 0] - weak[NEAR_RED, 1] + 0.02
+
+
+# --- Irradiance slices: a box on a floor under a square area light --------------------------
+
+BOX = ((-0.3, -0.3, 0.0), (0.3, 0.3, 0.6))
+LIGHT_AT = (0.0, 0.0, 2.0)
+
+
+def slices_case(size, q0, q1, light_at=LIGHT_AT):
+    """A box on a floor under a size x size light, and a line of floor receivers from q0 to
+    q1 m beside the box's wall; with the ray-traced visibility of the light there."""
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (2, 2)), primitives.box(*BOX)])
+    q = np.linspace(q0, q1, 60)
+    pts = np.column_stack([q, np.zeros_like(q), np.zeros_like(q)])
+    m = np.eye(4)
+    m[:3, 3] = light_at
+    light = Light('AREA', m, (1.0, 1.0, 1.0), 100.0, size=(size, size))
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts,
+                      np.tile([0.0, 0, 1], (len(q), 1)), (light,))
+    return scene, ref.box_visibility(pts, light_at, size, BOX)
+
+
+CONTACT = slices_case(0.3, 0.31, 0.45)  # the first 15 cm from the box's foot
+SHARP = slices_case(0.3, 0.32, 1.2)  # a small light's penumbra
+SOFT = slices_case(1.0, 0.4, 1.2)  # a large light's penumbra
+
+
+def slices_visibility(scene, engine=None, **settings):
+    from volume_gi_addon import slices
+    settings = BakeSettings(**dict(dict(method='SLICES', slice_count=16, slice_resolution=64),
+                                   **settings))
+    colors = (engine or ref.engine()).bake(scene, settings).colors[:, 0]
+    return colors / slices.rect_irradiance(scene.receiver_points, scene.receiver_normals,
+                                           scene.lights[0])
+
+
+def shadow_error(case, **settings):
+    """Mean |visibility - ray-traced visibility| along the case's line of receivers."""
+    scene, traced = case
+    return float(np.abs(slices_visibility(scene, **settings) - traced).mean())
+
+
+def check_slice_count():
+    # Receivers read about a slice above themselves: more slices, contact shadows start
+    # closer to the contact (measured 0.23 at 4 slices, 0.017 at 64).
+    assert shadow_error(CONTACT, slice_count=64, slice_resolution=128) < \
+        0.5 * shadow_error(CONTACT, slice_count=4, slice_resolution=128)
+
+
+def check_slice_resolution():
+    # Finer texels, sharper shadows of a small light (measured 0.070 at 12, 0.006 at 256).
+    assert shadow_error(SHARP, slice_resolution=256) < 0.3 * shadow_error(SHARP, slice_resolution=12)
+
+
+def check_rays():
+    # More rays, a smoother and truer penumbra (measured 0.067 with 1 ray, 0.035 with 16).
+    assert shadow_error(SOFT, rays=16, light_regions=1) < 0.8 * shadow_error(SOFT, rays=1,
+                                                                              light_regions=1)
+
+
+def check_light_regions():
+    # One channel narrows a wide penumbra (test_engine_slices pins why); regions widen it
+    # back (measured 0.035 with one, 0.022 with 2 x 2).
+    assert shadow_error(SOFT, light_regions=2, rays=16) < 0.8 * shadow_error(SOFT, light_regions=1,
+                                                                              rays=16)
+
+
+def check_ray_pattern():
+    # The same rays on one regular grid for every slice, or shifted from slice to slice: both
+    # keep the penumbra; they differ in where its steps fall.
+    scene, traced = SOFT
+    grid = slices_visibility(scene, ray_pattern='GRID', rays=4, light_regions=1)
+    spread = slices_visibility(scene, ray_pattern='HAMMERSLEY', rays=4, light_regions=1)
+    assert np.abs(grid - spread).max() > 0.02
+    assert np.abs(spread - traced).mean() < 0.1 and np.abs(grid - traced).mean() < 0.1
+
+
+def check_shadow_filter():
+    # A box filter widens every edge: the rise from 10 % to 90 % visibility across a small
+    # light's shadow edge gets longer (measured 0.089 m unfiltered, 0.134 m over 6 texels).
+    scene, _ = SHARP
+    q = scene.receiver_points[:, 0]
+
+    def rise(**settings):
+        v = slices_visibility(scene, slice_resolution=128, **settings)
+        return q[v > 0.9].min() - q[v > 0.1].min()
+    assert rise(shadow_filter=6.0) > 1.3 * rise()
+
+
+def check_slice_refresh():
+    # After the light moves, a QUARTER refresh redoes a quarter of the slices and so lags
+    # behind a full update; ALL is the full update.
+    here, _ = SOFT
+    there, _ = slices_case(1.0, 0.4, 1.2, light_at=(0.0, 0.0, 2.3))  # same grid, new depths
+    full = slices_visibility(there, Engine())
+    for refresh, lags in (('ALL', False), ('QUARTER', True)):
+        e = Engine()
+        slices_visibility(here, e, slice_refresh=refresh)
+        got = slices_visibility(there, e, slice_refresh=refresh)
+        assert (np.abs(got - full).max() > 1e-3) == lags, refresh
+
+
+# --- View volume: a floor under point lights, seen by a camera -------------------------------
+
+def view_scene(outside=False):
+    g = np.linspace(-2, 2, 41)
+    x, y = np.meshgrid(g, g)
+    pts = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+    if outside:  # receivers behind the camera
+        pts = np.concatenate([pts, pts[:50] + [0, -9.0, 0]])
+    lights = []
+    for i, (px, py, pz) in enumerate([(-1.2, 0.3, 0.4), (0.8, -0.6, 0.3), (0.2, 1.1, 0.8)]):
+        m = np.eye(4)
+        m[:3, 3] = (px, py, pz)
+        lights.append(Light('POINT', m, (1.0, 1.0, 1.0), 40.0, name=f'P{i}'))
+    camera = ViewCamera.look_at((0.0, -5.0, 3.0), (0.0, 0.0, 0.0))
+    return SceneData(primitives.plane((0, 0, 0), (4, 4)), np.full((2, 3), 0.8), pts,
+                     np.tile([0.0, 0, 1], (len(pts), 1)), tuple(lights), camera=camera)
+
+
+VIEW = view_scene()
+VIEW_EXACT = ref.exact_irradiance(VIEW.receiver_points, VIEW.receiver_normals, VIEW.lights)
+
+
+def view_error(**settings):
+    colors = bake(VIEW, method='VIEW_VOLUME', **settings).colors
+    return float(np.sqrt(np.mean((colors - VIEW_EXACT) ** 2)) / VIEW_EXACT.mean())
+
+
+def check_view_slice_count():
+    assert view_error(view_slice_count=32) < 0.8 * view_error(view_slice_count=3)
+
+
+def check_view_resolution():
+    assert view_error(view_resolution=160) < 0.8 * view_error(view_resolution=16)
+
+
+def check_view_filter():
+    # The talk's aliasing: a light sliding in depth through few slices makes the baked total
+    # jump; blurring each light over a slice spacing at splat time steadies it.
+    def largest_step(view_filter):
+        ratio = []
+        for y in np.linspace(0.0, 2.0, 9):
+            m = np.eye(4)
+            m[:3, 3] = (0.2, y, 0.6)
+            scene = SceneData(VIEW.triangles, VIEW.triangle_albedo, VIEW.receiver_points,
+                              VIEW.receiver_normals, (Light('POINT', m, (1, 1, 1), 30.0),),
+                              camera=VIEW.camera)
+            got = bake(scene, method='VIEW_VOLUME', view_slice_count=6, view_filter=view_filter)
+            ratio.append(got.colors.sum() / ref.exact_irradiance(
+                scene.receiver_points, scene.receiver_normals, scene.lights).sum())
+        return np.abs(np.diff(ratio)).max()
+    assert largest_step('SPLAT') < 0.8 * largest_step('NONE')
+
+
+def check_view_outside():
+    scene = view_scene(outside=True)
+    behind = slice(len(scene.receiver_points) - 50, None)
+    exact = ref.exact_irradiance(scene.receiver_points, scene.receiver_normals, scene.lights)
+    summed = bake(scene, method='VIEW_VOLUME', view_outside='EXACT')
+    clamped = bake(scene, method='VIEW_VOLUME', view_outside='CLAMP')
+    ref.compare('view_outside_exact', summed.colors[behind], exact[behind],
+                max_abs=1e-4 * exact.max())
+    assert np.abs(clamped.colors[behind] - exact[behind]).max() > 0.01 * exact.max()
+
+
+# --- Method and machine settings ---------------------------------------------------------------
+
+def check_method():
+    # The same scene (lights and a world) baked three ways: the sky ignores the lights and
+    # stays under the world's value; the two light methods scale with the lights' power.
+    base, _ = SOFT
+    scene = SceneData(base.triangles, base.triangle_albedo, base.receiver_points,
+                      base.receiver_normals, base.lights + VIEW.lights, camera=VIEW.camera)
+    brighter = SceneData(scene.triangles, scene.triangle_albedo, scene.receiver_points,
+                         scene.receiver_normals, tuple(
+                             Light(l.kind, l.matrix, l.color, 2 * l.power, size=l.size, name=l.name)
+                             for l in scene.lights), camera=scene.camera)
+    out = {}
+    for method in ('SKY', 'SLICES', 'VIEW_VOLUME'):
+        once = bake(scene, method=method, resolution=32, slice_count=8, slice_resolution=32)
+        twice = bake(brighter, method=method, resolution=32, slice_count=8, slice_resolution=32)
+        out[method] = once.colors
+        ratio = twice.colors.sum() / once.colors.sum()
+        assert ratio == pytest.approx(1.0 if method == 'SKY' else 2.0, rel=1e-3), method
+    assert out['SKY'].max() <= 1.0 + 1e-6
+    assert not np.allclose(out['SLICES'], out['VIEW_VOLUME'], rtol=0.05)
+
+
+def check_memory_mb():
+    big = BakeSettings(method='SLICES', slice_resolution=512, slice_count=64)
+    with pytest.raises(VolumeGIError, match='Slice Resolution'):
+        ref.engine().bake(SOFT[0], big.replace(memory_mb=64))
+    assert len(ref.engine().bake(SOFT[0], big.replace(slice_resolution=64, memory_mb=64)).colors)
+
+
+def check_device():
+    e = Engine()
+    with pytest.raises(VolumeGIError, match="No OpenCL device matches 'no such device'"):
+        e.bake(SOFT[0], BakeSettings(device='no such device'))
+    assert e.bake(SOFT[0], BakeSettings(device='portable')).colors.any()  # PoCL, by name
+
+
+CHECKS = {name[len('check_'):]: check for name, check in globals().items()
+          if name.startswith('check_')}
+
+
+def test_every_setting_has_a_check():
+    assert sorted(CHECKS) == sorted(f.name for f in fields(BakeSettings))
+
+
+@pytest.mark.parametrize('name', [f.name for f in fields(BakeSettings)])
+def test_setting_changes_the_bake_as_it_promises(name):
+    assert name in CHECKS, f"BakeSettings.{name} has no check in this file"
+    CHECKS[name]()
