@@ -147,11 +147,11 @@ def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
     zr[1:, ..., 1] = np.where(occupied[1:], hi, -slices.EMPTY)
     stack = slices.SliceStack(frame, depths, np.array([-1.0, -0.7]), 0.1, (nx, ny), zr,
                               pool=e.memory.pool)
-    slices.propagate(e.queue, program(), stack, rays=8, regions=2)
+    slices.propagate(e.queue, program(), stack, rays=8, regions=2, pattern='HAMMERSLEY')
     got = slices.stack_array(e.queue, stack)
     expected = np.ones_like(got, np.float64)
     for s in range(1, s_count):
-        samples = slices.light_samples(frame, stack, 2, 2, s).reshape(4, 2, 2)
+        samples = slices.light_samples(frame, stack, 2, 2, s, 'HAMMERSLEY').reshape(4, 2, 2)
         expected[s] = ref.propagate_slice(got[s - 1].astype(np.float64), zr[s], samples,
                                           depths[s], depths[1] - depths[0])
     # Fed the kernel's own previous slice, so only one slice's float32 rounding shows: 1e-6.
@@ -161,7 +161,7 @@ def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
     # case for it) max 0.035, mean 1.6e-4 over all slices.
     every_ray = np.ones_like(got, np.float64)
     for s in range(1, s_count):
-        samples = slices.light_samples(frame, stack, 2, 2, s).reshape(4, 2, 2)
+        samples = slices.light_samples(frame, stack, 2, 2, s, 'HAMMERSLEY').reshape(4, 2, 2)
         every_ray[s] = ref.propagate_slice(got[s - 1].astype(np.float64), zr[s], samples,
                                            depths[s], depths[1] - depths[0], merge=False)
     ref.compare('slices_propagate_every_ray', got, every_ray, max_abs=0.05, mean_abs=5e-4)

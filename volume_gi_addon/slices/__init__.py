@@ -149,8 +149,8 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     if old is not None:
         old.release()
     t2 = time.perf_counter()
-    propagate(queue, program, stack, settings.rays, phase, stride, settings.light_regions,
-              settings.ray_pattern)
+    propagate(queue, program, stack, settings.rays, settings.light_regions, settings.ray_pattern,
+              phase, stride)
     t3 = time.perf_counter()
     # Recompute the lookups against the final stack (its texel/delta may differ slightly
     # from the probe fit because the lookup points widened it).

@@ -7,7 +7,7 @@ import pyopencl as cl
 from ..clctx import padded, upload, LOCAL_SIZE
 
 
-def lookup_points(frame, points, normals, texel, delta, normal_bias=2.0, depth_bias=1.0):
+def lookup_points(frame, points, normals, texel, delta, normal_bias, depth_bias):
     """Where each receiver reads the stack, in light space (N, 3) float64.
 
     A receiver's own surface lies in the slab it sits in, so the slice just behind it is dark;

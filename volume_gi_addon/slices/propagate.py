@@ -10,8 +10,7 @@ from .sampling import light_samples
 from .stack import W
 
 
-def propagate(queue, program, stack, rays=16, phase=0, stride=1, regions=2,
-              pattern='HAMMERSLEY'):
+def propagate(queue, program, stack, rays, regions, pattern, phase=0, stride=1):
     """Carry visibility through ``stack`` from the light outward, on the device.
 
     rays: rays per texel, spread over regions x regions equal parts of the light (rounded up

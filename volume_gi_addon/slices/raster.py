@@ -113,7 +113,7 @@ def rasterise_slabs(queue, program, pool, light_tris, depths, origin, texel, dim
     return zrange, flags.astype(bool)
 
 
-def build_stack(queue, program, pool, frame, light_tris, lit_points, slice_count=64, slice_res=256,
+def build_stack(queue, program, pool, frame, light_tris, lit_points, slice_count, slice_res,
                 old=None, stride=1, phase=0):
     """The geometry of one light's stack (slabs on the device; ``propagate`` makes ``vis``).
 

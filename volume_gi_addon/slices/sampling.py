@@ -3,7 +3,7 @@
 import numpy as np
 
 
-def light_samples(frame, stack, per_region, grid, slice_index, pattern='HAMMERSLEY'):
+def light_samples(frame, stack, per_region, grid, slice_index, pattern):
     """(grid*grid*per_region, 2) float32 stratified points on the light, in the stack's texel
     units, region-major: region (gx, gy) of a grid x grid split of the light's parameter
     square gets per_region points. An array of slice indices gives one such set per index
