@@ -17,9 +17,12 @@ def register():
             bpy.utils.register_class(cls)
     bpy.types.Scene.volume_gi = bpy.props.PointerProperty(type=ops.VolumeGISceneSettings)
     bpy.types.Object.volume_gi = bpy.props.PointerProperty(type=ops.VolumeGILightSettings)
+    bpy.app.handlers.load_post.append(ops.preview.on_load_post)
 
 
 def unregister():
+    if ops.preview.on_load_post in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.remove(ops.preview.on_load_post)
     ops.preview.stop()
     ops.bake.release_engine()
     del bpy.types.Object.volume_gi

@@ -71,7 +71,7 @@ def main():
         stages = []
         for _ in range(args.runs):
             t = {}
-            vol = build_volume(queue, program, records, camera, near, far, dims, cutoff,
+            vol = build_volume(queue, program, records, camera, near, far, dims, cutoff, 1, True,
                                timings=t)
             stages.append(t)
             entries = vol.bin_entries
@@ -86,7 +86,7 @@ def main():
         for m in RECEIVERS:
             pts, nrm = pts_all[:m], nrm_all[:m]
             (colors, _), row[f'shade_{m}'] = timed(
-                lambda: shade(queue, program, vol, pts, nrm), args.runs)
+                lambda: shade(queue, program, vol, pts, nrm, 'coherence', 1), args.runs)
             row[f'total_{m}'] = row['pack'] + row['bin'] + row['splat'] + row[f'shade_{m}']
             # The exact per-light sum (numpy, float64, vectorised), on a subset when long.
             sub = m if n * m <= 2e7 else EXACT_SUBSET
@@ -110,9 +110,9 @@ def main():
         exact_sub = exact_irradiance(pts, nrm, scene_lights)
         for key, key_cutoff, far_field in (('', cutoff, True), ('_no_far_field', cutoff, False),
                                            ('_no_cutoff', 0.0, True)):
-            vol = build_volume(queue, program, records, camera, near, far, dims, key_cutoff,
-                               far_field=far_field)
-            colors, _ = shade(queue, program, vol, pts, nrm)
+            vol = build_volume(queue, program, records, camera, near, far, dims, key_cutoff, 1,
+                               far_field)
+            colors, _ = shade(queue, program, vol, pts, nrm, 'coherence', 1)
             vol.release()
             err = colors - exact_sub
             row[f'rel_rmse{key}_{EXACT_SUBSET}'] = float(np.sqrt(np.mean(err ** 2))

@@ -35,13 +35,15 @@ class VolumeGIPreferences(bpy.types.AddonPreferences):
 
 
 def preferences(context=None):
-    """This extension's VolumeGIPreferences."""
-    return (context or bpy.context).preferences.addons[ADDON].preferences
+    """This extension's VolumeGIPreferences, or None when it was registered by a script's own
+    ``register()`` rather than enabled as an extension (then there are none)."""
+    addon = (context or bpy.context).preferences.addons.get(ADDON)
+    return addon.preferences if addon is not None else None
 
 
 def bake_settings(scene):
     """The BakeSettings of a bake of ``scene``: its ``scene.volume_gi``, and the machine's
-    device and memory limit from the preferences."""
-    prefs = preferences()
+    device and memory limit from the preferences (the defaults without them)."""
+    prefs = preferences() or DEFAULT
     settings = BakeSettings.from_object(scene.volume_gi)
     return settings.replace(**{name: getattr(prefs, name) for name in MACHINE_SETTINGS})

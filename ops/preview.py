@@ -21,7 +21,7 @@ VIEW_POLL_SECONDS = 0.25
 # writes) come as geometry updates of Mesh data and do not trigger a re-bake.
 LIGHTING_TYPES = (bpy.types.Light, bpy.types.Camera, bpy.types.World)
 
-_state = {'running': False, 'busy': False, 'error': '', 'view': None}
+_state = {'scene': None, 'busy': False, 'error': '', 'view': None}  # scene: as_pointer()
 
 
 def viewport_camera(region_3d, aspect=None):
@@ -63,14 +63,14 @@ def _lighting_changed(depsgraph):
 
 @bpy.app.handlers.persistent
 def on_depsgraph_update(scene, depsgraph):
-    if _state['running'] and not _state['busy'] and _lighting_changed(depsgraph):
+    if is_running(scene) and not _state['busy'] and _lighting_changed(depsgraph):
         rebake(scene, depsgraph, _state['view'])
 
 
 def _poll_view():
     """Timer: follow the viewport's view with the View Volume method."""
     scene = bpy.context.scene
-    if scene is None or not _state['running']:
+    if scene is None or not is_running(scene):
         return None  # unregisters the timer
     region = _viewport_region()
     if region is not None and scene.volume_gi.method == 'VIEW_VOLUME':
@@ -83,18 +83,20 @@ def _poll_view():
 
 @bpy.app.handlers.persistent
 def on_load_post(*args):
-    """A file was loaded: its scene is not the one the preview followed."""
+    """A file was loaded: its scenes are not the one the preview followed. Registered for as
+    long as the extension is (it must not remove itself while Blender runs the handlers)."""
     stop()
 
 
-def is_running():
-    return _state['running']
+def is_running(scene=None):
+    """Whether the preview runs (for ``scene``, when given)."""
+    if scene is None:
+        return _state['scene'] is not None
+    return _state['scene'] == scene.as_pointer()
 
 
 def start(scene, depsgraph):
-    _state['running'] = True
-    if on_load_post not in bpy.app.handlers.load_post:
-        bpy.app.handlers.load_post.append(on_load_post)
+    _state['scene'] = scene.as_pointer()
     if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
     if not bpy.app.timers.is_registered(_poll_view):
@@ -103,9 +105,7 @@ def start(scene, depsgraph):
 
 
 def stop():
-    _state['running'] = False
-    if on_load_post in bpy.app.handlers.load_post:
-        bpy.app.handlers.load_post.remove(on_load_post)
+    _state['scene'] = None
     if on_depsgraph_update in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.remove(on_depsgraph_update)
     if bpy.app.timers.is_registered(_poll_view):
@@ -124,10 +124,10 @@ class VOLUME_GI_OT_preview(bpy.types.Operator):
     bl_label = "Live Preview"
 
     def execute(self, context):
-        if not is_running():
+        was_here = is_running(context.scene)
+        stop()  # the preview follows one scene: pressed in another, it moves there
+        if not was_here:
             start(context.scene, context.evaluated_depsgraph_get())
             if last_error():
                 self.report({'WARNING'}, last_error())
-        else:
-            stop()
         return {'FINISHED'}

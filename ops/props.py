@@ -5,6 +5,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ..volume_gi_addon import BakeSettings
+from ..volume_gi_addon.settings import LIMITS
 
 # The engine's defaults are the one source: a property here only adds UI limits and text.
 DEFAULT = BakeSettings()
@@ -37,7 +38,7 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
     resolution: IntProperty(
         name="Resolution",
         description="Voxels along the longest side of the scene's bounds",
-        default=DEFAULT.resolution, min=8, max=1024, soft_min=32, soft_max=256,
+        default=DEFAULT.resolution, min=LIMITS['resolution'][0], max=LIMITS['resolution'][1], soft_min=32, soft_max=256,
     )
     k: FloatProperty(
         name="k",
@@ -55,12 +56,12 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         name="Steps",
         description="Samples per cone; sample i reads blur level i, so more steps see "
                     "farther occluders",
-        default=DEFAULT.steps, min=1, max=10,
+        default=DEFAULT.steps, min=LIMITS['steps'][0], max=LIMITS['steps'][1],
     )
     sky_skew: FloatProperty(
         name="Sky Skew",
-        description="Bend traces from the surface normal (0) toward straight up (1), "
-                    "where the sky is",
+        description="Bend traces from the surface normal toward +Z, where the sky is: the "
+                    "trace axis is the normal plus this much of +Z (1 tilts a wall's by 45°)",
         default=DEFAULT.sky_skew, min=0.0, max=1.0, subtype='FACTOR',
     )
     cones: IntProperty(
@@ -94,12 +95,12 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         name="Slices",
         description="Slices per area light, parallel to it: more resolve thinner occluders "
                     "along the light's axis",
-        default=DEFAULT.slice_count, min=2, max=512, soft_max=128,
+        default=DEFAULT.slice_count, min=LIMITS['slice_count'][0], max=LIMITS['slice_count'][1], soft_max=128,
     )
     slice_resolution: IntProperty(
         name="Slice Resolution",
         description="Texels along each slice's longer side: more give sharper contact shadows",
-        default=DEFAULT.slice_resolution, min=8, max=2048, soft_min=32, soft_max=512,
+        default=DEFAULT.slice_resolution, min=LIMITS['slice_resolution'][0], max=LIMITS['slice_resolution'][1], soft_min=32, soft_max=512,
     )
     rays: IntProperty(
         name="Rays",
@@ -110,7 +111,7 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         name="Light Regions",
         description="Split each area light into n x n parts with their own visibility: more "
                     "give truer wide penumbrae, at more memory and time",
-        default=DEFAULT.light_regions, min=1, max=4,
+        default=DEFAULT.light_regions, min=LIMITS['light_regions'][0], max=LIMITS['light_regions'][1],
     )
     ray_pattern: EnumProperty(
         name="Ray Pattern",
@@ -141,12 +142,12 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
     view_slice_count: IntProperty(
         name="View Slices",
         description="Slices parallel to the camera's image, evenly spaced in 1/depth",
-        default=DEFAULT.view_slice_count, min=2, max=256, soft_max=64,
+        default=DEFAULT.view_slice_count, min=LIMITS['view_slice_count'][0], max=LIMITS['view_slice_count'][1], soft_max=64,
     )
     view_resolution: IntProperty(
         name="View Resolution",
         description="Voxels across the image; the height follows the camera's aspect",
-        default=DEFAULT.view_resolution, min=8, max=4096, soft_min=32, soft_max=640,
+        default=DEFAULT.view_resolution, min=LIMITS['view_resolution'][0], max=LIMITS['view_resolution'][1], soft_min=32, soft_max=640,
     )
     view_filter: EnumProperty(
         name="Filter",

@@ -30,7 +30,7 @@ class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
         col.prop(props, "only_selected")
         layout.use_property_split = False
         layout.operator("volume_gi.bake", icon='RENDER_STILL')
-        running = preview.is_running()
+        running = preview.is_running(context.scene)
         layout.operator("volume_gi.preview", icon='PAUSE' if running else 'PLAY',
                         text="Stop Live Preview" if running else "Live Preview", depress=running)
         error = preview.last_error() if running else ''
@@ -127,6 +127,10 @@ class VIEW3D_PT_volume_gi_advanced(VolumeGIPanelMixin, bpy.types.Panel):
     def draw(self, context):
         _, layout = self.split_layout(context)
         prefs = preferences(context)
+        if prefs is None:
+            layout.label(text="Not enabled as an extension: default device and limit",
+                         icon='INFO')
+            return
         for name in MACHINE_SETTINGS:
             layout.prop(prefs, name)
         layout.label(text="Kept in the preferences, for every file", icon='PREFERENCES')

@@ -124,3 +124,12 @@ def test_unusable_attribute_name_is_refused_before_baking(bpy):
         bpy.ops.volume_gi.bake()
     assert np.array_equal(read_color(box.data, NAME), before)
     assert NAME not in floor.data.attributes
+
+
+def test_without_preferences_the_bake_takes_the_default_device_and_limit(bpy, volume_gi,
+                                                                          monkeypatch):
+    # A script that calls register() itself has no add-on preferences to read.
+    monkeypatch.setattr(volume_gi.ops.prefs, 'ADDON', 'not_an_enabled_addon')
+    assert volume_gi.ops.prefs.preferences() is None
+    settings = volume_gi.ops.prefs.bake_settings(bpy.context.scene)
+    assert (settings.device, settings.memory_mb) == ('', 2048)

@@ -102,3 +102,47 @@ def test_loading_a_file_stops_the_preview(preview, volume_gi, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=path)
     assert not running()
     assert volume_gi.ops.preview.on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post
+
+
+def test_the_preview_follows_its_own_scene_only(preview, volume_gi):
+    bpy = preview
+    floor, light = box_under_area_light(bpy)
+    here = bpy.context.scene
+    here.volume_gi.method = 'SLICES'
+    other = bpy.data.scenes.new('Other')
+    other.volume_gi.method = 'SLICES'
+    mesh = bpy.data.meshes.new('Elsewhere')
+    mesh.from_pydata([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], [], [(0, 1, 2, 3)])
+    other.collection.objects.link(bpy.data.objects.new('Elsewhere', mesh))
+    other_light = bpy.data.objects.new('Lamp', bpy.data.lights.new('Lamp', 'AREA'))
+    other_light.location = (0, 0, 2)
+    other.collection.objects.link(other_light)
+    bpy.ops.volume_gi.preview()
+    assert volume_gi.ops.preview.is_running(here) and not volume_gi.ops.preview.is_running(other)
+    other_light.location.x += 0.5
+    other.view_layers[0].update()  # runs the depsgraph handler for the other scene
+    assert 'VolumeGI' not in mesh.color_attributes, "the other scene is left alone"
+    light.location.x += 0.5
+    bpy.context.view_layer.update()
+    assert 'VolumeGI' in floor.data.color_attributes
+
+
+def test_other_load_handlers_still_run(preview, volume_gi, tmp_path):
+    # Our load_post handler stays registered while it runs, so Blender's walk over the
+    # handler list skips none of those after it.
+    bpy = preview
+    handlers = bpy.app.handlers.load_post
+    assert volume_gi.ops.preview.on_load_post in handlers, "kept through the fixture's load"
+    seen = []
+
+    @bpy.app.handlers.persistent
+    def after(*args):
+        seen.append(True)
+    bpy.app.handlers.load_post.append(after)
+    try:
+        path = str(tmp_path / 'empty.blend')
+        bpy.ops.wm.save_as_mainfile(filepath=path)
+        bpy.ops.wm.open_mainfile(filepath=path)
+    finally:
+        handlers.remove(after)
+    assert seen and volume_gi.ops.preview.on_load_post in handlers

@@ -173,3 +173,23 @@ def test_no_opencl_device_says_how_to_get_pocl(monkeypatch):
     monkeypatch.setitem(__import__('sys').modules, 'pyopencl', None)  # not installed at all
     with pytest.raises(VolumeGIError, match='pip install pyopencl pocl-binary-distribution'):
         Engine().bake(scene, BakeSettings())
+
+
+def test_memory_other_methods_keep_is_given_up_when_a_bake_needs_it():
+    from volume_gi_addon import Light
+    tris = box_on_floor()
+    pts, nrm = face_points(tris)
+    m = np.eye(4)
+    m[:3, 3] = (0, 0, 3)
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, nrm,
+                      lights=(Light('AREA', m, (1, 1, 1), 100.0, size=(1, 1)),))
+    e = Engine()
+    e.bake(scene, BakeSettings(resolution=96))
+    sky_bytes = e.memory.kept('SKY').bytes
+    assert e.memory.kept('SKY').items and sky_bytes > 10 * 2**20
+    slices = BakeSettings(method='SLICES', slice_count=8, slice_resolution=64)
+    e.bake(scene, slices)
+    assert e.memory.kept('SKY').items, "room for both: the pyramid stays for the next sky bake"
+    need = e.memory.kept('SLICES').bytes
+    e.bake(scene, slices.replace(memory_mb=-(-(need + sky_bytes) // 2**20) - 1))
+    assert not e.memory.kept('SKY').items and e.memory.kept('SLICES').items

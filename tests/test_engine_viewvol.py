@@ -177,8 +177,7 @@ def test_splat_kernel_matches_numpy(cl, cutoff, taps):
     records = pack_lights(random_lights(40))[0]
     near, far, _ = fit_depth_range(CAMERA, floor()[0])
     # The near splat alone (the far field has its own tests below).
-    vol = build_volume(queue, prog, records, CAMERA, near, far, (48, 27, 8), cutoff, taps,
-                       far_field=False)
+    vol = build_volume(queue, prog, records, CAMERA, near, far, (48, 27, 8), cutoff, taps, False)
     got = vol.array(queue)
     vol.release()
     expected = splat_ref(vol)
@@ -225,11 +224,11 @@ def test_far_field_point_lights_match_numpy(cl):
     records = pack_lights(lights)[0]
     near, far, _ = fit_depth_range(CAMERA, floor()[0])
     dims = (48, 27, 8)
-    vol = build_volume(queue, prog, records, CAMERA, near, far, dims, 0.05)
+    vol = build_volume(queue, prog, records, CAMERA, near, far, dims, 0.05, 1, True)
     got = vol.array(queue)
     vol.release()
     assert vol.far_field and 1 < vol.clusters < len(lights)
-    full = build_volume(queue, prog, records, CAMERA, near, far, dims, 0.0)
+    full = build_volume(queue, prog, records, CAMERA, near, far, dims, 0.0, 1, True)
     expected = splat_ref(full)
     full.release()
     scale = np.abs(expected).max(axis=(0, 1, 2))[:4]
@@ -261,7 +260,8 @@ def test_far_field_keeps_the_light_of_many_lights(cl, n):
     if n == 1000:  # the no-cut-off volume at 10,000 lights takes seconds
         near, far, _ = fit_depth_range(camera, pts)
         records = pack_lights(lights)[0]
-        vols = [build_volume(queue, prog, records, camera, near, far, default_dims(camera), c)
+        vols = [build_volume(queue, prog, records, camera, near, far, default_dims(camera), c,
+                             1, True)
                 for c in (TUNING.cutoff, 0.0)]
         A = [volume_at(v, v.array(queue), pts)[:, :3] for v in vols]
         for v in vols:
@@ -279,7 +279,7 @@ def test_no_seam_at_the_cut_off_radius():
     pts_floor, _ = floor()
     near, far, _ = fit_depth_range(CAMERA, pts_floor)
     records = pack_lights(lights)[0]
-    radii = plan_volume(records, CAMERA, near, far, default_dims(CAMERA), TUNING.cutoff).radii
+    radii = plan_volume(records, CAMERA, near, far, default_dims(CAMERA), TUNING.cutoff, 1).radii
     i = int(np.argmax(radii))
     p0 = records[i, 0, :3].astype(np.float64)
     R = float(radii[i])
@@ -324,7 +324,7 @@ def test_shade_kernel_matches_numpy(cl, mode, taps):
     pts = np.concatenate([pts, [[0, -9, 3], [40, 0, 0], [0, 60, 0]]]).astype(np.float32)
     nrm = np.concatenate([nrm, [[0, 0, 1]] * 3]).astype(np.float32)
     vol = build_volume(queue, prog, pack_lights(random_lights(30))[0], CAMERA, near, far,
-                       (*resolution(CAMERA, 96), 12), TUNING.cutoff)
+                       (*resolution(CAMERA, 96), 12), TUNING.cutoff, 1, True)
     arr = vol.array(queue).astype(np.float64)
     got, outside = shade(queue, prog, vol, pts, nrm, mode, taps)
     vol.release()

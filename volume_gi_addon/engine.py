@@ -5,8 +5,8 @@ Every technique is a module with the same shape (docs/design.md, "Techniques"):
 
     bake(scene, settings, engine, progress) -> BakeResult
     estimate_bytes(scene, settings) -> device bytes the bake needs at most
-    SIZE_SETTING, SIZE_LABEL, SIZE_MIN: the BakeSettings field that sizes its volumes, its
-        name in the panel and its smallest value (the memory check names one that fits)
+    SIZE_SETTING, SIZE_LABEL: the BakeSettings field that sizes its volumes and its name in
+        the panel (the memory check names a value of it that fits)
 
 ``scene`` is a validated SceneData, ``settings`` the BakeSettings as they are (no renaming),
 ``engine`` this Engine: ``queue``, ``program(name, defines)`` and ``memory``.
@@ -18,6 +18,7 @@ import time
 from . import clctx
 from .memory import DeviceMemory, enforce_budget
 from .result import silent
+from .settings import LIMITS
 
 TECHNIQUES = {'SKY': 'sky', 'SLICES': 'slices', 'VIEW_VOLUME': 'viewvol'}
 
@@ -25,12 +26,13 @@ TECHNIQUES = {'SKY': 'sky', 'SLICES': 'slices', 'VIEW_VOLUME': 'viewvol'}
 class Engine:
     """Create once and keep: bakes reuse the OpenCL context, programs and kept volumes.
 
-    ``device`` is '' for PoCL's CPU device or a substring of another OpenCL device's name;
-    the environment variable VOLUME_GI_CL_DEVICE overrides an empty setting.
+    Each bake runs on ``settings.device``: '' for PoCL's CPU device (or the one the
+    environment variable VOLUME_GI_CL_DEVICE names), else a substring of another OpenCL
+    device's name. ``device`` is the one in use.
     """
 
-    def __init__(self, device=''):
-        self.device = device
+    def __init__(self):
+        self.device = ''
         self._queue = None
         self._programs = {}
         self.memory = DeviceMemory()
@@ -65,9 +67,13 @@ class Engine:
         self.use_device(settings.device)
         self.queue  # first, so a missing OpenCL gets its VolumeGIError before any import
         technique = self.technique(settings.method)
-        enforce_budget(lambda s: technique.estimate_bytes(scene, s), settings,
-                       technique.SIZE_SETTING, technique.SIZE_LABEL, technique.SIZE_MIN)
+        need = enforce_budget(lambda s: technique.estimate_bytes(scene, s), settings,
+                              technique.SIZE_SETTING, technique.SIZE_LABEL,
+                              LIMITS[technique.SIZE_SETTING][0])
+        if need + self.memory.held_bytes(besides=settings.method) > settings.memory_mb * 2**20:
+            self.memory.release(besides=settings.method)  # what the others keep must go
         result = technique.bake(scene, settings, self, report)
+        self.memory.kept(settings.method).bytes = need
         if scene.extra['dropped_faces']:
             result.warnings.insert(0, f"{scene.extra['dropped_faces']} zero-area faces were ignored")
         result.timings['total'] = time.perf_counter() - t0

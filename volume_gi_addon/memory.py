@@ -55,13 +55,14 @@ class Kept:
         self.key = None
         self.items = {}
         self.state = {}
+        self.bytes = 0  # the estimate of the bake that made the items: what they hold at most
 
     def release(self):
         for item in self.items.values():
             item.release()
         self.items.clear()
         self.state.clear()
-        self.key = None
+        self.key, self.bytes = None, 0
 
 
 class DeviceMemory:
@@ -75,10 +76,17 @@ class DeviceMemory:
         """The Kept of ``technique`` (its method name), made empty on first use."""
         return self._kept.setdefault(technique, Kept())
 
-    def release(self):
-        """Free everything: kept objects first (they may hand buffers to the pool), then the pool."""
-        for kept in self._kept.values():
-            kept.release()
+    def held_bytes(self, besides=None):
+        """Device bytes held between bakes by every technique but ``besides``, and the pool."""
+        return self.pool.kept_bytes + sum(kept.bytes for name, kept in self._kept.items()
+                                          if name != besides and kept.items)
+
+    def release(self, besides=None):
+        """Free everything (but what technique ``besides`` keeps): kept objects first (they may
+        hand buffers to the pool), then the pool."""
+        for name, kept in self._kept.items():
+            if name != besides:
+                kept.release()
         self.pool.release()
 
 
@@ -94,7 +102,12 @@ def enforce_budget(estimate, settings, setting, label, low):
     if need <= budget:
         return need
     value = getattr(settings, setting)
-    fits = lambda v: estimate(settings.replace(**{setting: v})) <= budget  # noqa: E731
+
+    def fits(v):
+        try:
+            return estimate(settings.replace(**{setting: v})) <= budget
+        except VolumeGIError:  # no bake at all at that size (e.g. too few voxels a slice)
+            return False
     hint = f"no {label} fits"
     if fits(low):
         lo, hi = low, value  # fits(lo), not fits(hi)
@@ -103,5 +116,5 @@ def enforce_budget(estimate, settings, setting, label, low):
             lo, hi = (mid, hi) if fits(mid) else (lo, mid)
         hint = f"{label} {lo} fits"
     raise VolumeGIError(f"This bake needs about {need / 2**20:.0f} MB of device memory, over "
-                        f"the {settings.memory_mb} MB limit; {hint} (or raise the limit in the "
-                        "add-on's preferences)")
+                        f"the {settings.memory_mb} MB limit; {hint} (or raise the limit: "
+                        "memory_mb, in Blender the extension's preferences)")

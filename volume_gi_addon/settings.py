@@ -9,6 +9,11 @@ RAY_PATTERNS = ('HAMMERSLEY', 'GRID')
 SLICE_REFRESH = {'ALL': 1, 'HALF': 2, 'QUARTER': 4}  # share of the slices each bake redoes
 VIEW_FILTERS = ('NONE', 'SPLAT')
 VIEW_OUTSIDE = ('EXACT', 'CLAMP')
+# Inclusive bounds of the integer settings that size a bake: validation, the memory check's
+# search for a size that fits, and the Blender properties all read them here.
+LIMITS = {'resolution': (8, 1024), 'steps': (1, 10), 'slice_count': (2, 512),
+          'slice_resolution': (8, 2048), 'light_regions': (1, 4), 'view_slice_count': (2, 256),
+          'view_resolution': (8, 4096)}
 
 
 @dataclass(frozen=True)
@@ -22,7 +27,7 @@ class BakeSettings:
     k:              extinction per voxel of summed (SDF + d), the talk's k
     d0:             first sample distance along the skewed normal, voxels; then doubles
     steps:          samples per cone; sample i reads pyramid level i
-    sky_skew:       0 traces along N, 1 straight up (+Z); N' = normalize(lerp(N, Z, skew))
+    sky_skew:       bends traces toward +Z: N' = normalize(N + skew Z) (1 tilts a wall's 45 deg)
     cones:          1 traces N' only; more spread cones over the hemisphere around N'
     cone_angle:     angle between N' and the outer cones, degrees
     normal_offset:  start each trace this far along N, voxels, against self-occlusion
@@ -77,26 +82,20 @@ class BakeSettings:
     def __post_init__(self):
         if self.method not in METHODS:
             raise VolumeGIError(f"Unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
-        if not 8 <= self.resolution <= 1024:
-            raise VolumeGIError(f"Resolution {self.resolution} is outside 8..1024")
-        if not 1 <= self.steps <= 10:
-            raise VolumeGIError(f"Step count {self.steps} is outside 1..10")
-        if not 2 <= self.slice_count <= 512 or not 8 <= self.slice_resolution <= 2048:
-            raise VolumeGIError("Slices need 2..512 slices of 8..2048 texels")
+        for name, (low, high) in LIMITS.items():
+            if not low <= getattr(self, name) <= high:
+                raise VolumeGIError(f"{name.replace('_', ' ').capitalize()} "
+                                    f"{getattr(self, name)} is outside {low}..{high}")
         if self.ray_pattern not in RAY_PATTERNS or self.shadow_filter < 0:
             raise VolumeGIError(f"Ray pattern must be one of {', '.join(RAY_PATTERNS)} and the "
                                 "shadow filter not negative")
         if self.slice_refresh not in SLICE_REFRESH:
             raise VolumeGIError(f"Slice refresh must be one of {', '.join(SLICE_REFRESH)}")
-        if not 1 <= self.light_regions <= 4:
-            raise VolumeGIError("Light regions must be 1..4 per side")
         if self.rays < 1:
             raise VolumeGIError("At least one ray per texel is needed")
         if self.view_filter not in VIEW_FILTERS or self.view_outside not in VIEW_OUTSIDE:
             raise VolumeGIError(f"View filter must be one of {VIEW_FILTERS} and the outside "
                                 f"policy one of {VIEW_OUTSIDE}")
-        if not 2 <= self.view_slice_count <= 256 or not 8 <= self.view_resolution <= 4096:
-            raise VolumeGIError("The view volume needs 2..256 slices and 8..4096 voxels across")
         if self.cones < 1:
             raise VolumeGIError("At least one cone is needed")
         if self.d0 <= 0 or self.k < 0 or self.normal_offset < 0:

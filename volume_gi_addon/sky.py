@@ -12,8 +12,9 @@ from . import grid as gridmod, sdf
 from .clctx import float4, padded, upload, xyz0, LOCAL_SIZE
 from .result import BakeResult, silent
 
-SIZE_SETTING, SIZE_LABEL, SIZE_MIN = 'resolution', 'Resolution', 8
+SIZE_SETTING, SIZE_LABEL = 'resolution', 'Resolution'
 TRIANGLE_BYTES = 60  # device bytes per triangle while voxelising: corners (36) + albedo + ids
+RECEIVER_BYTES = 48  # point, normal and output float4s of the trace
 
 
 def trace_reach(settings):
@@ -30,7 +31,9 @@ def fit(scene, settings):
 
 
 def estimate_bytes(scene, settings):
-    return gridmod.estimate_bytes(fit(scene, settings), TRIANGLE_BYTES * len(scene.triangles))
+    """The pyramid and the voxeliser's scratch, the triangles, and the trace's receivers."""
+    return gridmod.estimate_bytes(fit(scene, settings), TRIANGLE_BYTES * len(scene.triangles) +
+                                  RECEIVER_BYTES * len(scene.receiver_points))
 
 
 def _volume_key(scene, grid, bleed):
@@ -43,7 +46,8 @@ def _volume_key(scene, grid, bleed):
 def bake(scene, settings, engine, progress=silent):
     """Sky light of ``scene``'s world at its receivers. The pyramid is kept in
     ``engine.memory.kept('SKY')`` and reused while the triangles, grid and bleeding match,
-    so changing only the trace settings (k, steps, skew, cones) re-traces without voxelising."""
+    so changing only k, skew or the cones re-traces without voxelising (steps, d0 and the
+    normal offset set the grid's margin)."""
     result = BakeResult(None)
     t0 = time.perf_counter()
     progress(0.05, 'Fitting the volume')

@@ -20,7 +20,7 @@ from .lookup import lookup_points, stack_visibility
 from .propagate import propagate
 from .raster import build_stack, rasterise_slabs
 from .sampling import light_samples
-from .stack import DEFINES, EMPTY, PADX, W, SliceStack, fit_stack, row_stride, slab_array, \
+from .stack import DEFINES, EMPTY, MAX_CROSSINGS, PADX, W, SliceStack, fit_stack, row_stride, slab_array, \
     stack_array
 
 __all__ = ['DEFINES', 'EMPTY', 'PADX', 'W', 'LightFrame', 'SliceStack', 'Tuning', 'bake',
@@ -28,7 +28,7 @@ __all__ = ['DEFINES', 'EMPTY', 'PADX', 'W', 'LightFrame', 'SliceStack', 'Tuning'
            'lookup_points', 'polygon_form_factor', 'propagate', 'rasterise_slabs',
            'rect_irradiance', 'row_stride', 'slab_array', 'stack_array', 'stack_visibility']
 
-SIZE_SETTING, SIZE_LABEL, SIZE_MIN = 'slice_resolution', 'Slice Resolution', 8
+SIZE_SETTING, SIZE_LABEL = 'slice_resolution', 'Slice Resolution'
 
 
 @dataclass(frozen=True)
@@ -47,13 +47,16 @@ def estimate_bytes(scene, settings):
     """Device bytes at most: per area light a stack of square slices (visibility planes, one
     channel per light region; slab intervals; occupancy bits) kept between bakes, plus the
     rasteriser's per-texel scratch and its per-triangle records."""
+    areas = sum(light.kind == 'AREA' for light in scene.lights)
+    if not areas:
+        return 0  # bake refuses the scene, and says why
     res, count = settings.slice_resolution, settings.slice_count
     plane = res * res
     stack = count * (4 * settings.light_regions ** 2 * res * row_stride(res) + 8 * plane +
                      4 * res * -(-res // 32))
-    scratch = 4 * plane * (1 + 16) + 64 * len(scene.triangles)
-    areas = sum(light.kind == 'AREA' for light in scene.lights)
-    return areas * stack + scratch
+    scratch = 4 * plane * (1 + MAX_CROSSINGS) + 64 * len(scene.triangles)
+    receivers = 32 * len(scene.receiver_points)  # the lookup's coordinates and output
+    return areas * stack + scratch + receivers
 
 
 def _light_name(light, index):
@@ -137,15 +140,13 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     delta = float(depths[1] - depths[0])
     look = lookup_points(frame, points[lit], normals[lit], texel, delta, tuning.normal_bias,
                          tuning.depth_bias)
-    old = kept.items.pop(index, None)
-    if old is not None and old.regions != settings.light_regions:
-        old.release()  # another channel count: a full update
-        old = None
-    stack, _ = build_stack(queue, program, pool, frame, tris_l, np.concatenate([probe, look]),
+    old = kept.items.get(index)
+    stack = build_stack(queue, program, pool, frame, tris_l, np.concatenate([probe, look]),
                            settings.slice_count, settings.slice_resolution, old, stride, phase)
     if stack.crosses_light:
         warnings.append(f"Area light {name} intersects geometry: shadows near it are "
                         "approximate")
+    kept.items[index] = stack  # the old stack's buffers moved to it, or it is released here
     if old is not None:
         old.release()
     t2 = time.perf_counter()
@@ -170,4 +171,3 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     timings['slices_geometry'] += t2 - t1
     timings['slices_propagate'] += t3 - t2
     timings['slices_shade'] += t4 - t3
-    kept.items[index] = stack

@@ -6,13 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Blender's area light of power P watts and area A has radiance L = P / (pi A) per unit
-# colour in Cycles (a one-sided Lambertian emitter giving out all P watts), and the DIFFUSE
-# direct bake with colour off gives L / pi * integral cos dOmega = L * (Lambert form factor).
-# Measured against Cycles 5.0.1 DIFFUSE direct bakes (1024 samples) of a 13x13-vertex floor
-# under five lights (square 1 m at 1 m; tilted 2 x 0.5 rectangle; 1.2 m disk; a vertical square
-# half below the floor's horizon; a tilted 1.5 x 0.6 ellipse): summed ratio Cycles / ours
-# 0.9998 to 1.0001, worst vertex off by 0.31 % of the peak (the disk and ellipse as 16-gons).
+# Blender's area light of power P watts and area A has radiance P / (pi A) per unit colour; the
+# bake is that radiance times Lambert's form factor (docs/design.md, Units, with the Cycles check).
 AREA_RADIANCE_PER_WATT = 1.0 / math.pi  # times 1/A
 DISK_SIDES = 16  # disk and ellipse lights become area-preserving 16-gons (see light_frame)
 

@@ -22,8 +22,6 @@ def lookup_points(frame, points, normals, texel, delta, normal_bias, depth_bias)
     return q * (1.0 - alpha)[:, None]
 
 
-
-
 def stack_visibility(queue, program, stack, coords, scale=None, blur=0.0):
     """Trilinear visibility of the stack at (N, 3) float32 ``coords`` (from texel_coords),
     times ``scale`` (N,) if given; ``blur`` > 0 box-filters it over that many texels (four

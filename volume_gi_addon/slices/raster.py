@@ -122,8 +122,7 @@ def build_stack(queue, program, pool, frame, light_tris, lit_points, slice_count
     old: the light's previous SliceStack or None. When it has the same grid and slice count,
     its visibility and slab buffers move to the new stack (no new allocation); then with
     ``stride`` > 1 (a partial update) only the slabs s % stride == phase % stride are
-    rasterised again, the ones the partial propagate reads. Returns (stack, partial: whether
-    only those slabs were made).
+    rasterised again, the ones the partial propagate reads. Returns the stack.
     """
     if slice_count < 2 or slice_res < 4:
         raise ValueError("Irradiance slices need at least 2 slices of 4 x 4 texels")
@@ -147,9 +146,7 @@ def build_stack(queue, program, pool, frame, light_tris, lit_points, slice_count
     stack.zrange, _ = _slab_buffers(queue, program, pool, tris, depths, origin, texel, dims, stride,
                                     phase, zr)
     occupancy_bits(queue, program, stack, stride, phase, always=True)
-    return stack, partial
-
-
+    return stack
 
 
 def occupancy_bits(queue, program, stack, stride=1, phase=0, always=False):

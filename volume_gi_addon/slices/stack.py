@@ -70,16 +70,10 @@ class SliceStack:
                 setattr(self, name, None)
 
 
-# Device buffers are kept for reuse between bakes (same context and size): a fresh one costs
-# its page faults on first touch, about 30 % of a 64 x 256^2 bake on PoCL's CPU device.
-
-
 def row_stride(nx):
     """Floats per stored row of a visibility plane: the texels rounded up to whole W-blocks,
     and PADX replicated edge columns on each side (cl/slices.cl)."""
     return PADX + W * (-(-int(nx) // W)) + PADX
-
-
 
 
 def fit_stack(frame, light_tris, lit_points, slice_count, slice_res):
@@ -111,8 +105,6 @@ def fit_stack(frame, light_tris, lit_points, slice_count, slice_res):
     return depths, origin, float(texel), (int(dims[0]), int(dims[1]))
 
 
-
-
 def slab_array(queue, stack):
     """The stack's slabs as an (S, ny, nx, 2) float32 host array (tests, debugging)."""
     if isinstance(stack.zrange, np.ndarray):
@@ -121,7 +113,6 @@ def slab_array(queue, stack):
     out = np.empty((len(stack.depths), ny, nx, 2), np.float32)
     cl.enqueue_copy(queue, out, stack.zrange)
     return out
-
 
 
 def stack_array(queue, stack):

@@ -20,7 +20,7 @@ from .shading import exact_sum, shade
 from .volume import RECORD_BYTES, build_volume, device_bytes, fit_depth_range, plan_volume, \
     resolution
 
-SIZE_SETTING, SIZE_LABEL, SIZE_MIN = 'view_resolution', 'View Resolution', 8
+SIZE_SETTING, SIZE_LABEL = 'view_resolution', 'View Resolution'
 DEFINES = {'TILE': TILE, 'NO_CONE': NO_CONE}  # cl/viewvol.cl is built with these
 
 

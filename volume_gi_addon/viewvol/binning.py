@@ -10,7 +10,7 @@ FAR_CLUSTERS = 512  # at most this many light clusters for the far field
 FAR_KAPPA = 2.0  # a cluster is one point beyond kappa times its radius (and its cut-offs)
 
 
-def tile_spans(records, radii, dims, tangents, w_near, dw, taps=1):
+def tile_spans(records, radii, dims, tangents, w_near, dw, taps):
     """The rectangle of tiles each light's cut-off sphere reaches in each slice it reaches.
 
     records: (L, 4, 4) camera-space light records; radii: (L,) metres. dims = (nx, ny, nz);
@@ -66,7 +66,7 @@ def tile_spans(records, radii, dims, tangents, w_near, dw, taps=1):
     return li, sk, ix0.astype(np.int64), iy0.astype(np.int64), cx, cy
 
 
-def bin_lights(records, radii, dims, tangents, w_near, dw, taps=1):
+def bin_lights(records, radii, dims, tangents, w_near, dw, taps):
     """CSR lists of the lights whose cut-off sphere reaches each (tile, slice) bin.
 
     Arguments as tile_spans. Bins are TILE x TILE voxels of one slice, tile x fastest, then

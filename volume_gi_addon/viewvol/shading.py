@@ -12,7 +12,7 @@ MODES = ('gradient', 'coherence')  # the kernel's mode is the index: the talk's 
 DEPTH_MARGIN = 1e-4  # a receiver is inside within this fraction of the depth range's ends
 
 
-def shade(queue, program, volume, points, normals, mode='coherence', taps=1):
+def shade(queue, program, volume, points, normals, mode, taps):
     """Per-receiver value from the built ViewVolume ``volume``.
 
     points, normals: (N, 3) world positions (metres) and unit normals. mode: one of MODES.

@@ -108,7 +108,7 @@ class ViewVolume:
         self.buffer.release()
 
 
-def plan_volume(records, camera, near, far, dims, cutoff, taps=1):
+def plan_volume(records, camera, near, far, dims, cutoff, taps):
     """The host side of a view volume, before any splatting: ViewVolume (no buffer yet) for
     world-space light ``records`` (L, 4, 4) from pack_lights, between depths ``near`` and
     ``far`` (metres) at ``dims`` = (nx, ny, nz), each light cut off at ``cutoff`` times the
@@ -148,8 +148,8 @@ def device_bytes(dims, lights, entries, far_field):
             + VOXEL_BYTES * int(np.prod(far_dims(dims))))
 
 
-def build_volume(queue, program, records, camera, near, far, dims, cutoff, taps=1,
-                 far_field=True, timings=None):
+def build_volume(queue, program, records, camera, near, far, dims, cutoff, taps, far_field,
+                 timings=None):
     """Splat world-space light ``records`` (L, 4, 4) from pack_lights (suns are never in them:
     lights.sun_irradiance) into a view volume; arguments as plan_volume. taps > 1
     box-filters each voxel along the view ray over one slice spacing. far_field: add the
