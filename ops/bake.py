@@ -81,7 +81,7 @@ class VOLUME_GI_OT_bake(bpy.types.Operator):
             return {'CANCELLED'}
         for warning in captured.warnings + list(result.warnings):
             self.report({'WARNING'}, warning)
-        self.report({'INFO'}, f"Volume GI: baked {len(result.colors)} vertices of "
+        self.report({'INFO'}, f"Volume GI: baked {len(result.colors)} receivers of "
                               f"{len(captured.receivers)} objects ({_format_timings(timings)})")
         return {'FINISHED'}
 
@@ -110,7 +110,8 @@ def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False):
                             f"{len(captured.scene.receiver_points)} vertices")
     start = time.perf_counter()
     for receiver in captured.receivers:
+        rows = colors[receiver.start:receiver.start + receiver.count]
         write_colors(receiver.object.data, props.attribute_name,
-                     colors[receiver.start:receiver.start + receiver.count])
+                     receiver.corners.to_domain(rows, props.domain), props.domain)
     timings = {'capture': capture_s, **result.timings, 'write': time.perf_counter() - start}
     return captured, result, timings

@@ -6,6 +6,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..volume_gi_addon import Light, SceneData, ViewCamera, VolumeGIError
+from ..volume_gi_addon.receivers import corner_receivers
 
 # Object types whose evaluated geometry converts to a mesh, so they occlude light.
 MESH_LIKE = {'MESH', 'CURVE', 'SURFACE', 'META', 'FONT'}
@@ -13,11 +14,14 @@ NO_MATERIAL_ALBEDO = (0.8, 0.8, 0.8)
 
 
 class ReceiverSlice(NamedTuple):
-    """Rows ``start:start+count`` of the receiver arrays are the vertices of ``object.data``."""
+    """Rows ``start:start+count`` of the receiver arrays are the receivers of ``object.data``:
+    its distinct (vertex, corner normal) pairs, which ``corners`` folds back into vertices or
+    face corners (volume_gi_addon.receivers)."""
 
     object: object  # original (not evaluated) bpy Object
     start: int
     count: int
+    corners: object  # CornerReceivers
 
 
 class Capture(NamedTuple):
@@ -50,6 +54,16 @@ def _vertex_arrays(mesh):
     mesh.vertices.foreach_get('co', co)
     mesh.vertex_normals.foreach_get('vector', normal)
     return co.reshape(n, 3).astype(np.float64), normal.reshape(n, 3).astype(np.float64)
+
+
+def _corner_arrays(mesh):
+    """(vertex of each face corner (C,), its shading normal (C, 3)), in mesh space."""
+    c = len(mesh.loops)
+    vertex = np.empty(c, dtype=np.int32)
+    normal = np.empty(c * 3, dtype=np.float32)
+    mesh.loops.foreach_get('vertex_index', vertex)
+    mesh.corner_normals.foreach_get('vector', normal)
+    return vertex, normal.reshape(c, 3).astype(np.float64)
 
 
 def _principled_base_color(tree):
@@ -154,24 +168,30 @@ def _camera(depsgraph):
     return ViewCamera(_matrix(obj.matrix_world), fov_x, aspect)
 
 
-def _receiver(original, co, normal, matrix, warnings):
-    """World-space points and normals of the original mesh's vertices, where colours are written.
+def _receiver(original, mesh, co, normal, matrix, warnings):
+    """World-space points and normals of the receivers of the original mesh, where colours are
+    written, and their CornerReceivers.
 
-    ``co``/``normal`` are the evaluated mesh's; they are used when they map one to one.
+    ``mesh`` (with ``co``/``normal``) is the evaluated mesh; it is used when its vertices and
+    corners map one to one onto the original's.
     """
     base = original.data
-    if len(co) != len(base.vertices):
+    corners = _corner_arrays(mesh)
+    if len(co) != len(base.vertices) or len(corners[0]) != len(base.loops):
         warnings.append(f"'{original.name}': modifiers change the vertex count "
                         f"({len(base.vertices)} -> {len(co)}), so the undeformed mesh is baked")
         co, normal = _vertex_arrays(base)
-    return _to_world(co, matrix), _normals_to_world(normal, matrix)
+        corners = _corner_arrays(base)
+    r = corner_receivers(*corners, normal)
+    return _to_world(co[r.vertex], matrix), _normals_to_world(r.normal, matrix), r
 
 
 def capture(depsgraph, only_selected=False, only_selected_lights=False):
     """Gather occluders, lights, world and receivers from an evaluated depsgraph.
 
-    Every visible mesh-like object and instance occludes. Receivers are the vertices of visible
-    mesh objects (only the selected ones with ``only_selected``); each original mesh is baked once.
+    Every visible mesh-like object and instance occludes. Receivers are the distinct (vertex,
+    corner normal) pairs of visible mesh objects (only the selected ones with
+    ``only_selected``), as a Cycles vertex bake lights them; each original mesh is baked once.
     Lights are the visible ones whose ``volume_gi.use`` is on (and, with
     ``only_selected_lights``, that are selected). Raises VolumeGIError when there is nothing to bake.
     """
@@ -203,21 +223,21 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
         try:
             co, normal = _vertex_arrays(mesh)
             local, face_albedo = _triangles(obj, mesh, co)
+            tris.append(_to_world(local.reshape(-1, 3), matrix).reshape(-1, 3, 3))
+            albedo.append(face_albedo)
+            if not receives:
+                continue
+            if original.data in baked_meshes:
+                warnings.append(f"'{original.name}' shares its mesh with "
+                                f"'{baked_meshes[original.data]}', which alone is baked")
+                continue
+            baked_meshes[original.data] = original.name
+            p, n, corners = _receiver(original, mesh, co, normal, matrix, warnings)
         finally:
             obj.to_mesh_clear()
-        tris.append(_to_world(local.reshape(-1, 3), matrix).reshape(-1, 3, 3))
-        albedo.append(face_albedo)
-        if not receives:
-            continue
-        if original.data in baked_meshes:
-            warnings.append(f"'{original.name}' shares its mesh with "
-                            f"'{baked_meshes[original.data]}', which alone is baked")
-            continue
-        baked_meshes[original.data] = original.name
-        p, n = _receiver(original, co, normal, matrix, warnings)
         points.append(p)
         normals.append(n)
-        receivers.append(ReceiverSlice(original, start, len(p)))
+        receivers.append(ReceiverSlice(original, start, len(p), corners))
         start += len(p)
 
     if not receivers:

@@ -164,6 +164,15 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
                ('CLAMP', "Clamp", "The volume's value at its nearest point")],
         default=DEFAULT.view_outside,
     )
+    domain: EnumProperty(
+        name="Domain",
+        description="Where the attribute stores the light",
+        items=[('POINT', "Vertex", "One value per vertex: the mean of its face corners, as a "
+                "Cycles vertex bake gives"),
+               ('CORNER', "Face Corner", "One value per face corner, each lit with its own "
+                "shading normal: hard edges stay hard")],
+        default='POINT',
+    )
     attribute_name: StringProperty(
         name="Attribute",
         description="Colour attribute (per vertex) that receives the baked light",

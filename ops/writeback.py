@@ -1,4 +1,4 @@
-"""Write baked colours into a mesh's per-vertex FLOAT_COLOR attribute."""
+"""Write baked colours into a mesh's FLOAT_COLOR attribute, per vertex or per face corner."""
 
 import numpy as np
 
@@ -17,24 +17,26 @@ def check_target(mesh, name):
                             "choose another name")
 
 
-def write_colors(mesh, name, colors):
-    """Store ``colors`` (N, 3) linear RGB, N = vertex count, as ``name`` with alpha 1.
+def write_colors(mesh, name, colors, domain='POINT'):
+    """Store ``colors`` (N, 3) linear RGB as ``name`` with alpha 1: N = vertex count for the
+    'POINT' domain, face-corner count for 'CORNER'.
 
     An attribute of that name but another type or domain is replaced; others are untouched.
     The result becomes the active and render colour attribute so Solid view shows it.
     """
     check_target(mesh, name)
     colors = np.asarray(colors, dtype=np.float32).reshape(-1, 3)
-    if len(colors) != len(mesh.vertices):
-        raise VolumeGIError(f"{len(colors)} colours for {len(mesh.vertices)} vertices of "
-                            f"mesh '{mesh.name}'")
+    count, what = (len(mesh.vertices), 'vertices') if domain == 'POINT' else \
+        (len(mesh.loops), 'face corners')
+    if len(colors) != count:
+        raise VolumeGIError(f"{len(colors)} colours for {count} {what} of mesh '{mesh.name}'")
     attributes = mesh.attributes
     attr = attributes.get(name)
-    if attr is not None and (attr.data_type != 'FLOAT_COLOR' or attr.domain != 'POINT'):
+    if attr is not None and (attr.data_type != 'FLOAT_COLOR' or attr.domain != domain):
         attributes.remove(attr)
         attr = None
     if attr is None:
-        attr = attributes.new(name, 'FLOAT_COLOR', 'POINT')
+        attr = attributes.new(name, 'FLOAT_COLOR', domain)
     rgba = np.ones((len(colors), 4), dtype=np.float32)
     rgba[:, :3] = colors
     attr.data.foreach_set('color', rgba.ravel())

@@ -133,3 +133,43 @@ def test_without_preferences_the_bake_takes_the_default_device_and_limit(bpy, vo
     assert volume_gi.ops.prefs.preferences() is None
     settings = volume_gi.ops.prefs.bake_settings(bpy.context.scene)
     assert (settings.device, settings.memory_mb) == ('', 2048)
+
+
+def _cube_under_a_sun(bpy, strength=1.0):
+    cube = mesh_object(bpy, 'Cube')  # flat-shaded unit cube
+    sun = bpy.data.objects.new('Sun', bpy.data.lights.new('Sun', 'SUN'))
+    sun.data.energy, sun.data.angle = strength, 0.0  # straight down (local -Z)
+    bpy.context.scene.collection.objects.link(sun)
+    cam = bpy.data.objects.new('Camera', bpy.data.cameras.new('Camera'))
+    cam.location, cam.rotation_euler = (0.0, -6.0, 2.0), (1.3, 0.0, 0.0)
+    bpy.context.scene.collection.objects.link(cam)
+    bpy.context.scene.camera = cam
+    bpy.context.view_layer.update()
+    return cube
+
+
+def test_hard_edges_are_lit_per_face_corner_as_cycles_bakes_them(bpy, volume_gi):
+    # A sun from straight above a flat-shaded cube: each top vertex has one lit corner (the
+    # top face, 1/pi) and two unlit ones (the sides), so Cycles gives it 1/(3 pi) = 0.106;
+    # lighting the vertex once with its averaged normal would give cos(54.7 deg)/pi = 0.184.
+    from tools.cycles import bake_diffuse_direct
+    cube = _cube_under_a_sun(bpy)
+    props = bpy.context.scene.volume_gi
+    props.method = 'VIEW_VOLUME'
+    assert bpy.ops.volume_gi.bake() == {'FINISHED'}
+    ours = read_color(cube.data, NAME)[:, :3]
+    top = CUBE_VERTS[:, 2] > 0
+    assert np.allclose(ours[top], 1 / (3 * np.pi), rtol=1e-4) and np.allclose(ours[~top], 0)
+    cycles, _ = bake_diffuse_direct(bpy, [cube], samples=4)
+    assert np.allclose(cycles['Cube'], ours, atol=2e-3), (cycles['Cube'], ours)
+    # Per face corner, the hard edges stay hard: the top face's corners 1/pi, the others 0.
+    props.domain = 'CORNER'
+    assert bpy.ops.volume_gi.bake() == {'FINISHED'}
+    attr = cube.data.attributes[NAME]
+    assert attr.domain == 'CORNER'
+    rgba = np.empty(len(cube.data.loops) * 4, np.float32)
+    attr.data.foreach_get('color', rgba)
+    corner = rgba.reshape(-1, 4)[:, 0]
+    top_face = np.array([p.normal[2] > 0.5 for p in cube.data.polygons
+                         for _ in p.loop_indices])
+    assert np.allclose(corner[top_face], 1 / np.pi, rtol=1e-4) and np.allclose(corner[~top_face], 0)

@@ -37,9 +37,26 @@ def test_transformed_object_triangles_and_receivers_are_in_world_space(bpy, capt
 
     assert got.scene.triangles.shape == (12, 3, 3)
     assert np.allclose(np.unique(_rows(got.scene.triangles), axis=0), _rows(world), atol=1e-5)
-    assert [(r.object.name, r.start, r.count) for r in got.receivers] == [('Box', 0, 8)]
-    assert np.allclose(got.scene.receiver_points, world, atol=1e-5)
+    # Flat-shaded: every vertex is a receiver once per face normal it meets (3 on a cube).
+    assert [(r.object.name, r.start, r.count) for r in got.receivers] == [('Box', 0, 24)]
+    assert np.allclose(np.unique(np.round(got.scene.receiver_points, 4), axis=0),
+                       np.unique(np.round(world, 4), axis=0), atol=1e-3)
+    local_n = np.array([p.normal for p in obj.data.polygons])
+    expected = local_n @ np.linalg.inv(m[:3, :3])  # rows: (M^-T n)^T
+    expected /= np.linalg.norm(expected, axis=1, keepdims=True)
+    nearest = np.abs(got.scene.receiver_normals[:, None, :] - expected[None]).max(axis=2).min(axis=1)
+    assert nearest.max() < 1e-5, "each receiver has one of the faces' world normals"
 
+
+def test_smooth_vertices_are_one_receiver_each_and_hard_edges_split(bpy, capture):
+    obj = mesh_object(bpy, 'Box', location=(1.0, 2.0, 3.0), rotation=(0.3, 0.2, 0.1),
+                      scale=(2.0, 1.0, 0.5))
+    for polygon in obj.data.polygons:
+        polygon.use_smooth = True
+    got = capture()
+    bpy.context.view_layer.update()
+    m = _matrix(obj)
+    assert got.receivers[0].count == 8
     local_n = np.empty(24, dtype=np.float32)
     obj.data.vertex_normals.foreach_get('vector', local_n)
     local_n = local_n.reshape(8, 3)
@@ -49,6 +66,10 @@ def test_transformed_object_triangles_and_receivers_are_in_world_space(bpy, capt
     naive /= np.linalg.norm(naive, axis=1, keepdims=True)
     assert np.allclose(got.scene.receiver_normals, expected, atol=1e-5)
     assert not np.allclose(got.scene.receiver_normals, naive, atol=1e-3)  # scale is non-uniform
+    # One flat face on the smooth cube: its four vertices get its normal as well.
+    obj.data.polygons[0].use_smooth = False
+    obj.data.update()
+    assert capture().receivers[0].count == 12
 
 
 def test_collection_instances_occlude_but_do_not_receive(bpy, capture):
@@ -116,8 +137,8 @@ def test_modifiers_changing_vertex_count_fall_back_to_base_mesh(bpy, capture):
     box.modifiers.new('Subdivision', 'SUBSURF').levels = 1
     got = capture()
     assert len(got.scene.triangles) == 48  # modifiers apply to occluders
-    assert len(got.scene.receiver_points) == 8  # but colours live on the 8 base vertices
-    assert np.allclose(_rows(got.scene.receiver_points), _rows(CUBE_VERTS))
+    assert len(got.scene.receiver_points) == 24  # but colours live on the base mesh: 8 x 3 faces
+    assert np.allclose(np.unique(_rows(got.scene.receiver_points), axis=0), _rows(CUBE_VERTS))
     assert any("vertex count" in w and 'Subdivided' in w for w in got.warnings)
 
 
