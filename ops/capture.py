@@ -29,6 +29,13 @@ class Capture(NamedTuple):
     receivers: list  # of ReceiverSlice
     warnings: list  # of str, for the operator's report
 
+    def to_domain(self, colors, domain='POINT'):
+        """(R, 3) values at the receivers -> (V, 3) per vertex ('POINT', as a Cycles vertex
+        bake averages face corners) or per face corner ('CORNER') of every receiving object,
+        concatenated in the order of ``receivers``."""
+        return np.concatenate([r.corners.to_domain(colors[r.start:r.start + r.count], domain)
+                               for r in self.receivers])
+
 
 def _matrix(m):
     return np.array(m, dtype=np.float64).reshape(4, 4)

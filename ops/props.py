@@ -40,6 +40,16 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         description="Voxels along the longest side of the scene's bounds",
         default=DEFAULT.resolution, min=LIMITS['resolution'][0], max=LIMITS['resolution'][1], soft_min=32, soft_max=256,
     )
+    sky_model: EnumProperty(
+        name="Sky Model",
+        description="How the sky's visibility is traced through the distance volume",
+        items=[('CONES', "Cones (talk)", "The talk's sum of distance samples along a few "
+                "cones near the surface: fast, an ambient-occlusion look; enclosed spaces "
+                "come out too bright"),
+               ('TRACED', "Traced", "Cones sphere-traced through the volume to the scene's "
+                "bounds: closed rooms are dark and openings let the sky in")],
+        default=DEFAULT.sky_model,
+    )
     k: FloatProperty(
         name="k",
         description="Extinction per voxel of the summed distances: higher gives darker, "

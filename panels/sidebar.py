@@ -66,7 +66,9 @@ class VIEW3D_PT_volume_gi_sky(_MethodPanel, bpy.types.Panel):
     def draw(self, context):
         props, layout = self.split_layout(context)
         layout.prop(props, "resolution")
+        layout.prop(props, "sky_model")
         col = layout.column()
+        col.active = props.sky_model == 'CONES'  # the traced model reads cones and offset only
         col.prop(props, "k")
         col.prop(props, "d0")
         col.prop(props, "steps")

@@ -174,6 +174,45 @@ def sky_visibility(levels, grid, points, normals, s):
     return np.where(weight > 0, contact * total / np.maximum(weight, 1e-30), 0)
 
 
+def sky_traced(level0, grid, points, normals, cones, start, hit, max_steps):
+    """The sky_traced kernel in numpy, one receiver at a time: level0 (nz, ny, nx, 4)."""
+    h, lo, hi = grid.h, np.array(grid.origin), np.array(grid.upper)
+    cos_half = 1 - 1 / cones
+    tan_half = np.sqrt(1 - cos_half ** 2) / cos_half
+    out = np.zeros((len(points), 3))
+    for k, (p0, n) in enumerate(zip(points, normals)):
+        x, y, z = n
+        sgn = 1.0 if z >= 0 else -1.0
+        a = -1 / (sgn + z)
+        b = x * y * a
+        t_axis = np.array([1 + sgn * x * x * a, sgn * b, -sgn * x])
+        b_axis = np.array([b, sgn + y * y * a, -y])
+        origin = p0 + start * h * n
+        total = np.zeros(3)
+        for c in range(cones):
+            u, phi = (c + 0.5) / cones, 2.39996322973 * c
+            d = (np.sqrt(u) * (np.cos(phi) * t_axis + np.sin(phi) * b_axis)
+                 + np.sqrt(1 - u) * n)
+            vis, t = np.ones(3), 0.0
+            for _ in range(max_steps):
+                p = origin + t * d
+                if np.any(p < lo) or np.any(p > hi):
+                    break
+                s = sample_level(level0, grid, 0, p[None])[0]
+                dist = -s[:3]
+                occ = np.clip(0.5 + 0.5 * (dist - hit * h) / (tan_half * max(t, h)), 0, 1)
+                occ = np.where(dist < hit * h, 0.0, occ)
+                plane = start * h + t * (d @ n) - 0.25 * h
+                vis = np.minimum(vis, np.where(dist >= plane, 1.0, occ))
+                if np.all(vis < 1e-3):
+                    break
+                t += max(-s[3] - 0.5 * h, 0.5 * h)
+            total += vis
+        at = sample_level(level0, grid, 0, origin[None])[0, :3]
+        out[k] = np.exp(-4.0 * np.maximum(at / h + start, 0)) * total / cones
+    return out
+
+
 def slice_bilinear(plane, g):
     """The slices kernel's bilinear read: plane (ny, nx), g (P, 2) centre-based texel coords,
     clamped to the edge."""

@@ -50,6 +50,35 @@ def sky(**settings):
     return bake(SKY, **dict(dict(method='SKY', resolution=48), **settings)).colors
 
 
+def window_room(size=6.0, wall=0.2, height=2.0, window=(-0.4, 0.4, 0.8, 1.4)):
+    """A closed room of solid walls with one window in its +y wall (x0, x1, z0, z1), on a
+    ground: triangles, and receivers on the floor of the room's far half."""
+    half, t, (x0, x1, z0, z1) = size / 2, wall, window
+    parts = [((-half - t, -half - t, -t), (half + t, half + t, 0)),
+             ((-half - t, -half - t, height), (half + t, half + t, height + t)),
+             ((-half - t, -half - t, 0), (-half, half + t, height)),
+             ((half, -half - t, 0), (half + t, half + t, height)),
+             ((-half, -half - t, 0), (half, -half, height)),
+             ((-half, half, 0), (x0, half + t, height)), ((x1, half, 0), (half, half + t, height)),
+             ((x0, half, 0), (x1, half + t, z0)), ((x0, half, z1), (x1, half + t, height))]
+    tris = np.concatenate([primitives.box(lo, hi, 6) for lo, hi in parts] +
+                          [primitives.plane((0, 0, -t), (1.4 * size, 1.4 * size), (8, 8))])
+    g = np.linspace(-0.8 * half, 0.8 * half, 5)
+    x, y = np.meshgrid(g, g / 2 - half / 2)
+    return tris, np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+
+
+def check_sky_model():
+    # The far half of a 6 m room lit only through a 0.8 x 0.6 m window (Cycles: about 0.01):
+    # the talk's cones reach a few voxels and find open air, so it glows; traced to the
+    # bounds, it stays dark.
+    tris, pts = window_room()
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, np.tile([0, 0, 1.0], (25, 1)))
+    talk, traced = (bake(scene, method='SKY', resolution=128, sky_model=model).colors[:, 1]
+                    for model in ('CONES', 'TRACED'))
+    assert talk.mean() > 0.2 and traced.max() < 0.05, (talk.mean(), traced.max())
+
+
 def check_k():
     dim, dark = sky(k=0.03), sky(k=0.12)
     assert (dark <= dim + 1e-6).all() and dark[NEAR_WALL, 1] < dim[NEAR_WALL, 1] - 0.05

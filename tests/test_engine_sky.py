@@ -50,6 +50,31 @@ def test_trace_kernel_matches_numpy(cones, bleed, skew):
     assert expected.min() < 0.7 and expected.max() > 0.99  # the points see both shade and sky
 
 
+@pytest.mark.parametrize('bleed', [False, True])
+def test_traced_kernel_matches_numpy(bleed):
+    tris = box_on_floor()
+    albedo = np.where(np.arange(len(tris))[:, None] < 128, [0.9, 0.9, 0.9], [0.8, 0.1, 0.1])
+    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 40, 3)
+    e = ref.engine()
+    pyr = sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
+                            albedo.astype(np.float32), grid, bleed * grid.h)
+    level0 = pyr.level_array(e.queue, 0).astype(np.float64)
+    rng = np.random.default_rng(5)
+    pts, nrm = face_points(tris)
+    pick = rng.choice(len(pts), 60)
+    nrm = nrm[pick] + rng.normal(0, 0.3, (60, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    s = BakeSettings(sky_model='TRACED', cones=8, bleeding=bleed)
+    got = sky.traced_visibility(e.queue, e.program('sky'), pyr, pts[pick].astype(np.float32),
+                                nrm.astype(np.float32), s)
+    expected = ref.sky_traced(level0, grid, pts[pick], nrm, 8, sky.TRACE_HIT + s.normal_offset,
+                              sky.TRACE_HIT, 4 * max(grid.dims))
+    # float32 and relaxed maths against float64; a step's length follows the sampled
+    # distance, so rounding could move later steps: measured max 3.2e-6, mean 6e-7.
+    ref.compare(f'sky_traced_{bleed}', got, expected, max_abs=1e-4, mean_abs=1e-5)
+    assert expected.min() < 0.5 and expected.max() > 0.9  # shade and open sky both
+
+
 def test_open_plane_bakes_to_the_world_colour():
     tris = primitives.plane((0, 0, 0), (3, 2), (6, 4))
     pts = np.random.default_rng(0).uniform([-1.5, -1, 0], [1.5, 1, 0], (500, 3))

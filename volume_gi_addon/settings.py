@@ -5,6 +5,7 @@ from dataclasses import dataclass, fields, replace
 from .errors import VolumeGIError
 
 METHODS = ('SKY', 'SLICES', 'VIEW_VOLUME')
+SKY_MODELS = ('CONES', 'TRACED')
 RAY_PATTERNS = ('HAMMERSLEY', 'GRID')
 SLICE_REFRESH = {'ALL': 1, 'HALF': 2, 'QUARTER': 4}  # share of the slices each bake redoes
 VIEW_FILTERS = ('NONE', 'SPLAT')
@@ -24,6 +25,9 @@ class BakeSettings:
                     area lights with soft shadows) or 'VIEW_VOLUME' (many lights, unshadowed,
                     through a volume that follows the camera)
     resolution:     voxels along the longest axis of the occluders' bounds
+    sky_model:      SKY: 'CONES', the talk's sum of SDF samples along a few cones (k, d0,
+                    steps, skew and cone angle shape it), or 'TRACED': cones sphere-traced
+                    through the SDF to the scene's bounds (enclosed spaces are dark)
     k:              extinction per voxel of summed (SDF + d), the talk's k
     d0:             first sample distance along the skewed normal, voxels; then doubles
     steps:          samples per cone; sample i reads pyramid level i
@@ -56,6 +60,7 @@ class BakeSettings:
 
     method: str = 'SKY'
     resolution: int = 128
+    sky_model: str = 'CONES'
     k: float = 0.06
     d0: float = 1.0
     steps: int = 7
@@ -86,6 +91,8 @@ class BakeSettings:
             if not low <= getattr(self, name) <= high:
                 raise VolumeGIError(f"{name.replace('_', ' ').capitalize()} "
                                     f"{getattr(self, name)} is outside {low}..{high}")
+        if self.sky_model not in SKY_MODELS:
+            raise VolumeGIError(f"Sky model must be one of {', '.join(SKY_MODELS)}")
         if self.ray_pattern not in RAY_PATTERNS or self.shadow_filter < 0:
             raise VolumeGIError(f"Ray pattern must be one of {', '.join(RAY_PATTERNS)} and the "
                                 "shadow filter not negative")

@@ -13,6 +13,7 @@ from .clctx import float4, padded, upload, xyz0, LOCAL_SIZE
 from .result import BakeResult, silent
 
 SIZE_SETTING, SIZE_LABEL = 'resolution', 'Resolution'
+TRACE_HIT = 1.0  # TRACED: every surface counts as this many voxels thick
 TRIANGLE_BYTES = 60  # device bytes per triangle while voxelising: corners (36) + albedo + ids
 RECEIVER_BYTES = 48  # point, normal and output float4s of the trace
 
@@ -67,8 +68,9 @@ def bake(scene, settings, engine, progress=silent):
         kept.key = key
     progress(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
     t1 = time.perf_counter()
-    visibility = sky_visibility(engine.queue, engine.program('sky'), kept.items['pyramid'],
-                                scene.receiver_points, scene.receiver_normals, settings)
+    trace = sky_visibility if settings.sky_model == 'CONES' else traced_visibility
+    visibility = trace(engine.queue, engine.program('sky'), kept.items['pyramid'],
+                       scene.receiver_points, scene.receiver_normals, settings)
     result.timings['trace'] = time.perf_counter() - t1
     outside = ~np.all((scene.receiver_points >= grid.origin) &
                       (scene.receiver_points <= grid.upper), axis=1)
@@ -98,6 +100,27 @@ def sky_visibility(queue, program, pyramid, points, normals, settings):
                       np.float32(settings.sky_skew), np.int32(settings.cones),
                       np.float32(math.cos(math.radians(settings.cone_angle))),
                       np.float32(settings.normal_offset), out_buf)
+    out = np.empty((n, 4), np.float32)
+    cl.enqueue_copy(queue, out, out_buf)
+    for buf in (points_buf, normals_buf, out_buf):
+        buf.release()
+    return out[:, :3]
+
+
+def traced_visibility(queue, program, pyramid, points, normals, settings):
+    """Per-channel sky visibility in [0, 1] of each receiver from ``settings.cones`` cones
+    sphere-traced through the SDF to the grid's bounds (kernel 'sky_traced'), starting
+    TRACE_HIT + normal_offset voxels off the surface. Same shapes as sky_visibility."""
+    ctx = queue.context
+    n = len(points)
+    points_buf, normals_buf = upload(ctx, xyz0(points)), upload(ctx, xyz0(normals))
+    out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))
+    grid = pyramid.grid
+    program.sky_traced(queue, padded(n), (LOCAL_SIZE,), points_buf, normals_buf, np.int32(n),
+                       pyramid.buffer, pyramid.levels_buffer, float4(*grid.origin, grid.h),
+                       float4(*grid.upper), np.int32(settings.cones),
+                       np.float32(TRACE_HIT + settings.normal_offset), np.float32(TRACE_HIT),
+                       np.int32(4 * max(grid.dims)), out_buf)
     out = np.empty((n, 4), np.float32)
     cl.enqueue_copy(queue, out, out_buf)
     for buf in (points_buf, normals_buf, out_buf):

@@ -85,3 +85,61 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
     float3 contact = exp(-CONTACT_K * fmax(start.xyz / h + offset, 0.0f));
     out[gid] = (float4)(weight > 0.0f ? contact * total / weight : (float3)(0.0f), 1.0f);
 }
+
+/* Long-range sky visibility (docs/design.md, Sky light: traced cones). `cones` cones about
+ * the receiver's normal, cosine-distributed (a fixed spiral: cone c at u = (c + 1/2)/cones,
+ * phi = c * golden angle), each of the half-angle that tiles the hemisphere, are sphere
+ * traced through the finest SDF level until they leave the grid, where the sky is. A cone's
+ * visibility is the least over its steps of (d - hit) / (t tan), d the distance to the
+ * nearest surface (every surface, open sheets included, counts as `hit` voxels thick): the
+ * cone occlusion of Unreal's distance-field AO, but run to the scene's bounds, so a closed
+ * room is dark however large. A step where no surface is nearer than the receiver's own
+ * tangent plane occludes nothing (grazing cones would otherwise shade a flat floor). Steps are d - h/2 long (at least h/2): with distances good to
+ * about h/2 no step crosses a surface. Channels: the SDF's colour-bled distances. */
+__kernel void sky_traced(__global const float4 *points, __global const float4 *normals, int n,
+                         __global const float4 *pyramid, __global const int4 *levels,
+                         float4 origin_h, float4 grid_hi, int cones, float start, float hit,
+                         int max_steps, __global float4 *out)
+{
+    int gid = get_global_id(0);
+    if (gid >= n) return;
+    float h = origin_h.w;
+    float3 N = normals[gid].xyz;
+    float3 P = points[gid].xyz + (start * h) * N;
+    float sgn = N.z >= 0.0f ? 1.0f : -1.0f;
+    float a = -1.0f / (sgn + N.z), b = N.x * N.y * a;
+    float3 T = (float3)(1.0f + sgn * N.x * N.x * a, sgn * b, -sgn * N.x);
+    float3 B = (float3)(b, sgn + N.y * N.y * a, -N.y);
+    float cos_half = 1.0f - 1.0f / (float)cones;  /* 2 pi (1 - cos) = 2 pi / cones */
+    float tan_half = sqrt(1.0f - cos_half * cos_half) / cos_half;
+    float3 lo = origin_h.xyz, hi3 = grid_hi.xyz;
+    float3 total = (float3)(0.0f);
+    for (int c = 0; c < cones; ++c) {
+        float u = ((float)c + 0.5f) / (float)cones;
+        float phi = 2.39996322973f * (float)c;
+        float r = sqrt(u);
+        float3 dir = r * cos(phi) * T + r * sin(phi) * B + sqrt(1.0f - u) * N;
+        float3 vis = (float3)(1.0f);
+        float t = 0.0f;
+        for (int i = 0; i < max_steps; ++i) {
+            float3 p = P + t * dir;
+            if (any(p < lo) || any(p > hi3)) break;
+            float4 s = sample_level(pyramid, levels, 0, origin_h, hi3, p);
+            float3 d = -s.xyz;  /* distance outside, per channel (positive inside is solid) */
+            /* No nearer than the receiver's own tangent plane: nothing but its own surface
+             * (or one curving away) is there, which must not shade it. */
+            float plane = start * h + t * dot(dir, N) - 0.25f * h;
+            /* The share of the cone's disc (radius t tan) beyond a surface d - hit from its
+             * axis: a half the axis touches it, none once the axis is in it. */
+            float3 occ = clamp(0.5f + 0.5f * (d - hit * h) / (tan_half * fmax(t, h)), 0.0f, 1.0f);
+            occ = select(occ, (float3)(0.0f), isless(d, (float3)(hit * h)));
+            vis = fmin(vis, select(occ, (float3)(1.0f), isgreaterequal(d, (float3)(plane))));
+            if (all(vis < 1e-3f)) break;
+            t += fmax(-s.w - 0.5f * h, 0.5f * h);
+        }
+        total += vis;
+    }
+    float4 at = sample_level(pyramid, levels, 0, origin_h, hi3, P);
+    float3 contact = exp(-CONTACT_K * fmax(at.xyz / h + start, 0.0f));
+    out[gid] = (float4)(contact * total / (float)cones, 1.0f);
+}
