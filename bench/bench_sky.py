@@ -123,9 +123,9 @@ def accuracy_sweep(bpy, objects, scene, capture, engine, default, engine_mod, ru
     """Relative RMSE against a 1024-sample Cycles bake, for Volume GI at several resolutions
     and cone counts, and for Cycles itself at fewer samples; each with its median time."""
     import numpy as np
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    order = [r.object.name for r in capture(depsgraph, only_selected=False).receivers]
-    stack = lambda per_object: np.concatenate([per_object[n] for n in order])
+    captured = capture(bpy.context.evaluated_depsgraph_get(), only_selected=False)
+    stack = lambda per_object: np.concatenate([per_object[r.object.name]
+                                               for r in captured.receivers])
     reference, ref_seconds = bake_diffuse_direct(bpy, objects, samples=REFERENCE_SAMPLES)
     reference = stack(reference)
     out = {'reference_samples': REFERENCE_SAMPLES, 'reference_seconds': ref_seconds,
@@ -143,7 +143,8 @@ def accuracy_sweep(bpy, objects, scene, capture, engine, default, engine_mod, ru
                 result, seconds = timed(lambda: engine.bake(scene, settings))
                 times.append(seconds)
             out['volume_gi'].append({'resolution': res, 'cones': cones, 'seconds': median(times),
-                                     'relative_rmse': relative_rmse(result.colors, reference)})
+                                     'relative_rmse': relative_rmse(
+                                         captured.to_domain(result.colors), reference)})
     return out
 
 

@@ -38,7 +38,7 @@ def test_zip_holds_the_addon_and_nothing_else(tmp_path):
     names = zipfile.ZipFile(build(tmp_path)).namelist()
     tops = {Path(name).parts[0] for name in names}
     assert {'__init__.py', 'blender_manifest.toml', 'ops', 'panels', 'volume_gi_addon'} <= tops
-    assert not tops & {'tests', 'tools', 'bench', 'build', 'out', '.venv', '.git', '.ci',
+    assert not tops & {'tests', 'tools', 'bench', 'suite', 'build', 'out', '.venv', '.git', '.ci',
                        'pytest.ini', 'README.md'}
     assert not [n for n in names if '__pycache__' in n or n.endswith(('.pyc', '.whl'))]
     assert any(n.startswith('volume_gi_addon/cl/') and n.endswith('.cl') for n in names)

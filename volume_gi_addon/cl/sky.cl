@@ -86,7 +86,7 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
     out[gid] = (float4)(weight > 0.0f ? contact * total / weight : (float3)(0.0f), 1.0f);
 }
 
-/* Long-range sky visibility (docs/design.md, Sky light: traced cones). `cones` cones about
+/* Long-range sky visibility (docs/design.md, Traced cones). `cones` cones about
  * the receiver's normal, cosine-distributed (a fixed spiral: cone c at u = (c + 1/2)/cones,
  * phi = c * golden angle), each of the half-angle that tiles the hemisphere, are sphere
  * traced through the finest SDF level until they leave the grid, where the sky is. A cone's
