@@ -1,0 +1,45 @@
+"""Accuracy on suite scenes, CI-sized: a few scenes of the suite (suite/) baked at the default
+settings but for a lower resolution, scored against their stored references. The bounds are
+the errors measured on this machine with a small margin (noted per case), so a change that
+makes a method less accurate on scenes it was not tuned on goes red here."""
+
+import pytest
+
+from suite import SCENES, metrics
+from suite.harness import Harness, load_reference
+
+# (scene, method, settings changed from the defaults, bound on relative RMSE, bound on p95):
+# measured on this machine (bench/results/suite.json, the same settings) plus 3 %.
+CASES = [
+    ('open_box', 'SKY', dict(resolution=64), 1.653 * 1.03, 2.778 * 1.03),
+    ('resting_objects', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.1285 * 1.03,
+     0.1517 * 1.03),
+    ('points_100', 'VIEW_VOLUME', dict(view_resolution=80, view_slice_count=8), 1.198 * 1.03,
+     1.096 * 1.03),
+]
+
+
+@pytest.fixture(scope='module')
+def harness(volume_gi):
+    import suite.scenes  # noqa: F401  (registers the scenes)
+    return Harness(volume_gi)
+
+
+@pytest.mark.parametrize('name,method,change,rmse_bound,p95_bound', CASES,
+                         ids=[f'{c[0]}-{c[1].lower()}' for c in CASES])
+def test_suite_scene_within_its_measured_error(harness, name, method, change, rmse_bound,
+                                               p95_bound):
+    harness.build(SCENES[name], method)
+    captured = harness.capture()
+    samples = 0 if method == 'VIEW_VOLUME' else SCENES[name].samples
+    stored = load_reference(name, method, captured, samples)
+    assert stored is not None, (f"the stored reference of {name} / {method} is missing or "
+                                f"stale: python -m suite.reference {name}")
+    scored = SCENES[name].scored(captured.to_domain(captured.scene.receiver_points))
+    settings = harness.addon.BakeSettings(method=method, **change)
+    result = harness.engine.bake(captured.scene, settings)
+    norm = metrics.luminance(stored[0]).mean()
+    got = metrics.errors(captured.to_domain(result.colors)[scored], stored[0][scored], norm)
+    # The reference's own noise is far below the bound, so the bound measures us, not it.
+    assert metrics.noise(stored[0], stored[1]) < 0.1 * rmse_bound
+    assert got['relative_rmse'] <= rmse_bound and got['p95'] <= p95_bound, got
