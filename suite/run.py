@@ -2,7 +2,7 @@
 quality settings, and Cycles at 1 to 256 samples in the same run, all scored against the
 stored references (make them first: python -m suite.reference).
 
-  .venv/bin/python -m suite.run [SCENE ...] [--runs N]
+  .venv/bin/python -m suite.run [SCENE ...] [--runs N]   # named scenes: update their rows
 
 Writes bench/results/suite.json and suite.csv, a chart per scene and method in docs/suite/,
 the summary chart docs/suite_summary.png and the README table bench/results/suite.md.
@@ -275,6 +275,13 @@ def main():
             print(f"{name:22s} {method:12s} ours {d['relative_rmse']:.3f} in "
                   f"{d['seconds']:.2f} s; Cycles then {fmt(row['cycles_error_at_our_time'])}",
                   flush=True)
+    if args.scenes:  # a partial run updates those rows of the last full one
+        done = {(r['scene'], r['method']) for r in rows}
+        kept = [r for r in json.loads((RESULTS / 'suite.json').read_text())['rows']
+                if (r['scene'], r['method']) not in done]
+        order = {name: i for i, name in enumerate(SCENES)}
+        rows = sorted(kept + rows, key=lambda r: (order[r['scene']],
+                                                  SCENES[r['scene']].methods.index(r['method'])))
     write(rows, args.runs)
     summary_chart(rows)
     print(table(rows))

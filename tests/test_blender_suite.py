@@ -14,8 +14,9 @@ CASES = [
     ('open_box', 'SKY', dict(resolution=64), 1.653 * 1.03, 2.778 * 1.03),
     ('resting_objects', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.1285 * 1.03,
      0.1517 * 1.03),
-    ('points_100', 'VIEW_VOLUME', dict(view_resolution=80, view_slice_count=8), 1.198 * 1.03,
-     1.096 * 1.03),
+    # (1,000 lights: past where the exact sum is cheaper, so the volume is what is measured)
+    ('points_1000', 'VIEW_VOLUME', dict(view_resolution=80, view_slice_count=8), 0.5644 * 1.03,
+     1.0701 * 1.03),
 ]
 
 

@@ -277,11 +277,19 @@ def view_scene(outside=False):
 
 
 VIEW = view_scene()
+
+
+def view_bake(scene, **settings):
+    """A view-volume bake that goes through the volume: scenes this small would otherwise be
+    summed exactly (where that is cheaper), which no view setting changes."""
+    from volume_gi_addon import viewvol
+    return viewvol.bake(scene.validated(), BakeSettings(method='VIEW_VOLUME', **settings),
+                        ref.engine(), tuning=viewvol.Tuning(exact_where_cheaper=False))
 VIEW_EXACT = ref.exact_irradiance(VIEW.receiver_points, VIEW.receiver_normals, VIEW.lights)
 
 
 def view_error(**settings):
-    colors = bake(VIEW, method='VIEW_VOLUME', **settings).colors
+    colors = view_bake(VIEW, **settings).colors
     return float(np.sqrt(np.mean((colors - VIEW_EXACT) ** 2)) / VIEW_EXACT.mean())
 
 
@@ -304,7 +312,7 @@ def check_view_filter():
             scene = SceneData(VIEW.triangles, VIEW.triangle_albedo, VIEW.receiver_points,
                               VIEW.receiver_normals, (Light('POINT', m, (1, 1, 1), 30.0),),
                               camera=VIEW.camera)
-            got = bake(scene, method='VIEW_VOLUME', view_slice_count=6, view_filter=view_filter)
+            got = view_bake(scene, view_slice_count=6, view_filter=view_filter)
             ratio.append(got.colors.sum() / ref.exact_irradiance(
                 scene.receiver_points, scene.receiver_normals, scene.lights).sum())
         return np.abs(np.diff(ratio)).max()
@@ -315,8 +323,8 @@ def check_view_outside():
     scene = view_scene(outside=True)
     behind = slice(len(scene.receiver_points) - 50, None)
     exact = ref.exact_irradiance(scene.receiver_points, scene.receiver_normals, scene.lights)
-    summed = bake(scene, method='VIEW_VOLUME', view_outside='EXACT')
-    clamped = bake(scene, method='VIEW_VOLUME', view_outside='CLAMP')
+    summed = view_bake(scene, view_outside='EXACT')
+    clamped = view_bake(scene, view_outside='CLAMP')
     ref.compare('view_outside_exact', summed.colors[behind], exact[behind],
                 max_abs=1e-4 * exact.max())
     assert np.abs(clamped.colors[behind] - exact[behind]).max() > 0.01 * exact.max()

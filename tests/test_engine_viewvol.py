@@ -17,6 +17,14 @@ from volume_gi_addon.viewvol.volume import build_volume, fit_depth_range, plan_v
 import many_lights
 import reference as ref
 
+def volume(**tuning):
+    """Tuning that bakes through the volume even where the exact sum is cheaper: the
+    volume's own tests."""
+    return Tuning(exact_where_cheaper=False, **tuning)
+
+
+VOLUME = volume()
+
 CAMERA = ViewCamera.look_at((0.0, -8.0, 3.0), (0.0, 0.0, 0.5), fov=math.radians(60))
 DEFAULT = BakeSettings(method='VIEW_VOLUME')
 
@@ -33,7 +41,7 @@ def scene_of(pts, nrm, lights, camera=CAMERA):
                      np.asarray(nrm, np.float32), tuple(lights), camera=camera)
 
 
-def bake(pts, nrm, lights, camera=CAMERA, tuning=TUNING, **settings):
+def bake(pts, nrm, lights, camera=CAMERA, tuning=VOLUME, **settings):
     """viewvol.bake with BakeSettings(method='VIEW_VOLUME', **settings): (colors (N, 3),
     warnings, timings)."""
     result = vv.bake(scene_of(pts, nrm, lights, camera), DEFAULT.replace(**settings),
@@ -254,7 +262,7 @@ def test_far_field_keeps_the_light_of_many_lights(cl, n):
     exact = ref.exact_irradiance(pts, nrm, lights)
     got, _, _ = bake(pts, nrm, lights, camera)
     share = got.mean() / exact.mean()
-    off, _, _ = bake(pts, nrm, lights, camera, Tuning(far_field=False))
+    off, _, _ = bake(pts, nrm, lights, camera, volume(far_field=False))
     assert share >= 0.9 and share > 3 * off.mean() / exact.mean(), share
     assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.3  # 0.20, 0.16 measured
     if n == 1000:  # the no-cut-off volume at 10,000 lights takes seconds
@@ -292,7 +300,7 @@ def test_no_seam_at_the_cut_off_radius():
     _, u, v = CAMERA.project(pts)
     keep = (np.abs(u) < 0.98) & (np.abs(v) < 0.98)
     pts, nrm, rho = pts[keep], nrm[keep], rho[keep]
-    got, _, _ = bake(pts, nrm, lights, tuning=Tuning(near_far=(near, far)))
+    got, _, _ = bake(pts, nrm, lights, tuning=volume(near_far=(near, far)))
     exact = ref.exact_irradiance(pts, nrm, lights)
     mean = exact.mean()
     crossing = np.sqrt(rho ** 2 + h ** 2) > R
@@ -307,7 +315,7 @@ def test_no_seam_at_the_cut_off_radius():
     assert np.abs(np.diff(error)).max() / mean < 0.01
     # Within 0.2 R of the cut-off radius, the largest error: measured 0.15 of the mean with
     # the far field, 0.80 without it (the tails the cut-off drops, every light's together).
-    off, _, _ = bake(pts, nrm, lights, tuning=Tuning(near_far=(near, far), far_field=False))
+    off, _, _ = bake(pts, nrm, lights, tuning=volume(near_far=(near, far), far_field=False))
     near_r = np.abs(np.sqrt(rho ** 2 + h ** 2) - R) < 0.2 * R
     e_near = np.abs(error)[near_r].max() / mean
     e_off = np.abs(off.mean(1) - exact.mean(1))[near_r].max() / mean
@@ -371,7 +379,7 @@ def test_single_point_light_equals_exact():
     # Discretisation only (160x90x16, the light between slices): measured max 4.5% of the
     # peak, mean 1.5% of the mean. Formulas (1) and (2) agree for one light.
     assert worst < 0.07 and mean < 0.025, (worst, mean)
-    talk, _, _ = bake(pts, nrm, lights, tuning=Tuning(mode='gradient'))
+    talk, _, _ = bake(pts, nrm, lights, tuning=volume(mode='gradient'))
     assert rel_errors(talk, exact)[1] < 0.02
     assert warnings == []
 
@@ -382,7 +390,7 @@ def test_many_lights_against_exact_sum():
     exact = ref.exact_irradiance(pts, nrm, lights)
     errors = {}
     for mode in ('coherence', 'gradient'):
-        got, _, _ = bake(pts, nrm, lights, tuning=Tuning(mode=mode, cutoff=0.0))
+        got, _, _ = bake(pts, nrm, lights, tuning=volume(mode=mode, cutoff=0.0))
         errors[mode] = float(np.sqrt(np.mean((got - exact) ** 2)) / exact.mean())
     # Relative RMSE, measured: 0.145 with formula (2), 0.49 with the talk's (1) (0.18 and
     # 0.43 with the finite-difference gradient, which spot cones and the window bent). Many
@@ -400,14 +408,14 @@ def test_error_falls_with_slices_and_resolution():
     exact = ref.exact_irradiance(pts, nrm, lights)
     errors = []
     for slices, res in ((4, 40), (8, 80), (16, 160), (32, 320)):
-        got, _, _ = bake(pts, nrm, lights, tuning=Tuning(cutoff=0.0), view_slice_count=slices,
+        got, _, _ = bake(pts, nrm, lights, tuning=volume(cutoff=0.0), view_slice_count=slices,
                          view_resolution=res)
         errors.append(rel_errors(got, exact)[1])
     # Mean relative error measured 0.47, 0.10, 0.028, 0.0062 at 4/40, 8/80, 16/160, 32/320.
     assert all(b < 0.7 * a for a, b in zip(errors, errors[1:])), errors
     # Slices alone (resolution fixed) also matter.
-    few, _, _ = bake(pts, nrm, lights, tuning=Tuning(cutoff=0.0), view_slice_count=4)
-    many, _, _ = bake(pts, nrm, lights, tuning=Tuning(cutoff=0.0), view_slice_count=32)
+    few, _, _ = bake(pts, nrm, lights, tuning=volume(cutoff=0.0), view_slice_count=4)
+    many, _, _ = bake(pts, nrm, lights, tuning=volume(cutoff=0.0), view_slice_count=32)
     assert rel_errors(many, exact)[1] < 0.5 * rel_errors(few, exact)[1]
 
 
@@ -535,7 +543,7 @@ def test_filters_run_and_stay_close():
     # 'lookup' is the talk's other filter, averaging lookups at shading time (not a setting).
     for name, view_filter, lookup_taps in (('none', 'NONE', 1), ('splat', 'SPLAT', 1),
                                            ('lookup', 'NONE', TUNING.splat_taps)):
-        got, _, _ = bake(pts, nrm, lights, tuning=Tuning(cutoff=0.0, lookup_taps=lookup_taps),
+        got, _, _ = bake(pts, nrm, lights, tuning=volume(cutoff=0.0, lookup_taps=lookup_taps),
                          view_filter=view_filter)
         # Relative RMSE measured 0.12 for each filter (0.22 with the finite-difference
         # gradient).
@@ -554,7 +562,7 @@ def test_splat_filter_steadies_a_light_moving_in_depth():
         ratio = []
         for y in np.linspace(0.0, 2.0, 17):
             lights = [light('POINT', (0.2, y, 0.6), 30.0)]
-            got, _, _ = bake(pts, nrm, lights, tuning=Tuning(near_far=(near, far)),
+            got, _, _ = bake(pts, nrm, lights, tuning=volume(near_far=(near, far)),
                              view_slice_count=8, view_filter=f)
             ratio.append(got.sum() / ref.exact_irradiance(pts, nrm, lights).sum())
         flicker[f] = float(np.abs(np.diff(ratio)).max())
@@ -592,9 +600,9 @@ def test_bake_refuses_a_scene_without_camera_or_lights():
 def test_a_view_resolution_over_the_memory_limit_is_refused_naming_one_that_fits():
     """4096 voxels across (4096 x 2304 x 16 float8, 4.8 GB) is refused before any buffer is
     made, naming the largest resolution within the limit; that one bakes."""
-    pts, nrm = floor(500)
+    pts, nrm = floor(20000)  # with 300 lights: past where the exact sum is cheaper
     scene = SceneData(primitives.plane((0, 1, 0), (6, 6), (1, 1)), np.full((2, 3), 0.8), pts,
-                      nrm, (light('POINT', (0.3, 0.5, 0.8), 50.0),), camera=CAMERA)
+                      nrm, tuple(random_lights(300)), camera=CAMERA)
     settings = DEFAULT.replace(view_resolution=4096, memory_mb=512)
     with pytest.raises(VolumeGIError, match=r'View Resolution \d+ fits') as refused:
         ref.engine().bake(scene, settings)
@@ -605,3 +613,20 @@ def test_a_view_resolution_over_the_memory_limit_is_refused_naming_one_that_fits
     result = ref.engine().bake(scene, settings.replace(view_resolution=fits))
     assert result.info['dims'][0] == fits and np.isfinite(result.colors).all()
     assert result.colors.mean() > 0
+
+
+def test_exact_where_that_is_cheaper_and_the_volume_where_not():
+    # Few lights at few receivers: the exact sum costs less than a volume, so the bake is
+    # exact and says so; many lights at many receivers go through the volume.
+    pts, nrm = floor(3000)
+    few = tuple(random_lights(20))
+    result = vv.bake(scene_of(pts, nrm, few), DEFAULT, ref.engine())  # the default Tuning
+    assert result.info['exact'] and 'view_exact' in result.timings
+    assert any('summed exactly' in w for w in result.warnings)
+    exact = ref.exact_irradiance(pts, nrm, few)
+    ref.compare('viewvol_exact_path', result.colors, exact, max_abs=1e-5 * exact.max())
+    pts, nrm = floor(20000)
+    many = tuple(random_lights(400))
+    assert vv.exact_seconds(400, 20000) > vv.volume_seconds(20000)
+    result = vv.bake(scene_of(pts, nrm, many), DEFAULT, ref.engine())
+    assert not result.info['exact'] and 'dims' in result.info

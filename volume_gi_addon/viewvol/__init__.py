@@ -36,6 +36,8 @@ class Tuning:
     splat_taps:  depths each voxel averages over one slice spacing when view_filter is 'SPLAT'
     lookup_taps: lookups each receiver averages over one slice spacing along the view ray
                  (the talk's super-sampling at surface render time); 1 point-samples
+    exact_where_cheaper: sum every light exactly at every receiver instead when the cost
+                 model (exact_seconds, volume_seconds) says that is faster
     """
 
     cutoff: float = 0.05
@@ -44,9 +46,29 @@ class Tuning:
     near_far: tuple = None
     splat_taps: int = 3
     lookup_taps: int = 1
+    exact_where_cheaper: bool = True
 
 
 TUNING = Tuning()
+# The cost model behind exact_where_cheaper, measured on a 2-core CPU under PoCL with
+# bench/bench_scaling.py's synthetic scenes (5k-100k receivers, 10-1,000 lights; not the
+# suite's): the exact sum costs about 1 ms + 5.2 ns per light-receiver pair, a volume bake
+# 12 ms + 0.3 us per receiver. They cross near 3.3M pairs at 20k receivers.
+EXACT_SECONDS = (1e-3, 5.2e-9)  # fixed, per pair
+VOLUME_SECONDS = (12e-3, 0.3e-6)  # fixed, per receiver
+
+
+def exact_seconds(lights, receivers):
+    return EXACT_SECONDS[0] + EXACT_SECONDS[1] * lights * receivers
+
+
+def volume_seconds(receivers):
+    return VOLUME_SECONDS[0] + VOLUME_SECONDS[1] * receivers
+
+
+def _exact_is_cheaper(lights, receivers, tuning):
+    return tuning.exact_where_cheaper and exact_seconds(lights, receivers) < volume_seconds(
+        receivers)
 
 
 def _depth_range(scene, tuning):
@@ -65,14 +87,16 @@ def estimate_bytes(scene, settings, tuning=TUNING):
     for every receiver. 0 without a camera or lights: ``bake`` refuses those."""
     if scene.camera is None or not scene.lights:
         return 0
-    near, far = _depth_range(scene, tuning)
     records = pack_lights(scene.lights)[0]
+    receivers = 52 * len(scene.receiver_points)  # points, normals, index and output
+    if _exact_is_cheaper(len(records), len(scene.receiver_points), tuning):
+        return receivers + RECORD_BYTES * len(records)
+    near, far = _depth_range(scene, tuning)
     dims = (*resolution(scene.camera, settings.view_resolution), settings.view_slice_count)
     vol = plan_volume(records, scene.camera, near, far, dims, tuning.cutoff,
                       _splat_taps(settings, tuning))
     *_, across, down = tile_spans(vol.records, vol.radii, vol.dims, scene.camera.tangents,
                                   vol.w_near, vol.dw, vol.taps)
-    receivers = 52 * len(scene.receiver_points)  # points, normals, index and output
     return (device_bytes(vol.dims, len(records), int((across * down).sum()), tuning.far_field)
             + receivers + RECORD_BYTES * len(records))
 
@@ -89,8 +113,9 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
 
     Returns a BakeResult: colors (N, 3) float32 in docs/design.md units (Units); timings
     view_fit, view_pack, view_bin, view_splat (view_far: the far field's part of it),
-    view_shade and, when receivers lie outside, view_outside; info dims, near_far (metres)
-    and clusters (of the far field).
+    view_shade and, when receivers lie outside, view_outside; info exact (True when every
+    light was summed exactly, being cheaper: then timing view_exact), dims, near_far
+    (metres) and clusters (of the far field).
     """
     if scene.camera is None:
         raise VolumeGIError("The view volume follows the scene's perspective camera, and "
@@ -101,7 +126,7 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     progress(0.1, f"Splatting {len(scene.lights)} lights into the view volume")
     t0 = time.perf_counter()
     timings, warnings = {}, []
-    camera, points, normals = scene.camera, scene.receiver_points, scene.receiver_normals
+    points, normals = scene.receiver_points, scene.receiver_normals
     near, far = _depth_range(scene, tuning)
     timings['fit'] = time.perf_counter() - t0
     t_pack = time.perf_counter()
@@ -114,6 +139,29 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
         warnings.append("Area lights are treated as points at their centre with a cosine lobe "
                         "(soft near-field falloff and size are not modelled)")
     queue, program = engine.queue, engine.program('viewvol', DEFINES)
+    if _exact_is_cheaper(len(records), len(points), tuning):
+        exact, volume = exact_seconds(len(records), len(points)), volume_seconds(len(points))
+        t1 = time.perf_counter()
+        colors = exact_sum(queue, program, points, normals, records)
+        timings['exact'] = time.perf_counter() - t1
+        warnings.append(f"{len(records)} lights at {len(points)} receivers were summed exactly "
+                        f"(about {exact * 1e3:.0f} ms, the volume {volume * 1e3:.0f} ms): "
+                        "exact where that is cheaper")
+        info = dict(exact=True, near_far=(near, far))
+    else:
+        colors, info = _through_volume(queue, program, scene, settings, tuning, records,
+                                       near, far, timings, warnings)
+    if suns:
+        colors = colors + sun_irradiance(normals, suns)
+        warnings.append(f"{len(suns)} sun lights were added exactly (not splatted)")
+    return BakeResult(colors, {f'view_{k}': v for k, v in timings.items()}, warnings, info)
+
+
+def _through_volume(queue, program, scene, settings, tuning, records, near, far, timings,
+                    warnings):
+    """Colours from a splatted view volume, the receivers outside it by ``view_outside``;
+    and the info dict."""
+    camera, points, normals = scene.camera, scene.receiver_points, scene.receiver_normals
     dims = (*resolution(camera, settings.view_resolution), settings.view_slice_count)
     volume = build_volume(queue, program, records, camera, near, far, dims, tuning.cutoff,
                           _splat_taps(settings, tuning), tuning.far_field, timings)
@@ -136,8 +184,5 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
             timings['outside'] = time.perf_counter() - t2
     finally:
         volume.release()
-    if suns:
-        colors = colors + sun_irradiance(normals, suns)
-        warnings.append(f"{len(suns)} sun lights were added exactly (not splatted)")
-    return BakeResult(colors, {f'view_{k}': v for k, v in timings.items()}, warnings,
-                      dict(dims=volume.dims, near_far=(near, far), clusters=volume.clusters))
+    return colors, dict(exact=False, dims=volume.dims, near_far=(near, far),
+                        clusters=volume.clusters)
