@@ -153,11 +153,15 @@ def _world(world, warnings):
 
 
 def _camera(depsgraph):
-    """The scene camera as a ViewCamera (horizontal field of view, render aspect); None
-    without a camera or for an orthographic or panoramic one, which no 1/z volume fits."""
+    """(the scene camera as a ViewCamera (horizontal field of view, render aspect), or None
+    without a perspective one; a note saying why there is none, for the view volume's error)."""
     scene = depsgraph.scene
-    if scene.camera is None or scene.camera.data.type != 'PERSP':
-        return None
+    if scene.camera is None:
+        return None, "the scene has no camera: set one in Scene Properties"
+    if scene.camera.data.type != 'PERSP':
+        kind = scene.camera.data.type.lower().replace('ortho', 'orthographic')
+        return None, (f"the scene camera '{scene.camera.name}' is {kind}, and a volume spaced "
+                      "in 1/depth needs a perspective one: set its Type to Perspective")
     obj = scene.camera.evaluated_get(depsgraph)
     cam = obj.data
     render = scene.render
@@ -172,7 +176,7 @@ def _camera(depsgraph):
     else:  # the sensor spans the image height; widen by the aspect
         sensor = cam.sensor_height if cam.sensor_fit == 'VERTICAL' else cam.sensor_width
         fov_x = 2 * math.atan(aspect * sensor / (2 * cam.lens))
-    return ViewCamera(_matrix(obj.matrix_world), fov_x, aspect)
+    return ViewCamera(_matrix(obj.matrix_world), fov_x, aspect), ''
 
 
 def _receiver(original, mesh, co, normal, matrix, warnings):
@@ -208,10 +212,14 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
     points, normals, receivers = [], [], []
     baked_meshes = {}
     start = 0
+    hidden = set()
     for inst in depsgraph.object_instances:
         if not inst.show_self:
             continue
         obj = inst.object
+        if obj.original.hide_render or (inst.is_instance and inst.parent.original.hide_render):
+            hidden.add(obj.original.name)  # a Cycles bake leaves them out
+            continue
         matrix = _matrix(inst.matrix_world)
         if obj.type == 'LIGHT':
             chosen = obj.original.volume_gi.use and (
@@ -250,8 +258,12 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
     if not receivers:
         which = "selected" if only_selected else "visible"
         raise VolumeGIError(f"Nothing to bake: no {which} mesh objects with vertices")
+    if hidden:
+        names = sorted(hidden)
+        warnings.append(f"{len(names)} objects hidden for renders were left out, as Cycles "
+                        f"does: {', '.join(names[:5])}{' ...' if len(names) > 5 else ''}")
     world_color, world_strength = _world(depsgraph.scene.world, warnings)
-    camera = _camera(depsgraph)
+    camera, camera_note = _camera(depsgraph)
     scene = SceneData(
         triangles=np.concatenate(tris).astype(np.float32),
         triangle_albedo=np.concatenate(albedo).astype(np.float32),
@@ -261,5 +273,6 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
         world_color=world_color,
         world_strength=world_strength,
         camera=camera,
+        extra=dict(camera_note=camera_note),
     )
     return Capture(scene, receivers, warnings)

@@ -162,17 +162,20 @@ def test_only_selected_limits_receivers_not_occluders(bpy, capture):
     assert len(capture().receivers) == 2
 
 
-@pytest.mark.parametrize('hide', ['hide_viewport', 'eye icon'])
+@pytest.mark.parametrize('hide', ['hide_viewport', 'eye icon', 'hide_render'])
 def test_hidden_objects_are_ignored(bpy, capture, hide):
     mesh_object(bpy, 'Shown')
     hidden = mesh_object(bpy, 'Hidden', location=(3, 0, 0))
-    if hide == 'hide_viewport':
-        hidden.hide_viewport = True
-    else:
+    if hide == 'eye icon':
         hidden.hide_set(True)
+    else:
+        setattr(hidden, hide, True)
     got = capture()
     assert len(got.scene.triangles) == 12
     assert [r.object.name for r in got.receivers] == ['Shown']
+    # Hidden for renders: a Cycles bake leaves it out, and so do we, saying so.
+    assert any("hidden for renders" in w and 'Hidden' in w for w in got.warnings) == \
+        (hide == 'hide_render')
 
 
 def test_linked_duplicates_are_baked_once(bpy, capture):

@@ -83,6 +83,11 @@ def test_view_volume_without_a_camera_refuses_and_writes_nothing(bpy):
     floor = lights_over_floor(bpy)
     bpy.context.scene.camera = None
     bpy.context.scene.volume_gi.method = 'VIEW_VOLUME'
-    with pytest.raises(RuntimeError, match='perspective camera'):
+    with pytest.raises(RuntimeError, match='perspective camera, and the scene has no camera'):
+        bpy.ops.volume_gi.bake()
+    assert 'VolumeGI' not in floor.data.attributes
+    ortho = camera(bpy)
+    ortho.data.type = 'ORTHO'
+    with pytest.raises(RuntimeError, match=f"'{ortho.name}' is orthographic.*Perspective"):
         bpy.ops.volume_gi.bake()
     assert 'VolumeGI' not in floor.data.attributes

@@ -218,3 +218,11 @@ def test_memory_other_methods_keep_is_given_up_when_a_bake_needs_it():
     need = e.memory.kept('SLICES').bytes
     e.bake(scene, slices.replace(memory_mb=-(-(need + sky_bytes) // 2**20) - 1))
     assert not e.memory.kept('SKY').items and e.memory.kept('SLICES').items
+
+
+def test_a_black_world_bakes_black_and_says_so():
+    tris = box_on_floor()
+    pts, nrm = face_points(tris)
+    result = bake(tris, pts, nrm, world=(0, 0, 0), strength=1.0, resolution=32)
+    assert not result.colors.any() and any('world is black' in w for w in result.warnings)
+    assert not any('world' in w for w in bake(tris, pts, nrm, resolution=32).warnings)

@@ -98,6 +98,7 @@ class SceneData:
     receiver_normals: (N, 3) float32, unit world-space normals of those points
     world_color:      (3,) linear RGB of a uniform world; world_strength scales it
     camera:           the ViewCamera a view-aligned volume follows, or None
+    extra:            notes of the capture (e.g. 'camera_note': why there is no camera)
     """
 
     triangles: np.ndarray

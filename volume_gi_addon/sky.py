@@ -78,6 +78,9 @@ def bake(scene, settings, engine, progress=silent):
         result.warnings.append(f"{int(outside.sum())} receivers lie outside the volume; "
                                "they see empty space around it")
     sky_rgb = np.asarray(scene.world_color, np.float32) * np.float32(scene.world_strength)
+    if not sky_rgb.any():
+        result.warnings.append("The world is black (or there is none), so the sky light bakes "
+                               "black: give the scene a World with a Background colour")
     result.colors = visibility * sky_rgb
     return result
 

@@ -118,8 +118,8 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     (metres) and clusters (of the far field).
     """
     if scene.camera is None:
-        raise VolumeGIError("The view volume follows the scene's perspective camera, and "
-                            "the scene has none: set one in Scene Properties")
+        why = scene.extra.get('camera_note') or "the scene has none: set one in Scene Properties"
+        raise VolumeGIError(f"The view volume follows the scene's perspective camera, and {why}")
     if not scene.lights:
         raise VolumeGIError("The view volume lights a scene with its lights, and none is "
                             "chosen; add one, or switch it on under Lights")
