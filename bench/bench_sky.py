@@ -10,7 +10,6 @@ import os
 import platform
 import statistics
 import time
-from pathlib import Path
 
 from bench.chart import cycles_line, labelled_line
 from tools.blender_env import install
@@ -81,7 +80,6 @@ def main():
     module = install(ROOT / 'out' / 'bench_user')
 
     import bpy
-    import numpy as np
 
     from . import scenes
 
