@@ -26,14 +26,21 @@ def box_on_floor():
                            primitives.box((-0.5, -0.5, 0), (0.5, 0.5, 1), 4)])
 
 
-@pytest.mark.parametrize('cones,bleed,skew', [(1, False, 0.5), (5, True, 0.3), (9, False, 0.0)])
-def test_trace_kernel_matches_numpy(cones, bleed, skew):
+def box_pyramid(resolution, bleed):
+    """The box on the floor (its box red) voxelised at ``resolution``: (triangles, grid,
+    device pyramid)."""
     tris = box_on_floor()
     albedo = np.where(np.arange(len(tris))[:, None] < 128, [0.9, 0.9, 0.9], [0.8, 0.1, 0.1])
-    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 48, 3)
+    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), resolution, 3)
     e = ref.engine()
-    pyr = sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
-                            albedo.astype(np.float32), grid, bleed * grid.h)
+    return tris, grid, sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
+                                         albedo.astype(np.float32), grid, bleed * grid.h)
+
+
+@pytest.mark.parametrize('cones,bleed,skew', [(1, False, 0.5), (5, True, 0.3), (9, False, 0.0)])
+def test_trace_kernel_matches_numpy(cones, bleed, skew):
+    tris, grid, pyr = box_pyramid(48, bleed)
+    e = ref.engine()
     levels = [pyr.level_array(e.queue, lv).astype(np.float64) for lv in range(len(pyr.levels))]
     rng = np.random.default_rng(3)
     pts, nrm = face_points(tris)
@@ -52,12 +59,8 @@ def test_trace_kernel_matches_numpy(cones, bleed, skew):
 
 @pytest.mark.parametrize('bleed', [False, True])
 def test_traced_kernel_matches_numpy(bleed):
-    tris = box_on_floor()
-    albedo = np.where(np.arange(len(tris))[:, None] < 128, [0.9, 0.9, 0.9], [0.8, 0.1, 0.1])
-    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 40, 3)
+    tris, grid, pyr = box_pyramid(40, bleed)
     e = ref.engine()
-    pyr = sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
-                            albedo.astype(np.float32), grid, bleed * grid.h)
     level0 = pyr.level_array(e.queue, 0).astype(np.float64)
     rng = np.random.default_rng(5)
     pts, nrm = face_points(tris)

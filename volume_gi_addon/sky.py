@@ -85,47 +85,45 @@ def bake(scene, settings, engine, progress=silent):
     return result
 
 
+def _per_receiver(queue, kernel, pyramid, points, normals, *args):
+    """Run a trace kernel of signature (points, normals, n, pyramid, levels, *args, out) over
+    the receivers; returns its (N, 3) float32 output."""
+    ctx = queue.context
+    n = len(points)
+    points_buf, normals_buf = upload(ctx, xyz0(points)), upload(ctx, xyz0(normals))
+    out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))
+    kernel(queue, padded(n), (LOCAL_SIZE,), points_buf, normals_buf, np.int32(n),
+           pyramid.buffer, pyramid.levels_buffer, *args, out_buf)
+    out = np.empty((n, 4), np.float32)
+    cl.enqueue_copy(queue, out, out_buf)
+    for buf in (points_buf, normals_buf, out_buf):
+        buf.release()
+    return out[:, :3]
+
+
 def sky_visibility(queue, program, pyramid, points, normals, settings):
     """Per-channel sky visibility in [0, 1] of each receiver.
 
     points, normals: (N, 3) float32 world positions (metres) and unit normals. Channels are
     red, green, blue; they differ only with colour bleeding. Returns (N, 3) float32.
     """
-    ctx = queue.context
-    n = len(points)
-    points_buf, normals_buf = upload(ctx, xyz0(points)), upload(ctx, xyz0(normals))
-    out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))
     grid = pyramid.grid
-    program.sky_trace(queue, padded(n), (LOCAL_SIZE,), points_buf, normals_buf, np.int32(n),
-                      pyramid.buffer, pyramid.levels_buffer, np.int32(len(pyramid.levels)),
-                      float4(*grid.origin, grid.h), float4(*grid.upper), np.float32(settings.k),
-                      np.float32(settings.d0), np.int32(settings.steps),
-                      np.float32(settings.sky_skew), np.int32(settings.cones),
-                      np.float32(math.cos(math.radians(settings.cone_angle))),
-                      np.float32(settings.normal_offset), out_buf)
-    out = np.empty((n, 4), np.float32)
-    cl.enqueue_copy(queue, out, out_buf)
-    for buf in (points_buf, normals_buf, out_buf):
-        buf.release()
-    return out[:, :3]
+    return _per_receiver(queue, program.sky_trace, pyramid, points, normals,
+                         np.int32(len(pyramid.levels)), float4(*grid.origin, grid.h),
+                         float4(*grid.upper), np.float32(settings.k), np.float32(settings.d0),
+                         np.int32(settings.steps), np.float32(settings.sky_skew),
+                         np.int32(settings.cones),
+                         np.float32(math.cos(math.radians(settings.cone_angle))),
+                         np.float32(settings.normal_offset))
 
 
 def traced_visibility(queue, program, pyramid, points, normals, settings):
     """Per-channel sky visibility in [0, 1] of each receiver from ``settings.cones`` cones
     sphere-traced through the SDF to the grid's bounds (kernel 'sky_traced'), starting
     TRACE_HIT + normal_offset voxels off the surface. Same shapes as sky_visibility."""
-    ctx = queue.context
-    n = len(points)
-    points_buf, normals_buf = upload(ctx, xyz0(points)), upload(ctx, xyz0(normals))
-    out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))
     grid = pyramid.grid
-    program.sky_traced(queue, padded(n), (LOCAL_SIZE,), points_buf, normals_buf, np.int32(n),
-                       pyramid.buffer, pyramid.levels_buffer, float4(*grid.origin, grid.h),
-                       float4(*grid.upper), np.int32(settings.cones),
-                       np.float32(TRACE_HIT + settings.normal_offset), np.float32(TRACE_HIT),
-                       np.int32(4 * max(grid.dims)), out_buf)
-    out = np.empty((n, 4), np.float32)
-    cl.enqueue_copy(queue, out, out_buf)
-    for buf in (points_buf, normals_buf, out_buf):
-        buf.release()
-    return out[:, :3]
+    return _per_receiver(queue, program.sky_traced, pyramid, points, normals,
+                         float4(*grid.origin, grid.h), float4(*grid.upper),
+                         np.int32(settings.cones),
+                         np.float32(TRACE_HIT + settings.normal_offset), np.float32(TRACE_HIT),
+                         np.int32(4 * max(grid.dims)))
