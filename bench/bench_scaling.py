@@ -71,7 +71,7 @@ def timed_bake(engine, data, settings, runs):
     engine.bake(data, settings)  # compile, fill the pool
     walls, stages = [], []
     for _ in range(runs):
-        engine.clear_cache()
+        engine.release()
         start = time.perf_counter()
         result = engine.bake(data, settings)
         walls.append(time.perf_counter() - start)

@@ -39,7 +39,7 @@ def stage_medians(engine, scene, settings, runs):
     """Medians of each stage over ``runs`` bakes that each rebuild the volume."""
     samples = []
     for _ in range(runs):
-        engine.clear_cache()
+        engine.release()
         samples.append(engine.bake(scene, settings).timings)
     return {stage: median([t[stage] for t in samples]) for stage in STAGES}
 
@@ -99,7 +99,7 @@ def main():
         row = {'triangles': int(len(scene.triangles)), 'receivers': int(len(scene.receiver_points)),
                'capture': median([t for _, t in captures])}
         _, row['first_bake_with_compile'] = timed(
-            lambda: (engine.clear_cache(), engine.bake(scene, default.replace(resolution=64))))
+            lambda: (engine.release(), engine.bake(scene, default.replace(resolution=64))))
         for res in (64, 128):
             settings = default.replace(resolution=res)
             row[f'res{res}'] = stage_medians(engine, scene, settings, args.runs)
@@ -137,7 +137,7 @@ def accuracy_sweep(bpy, objects, scene, capture, engine, default, engine_mod, ru
             settings = default.replace(resolution=res, cones=cones)
             times = []
             for _ in range(max(1, runs // 2)):
-                engine.clear_cache()
+                engine.release()
                 result, seconds = timed(lambda: engine.bake(scene, settings))
                 times.append(seconds)
             out['volume_gi'].append({'resolution': res, 'cones': cones, 'seconds': median(times),

@@ -11,6 +11,11 @@ from ..volume_gi_addon.settings import LIMITS
 DEFAULT = BakeSettings()
 
 
+def _sized(name):
+    """Default and bounds of a setting that sizes a bake, from the engine's own."""
+    return dict(default=getattr(DEFAULT, name), min=LIMITS[name][0], max=LIMITS[name][1])
+
+
 class VolumeGILightSettings(bpy.types.PropertyGroup):
     """Hung on every Object as ``Object.volume_gi``; only lights read it."""
 
@@ -38,7 +43,7 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
     resolution: IntProperty(
         name="Resolution",
         description="Voxels along the longest side of the scene's bounds",
-        default=DEFAULT.resolution, min=LIMITS['resolution'][0], max=LIMITS['resolution'][1], soft_min=32, soft_max=256,
+        **_sized('resolution'), soft_min=32, soft_max=256,
     )
     sky_model: EnumProperty(
         name="Sky Model",
@@ -66,7 +71,7 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         name="Steps",
         description="Samples per cone; sample i reads blur level i, so more steps see "
                     "farther occluders",
-        default=DEFAULT.steps, min=LIMITS['steps'][0], max=LIMITS['steps'][1],
+        **_sized('steps'),
     )
     sky_skew: FloatProperty(
         name="Sky Skew",
@@ -105,12 +110,12 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         name="Slices",
         description="Slices per area light, parallel to it: more resolve thinner occluders "
                     "along the light's axis",
-        default=DEFAULT.slice_count, min=LIMITS['slice_count'][0], max=LIMITS['slice_count'][1], soft_max=128,
+        **_sized('slice_count'), soft_max=128,
     )
     slice_resolution: IntProperty(
         name="Slice Resolution",
         description="Texels along each slice's longer side: more give sharper contact shadows",
-        default=DEFAULT.slice_resolution, min=LIMITS['slice_resolution'][0], max=LIMITS['slice_resolution'][1], soft_min=32, soft_max=512,
+        **_sized('slice_resolution'), soft_min=32, soft_max=512,
     )
     rays: IntProperty(
         name="Rays",
@@ -121,7 +126,7 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         name="Light Regions",
         description="Split each area light into n x n parts with their own visibility: more "
                     "give truer wide penumbrae, at more memory and time",
-        default=DEFAULT.light_regions, min=LIMITS['light_regions'][0], max=LIMITS['light_regions'][1],
+        **_sized('light_regions'),
     )
     ray_pattern: EnumProperty(
         name="Ray Pattern",
@@ -152,12 +157,12 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
     view_slice_count: IntProperty(
         name="View Slices",
         description="Slices parallel to the camera's image, evenly spaced in 1/depth",
-        default=DEFAULT.view_slice_count, min=LIMITS['view_slice_count'][0], max=LIMITS['view_slice_count'][1], soft_max=64,
+        **_sized('view_slice_count'), soft_max=64,
     )
     view_resolution: IntProperty(
         name="View Resolution",
         description="Voxels across the image; the height follows the camera's aspect",
-        default=DEFAULT.view_resolution, min=LIMITS['view_resolution'][0], max=LIMITS['view_resolution'][1], soft_min=32, soft_max=640,
+        **_sized('view_resolution'), soft_min=32, soft_max=640,
     )
     view_filter: EnumProperty(
         name="Filter",

@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from bench.chart import cycles_line
 from tools.build_extension import ROOT
 
 from . import metrics
@@ -146,12 +147,7 @@ def chart(row):
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(5.2, 3.6), dpi=110)
-    cyc = row['cycles']
-    ax.plot([r['seconds'] for r in cyc], [r['relative_rmse'] for r in cyc], '^-', color='grey',
-            label='Cycles (samples)')
-    for r in cyc:
-        ax.annotate(f"{r['samples']}", (r['seconds'], r['relative_rmse']), fontsize=7,
-                    color='grey', textcoords='offset points', xytext=(3, 3))
+    cycles_line(ax, row['cycles'])
     front = pareto(row['ours'])
     ax.plot([r['seconds'] for r in front], [r['relative_rmse'] for r in front], '-',
             color='tab:blue', alpha=0.5)

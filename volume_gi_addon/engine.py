@@ -91,9 +91,6 @@ class Engine:
         next bake starts from nothing. The context and programs stay."""
         self.memory.release()
 
-    def clear_cache(self, method=None):
-        """Forget what ``method`` (or every method) keeps: its next bake starts over."""
-        if method is None:
-            self.release()
-        else:
-            self.memory.kept(method).release()
+    def clear_cache(self, method):
+        """Forget what ``method`` keeps: its next bake starts over."""
+        self.memory.kept(method).release()

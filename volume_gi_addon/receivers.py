@@ -13,7 +13,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-DOMAINS = ('POINT', 'CORNER')
 NORMAL_QUANTUM = 2.0 ** -16  # corner normals closer than this per component share a receiver
 
 

@@ -93,7 +93,7 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
         kept.release()
         stride, kept.key = 1, key
     phase = kept.state.get('phase', 0) % stride
-    result = BakeResult(None, {key: 0.0 for key in
+    result = BakeResult(None, {stage: 0.0 for stage in
                                ('slices_geometry', 'slices_propagate', 'slices_shade')})
     points = np.asarray(scene.receiver_points, np.float64).reshape(-1, 3)
     normals = np.asarray(scene.receiver_normals, np.float64).reshape(-1, 3)
