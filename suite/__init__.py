@@ -30,6 +30,11 @@ class SuiteScene:
     samples: int = 1024
     focus: tuple = None
 
+    def reference_samples(self, method):
+        """Cycles samples of the reference of ``method``: 0 for the view volume, whose
+        reference is the exact sum."""
+        return 0 if method == 'VIEW_VOLUME' else self.samples
+
     def scored(self, points):
         """Which of the (V, 3) vertex positions the suite scores."""
         import numpy as np

@@ -40,13 +40,11 @@ class Harness:
             if obj.type == 'LIGHT':
                 obj.hide_render = method == 'SKY' or (method == 'SLICES' and
                                                       obj.data.type != 'AREA')
+                obj.volume_gi.use = not obj.hide_render  # nor chosen (capture reads 'use')
             elif obj.type == 'MESH':
                 obj.visible_shadow = method != 'VIEW_VOLUME'
         if method != 'SKY' and scene.world is not None and scene.world.node_tree is not None:
             scene.world.node_tree.nodes['Background'].inputs['Strength'].default_value = 0.0
-        for obj in scene.objects:  # hidden lights are not chosen either (capture reads 'use')
-            if obj.type == 'LIGHT':
-                obj.volume_gi.use = not obj.hide_render
         bpy.context.view_layer.update()
         return sorted((obj for obj in scene.objects if obj.type == 'MESH'), key=lambda o: o.name)
 

@@ -34,14 +34,13 @@ def make(harness, suite_scene, method, force=False):
     from tools.cycles import bake_diffuse_direct
     objects = harness.build(suite_scene, method)
     captured = harness.capture()
-    exact = method == 'VIEW_VOLUME'
-    samples = 0 if exact else suite_scene.samples
+    samples = suite_scene.reference_samples(method)
     key = scene_key(captured, method, samples)
     stored = None if force else load_reference(suite_scene.name, method, captured, samples)
     if stored is not None:
         return stored[2]
     start = time.perf_counter()
-    if exact:
+    if not samples:
         values = exact_unshadowed(captured)
         half_difference = np.zeros_like(values)
     else:

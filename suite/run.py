@@ -112,8 +112,8 @@ def compare(default, cycles_rows):
 def measure(harness, suite_scene, method, runs):
     objects = harness.build(suite_scene, method)
     captured, capture_s = median_time(harness.capture, 1)
-    samples = 0 if method == 'VIEW_VOLUME' else suite_scene.samples
-    stored = load_reference(suite_scene.name, method, captured, samples)
+    stored = load_reference(suite_scene.name, method, captured,
+                            suite_scene.reference_samples(method))
     if stored is None:
         raise SystemExit(f"No current reference for {suite_scene.name} / {method}: run "
                          f"python -m suite.reference {suite_scene.name}")

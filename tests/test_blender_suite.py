@@ -35,8 +35,7 @@ def test_suite_scene_within_its_measured_error(harness, name, method, change, rm
                                                p95_bound):
     harness.build(SCENES[name], method)
     captured = harness.capture()
-    samples = 0 if method == 'VIEW_VOLUME' else SCENES[name].samples
-    stored = load_reference(name, method, captured, samples)
+    stored = load_reference(name, method, captured, SCENES[name].reference_samples(method))
     assert stored is not None, (f"the stored reference of {name} / {method} is missing or "
                                 f"stale: python -m suite.reference {name}")
     scored = SCENES[name].scored(captured.to_domain(captured.scene.receiver_points))
