@@ -69,6 +69,18 @@ def unsigned_distance(points, tris):
     return out
 
 
+def _neighbours(volume, fill):
+    """The volume shifted by one voxel along +-x, +-y, +-z, ``fill`` where a shift comes in
+    from beyond its edge: each voxel's six neighbours, in turn."""
+    for axis in range(3):
+        for shift in (1, -1):
+            moved = np.roll(volume, shift, axis=axis)
+            idx = [slice(None)] * 3
+            idx[axis] = 0 if shift == 1 else -1
+            moved[tuple(idx)] = fill
+            yield moved
+
+
 def flood_labels(blocked):
     """0 enclosed, 1 blocked, 2 reachable from the border through unblocked 6-neighbours."""
     outside = np.zeros_like(blocked)
@@ -81,13 +93,8 @@ def flood_labels(blocked):
     outside = border & ~blocked
     while True:
         grown = outside.copy()
-        for axis in range(3):
-            for shift in (1, -1):
-                moved = np.roll(outside, shift, axis=axis)
-                idx = [slice(None)] * 3
-                idx[axis] = 0 if shift == 1 else -1
-                moved[tuple(idx)] = False
-                grown |= moved
+        for moved in _neighbours(outside, False):
+            grown |= moved
         grown &= ~blocked
         if (grown == outside).all():
             break
@@ -581,3 +588,52 @@ def exact_irradiance(points, normals, lights, chunk=1 << 22):
         cosn = np.maximum(-np.einsum('nlk,nk->nl', d, n) * inv_r, 0.0)
         out += (4 * cosn * f * inv_r * inv_r) @ r[:, 1, :3]
     return (out + sun_irradiance(n, suns)).astype(np.float32)
+
+
+def components(blocked):
+    """Per unblocked voxel the least flat index (x fastest) of its 6-connected component of
+    unblocked voxels, -1 for blocked ones: (nz, ny, nx) int32, by repeated neighbour minima."""
+    big = np.iinfo(np.int64).max
+    label = np.where(blocked, big, np.arange(blocked.size).reshape(blocked.shape))
+    while True:
+        low = label.copy()
+        for moved in _neighbours(label, big):
+            low = np.minimum(low, moved)
+        low[blocked] = big
+        if (low == label).all():
+            return np.where(blocked, -1, label).astype(np.int32)
+        label = low
+
+
+def reach_share(labels, grid, points, normals, wanted):
+    """Kernel reach_share in numpy: per receiver the free-weight share of ``wanted``
+    components around points 1, 1.5 or 2 voxels along the normal (the first where any voxel
+    is free), the most of five samples (the point and half a voxel either way along two
+    tangents); 1 where none is free."""
+    h, dims = grid.h, np.array(grid.dims)
+    out = np.ones(len(points))
+    for i, (p, n) in enumerate(zip(np.asarray(points, np.float64), np.asarray(normals, np.float64))):
+        t1 = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.6 else [0, 1.0, 0])
+        t1 /= np.linalg.norm(t1)
+        t2 = np.cross(n, t1)
+        for offset in (1.0, 1.5, 2.0):
+            shares = []
+            for side in (np.zeros(3), t1, -t1, t2, -t2):
+                c = (p + offset * h * n + 0.5 * h * side - grid.origin) / h - 0.5
+                base = np.floor(c)
+                f = c - base
+                free = inside = 0.0
+                for corner in np.ndindex(2, 2, 2):
+                    v = np.clip(base + corner, 0, dims - 1).astype(int)
+                    label = labels[v[2], v[1], v[0]]
+                    if label < 0:
+                        continue
+                    w = np.prod(np.where(corner, f, 1 - f)) + 1e-3
+                    free += w
+                    inside += w if label in wanted else 0.0
+                if free > 0:
+                    shares.append(inside / free)
+            if shares:
+                out[i] = max(shares)
+                break
+    return out

@@ -50,6 +50,16 @@ def _lines(grid):
     return {0: ny * nz, 1: nx * nz, 2: nx * ny}
 
 
+def band_keys(queue, program, tris_buf, tris, grid, band):
+    """uint64 buffer, per voxel the least (distance, triangle) key of the triangles within
+    ``band`` metres of its centre, or all ones where there is none (kernel band_scatter)."""
+    key = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, 8 * grid.voxels)
+    cl.enqueue_fill_buffer(queue, key, np.uint64(np.iinfo(np.uint64).max), 0, 8 * grid.voxels)
+    program.band_scatter(queue, padded(len(tris)), (LOCAL_SIZE,), tris_buf, np.int32(len(tris)),
+                         int4(*grid.dims), float4(*grid.origin, grid.h), np.float32(band), key)
+    return key
+
+
 def narrow_band(queue, program, tris_buf, tris, grid):
     """Exact closest surface points of the voxels within BAND voxels of a triangle.
 
@@ -58,11 +68,7 @@ def narrow_band(queue, program, tris_buf, tris, grid):
     1e30 outside the band; seed_tri int32 = that triangle, or -1.
     """
     ctx = queue.context
-    key = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 8 * grid.voxels)
-    cl.enqueue_fill_buffer(queue, key, np.uint64(np.iinfo(np.uint64).max), 0, 8 * grid.voxels)
-    program.band_scatter(queue, padded(len(tris)), (LOCAL_SIZE,), tris_buf, np.int32(len(tris)),
-                         int4(*grid.dims), float4(*grid.origin, grid.h),
-                         np.float32(BAND * grid.h), key)
+    key = band_keys(queue, program, tris_buf, tris, grid, BAND * grid.h)
     seed = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 16 * grid.voxels)
     seed_tri = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * grid.voxels)
     program.band_resolve(queue, padded(grid.voxels), (LOCAL_SIZE,), key, tris_buf,
@@ -82,31 +88,63 @@ def sweep_closest(queue, program, seed, seed_tri, grid, rounds=SWEEP_ROUNDS):
                                   np.int32(direction), np.int32(lines))
 
 
-def flood_outside(queue, program, seed, grid):
-    """uint8 label buffer: 1 within h/2 of a surface, 2 reachable from the border without
-    crossing one, 0 enclosed (inside)."""
-    ctx = queue.context
-    label = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, grid.voxels)
-    program.flood_init(queue, padded(grid.voxels), (LOCAL_SIZE,), seed, int4(*grid.dims),
-                       np.float32(0.5 * grid.h), label)
+def sweep_until_settled(queue, kernel, buffer, grid, what):
+    """Repeat the six line sweeps x+, x-, y+, y-, z+, z- of ``kernel`` (buffer, dims, axis,
+    direction, lines, changed flag) until a round changes nothing; a few rounds however
+    concave the scene. ``what`` names the work in the error if it does not settle."""
     changed = np.zeros(1, np.int32)
-    changed_buf = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4)
+    changed_buf = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, 4)
     try:
         for _ in range(MAX_FLOOD_ROUNDS):
             cl.enqueue_fill_buffer(queue, changed_buf, np.int32(0), 0, 4)
             for axis, lines in _lines(grid).items():
                 for direction in (1, -1):
-                    program.flood_sweep(queue, padded(lines), (LOCAL_SIZE,), label,
-                                        int4(*grid.dims), np.int32(axis), np.int32(direction),
-                                        np.int32(lines), changed_buf)
+                    kernel(queue, padded(lines), (LOCAL_SIZE,), buffer, int4(*grid.dims),
+                           np.int32(axis), np.int32(direction), np.int32(lines), changed_buf)
             cl.enqueue_copy(queue, changed, changed_buf)
             if not changed[0]:
-                return label
+                return
     finally:
         changed_buf.release()
-    label.release()
-    raise VolumeGIError("The outside flood fill did not settle; the scene is too maze-like "
-                        f"for {MAX_FLOOD_ROUNDS} rounds")
+    raise VolumeGIError(f"The {what} did not settle; the scene is too maze-like for "
+                        f"{MAX_FLOOD_ROUNDS} rounds")
+
+
+def flood_outside(queue, program, seed, grid):
+    """uint8 label buffer: 1 within h/2 of a surface, 2 reachable from the border without
+    crossing one, 0 enclosed (inside)."""
+    label = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, grid.voxels)
+    program.flood_init(queue, padded(grid.voxels), (LOCAL_SIZE,), seed, int4(*grid.dims),
+                       np.float32(0.5 * grid.h), label)
+    try:
+        sweep_until_settled(queue, program.flood_sweep, label, grid, "outside flood fill")
+    except VolumeGIError:
+        label.release()
+        raise
+    return label
+
+
+def free_components(queue, program, tris, grid, clearance):
+    """Per voxel with no surface within ``clearance`` voxels, the least voxel index of its
+    6-connected component of such voxels, -1 for the others (docs/design.md, Reach).
+    ``tris``: (T, 3, 3) float32. Returns the int32 device buffer and its (nz, ny, nx) copy."""
+    tris_buf = upload(queue.context, tris)
+    key = band_keys(queue, program, tris_buf, tris, grid, clearance * grid.h)
+    label = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, 4 * grid.voxels)
+    try:
+        program.component_init(queue, padded(grid.voxels), (LOCAL_SIZE,), key,
+                               np.int32(grid.voxels), label)
+        sweep_until_settled(queue, program.component_sweep, label, grid,
+                            "labelling of free space")
+        out = np.empty(grid.dims[::-1], np.int32)
+        cl.enqueue_copy(queue, out, label)
+    except BaseException:
+        label.release()
+        raise
+    finally:
+        tris_buf.release()
+        key.release()
+    return label, out
 
 
 def pyramid_levels(dims):

@@ -155,6 +155,92 @@ __kernel void flood_sweep(__global uchar *label, int4 dims, int axis, int dir, i
     if (any) *changed = 1;
 }
 
+/* Connected free space (docs/design.md, Reach). A free voxel (no surface within the
+ * clearance: the band key at that radius is unset) starts with its own index, a blocked one
+ * with -1. */
+__kernel void component_init(__global const ulong *key, int voxels, __global int *label)
+{
+    int idx = get_global_id(0);
+    if (idx >= voxels) return;
+    label[idx] = key[idx] == ULONG_MAX ? idx : -1;
+}
+
+/* Each sweep carries the least index along runs of free voxels; the host repeats the six
+ * sweeps until a round changes nothing, when every free voxel holds the least index of its
+ * 6-connected component. */
+__kernel void component_sweep(__global int *label, int4 dims, int axis, int dir, int lines,
+                              __global int *changed)
+{
+    int line = get_global_id(0);
+    if (line >= lines) return;
+    int n = axis_length(axis, dims), stride = axis_stride(axis, dims);
+    int base = voxel_index(line_start(line, axis, dims), dims);
+    int carry = -1, any = 0;
+    for (int s = 0; s < n; ++s) {
+        int idx = base + (dir > 0 ? s : n - 1 - s) * stride;
+        int l = label[idx];
+        if (l < 0) { carry = -1; continue; }
+        if (carry >= 0 && carry < l) { label[idx] = carry; l = carry; any = 1; }
+        carry = l;
+    }
+    if (any) *changed = 1;
+}
+
+/* Trilinear weights of the 8 voxels around q that are free, summed (.y), and of those in
+ * the `count` components `wanted` (.x). Each free voxel counts at least a little, so a point
+ * on a plane of blocked centres reads the free ones beyond. Points beyond the grid read its
+ * border. */
+inline float2 reach_sample(__global const int *label, int4 dims, float4 origin_h, float3 q,
+                           __global const int *wanted, int count)
+{
+    float3 c = (q - origin_h.xyz) / origin_h.w - 0.5f;
+    float3 b = floor(c), f = c - b;
+    int3 base = convert_int3(b);
+    float2 sum = (float2)(0.0f);
+    for (int k = 0; k < 8; ++k) {
+        int3 o = (int3)(k & 1, (k >> 1) & 1, k >> 2);
+        int l = label[voxel_index(clamp(base + o, (int3)(0), dims.xyz - 1), dims)];
+        if (l < 0) continue;
+        float wx = o.x ? f.x : 1.0f - f.x, wy = o.y ? f.y : 1.0f - f.y,
+              wz = o.z ? f.z : 1.0f - f.z;
+        float weight = wx * wy * wz + 1e-3f;
+        sum.y += weight;
+        for (int j = 0; j < count; ++j)
+            if (wanted[j] == l) { sum.x += weight; break; }
+    }
+    return sum;
+}
+
+/* Reach (docs/design.md, Reach): per receiver, the share of its side of its surface in the
+ * components `wanted`. That side is read `offset` voxels along the normal, for offsets 1,
+ * 1.5 and 2 until some voxel around is free, at the point and half a voxel to either side
+ * along two tangents: the most-reached of those five, so a receiver on a contact line (its
+ * point on the surface of the object it touches) stays lit, as a path tracer has it. 1 where
+ * no voxel near is free (the grid cannot tell). */
+__kernel void reach_share(__global const int *label, int4 dims, float4 origin_h,
+                          __global const float4 *points, __global const float4 *normals, int n,
+                          __global const int *wanted, int count, __global float *out)
+{
+    int i = get_global_id(0);
+    if (i >= n) return;
+    float3 p = points[i].xyz, nrm = normals[i].xyz;
+    float3 t1 = normalize(cross(nrm, fabs(nrm.x) < 0.6f ? (float3)(1, 0, 0) : (float3)(0, 1, 0)));
+    float3 t2 = cross(nrm, t1);
+    float h = origin_h.w, share = 1.0f;
+    const float3 side[5] = {(float3)(0.0f), t1, -t1, t2, -t2};
+    for (int s = 0; s < 3; ++s) {
+        float3 q = p + (1.0f + 0.5f * s) * h * nrm;
+        float most = -1.0f;
+        for (int k = 0; k < 5; ++k) {
+            float2 r = reach_sample(label, dims, origin_h, q + 0.5f * h * side[k], wanted,
+                                    count);
+            if (r.y > 0.0f) most = fmax(most, r.x / r.y);
+        }
+        if (most >= 0.0f) { share = most; break; }
+    }
+    out[i] = share;
+}
+
 /* Sign and colour channels. Unknown voxels the flood never reached are inside. A blocked
  * voxel (within h/2 of a surface) is inside when it lies behind its closest face and touches
  * (26-neighbourhood) an enclosed voxel: so open sheets and slabs thinner than a voxel, which

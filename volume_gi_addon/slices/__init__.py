@@ -7,11 +7,14 @@ carried slice by slice from the light outward (sampling, propagate), and each re
 visibility read back from the stack (lookup). The entry point is ``bake``.
 """
 
+import functools
+import hashlib
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from .. import reach
 from ..errors import VolumeGIError
 from ..result import BakeResult, silent
 from ..settings import SLICE_REFRESH
@@ -34,19 +37,23 @@ SIZE_SETTING, SIZE_LABEL = 'slice_resolution', 'Slice Resolution'
 @dataclass(frozen=True)
 class Tuning:
     """Internal knobs, not user settings. normal_bias (texels) and depth_bias (slices): how
-    far a receiver's lookup sits from its own surface (see lookup.lookup_points)."""
+    far a receiver's lookup sits from its own surface (see lookup.lookup_points).
+    reach_voxels: the voxel budget of the free-space grid that darkens receivers no light
+    reaches (reach.py; 0: none), chosen on the suite (docs/design.md, Reach)."""
 
     normal_bias: float = 2.0
     depth_bias: float = 1.0
+    reach_voxels: int = 2_000_000
 
 
 TUNING = Tuning()
 
 
-def estimate_bytes(scene, settings):
+def estimate_bytes(scene, settings, tuning=TUNING):
     """Device bytes at most: per area light a stack of square slices (visibility planes, one
     channel per light region; slab intervals; occupancy bits) kept between bakes, plus the
-    rasteriser's per-texel scratch and its per-triangle records."""
+    rasteriser's per-texel scratch and its per-triangle records, or the free-space grid's
+    while it is labelled, whichever is more."""
     areas = sum(light.kind == 'AREA' for light in scene.lights)
     if not areas:
         return 0  # bake refuses the scene, and says why
@@ -54,7 +61,8 @@ def estimate_bytes(scene, settings):
     plane = res * res
     stack = count * (4 * settings.light_regions ** 2 * res * row_stride(res) + 8 * plane +
                      4 * res * -(-res // 32))
-    scratch = 4 * plane * (1 + MAX_CROSSINGS) + 64 * len(scene.triangles)
+    scratch = max(4 * plane * (1 + MAX_CROSSINGS) + 64 * len(scene.triangles),
+                  reach.estimate_bytes(tuning.reach_voxels) + 36 * len(scene.triangles))
     receivers = 32 * len(scene.receiver_points)  # the lookup's coordinates and output
     return areas * stack + scratch + receivers
 
@@ -74,10 +82,13 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     only that share of each stack's slices (the next share next time), while the stack
     settings and the lights' kinds stay the same; anything else is a full update.
 
-    Colours are the sum over lights of visibility x rect_irradiance x colour, in
-    docs/design.md units (Units). Timings: 'slices_geometry' (fit and rasterise),
-    'slices_propagate', 'slices_shade' (unoccluded irradiance and lookup). Cost is linear in
-    the number of area lights.
+    Receivers no light can reach through free space are dark (reach.py); its grid is kept
+    while the triangles stay the same.
+
+    Colours are the sum over lights of visibility x rect_irradiance x colour x reach, in
+    docs/design.md units (Units). Timings: 'slices_reach' (free space, when not kept),
+    'slices_geometry' (fit and rasterise), 'slices_propagate', 'slices_shade' (unoccluded
+    irradiance, reach and lookup). Cost is linear in the number of area lights.
     """
     lights = scene.lights
     areas = sum(light.kind == 'AREA' for light in lights)
@@ -90,14 +101,20 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     key = (settings.slice_count, settings.slice_resolution, settings.rays,
            settings.light_regions, settings.ray_pattern, tuple(light.kind for light in lights))
     if stride == 1 or key != kept.key:
+        space = kept.items.pop('reach', None)  # the stacks go; the free space may stay
         kept.release()
+        if space is not None:
+            kept.items['reach'] = space
         stride, kept.key = 1, key
     phase = kept.state.get('phase', 0) % stride
-    result = BakeResult(None, {stage: 0.0 for stage in
-                               ('slices_geometry', 'slices_propagate', 'slices_shade')})
+    result = BakeResult(None, {stage: 0.0 for stage in ('slices_reach', 'slices_geometry',
+                                                        'slices_propagate', 'slices_shade')})
     points = np.asarray(scene.receiver_points, np.float64).reshape(-1, 3)
     normals = np.asarray(scene.receiver_normals, np.float64).reshape(-1, 3)
     triangles = np.asarray(scene.triangles, np.float64).reshape(-1, 3, 3)
+    t0 = time.perf_counter()
+    space = _free_space(engine, kept, scene, tuning.reach_voxels)
+    result.timings['slices_reach'] = time.perf_counter() - t0
     result.colors = np.zeros((len(points), 3), np.float32)
     others = [light for light in lights if light.kind != 'AREA']
     if others:
@@ -105,18 +122,49 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
         result.warnings.append(f"{len(others)} {'/'.join(kinds)} light(s) ignored: irradiance "
                                "slices only handle area lights")
     program = engine.program('slices', DEFINES)
+    reached = functools.partial(_reach, engine.queue, engine.program('sdf'), space)
     for index, light in enumerate(lights):
         if light.kind == 'AREA':
             _bake_light(engine.queue, program, engine.memory.pool, kept, index, light,
-                        triangles, points, normals, settings, phase, stride, tuning, result)
+                        triangles, points, normals, reached, settings, phase, stride, tuning,
+                        result)
     kept.state['phase'] = phase + 1
     result.info.update(slice_phase=phase, slice_stride=stride)
     return result
 
 
-def _bake_light(queue, program, pool, kept, index, light, triangles, points, normals,
+def _free_space(engine, kept, scene, voxels):
+    """The scene's reach.FreeSpace (None with no budget or nothing to enclose anything),
+    ``kept.items['reach']`` while the triangles, the receivers' bounds and the budget stay the
+    same."""
+    if not voxels or not len(scene.triangles):
+        return None
+    key = (hashlib.blake2b(scene.triangles.tobytes(), digest_size=16).hexdigest(),
+           reach.fit(scene.triangles, scene.receiver_points, voxels))
+    old = kept.items.get('reach')
+    if old is not None and old.key == key:
+        return old
+    if old is not None:
+        old.release()
+    kept.items['reach'] = reach.free_space(engine.queue, engine.program('sdf'), scene.triangles,
+                                           scene.receiver_points, voxels, key)
+    return kept.items['reach']
+
+
+def _reach(queue, program, space, frame, points, normals):
+    """(N,) share of each receiver the light of ``frame`` reaches through free space: the
+    components of the free voxels just in front of its surface."""
+    if space is None:
+        return 1.0
+    h = space.grid.h
+    seeds = space.components(frame.surface_points(h / 2) + h * frame.n)
+    return space.reached(queue, program, points, normals, seeds)
+
+
+def _bake_light(queue, program, pool, kept, index, light, triangles, points, normals, reached,
                 settings, phase, stride, tuning, result):
-    """Add one area light's shadowed light to ``result.colors``; its stack goes to ``kept``."""
+    """Add one area light's shadowed light to ``result.colors``; its stack goes to ``kept``.
+    reached(frame, points, normals): the share of each receiver the light reaches (_reach)."""
     timings, warnings = result.timings, result.warnings
     name = _light_name(light, index)
     t0 = time.perf_counter()
@@ -124,7 +172,7 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     if frame is None:
         warnings.append(f"Area light {name} has no area or no power; it adds no light")
         return
-    irradiance = rect_irradiance(points, normals, frame)
+    irradiance = rect_irradiance(points, normals, frame) * reached(frame, points, normals)
     lit = irradiance > 0
     t1 = time.perf_counter()
     timings['slices_shade'] += t1 - t0

@@ -40,6 +40,19 @@ class LightFrame:
         d = np.asarray(points, np.float64) - self.centre
         return np.stack([d @ self.u, d @ self.v, d @ self.n], axis=-1)
 
+    def surface_points(self, spacing, most=64):
+        """(M, 3) world points spread over the emitting polygon about ``spacing`` metres
+        apart (at most ``most`` along either side of its bounding rectangle)."""
+        poly = self.to_light(self.polygon)[:, :2]
+        lo, hi = poly.min(axis=0), poly.max(axis=0)
+        counts = np.clip(np.ceil((hi - lo) / spacing), 1, most).astype(int)
+        axes = [a + (np.arange(k) + 0.5) * (b - a) / k for a, b, k in zip(lo, hi, counts)]
+        uv = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 2)
+        edges = np.roll(poly, -1, axis=0) - poly  # counter-clockwise: inside is left of all
+        left = edges[:, 0] * (uv[:, None, 1] - poly[:, 1]) - edges[:, 1] * (uv[:, None, 0] - poly[:, 0])
+        uv = uv[np.all(left >= 0, axis=1)]
+        return self.centre + uv[:, :1] * self.u + uv[:, 1:] * self.v
+
 
 def light_frame(light, sides=DISK_SIDES):
     """The LightFrame of an AREA ``scene.Light``, or None when the light has no area or power.
