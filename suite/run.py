@@ -31,6 +31,7 @@ CHARTS = ROOT / 'docs' / 'suite'
 SUMMARY = ROOT / 'docs' / 'suite_summary.png'
 CYCLES_SAMPLES = (1, 4, 16, 64, 256)
 CYCLES_BUDGET = 90.0  # seconds: a sample count projected past this is not baked
+CYCLES_REPEAT, CYCLES_REPEAT_UNDER = 3, 5.0  # bakes shorter than this (s) are timed 3 times
 # Quality settings swept per method; the BakeSettings defaults are among them.
 SWEEPS = {
     'SKY': [dict(resolution=r) for r in (48, 64, 96, 128, 192)] +
@@ -73,13 +74,19 @@ def ours(harness, captured, method, reference, scored, norm, runs):
 
 
 def cycles(harness, objects, captured, reference, scored, norm):
-    """Cycles at each sample count (seed 3, not a reference seed), time and errors."""
+    """Cycles at each sample count (seed 3, not a reference seed), time and errors. Bakes
+    under CYCLES_REPEAT_UNDER seconds are timed CYCLES_REPEAT times (the median): one bake's
+    time near 1-4 samples varies by 2x from run to run, which flipped verdicts."""
     from tools.cycles import bake_diffuse_direct
     rows = []
     for samples in CYCLES_SAMPLES:
         if rows and rows[-1]['seconds'] * samples / rows[-1]['samples'] > CYCLES_BUDGET:
             break
         baked, seconds = bake_diffuse_direct(harness.bpy, objects, samples=samples, seed=3)
+        if seconds < CYCLES_REPEAT_UNDER:
+            seconds = statistics.median([seconds] + [
+                bake_diffuse_direct(harness.bpy, objects, samples=samples, seed=3)[1]
+                for _ in range(CYCLES_REPEAT - 1)])
         rows.append(dict(samples=samples, seconds=seconds,
                          **metrics.errors(harness.stack(captured, baked)[scored], reference,
                                           norm)))
