@@ -70,7 +70,7 @@ class BakeSettings:
     normal_offset: float = 0.5
     bleeding: bool = False
     bleed_strength: float = 2.0
-    slice_count: int = 32
+    slice_count: int = 64
     slice_resolution: int = 256
     rays: int = 16
     light_regions: int = 3
