@@ -8,7 +8,7 @@ import bpy
 from ..volume_gi_addon import Engine, VolumeGIError
 from .capture import capture
 from .prefs import bake_settings
-from .writeback import check_target, write_colors
+from .writeback import check_target, write_all
 
 # One engine for the session: it keeps the OpenCL context, compiled programs and the last
 # volumes, so a second bake of an unchanged scene skips voxelisation. It follows the
@@ -91,7 +91,8 @@ def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False):
 
     ``camera`` (a ViewCamera) stands in for the scene camera, as the live preview does with
     the viewport's view; only a ``preview`` bake refreshes part of the slices. Returns
-    (capture, BakeResult, timings); raises VolumeGIError before anything is written.
+    (capture, BakeResult, timings); raises VolumeGIError before anything is written, and on
+    any failure while writing leaves every mesh as it was.
     """
     props = scene.volume_gi
     settings = bake_settings(scene)
@@ -101,7 +102,7 @@ def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False):
     captured = capture(depsgraph, props.only_selected, props.only_selected_lights)
     capture_s = time.perf_counter() - start
     for receiver in captured.receivers:
-        check_target(receiver.object.data, props.attribute_name)
+        check_target(receiver.object.data, props.attribute_name, props.overwrite_attribute)
     data = captured.scene if camera is None else replace(captured.scene, camera=camera)
     result = get_engine().bake(data, settings, progress)
     colors = result.colors.reshape(-1, 3)
@@ -109,9 +110,8 @@ def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False):
         raise VolumeGIError(f"The engine returned {len(colors)} colours for "
                             f"{len(captured.scene.receiver_points)} vertices")
     start = time.perf_counter()
-    for receiver in captured.receivers:
-        rows = colors[receiver.start:receiver.start + receiver.count]
-        write_colors(receiver.object.data, props.attribute_name,
-                     receiver.corners.to_domain(rows, props.domain), props.domain)
+    write_all([(r.object.data, r.corners.to_domain(colors[r.start:r.start + r.count],
+                                                   props.domain)) for r in captured.receivers],
+              props.attribute_name, props.domain, props.overwrite_attribute)
     timings = {'capture': capture_s, **result.timings, 'write': time.perf_counter() - start}
     return captured, result, timings

@@ -6,6 +6,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..volume_gi_addon import Light, SceneData, ViewCamera, VolumeGIError
+from ..volume_gi_addon.scene import coordinate_problem
 from ..volume_gi_addon.receivers import corner_receivers
 
 # Object types whose evaluated geometry converts to a mesh, so they occlude light.
@@ -237,6 +238,10 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
             continue
         try:
             co, normal = _vertex_arrays(mesh)
+            problem = coordinate_problem(_to_world(co, matrix))
+            if problem:
+                raise VolumeGIError(f"Object '{original.name}' has vertices at {problem}; fix "
+                                    "or delete them (or hide the object for renders)")
             local, face_albedo = _triangles(obj, mesh, co)
             tris.append(_to_world(local.reshape(-1, 3), matrix).reshape(-1, 3, 3))
             albedo.append(face_albedo)

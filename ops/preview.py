@@ -56,8 +56,11 @@ def rebake(scene, depsgraph, camera=None):
 
 
 def _lighting_changed(depsgraph):
+    """A light, the camera or the world changed, an object moved, or a light object's own
+    settings (its Volume GI Use toggle) did."""
     return any(isinstance(u.id, LIGHTING_TYPES) or
-               (isinstance(u.id, bpy.types.Object) and u.is_updated_transform)
+               (isinstance(u.id, bpy.types.Object) and (u.is_updated_transform or
+                                                       u.id.type == 'LIGHT'))
                for u in depsgraph.updates)
 
 

@@ -16,6 +16,12 @@ def _sized(name):
     return dict(default=getattr(DEFAULT, name), min=LIMITS[name][0], max=LIMITS[name][1])
 
 
+def _tag_object(settings, context):
+    """A light's Use changed: tag its object, so the live preview's depsgraph handler sees an
+    update (a Python property changes no Blender data by itself)."""
+    settings.id_data.update_tag()
+
+
 class VolumeGILightSettings(bpy.types.PropertyGroup):
     """Hung on every Object as ``Object.volume_gi``; only lights read it."""
 
@@ -23,6 +29,7 @@ class VolumeGILightSettings(bpy.types.PropertyGroup):
         name="Use in Volume GI",
         description="Let this light contribute to Volume GI bakes that use lights",
         default=True,
+        update=_tag_object,
     )
 
 
@@ -192,6 +199,12 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         name="Attribute",
         description="Colour attribute (per vertex) that receives the baked light",
         default="VolumeGI",
+    )
+    overwrite_attribute: BoolProperty(
+        name="Overwrite",
+        description="Bake into a colour attribute of that name that Volume GI did not make "
+                    "(its colours are lost); UV maps and other attributes are never replaced",
+        default=False,
     )
     only_selected_lights: BoolProperty(
         name="Only Selected Lights",

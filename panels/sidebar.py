@@ -27,6 +27,7 @@ class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
         layout.prop(props, "method")
         col = layout.column()
         col.prop(props, "attribute_name")
+        col.prop(props, "overwrite_attribute")
         col.prop(props, "domain")
         col.prop(props, "only_selected")
         layout.use_property_split = False

@@ -102,15 +102,17 @@ def _existing_colors(mesh):
     return colors
 
 
-def test_engine_failure_writes_nothing(bpy):
+@pytest.mark.parametrize('value,problem', [(np.nan, 'NaN or infinite'),
+                                           (3.4e38, r'coordinates over 1e\+07 m')])
+def test_bad_coordinates_are_refused_naming_the_object(bpy, value, problem):
     floor, box = _box_on_floor(bpy)
     before = _existing_colors(box.data)
     co = np.empty(len(floor.data.vertices) * 3, dtype=np.float32)
     floor.data.vertices.foreach_get('co', co)
-    co[0] = np.nan  # capture passes it on; the engine's validation refuses it
+    co[0] = value  # 3.4e38: what Blender keeps of a vertex moved to infinity
     floor.data.vertices.foreach_set('co', co)
     floor.data.update()
-    with pytest.raises(RuntimeError, match="NaN"):
+    with pytest.raises(RuntimeError, match=f"Object 'Floor' has vertices at {problem}"):
         bpy.ops.volume_gi.bake()
     assert np.array_equal(read_color(box.data, NAME), before)
     assert NAME not in floor.data.attributes
@@ -173,3 +175,32 @@ def test_hard_edges_are_lit_per_face_corner_as_cycles_bakes_them(bpy, volume_gi)
     top_face = np.array([p.normal[2] > 0.5 for p in cube.data.polygons
                          for _ in p.loop_indices])
     assert np.allclose(corner[top_face], 1 / np.pi, rtol=1e-4) and np.allclose(corner[~top_face], 0)
+
+
+def test_a_failure_while_writing_leaves_every_mesh_as_it_was(bpy, volume_gi, monkeypatch):
+    floor, box = _box_on_floor(bpy)
+    assert bpy.ops.volume_gi.bake() == {'FINISHED'}
+    extra = plane(bpy, 'Extra', size=0.5, location=(1.0, 1.0, 0.01))  # nothing baked on it yet
+
+    def state(obj):
+        mesh = obj.data
+        attr = mesh.attributes.get(NAME)
+        return (None if attr is None else (attr.domain, read_color(mesh, NAME).tobytes()),
+                mesh.color_attributes.active_color_name, tuple(mesh.get('volume_gi_attributes', ())))
+    before = [state(obj) for obj in (floor, box, extra)]
+    # The second bake writes face corners: the first mesh written has its attribute replaced
+    # (another domain) before the injected failure on the second.
+    bpy.context.scene.volume_gi.domain = 'CORNER'
+    writeback = sys.modules[volume_gi.__name__ + '.ops.writeback']
+    real, written = writeback.write_colors, []
+
+    def fail_on_second(mesh, *args, **kwargs):
+        written.append(mesh.name)
+        if len(written) == 2:
+            raise RuntimeError("injected failure")
+        return real(mesh, *args, **kwargs)
+    monkeypatch.setattr(writeback, 'write_colors', fail_on_second)
+    with pytest.raises(RuntimeError, match="injected failure"):
+        bpy.ops.volume_gi.bake()
+    assert len(written) == 2
+    assert [state(obj) for obj in (floor, box, extra)] == before

@@ -12,7 +12,8 @@ import pytest
 from tools.build_extension import ROOT, build, extension_cli
 from volume_gi_addon import BakeSettings
 
-UI_ONLY_PROPS = {'attribute_name', 'domain', 'only_selected', 'only_selected_lights'}
+UI_ONLY_PROPS = {'attribute_name', 'overwrite_attribute', 'domain', 'only_selected',
+                 'only_selected_lights'}
 MACHINE_SETTINGS = {'memory_mb', 'device'}  # in the preferences, not the scene
 
 

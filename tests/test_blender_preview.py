@@ -70,6 +70,20 @@ def test_preview_failure_is_kept_for_the_panel_not_raised(preview, volume_gi):
     assert 'none is chosen' in volume_gi.ops.preview.last_error()
 
 
+def test_toggling_a_lights_use_rebakes(preview, volume_gi):
+    bpy = preview
+    _, light = box_under_area_light(bpy)
+    bpy.context.scene.volume_gi.method = 'SLICES'
+    bpy.ops.volume_gi.preview()
+    assert volume_gi.ops.preview.last_error() == ''
+    light.volume_gi.use = False
+    bpy.context.view_layer.update()
+    assert 'none is chosen' in volume_gi.ops.preview.last_error()
+    light.volume_gi.use = True
+    bpy.context.view_layer.update()
+    assert volume_gi.ops.preview.last_error() == ''
+
+
 def test_preview_refreshes_part_of_the_slices_and_bake_all_of_them(preview, volume_gi):
     bpy = preview
     floor, light = box_under_area_light(bpy)

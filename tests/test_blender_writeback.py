@@ -53,8 +53,8 @@ def test_other_attributes_are_left_alone(mesh, write):
     assert np.allclose(read_color(mesh, 'VolumeGI')[:, :3], _colors(8, seed=1))
 
 
-def test_same_name_with_another_type_is_replaced(mesh, write):
-    mesh.attributes.new('VolumeGI', 'BYTE_COLOR', 'CORNER')
+def test_our_attribute_of_another_type_is_replaced(mesh, write):
+    write(mesh, 'VolumeGI', _colors(len(mesh.loops)), domain='CORNER')
     mesh.attributes.new('keep', 'INT', 'FACE')
     write(mesh, 'VolumeGI', _colors(8))
     attr = mesh.attributes['VolumeGI']
@@ -62,7 +62,32 @@ def test_same_name_with_another_type_is_replaced(mesh, write):
     assert 'keep' in mesh.attributes and 'VolumeGI.001' not in mesh.attributes
 
 
-@pytest.mark.parametrize('name', ['position', '.hidden', ''])
+def test_a_colour_attribute_we_did_not_make_is_kept_unless_overwrite(mesh, write, volume_gi):
+    painted = mesh.color_attributes.new('Col', 'FLOAT_COLOR', 'POINT')
+    paint = np.tile(np.float32([0.2, 0.4, 0.6, 1.0]), 8)
+    painted.data.foreach_set('color', paint)
+    with pytest.raises(volume_gi.volume_gi_addon.VolumeGIError, match="did not make.*Overwrite"):
+        write(mesh, 'Col', _colors(8))
+    assert np.allclose(read_color(mesh, 'Col').ravel(), paint)
+    write(mesh, 'Col', _colors(8), overwrite=True)
+    assert np.allclose(read_color(mesh, 'Col')[:, :3], _colors(8))
+
+
+@pytest.mark.parametrize('overwrite', [False, True])
+def test_uv_maps_and_other_attributes_are_never_replaced(mesh, write, volume_gi, overwrite):
+    mesh.uv_layers.new(name='UVMap')
+    mesh.attributes.new('weight', 'FLOAT', 'POINT')
+    keys = sorted(mesh.attributes.keys())
+    error = volume_gi.volume_gi_addon.VolumeGIError
+    with pytest.raises(error, match="UV map"):
+        write(mesh, 'UVMap', _colors(8), overwrite=overwrite)
+    with pytest.raises(error, match="float attribute"):
+        write(mesh, 'weight', _colors(8), overwrite=overwrite)
+    assert sorted(mesh.attributes.keys()) == keys and 'UVMap' in mesh.uv_layers
+
+
+@pytest.mark.parametrize('name', ['position', '.hidden', '', 'material_index', 'sharp_face',
+                                  'x' * 70])
 def test_unusable_names_are_refused_before_anything_changes(mesh, write, volume_gi, name):
     keys = sorted(mesh.attributes.keys())
     with pytest.raises(volume_gi.volume_gi_addon.VolumeGIError):

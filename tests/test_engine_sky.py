@@ -174,6 +174,13 @@ def test_bad_input_gets_a_clear_error():
     bad[3, 1, 2] = np.nan
     with pytest.raises(VolumeGIError, match='1 triangles have NaN'):
         e.bake(SceneData(bad, albedo, pts, nrm), BakeSettings())
+    bad[3, 1, 2] = 3.4e38  # what Blender stores for a vertex moved to infinity
+    with pytest.raises(VolumeGIError, match=r'1 triangles have coordinates over 1e\+07 m'):
+        e.bake(SceneData(bad, albedo, pts, nrm), BakeSettings())
+    far = pts.copy()
+    far[0, 0] = -2e7
+    with pytest.raises(VolumeGIError, match=r'Receiver positions .* over 1e\+07 m'):
+        e.bake(SceneData(tris, albedo, far, nrm), BakeSettings())
     with pytest.raises(VolumeGIError, match=r'over the 64 MB limit; Resolution \d+ fits'):
         e.bake(SceneData(tris, albedo, pts, nrm), BakeSettings(resolution=512, memory_mb=64))
     with pytest.raises(VolumeGIError, match='No OpenCL device matches'):

@@ -11,6 +11,20 @@ import numpy as np
 from .errors import VolumeGIError
 
 
+MAX_COORDINATE = 1e7  # metres: past this, float32 steps are over a metre
+
+
+def coordinate_problem(array):
+    """'' when every coordinate in ``array`` is finite and within MAX_COORDINATE of the
+    origin, else what is wrong (for an error message)."""
+    a = np.asarray(array)
+    if not np.isfinite(a).all():
+        return "NaN or infinite coordinates"
+    if a.size and float(np.abs(a).max()) > MAX_COORDINATE:
+        return f"coordinates over {MAX_COORDINATE:g} m from the origin"
+    return ''
+
+
 @dataclass(frozen=True)
 class Light:
     """One light. ``matrix`` is its 4x4 world matrix; the light shines along its local -Z."""
@@ -127,11 +141,13 @@ class SceneData:
             raise VolumeGIError(f"{len(points)} receiver points but {len(normals)} normals")
         if len(points) == 0:
             raise VolumeGIError("Nothing to bake: no mesh vertices to receive light")
-        if not np.isfinite(points).all() or not np.isfinite(normals).all():
-            raise VolumeGIError("Receiver positions or normals contain NaN or infinite values")
-        if not np.isfinite(tris).all():
-            bad = int((~np.isfinite(tris).reshape(len(tris), -1).all(axis=1)).sum())
-            raise VolumeGIError(f"{bad} triangles have NaN or infinite coordinates; "
+        if coordinate_problem(points) or not np.isfinite(normals).all():
+            raise VolumeGIError(f"Receiver positions or normals have "
+                                f"{coordinate_problem(points) or 'NaN or infinite values'}")
+        if coordinate_problem(tris):
+            flat = tris.reshape(len(tris), -1)
+            bad = int((~(np.abs(flat) <= MAX_COORDINATE).all(axis=1)).sum())
+            raise VolumeGIError(f"{bad} triangles have {coordinate_problem(tris)}; "
                                 "fix or delete those vertices")
         # Zero-area faces occlude nothing and have no normal: drop them here, once.
         cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
