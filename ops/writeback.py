@@ -8,7 +8,7 @@ from ..volume_gi_addon import VolumeGIError
 # Mesh ID property: the names of the colour attributes Volume GI made on that mesh (so a
 # later bake may replace them with another type or domain; others are refused).
 MARK = 'volume_gi_attributes'
-NAME_BYTES = 63  # Blender keeps at most this many bytes of an attribute name
+NAME_BYTES = 67  # the longest attribute name Blender 4.2-5.0 keeps, in bytes (68: no attribute)
 COLOR_TYPES = ('FLOAT_COLOR', 'BYTE_COLOR')
 # Names Blender gives meaning to whether or not a mesh has them yet.
 BUILT_IN = frozenset({'position', 'material_index', 'sharp_face', 'sharp_edge', 'crease_vert',

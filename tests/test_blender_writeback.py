@@ -87,12 +87,17 @@ def test_uv_maps_and_other_attributes_are_never_replaced(mesh, write, volume_gi,
 
 
 @pytest.mark.parametrize('name', ['position', '.hidden', '', 'material_index', 'sharp_face',
-                                  'x' * 70])
+                                  'x' * 68])
 def test_unusable_names_are_refused_before_anything_changes(mesh, write, volume_gi, name):
     keys = sorted(mesh.attributes.keys())
     with pytest.raises(volume_gi.volume_gi_addon.VolumeGIError):
         write(mesh, name, _colors(8))
     assert sorted(mesh.attributes.keys()) == keys
+
+
+def test_the_longest_name_blender_keeps_is_accepted(mesh, write):
+    write(mesh, 'x' * 67, _colors(8))
+    assert np.allclose(read_color(mesh, 'x' * 67)[:, :3], _colors(8))
 
 
 def test_wrong_colour_count_is_refused(mesh, write, volume_gi):
