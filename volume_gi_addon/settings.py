@@ -75,7 +75,7 @@ class BakeSettings:
     rays: int = 16
     light_regions: int = 3
     ray_pattern: str = 'HAMMERSLEY'
-    shadow_filter: float = 0.0
+    shadow_filter: float = 1.0
     slice_refresh: str = 'ALL'
     view_slice_count: int = 16
     view_resolution: int = 160
