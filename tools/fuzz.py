@@ -51,8 +51,20 @@ def _shape(rng):
     return soup
 
 
-def random_scene(rng):
-    """A SceneData of random objects, receivers, lights, world and camera."""
+def _look_at(eye, target):
+    """A camera matrix at ``eye`` looking at ``target`` (its local -Z), +Z roughly up."""
+    forward = (target - eye) / max(np.linalg.norm(target - eye), 1e-12)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right = right / np.linalg.norm(right) if np.linalg.norm(right) > 1e-6 else np.array([1.0, 0, 0])
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, np.cross(right, forward), -forward, eye
+    return m
+
+
+def random_scene(rng, method):
+    """A SceneData of random objects, receivers, lights, world and camera; mostly one the
+    ``method`` can bake (an area light for the slices, a camera aimed at the receivers for
+    the view volume), so most cases reach the kernels."""
     scale = 10.0 ** rng.uniform(-3, 3)
     tris, points, normals = [], [], []
     for _ in range(int(rng.integers(1, 7))):
@@ -72,21 +84,25 @@ def random_scene(rng):
     if not len(points):
         points, normals = tris[0][0], np.tile([0.0, 0.0, 1.0], (3, 1))
     lights = []
-    for i in range(int(rng.integers(0, 5))):
+    wanted = {'SLICES': 'AREA', 'VIEW_VOLUME': 'POINT'}.get(method)
+    for i in range(int(rng.integers(0, 5)) + (wanted is not None)):
         m = np.eye(4)
         m[:3, :3] = _rotation(rng) * 10.0 ** rng.uniform(-1, 1, 3)
         m[:3, 3] = rng.normal(0, 2, 3) * scale
-        kind = KINDS[rng.integers(4)]
+        kind = wanted if i == 0 and wanted and rng.random() < 0.9 else KINDS[rng.integers(4)]
         size = tuple(rng.choice([0.0, 0.1, 1.0], 2) * scale)
         lights.append(Light(kind, m, tuple(rng.random(3)), float(rng.choice([0.0, 10.0, 500.0])),
                             radius=float(rng.random() * scale * 0.1), size=size,
                             shape=SHAPES[rng.integers(4)], spot_size=float(rng.uniform(0.1, 3.1)),
                             spot_blend=float(rng.random()), name=f'Light {i}'))
     camera = None
-    if rng.random() < 0.8:
-        m = np.eye(4)
-        m[:3, :3] = _rotation(rng)
-        m[:3, 3] = rng.normal(0, 3, 3) * scale
+    if rng.random() < 0.9:
+        eye = rng.normal(0, 4, 3) * scale
+        if rng.random() < 0.8:
+            m = _look_at(eye, points.mean(axis=0))
+        else:
+            m = np.eye(4)
+            m[:3, :3], m[:3, 3] = _rotation(rng), eye
         camera = ViewCamera(m, float(rng.uniform(0.2, 2.5)), float(rng.uniform(0.5, 2.5)))
     tris = np.concatenate(tris)
     return SceneData(tris, rng.random((len(tris), 3)), points, normals, tuple(lights),
@@ -140,7 +156,8 @@ def run(count, seed=0, engine=None, out=sys.stdout):
     start = time.perf_counter()
     for case in range(count):
         rng = np.random.default_rng([seed, case])
-        scene, settings = random_scene(rng), random_settings(rng)
+        settings = random_settings(rng)
+        scene = random_scene(rng, settings.method)
         outcome, problem = check(engine, scene, settings)
         outcomes[outcome] += 1
         if problem:

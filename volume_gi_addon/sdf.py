@@ -3,6 +3,7 @@
 Sign convention as in the talk: positive inside, negative outside; values in metres.
 """
 
+import functools
 import time
 from dataclasses import dataclass
 
@@ -88,10 +89,11 @@ def sweep_closest(queue, program, seed, seed_tri, grid, rounds=SWEEP_ROUNDS):
                                   np.int32(direction), np.int32(lines))
 
 
-def sweep_until_settled(queue, kernel, buffer, grid, what):
+def sweep_until_settled(queue, kernel, buffer, grid, what, between=None):
     """Repeat the six line sweeps x+, x-, y+, y-, z+, z- of ``kernel`` (buffer, dims, axis,
     direction, lines, changed flag) until a round changes nothing; a few rounds however
-    concave the scene. ``what`` names the work in the error if it does not settle."""
+    concave the scene. ``between()``, if given, runs after each round. ``what`` names the
+    work in the error if it does not settle."""
     changed = np.zeros(1, np.int32)
     changed_buf = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, 4)
     try:
@@ -104,6 +106,8 @@ def sweep_until_settled(queue, kernel, buffer, grid, what):
             cl.enqueue_copy(queue, changed, changed_buf)
             if not changed[0]:
                 return
+            if between is not None:
+                between()
     finally:
         changed_buf.release()
     raise VolumeGIError(f"The {what} did not settle; the scene is too maze-like for "
@@ -134,8 +138,10 @@ def free_components(queue, program, tris, grid, clearance):
     try:
         program.component_init(queue, padded(grid.voxels), (LOCAL_SIZE,), key,
                                np.int32(grid.voxels), label)
+        jump = functools.partial(program.component_jump, queue, padded(grid.voxels),
+                                 (LOCAL_SIZE,), label, np.int32(grid.voxels))
         sweep_until_settled(queue, program.component_sweep, label, grid,
-                            "labelling of free space")
+                            "labelling of free space", jump)
         out = np.empty(grid.dims[::-1], np.int32)
         cl.enqueue_copy(queue, out, label)
     except BaseException:

@@ -186,6 +186,21 @@ __kernel void component_sweep(__global int *label, int4 dims, int axis, int dir,
     if (any) *changed = 1;
 }
 
+/* Pointer jumping between sweep rounds: a free voxel's label is the index of a voxel of its
+ * component with a label no larger, so following labels to where they stop reaches a smaller
+ * one of the same component. Labels met mid-way may be updated by other work-items; every
+ * value read is still such an index, so the chase stays in the component and ends. With it
+ * the sweeps settle in a few rounds where a component winds around many obstacles. */
+__kernel void component_jump(__global int *label, int voxels)
+{
+    int idx = get_global_id(0);
+    if (idx >= voxels) return;
+    int l = label[idx];
+    if (l < 0) return;
+    for (int m = label[l]; m < l; m = label[l]) l = m;
+    label[idx] = l;
+}
+
 /* Trilinear weights of the 8 voxels around q that are free, summed (.y), and of those in
  * the `count` components `wanted` (.x). Each free voxel counts at least a little, so a point
  * on a plane of blocked centres reads the free ones beyond. Points beyond the grid read its

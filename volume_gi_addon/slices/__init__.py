@@ -141,8 +141,9 @@ def _free_space(engine, kept, scene, voxels):
         return None
     key = (hashlib.blake2b(scene.triangles.tobytes(), digest_size=16).hexdigest(),
            reach.fit(scene.triangles, scene.receiver_points, voxels))
-    old = kept.items.get('reach')
+    old = kept.items.pop('reach', None)
     if old is not None and old.key == key:
+        kept.items['reach'] = old
         return old
     if old is not None:
         old.release()
