@@ -2,9 +2,9 @@
 changes, so an artist sees the lighting follow while dragging things in the viewport.
 
 A thin UI layer over ``bake_scene`` (docs/design.md, Blender platform facts: background mode
-has no timers, but does run depsgraph handlers). With the View Volume method the volume
-follows the 3D Viewport's view instead of the scene camera, polled by a timer while a
-viewport exists. Whether the preview runs is state of this Blender process, never saved in
+has no timers, but does run depsgraph handlers). A timer polls what the depsgraph does not
+report: the lights' Use toggles, and with the View Volume method the 3D Viewport's view,
+which the volume follows instead of the scene camera. Whether the preview runs is state of this Blender process, never saved in
 a .blend: loading a file stops it.
 """
 
@@ -16,7 +16,7 @@ import numpy as np
 from ..volume_gi_addon import ViewCamera, VolumeGIError
 from .bake import bake_scene
 
-VIEW_POLL_SECONDS = 0.25
+POLL_SECONDS = 0.25
 # Changes to these data types can change the light; mesh edits (and our own attribute
 # writes) come as geometry updates of Mesh data and do not trigger a re-bake.
 LIGHTING_TYPES = (bpy.types.Light, bpy.types.Camera, bpy.types.World)
@@ -57,7 +57,7 @@ def rebake(scene, depsgraph, camera=None):
 
 def _lighting_changed(depsgraph):
     """A light, the camera or the world changed, an object moved, or a light object's own
-    settings (its Volume GI Use toggle) did."""
+    settings (its render visibility) did."""
     return any(isinstance(u.id, LIGHTING_TYPES) or
                (isinstance(u.id, bpy.types.Object) and (u.is_updated_transform or
                                                        u.id.type == 'LIGHT'))
@@ -70,18 +70,31 @@ def on_depsgraph_update(scene, depsgraph):
         rebake(scene, depsgraph, _state['view'])
 
 
-def _poll_view():
-    """Timer: follow the viewport's view with the View Volume method."""
+def _light_uses(scene):
+    """Which lights are switched on for Volume GI: a Python property changes no Blender data,
+    so toggling it sends the depsgraph handler nothing; the timer compares this instead."""
+    return tuple(sorted((obj.name, obj.volume_gi.use) for obj in scene.objects
+                        if obj.type == 'LIGHT'))
+
+
+def poll():
+    """Timer: re-bake when a light's Use changed, and follow the viewport's view with the
+    View Volume method."""
     scene = bpy.context.scene
     if scene is None or not is_running(scene):
         return None  # unregisters the timer
+    uses = _light_uses(scene)
+    changed = uses != _state.get('uses')
+    _state['uses'] = uses
     region = _viewport_region()
     if region is not None and scene.volume_gi.method == 'VIEW_VOLUME':
         key = tuple(map(tuple, region.view_matrix)) + (region.is_perspective,)
         if key != _state.get('view_key'):
             _state['view_key'], _state['view'] = key, viewport_camera(region)
-            rebake(scene, bpy.context.evaluated_depsgraph_get(), _state['view'])
-    return VIEW_POLL_SECONDS
+            changed = True
+    if changed:
+        rebake(scene, bpy.context.evaluated_depsgraph_get(), _state['view'])
+    return POLL_SECONDS
 
 
 @bpy.app.handlers.persistent
@@ -102,8 +115,9 @@ def start(scene, depsgraph):
     _state['scene'] = scene.as_pointer()
     if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
-    if not bpy.app.timers.is_registered(_poll_view):
-        bpy.app.timers.register(_poll_view, first_interval=VIEW_POLL_SECONDS)
+    if not bpy.app.timers.is_registered(poll):
+        bpy.app.timers.register(poll, first_interval=POLL_SECONDS)
+    _state['uses'] = _light_uses(scene)
     rebake(scene, depsgraph)
 
 
@@ -111,9 +125,9 @@ def stop():
     _state['scene'] = None
     if on_depsgraph_update in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.remove(on_depsgraph_update)
-    if bpy.app.timers.is_registered(_poll_view):
-        bpy.app.timers.unregister(_poll_view)
-    _state.update(view=None, view_key=None, error='')
+    if bpy.app.timers.is_registered(poll):
+        bpy.app.timers.unregister(poll)
+    _state.update(view=None, view_key=None, uses=None, error='')
 
 
 def last_error():

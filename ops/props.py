@@ -16,12 +16,6 @@ def _sized(name):
     return dict(default=getattr(DEFAULT, name), min=LIMITS[name][0], max=LIMITS[name][1])
 
 
-def _tag_object(settings, context):
-    """A light's Use changed: tag its object, so the live preview's depsgraph handler sees an
-    update (a Python property changes no Blender data by itself)."""
-    settings.id_data.update_tag()
-
-
 class VolumeGILightSettings(bpy.types.PropertyGroup):
     """Hung on every Object as ``Object.volume_gi``; only lights read it."""
 
@@ -29,7 +23,6 @@ class VolumeGILightSettings(bpy.types.PropertyGroup):
         name="Use in Volume GI",
         description="Let this light contribute to Volume GI bakes that use lights",
         default=True,
-        update=_tag_object,
     )
 
 

@@ -76,11 +76,13 @@ def test_toggling_a_lights_use_rebakes(preview, volume_gi):
     bpy.context.scene.volume_gi.method = 'SLICES'
     bpy.ops.volume_gi.preview()
     assert volume_gi.ops.preview.last_error() == ''
+    # A Python property sends the depsgraph nothing; the preview's timer (run here by hand:
+    # background mode has no timers) sees the change.
     light.volume_gi.use = False
-    bpy.context.view_layer.update()
+    volume_gi.ops.preview.poll()
     assert 'none is chosen' in volume_gi.ops.preview.last_error()
     light.volume_gi.use = True
-    bpy.context.view_layer.update()
+    volume_gi.ops.preview.poll()
     assert volume_gi.ops.preview.last_error() == ''
 
 
