@@ -12,6 +12,9 @@ from ..volume_gi_addon.receivers import corner_receivers
 # Object types whose evaluated geometry converts to a mesh, so they occlude light.
 MESH_LIKE = {'MESH', 'CURVE', 'SURFACE', 'META', 'FONT'}
 NO_MATERIAL_ALBEDO = (0.8, 0.8, 0.8)
+# The volumes span every occluder. When the whole scene is this many times wider than the box
+# holding 98 % of its vertices, a few far objects coarsen every voxel: say which.
+STRETCH = 4.0
 
 
 class ReceiverSlice(NamedTuple):
@@ -198,6 +201,26 @@ def _receiver(original, mesh, co, normal, matrix, warnings):
     return _to_world(co[r.vertex], matrix), _normals_to_world(r.normal, matrix), r
 
 
+def _stretching(objects):
+    """A warning naming the objects far from the rest that stretch the scene's bounds more
+    than STRETCH times, or ''. ``objects``: (name, (T, 3, 3) world triangles) pairs."""
+    corners = np.concatenate([t.reshape(-1, 3) for _, t in objects])
+    lo, hi = np.percentile(corners, 1, axis=0), np.percentile(corners, 99, axis=0)
+    core = float((hi - lo).max())
+    whole = float((corners.max(axis=0) - corners.min(axis=0)).max())
+    if not whole > STRETCH * max(core, 1e-9):
+        return ''
+    margin = 0.25 * core
+    far = sorted({name for name, t in objects if len(t) and (
+        np.any(t.reshape(-1, 3).min(axis=0) < lo - margin) or
+        np.any(t.reshape(-1, 3).max(axis=0) > hi + margin))})
+    return (f"Objects far from the rest stretch the volumes: {', '.join(far[:5])}"
+            f"{' ...' if len(far) > 5 else ''}. The scene is {whole:.3g} m across and 98 % of "
+            f"its vertices lie within {core:.3g} m, so voxels are about {whole / core:.0f}x "
+            "coarser and contact shadows fade; hide far objects for renders (Object "
+            "Properties > Visibility) to leave them out")
+
+
 def capture(depsgraph, only_selected=False, only_selected_lights=False):
     """Gather occluders, lights, world and receivers from an evaluated depsgraph.
 
@@ -209,7 +232,7 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
     """
     view_layer = depsgraph.view_layer
     warnings = []
-    tris, albedo, lights = [], [], []
+    tris, albedo, lights, owners = [], [], [], []
     points, normals, receivers = [], [], []
     baked_meshes = {}
     start = 0
@@ -244,6 +267,7 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
                                     "or delete them (or hide the object for renders)")
             local, face_albedo = _triangles(obj, mesh, co)
             tris.append(_to_world(local.reshape(-1, 3), matrix).reshape(-1, 3, 3))
+            owners.append(original.name)
             albedo.append(face_albedo)
             if not receives:
                 continue
@@ -267,6 +291,9 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
         names = sorted(hidden)
         warnings.append(f"{len(names)} objects hidden for renders were left out, as Cycles "
                         f"does: {', '.join(names[:5])}{' ...' if len(names) > 5 else ''}")
+    stretched = _stretching(list(zip(owners, tris)))
+    if stretched:
+        warnings.append(stretched)
     world_color, world_strength = _world(depsgraph.scene.world, warnings)
     camera, camera_note = _camera(depsgraph)
     scene = SceneData(

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from blender_scenes import CUBE_VERTS, mesh_object, plane, uniform_world
+from blender_scenes import CUBE_VERTS, grid_plane, mesh_object, plane, uniform_world
 
 
 @pytest.fixture
@@ -253,3 +253,12 @@ def test_only_chosen_lights_are_captured(bpy, capture, volume_gi):
     got = volume_gi.ops.capture.capture(bpy.context.evaluated_depsgraph_get(),
                                         only_selected_lights=True)
     assert {light.name for light in got.scene.lights} == {'Key'}
+
+
+def test_a_far_object_that_stretches_the_volumes_is_named(bpy, capture):
+    grid_plane(bpy, 'Floor', 4.0, 20)
+    mesh_object(bpy, 'Box', location=(0.0, 0.0, 0.5))
+    assert not any('stretch the volumes' in w for w in capture().warnings)
+    plane(bpy, 'Stray', size=0.1, location=(500.0, 0.0, 0.0))
+    warnings = [w for w in capture().warnings if 'stretch the volumes' in w]
+    assert len(warnings) == 1 and 'volumes: Stray. The scene is 502 m across' in warnings[0]
