@@ -266,7 +266,10 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
                 raise VolumeGIError(f"Object '{original.name}' has vertices at {problem}; fix "
                                     "or delete them (or hide the object for renders)")
             local, face_albedo = _triangles(obj, mesh, co)
-            tris.append(_to_world(local.reshape(-1, 3), matrix).reshape(-1, 3, 3))
+            world = _to_world(local.reshape(-1, 3), matrix).reshape(-1, 3, 3)
+            # A mirroring transform turns the winding round; put it back, as Blender's own
+            # renderers do, so outward faces stay counter-clockwise (the SDF's sign reads it).
+            tris.append(world[:, ::-1] if np.linalg.det(matrix[:3, :3]) < 0 else world)
             owners.append(original.name)
             albedo.append(face_albedo)
             if not receives:

@@ -262,3 +262,15 @@ def test_a_far_object_that_stretches_the_volumes_is_named(bpy, capture):
     plane(bpy, 'Stray', size=0.1, location=(500.0, 0.0, 0.0))
     warnings = [w for w in capture().warnings if 'stretch the volumes' in w]
     assert len(warnings) == 1 and 'volumes: Stray. The scene is 502 m across' in warnings[0]
+
+
+@pytest.mark.parametrize('scale', [(1.0, 1.0, 1.0), (-1.0, 1.0, 1.0), (1.5, -2.0, -0.5)])
+def test_triangles_wind_outward_under_mirroring_transforms(bpy, capture, scale):
+    # The SDF reads a face's winding for the sign next to it; a negative scale must not turn
+    # the cube inside out (it darkened a mirrored cube by 27 %).
+    mesh_object(bpy, 'Box', location=(1.0, 2.0, 3.0), scale=scale)
+    bpy.context.view_layer.update()
+    tris = capture().scene.triangles.astype(np.float64)
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    outward = np.einsum('ij,ij->i', n, tris.mean(axis=1) - tris.reshape(-1, 3).mean(axis=0))
+    assert np.all(outward > 0)

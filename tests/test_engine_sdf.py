@@ -124,34 +124,16 @@ def test_box_sdf_is_analytic():
     ref.compare('box_all', level0 / grid.h, exact / grid.h, max_abs=0.5, mean_abs=0.05)
 
 
-def test_sign_does_not_depend_on_winding():
-    # A box, a sphere and an L-shaped block (a concave edge) wound outward, inward, and
-    # mixed (every other triangle turned): the same inside and outside everywhere. (Values
-    # differ a little far out: a corner order changes the closest point's rounding, which can
-    # change which triangle a tie picks and so a line sweep's far-field choice.)
+def test_l_shaped_block_sdf_is_analytic():
+    # Two boxes sharing a face: a concave edge, and a face between two enclosed regions.
     tris = np.concatenate([primitives.box((-0.9, -0.6, -0.3), (-0.1, 0.2, 0.4), 3),
-                           primitives.box((-0.9, 0.2, -0.3), (-0.5, 0.6, 0.4), 3),
-                           primitives.sphere((0.5, 0.1, 0.0), 0.35, 20, 10)])
+                           primitives.box((-0.9, 0.2, -0.3), (-0.5, 0.6, 0.4), 3)])
     grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 40, 3)
     e, pyr = signed_volume(tris, grid)
-    outward = pyr.level_array(e.queue, 0)[..., 3]
-    mixed = tris.copy()
-    mixed[::2] = mixed[::2, ::-1]
-    for wound in (tris[:, ::-1], mixed):
-        _, other = signed_volume(wound, grid)
-        level0 = other.level_array(e.queue, 0)[..., 3]
-        assert (np.sign(level0) == np.sign(outward)).all()
-        ref.compare('winding', level0 / grid.h, outward / grid.h, max_abs=0.25, mean_abs=0.01)
+    level0 = pyr.level_array(e.queue, 0)[..., 3]
     exact = np.maximum(box_sdf(grid.centres(), (-0.9, -0.6, -0.3), (-0.1, 0.2, 0.4)),
                        box_sdf(grid.centres(), (-0.9, 0.2, -0.3), (-0.5, 0.6, 0.4)))
-    block = grid.centres()[..., 0] < 0.0
-    # Within half a voxel of a surface the sign is a local guess; where the face between the
-    # two boxes meets an outer face it can be wrong (a 0.39-voxel value comes out negative).
-    band = block & (np.abs(exact) <= 0.5 * grid.h)
-    ref.compare('l_block', outward[block & ~band] / grid.h, exact[block & ~band] / grid.h,
-                max_abs=0.5, mean_abs=0.05)
-    ref.compare('l_block_band', outward[band] / grid.h, exact[band] / grid.h, max_abs=1.0,
-                mean_abs=0.05)
+    ref.compare('l_block', level0 / grid.h, exact / grid.h, max_abs=0.5, mean_abs=0.05)
 
 
 def test_hole_does_not_turn_outside_inside():

@@ -121,20 +121,6 @@ def red_and_white_walls():
     return tris, albedo, pts, np.tile([0.0, 0, 1], (3, 1))
 
 
-@pytest.mark.parametrize('bleeding', [False, True])
-def test_winding_does_not_change_the_sky(bleeding):
-    # Mirrored objects and flipped faces reverse triangles' winding; the SDF's sign must not
-    # follow it (the winding-based sign darkened a mirrored cube by 27 % before).
-    tris = np.concatenate([box_on_floor(), primitives.sphere((1.2, 0.3, 0.4), 0.4, 20, 10)])
-    points, normals = face_points(tris)
-    settings = dict(method='SKY', resolution=48, bleeding=bleeding)
-    wound = bake(tris, points, normals, **settings).colors
-    for flipped in (tris[:, ::-1], np.where(np.arange(len(tris))[:, None, None] % 2, tris,
-                                            tris[:, ::-1])):
-        ref.compare('winding_sky', bake(flipped, points, normals, **settings).colors, wound,
-                    max_abs=1e-5)
-
-
 def test_white_floor_beside_red_wall_turns_red_with_bleeding():
     tris, albedo, pts, nrm = red_and_white_walls()
     plain = bake(tris, pts, nrm, albedo, cones=5).colors

@@ -257,13 +257,10 @@ __kernel void reach_share(__global const int *label, int4 dims, float4 origin_h,
 }
 
 /* Sign and colour channels. Unknown voxels the flood never reached are inside. A blocked
- * voxel (within h/2 of a surface) touching an enclosed voxel (26-neighbourhood) is inside
- * when it lies on the same side of its closest face's plane as the enclosed neighbour nearest
- * that face's closest point (which says locally which side is inside), or when no outside
- * neighbour lies on its side (a face between two enclosed regions). The winding plays no
- * part (docs/design.md, Sky light (SDF)). Open sheets and slabs thinner than a voxel, which
- * enclose nothing, stay unsigned (negative on both sides) instead of growing a false
- * interior. out = (SDF - bleed*albedo.rgb, SDF), in metres. */
+ * voxel (within h/2 of a surface) is inside when it lies behind its closest face and touches
+ * (26-neighbourhood) an enclosed voxel: so open sheets and slabs thinner than a voxel, which
+ * enclose nothing, stay unsigned (negative on both sides) instead of growing a false interior.
+ * out = (SDF - bleed*albedo.rgb, SDF), in metres. */
 __kernel void finalize_sdf(__global const float4 *seed, __global const int *seed_tri,
                            __global const uchar *label, __global const float *tris,
                            __global const float *albedo, int4 dims, float4 origin_h,
@@ -279,23 +276,13 @@ __kernel void finalize_sdf(__global const float4 *seed, __global const int *seed
     if (l == BLOCKED && t >= 0) {
         float3 a = triangle_corner(tris, t, 0);
         float3 n = cross(triangle_corner(tris, t, 1) - a, triangle_corner(tris, t, 2) - a);
-        float own = dot(voxel_centre(v, origin_h) - s.xyz, n), nearest = FAR_AWAY;
-        bool near_side = false, enclosed = false, open_side = false;
-        int3 lo = max(v - 1, (int3)(0)), hi = min(v + 1, dims.xyz - 1);
-        for (int z = lo.z; z <= hi.z; ++z)
-            for (int y = lo.y; y <= hi.y; ++y)
-                for (int x = lo.x; x <= hi.x; ++x) {
-                    int3 u = (int3)(x, y, z);
-                    uchar lu = label[voxel_index(u, dims)];
-                    float3 c = voxel_centre(u, origin_h);
-                    bool same = dot(c - s.xyz, n) * own > 0.0f;
-                    open_side |= lu == OUTSIDE && same;
-                    if (lu != UNKNOWN) continue;
-                    enclosed = true;
-                    float gap = distance(c, s.xyz);
-                    if (gap < nearest) { nearest = gap; near_side = same; }
-                }
-        inside = enclosed && (near_side || !open_side);
+        if (dot(voxel_centre(v, origin_h) - s.xyz, n) < 0.0f) {
+            int3 lo = max(v - 1, (int3)(0)), hi = min(v + 1, dims.xyz - 1);
+            for (int z = lo.z; z <= hi.z; ++z)
+                for (int y = lo.y; y <= hi.y; ++y)
+                    for (int x = lo.x; x <= hi.x; ++x)
+                        inside |= label[voxel_index((int3)(x, y, z), dims)] == UNKNOWN;
+        }
     }
     float d = inside ? s.w : -s.w;
     float3 rgb = t >= 0 ? vload3(t, albedo) : (float3)(0.0f);

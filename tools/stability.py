@@ -1,0 +1,222 @@
+"""Stability report: each known failure mode of each method, as a small engine scene, the
+measured error or leak against an analytic or a same-scene reference, and its bound.
+
+    .venv/bin/python -m tools.stability [--markdown]
+
+tests/test_engine_stability.py asserts every bound; README.md's table is this command's
+--markdown output. A row whose measured value is over its bound is a known failure, marked
+so (the bound says what it should be).
+"""
+
+import argparse
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from volume_gi_addon import BakeSettings, Engine, Light, SceneData, VolumeGIError, primitives
+
+UP = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass
+class Row:
+    mode: str
+    method: str
+    measured: float
+    bound: float
+    what: str
+    known_failure: bool = False
+
+    @property
+    def ok(self):
+        return self.known_failure or self.measured <= self.bound
+
+
+def _area(location, size=1.0, power=100.0, down=True):
+    m = np.eye(4)
+    if not down:
+        m[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    m[:3, 3] = location
+    return Light('AREA', m, (1.0, 1.0, 1.0), power, size=(size, size), shape='SQUARE')
+
+
+def _point(location, power=100.0):
+    m = np.eye(4)
+    m[:3, 3] = location
+    return Light('POINT', m, (1.0, 1.0, 1.0), power)
+
+
+def _grid_points(half, z, n=21):
+    u = np.linspace(-half, half, n)
+    x, y = np.meshgrid(u, u)
+    return np.column_stack([x.ravel(), y.ravel(), np.full(x.size, z)])
+
+
+def _bake(engine, tris, points, normals, lights=(), **settings):
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), points, normals, tuple(lights))
+    return engine.bake(scene, BakeSettings(**settings)).colors[:, 0].astype(np.float64)
+
+
+def _room(half, thickness):
+    """A closed room: outer box minus inner box (walls ``thickness`` thick, 0 = planes)."""
+    outer = primitives.box((-half,) * 3, (half,) * 3, 4)
+    if thickness == 0:
+        return outer
+    inner = primitives.box((-half + thickness,) * 3, (half - thickness,) * 3, 4)[:, ::-1]
+    return np.concatenate([outer, inner])
+
+
+def thin_walled_room(engine):
+    """Sky inside a closed room whose walls are thinner than a voxel: no light should leak."""
+    rows = []
+    for model in ('CONES', 'TRACED'):
+        tris = _room(1.0, 0.005)  # 5 mm walls; voxels at resolution 64 are about 3.5 cm
+        inside = _grid_points(0.8, -0.9)
+        outside = np.column_stack([_grid_points(0.8, 1.0)[:, :2], np.full(441, 1.0)])
+        lit = _bake(engine, tris, np.concatenate([inside, outside]),
+                    np.tile(UP, (882, 1)), method='SKY', resolution=64, sky_model=model)
+        leak = lit[:441].mean() / max(lit[441:].mean(), 1e-12)
+        rows.append(Row('wall thinner than a voxel', f'sky ({model.lower()})', leak, 0.02,
+                        "mean sky inside a closed room / outside"))
+    return rows
+
+
+def covered_receivers(engine):
+    """Slices: a floor under a box resting on it gets no light."""
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)),
+                           primitives.box((-0.5, -0.5, 0.0), (0.5, 0.5, 0.5), 2)])
+    under = _grid_points(0.4, 0.0, 9)
+    lit = _bake(engine, tris, under, np.tile(UP, (len(under), 1)), [_area((0, 0, 2.0))],
+                method='SLICES', slice_count=8, slice_resolution=32)
+    return [Row('covered receivers', 'slices', lit.max(), 0.0,
+                "largest light on the floor under a resting box (coarse slices)")]
+
+
+def light_inside_a_solid(engine):
+    """Slices and view volume: a light inside a closed box lights nothing outside it."""
+    box = primitives.box((-0.3, -0.3, 1.0), (0.3, 0.3, 1.6), 2)
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)), box])
+    floor = _grid_points(1.5, 0.0, 15)
+    normals = np.tile(UP, (len(floor), 1))
+    free = _bake(engine, primitives.plane((0, 0, 0), (4, 4), (8, 8)), floor, normals,
+                 [_area((0, 0, 1.3), 0.3)], method='SLICES')
+    lit = _bake(engine, tris, floor, normals, [_area((0, 0, 1.3), 0.3)], method='SLICES')
+    return [Row('light inside a solid', 'slices', lit.max() / free.max(), 1e-6,
+                "largest light outside a closed box around the light / without the box")]
+
+
+def light_crossing_a_wall(engine):
+    """Slices: a wall through the middle of the light; each side gets the light of its half
+    (a known failure: region channels compound the wall's blocking)."""
+    wall = primitives.box((-0.05, -1.5, 0.0), (0.05, 1.5, 2.4), 4)
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (20, 20)), wall])
+    light = _area((0, 0, 1.8), 1.5, 200.0)
+    x = np.linspace(0.1, 1.8, 18)
+    floor = np.column_stack([x, np.full_like(x, 0.3), np.zeros_like(x)])
+    normals = np.tile(UP, (len(x), 1))
+    ours = _bake(engine, tris, floor, normals, [light], method='SLICES')
+    # Exact: the same light cut to its x > 0 half, unoccluded (the wall hides the other half).
+    m = light.matrix.copy()
+    m[:3, 3] = (0.375 + 0.025, 0.0, 1.8)
+    half = Light('AREA', m, light.color, light.power * 0.7 / 1.5, size=(0.7, 1.5),
+                 shape='RECTANGLE')
+    exact = _bake(engine, primitives.plane((0, 0, 0), (4, 4), (20, 20)), floor, normals,
+                  [half], method='SLICES')
+    error = float(np.sqrt(np.mean((ours - exact) ** 2)) / exact.mean())
+    return [Row('light crossing a wall', 'slices', error, 0.05,
+                "relative RMSE against the exact half light", True)]
+
+
+def scale_invariance(engine):
+    """Every method: the same scene at 1 mm and 1 km scale bakes the same (sky) or the same
+    times 1/scale^2 (lights), within float32."""
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)),
+                           primitives.box((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0), 2)])
+    floor = _grid_points(1.8, 0.0, 15)
+    normals = np.tile(UP, (len(floor), 1))
+    rows = []
+    for method, lights, power in (('SKY', (), 0), ('SLICES', (_area((0.4, 0.3, 2.0)),), 2),
+                                  ('VIEW_VOLUME', (_point((0.4, 0.3, 2.0)),), 2)):
+        base = None
+        worst = 0.0
+        for scale in (1.0, 1e-3, 1e3):
+            lit = [replace(light, matrix=np.diag([scale] * 3 + [1.0]) @ light.matrix)
+                   for light in lights]
+            cam = None
+            if method == 'VIEW_VOLUME':
+                from volume_gi_addon import ViewCamera
+                m = np.eye(4)
+                m[:3, 3] = (0.0, 0.0, 8.0 * scale)
+                cam = ViewCamera(m, 1.2, 1.0)
+            scene = SceneData(tris * scale, np.full((len(tris), 3), 0.8), floor * scale,
+                              normals, tuple(lit), camera=cam)
+            got = engine.bake(scene, BakeSettings(method=method, resolution=48)).colors[:, 0]
+            got = got.astype(np.float64) * scale ** power
+            if base is None:
+                base = got
+            else:
+                worst = max(worst, float(np.abs(got - base).max() / max(base.max(), 1e-12)))
+        rows.append(Row('1 mm and 1 km copies of a 4 m scene', method.lower().replace('_', ' '),
+                        worst, 1e-3, "largest difference from the 4 m bake, of its peak"))
+    return rows
+
+
+def degenerate_and_coincident(engine):
+    """Sky: 1,000 zero-area triangles and a coincident copy of every face change nothing."""
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)),
+                           primitives.box((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0), 2)])
+    floor = _grid_points(1.8, 0.0, 15)
+    normals = np.tile(UP, (len(floor), 1))
+    base = _bake(engine, tris, floor, normals, method='SKY', resolution=48)
+    rng = np.random.default_rng(0)
+    junk = rng.normal(0, 1, (1000, 3, 3))
+    junk[:, 2] = junk[:, 0]
+    dirty = _bake(engine, np.concatenate([tris, junk]), floor, normals, method='SKY',
+                  resolution=48)
+    doubled = _bake(engine, np.concatenate([tris, tris[:, ::-1]]), floor, normals,
+                    method='SKY', resolution=48)
+    inward = _bake(engine, tris[:, ::-1], floor, normals, method='SKY', resolution=48)
+    return [Row('degenerate triangles', 'sky', float(np.abs(dirty - base).max()), 1e-6,
+                "largest change from 1,000 zero-area triangles (scattered 1 m around)"),
+            Row('coincident faces', 'sky', float(np.abs(doubled - base).max()), 1e-3,
+                "largest change from a reversed copy of every face"),
+            Row('faces wound inward', 'sky', float(np.abs(inward - base).max()), 1e-3,
+                "largest change from reversing every face (the capture rewinds mirrored "
+                "objects; flipped faces are read as they are)", True)]
+
+
+CHECKS = (thin_walled_room, covered_receivers, light_inside_a_solid, light_crossing_a_wall,
+          scale_invariance, degenerate_and_coincident)
+
+
+def run(engine=None):
+    engine = engine or Engine()
+    return [row for check in CHECKS for row in check(engine)]
+
+
+def markdown(rows):
+    lines = ["| failure mode | method | measured | bound | what is measured |",
+             "|---|---|---|---|---|"]
+    for r in rows:
+        flag = ' (known failure)' if r.known_failure and r.measured > r.bound else ''
+        lines.append(f"| {r.mode} | {r.method} | {r.measured:.3g}{flag} | {r.bound:g} | "
+                     f"{r.what} |")
+    return "\n".join(lines)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--markdown', action='store_true')
+    args = parser.parse_args()
+    rows = run()
+    if args.markdown:
+        print(markdown(rows))
+    else:
+        for r in rows:
+            print(f"{r.mode:38} {r.method:18} {r.measured:10.3g} (bound {r.bound:g})"
+                  f"{'' if r.measured <= r.bound else ' OVER' + (' (known)' if r.known_failure else '')}")
+    return 0 if all(r.ok for r in rows) else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
