@@ -38,13 +38,13 @@ def test_free_space_labels_match_numpy():
     e = ref.engine()
     grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 48, reach.MARGIN)
     buffer, labels = reach.sdf.free_components(e.queue, e.program('sdf'),
-                                               tris.astype(np.float32), grid, reach.CLEARANCE)
+                                               tris.astype(np.float32), grid, reach.sdf.CLEARANCE)
     buffer.release()
     distance = ref.unsigned_distance(grid.centres().reshape(-1, 3), tris).reshape(labels.shape)
-    expected = ref.components(distance <= reach.CLEARANCE * grid.h)
+    expected = ref.components(distance <= reach.sdf.CLEARANCE * grid.h)
     # Float32 against float64 distances can disagree on a voxel within rounding of the
     # clearance; there is none on this grid, so every label must match.
-    assert np.abs(distance - reach.CLEARANCE * grid.h).min() > 1e-6
+    assert np.abs(distance - reach.sdf.CLEARANCE * grid.h).min() > 1e-6
     assert (labels == expected).all()
     # Outside, both boxes' insides, the pressed box's inside merged with its base's, the
     # hollow box's cavity and its walls' inside: the right number of components.

@@ -77,7 +77,7 @@ def test_flood_fill_matches_reference():
     nx, ny, nz = grid.dims
     label = download(e.queue, label_buf, (nz, ny, nx), np.uint8)
     dist = download(e.queue, seed, (nz, ny, nx, 4), np.float32)[..., 3]
-    expected = ref.flood_labels(dist <= 0.5 * grid.h)
+    expected = ref.flood_labels(dist <= sdf.CLEARANCE * grid.h)
     assert (label == expected).all()
     assert (label == 0).sum() > 1000  # both boxes have an inside
 

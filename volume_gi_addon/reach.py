@@ -17,19 +17,15 @@ from . import grid as gridmod, sdf
 from .clctx import float4, int4, padded, upload, xyz0, LOCAL_SIZE
 
 MARGIN = 2  # free voxels around everything: the border is one component, the "outside"
-# Voxels within this many voxels of a surface are not free. Any path between neighbouring
-# centres that crosses a surface has an end within half a voxel of it; 0.6 keeps that seal
-# when a surface lies (to rounding) midway between two centres.
-CLEARANCE = 0.6
 BYTES_PER_VOXEL = 8 + 4  # the band key and the component label while labelling
 
 
 @dataclass
 class FreeSpace:
     """grid: the voxel Grid; labels: (nz, ny, nx) int32, per free voxel the id of its
-    connected component, -1 where a surface passes within CLEARANCE voxels; buffer: the same
-    labels on the device (kernel reach_share); key: what it was made from (any value the
-    caller compares)."""
+    connected component, -1 where a surface passes within sdf.CLEARANCE voxels; buffer: the
+    same labels on the device (kernel reach_share); key: what it was made from (any value
+    the caller compares)."""
 
     grid: gridmod.Grid
     labels: np.ndarray
@@ -87,7 +83,7 @@ def free_space(queue, program, triangles, points, voxels, key=None):
     around them and ``points``; ``program`` is the built 'sdf' program."""
     grid = fit(triangles, points, voxels)
     buffer, labels = sdf.free_components(queue, program, np.asarray(triangles, np.float32),
-                                         grid, CLEARANCE)
+                                         grid, sdf.CLEARANCE)
     return FreeSpace(grid, labels, buffer, key)
 
 

@@ -20,6 +20,12 @@ MAX_LEVELS = 10
 # voxel (measured in the tests) at a fraction of the cost of jump flooding.
 SWEEP_ROUNDS = 3
 MAX_FLOOD_ROUNDS = 64
+# Voxels within this many voxels of a surface block the flood fill (and are not free space in
+# reach.py). Any path between neighbouring centres that crosses a surface has an end within
+# half a voxel of it; 0.6 keeps that seal when a surface lies, to rounding, midway between
+# two centres (at 0.5 the suite's thin-walled room leaked into its inside: relative RMSE
+# 0.680, 0.355 at 0.6).
+CLEARANCE = 0.6
 
 
 @dataclass
@@ -115,11 +121,11 @@ def sweep_until_settled(queue, kernel, buffer, grid, what, between=None):
 
 
 def flood_outside(queue, program, seed, grid):
-    """uint8 label buffer: 1 within h/2 of a surface, 2 reachable from the border without
-    crossing one, 0 enclosed (inside)."""
+    """uint8 label buffer: 1 within CLEARANCE voxels of a surface, 2 reachable from the
+    border without crossing one, 0 enclosed (inside)."""
     label = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, grid.voxels)
     program.flood_init(queue, padded(grid.voxels), (LOCAL_SIZE,), seed, int4(*grid.dims),
-                       np.float32(0.5 * grid.h), label)
+                       np.float32(CLEARANCE * grid.h), label)
     try:
         sweep_until_settled(queue, program.flood_sweep, label, grid, "outside flood fill")
     except VolumeGIError:

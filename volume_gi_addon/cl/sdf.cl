@@ -121,9 +121,10 @@ __kernel void sweep_closest(__global float4 *seed, __global int *seed_tri, int4 
 #define BLOCKED 1
 #define OUTSIDE 2
 
-/* Voxels within half a voxel of a surface block the flood: a segment between two
- * neighbouring centres that crosses a surface has one end within h/2 of it. */
-__kernel void flood_init(__global const float4 *seed, int4 dims, float half_h,
+/* Voxels within `clearance` (0.6 voxel, sdf.CLEARANCE) of a surface block the flood: a
+ * segment between two neighbouring centres that crosses a surface has one end within h/2 of
+ * it, and the extra tenth keeps the seal when a surface lies midway to rounding. */
+__kernel void flood_init(__global const float4 *seed, int4 dims, float clearance,
                          __global uchar *label)
 {
     int idx = get_global_id(0);
@@ -131,7 +132,7 @@ __kernel void flood_init(__global const float4 *seed, int4 dims, float half_h,
     int3 v = (int3)(idx % dims.x, (idx / dims.x) % dims.y, idx / (dims.x * dims.y));
     bool border = v.x == 0 || v.y == 0 || v.z == 0 || v.x == dims.x - 1 ||
                   v.y == dims.y - 1 || v.z == dims.z - 1;
-    uchar l = seed[idx].w <= half_h ? BLOCKED : UNKNOWN;
+    uchar l = seed[idx].w <= clearance ? BLOCKED : UNKNOWN;
     label[idx] = (l == UNKNOWN && border) ? OUTSIDE : l;
 }
 
@@ -257,7 +258,7 @@ __kernel void reach_share(__global const int *label, int4 dims, float4 origin_h,
 }
 
 /* Sign and colour channels. Unknown voxels the flood never reached are inside. A blocked
- * voxel (within h/2 of a surface) is inside when it lies behind its closest face and touches
+ * voxel (within the clearance of a surface) is inside when it lies behind its closest face and touches
  * (26-neighbourhood) an enclosed voxel: so open sheets and slabs thinner than a voxel, which
  * enclose nothing, stay unsigned (negative on both sides) instead of growing a false interior.
  * out = (SDF - bleed*albedo.rgb, SDF), in metres. */
