@@ -2,6 +2,7 @@
 and the shadows a box casts on a floor against their geometric widths."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -320,8 +321,8 @@ def test_partial_update_refreshes_only_its_slices():
     changed = np.abs(after - before).reshape(len(before), -1).max(axis=1) > 0
     assert changed[1::4].all() and not changed[0::4].any() and not changed[2::4].any()
     # Only the refreshed slabs were rasterised again, and they are the moved light's.
-    fresh = Engine()
-    bake(tris, pts, nrm, [moved], engine=fresh, slice_count=12)
+    fresh = Engine()  # its first QUARTER bake is a full update, and keeps the stack
+    bake(tris, pts, nrm, [moved], engine=fresh, slice_count=12, slice_refresh='QUARTER')
     slabs = slices.slab_array(e.queue, kept[0])
     fresh_slabs = slices.slab_array(fresh.queue, fresh.memory.kept('SLICES').items[0])
     assert np.array_equal(slabs[1::4], fresh_slabs[1::4])
@@ -424,3 +425,22 @@ def test_ray_patterns_and_shadow_filter_keep_the_light_and_the_shadow(pattern):
         'origin': np.zeros(2), 'texel': 1.0})(), 16, 1, np.array([0, 5]), 'GRID')
     if pattern == 'GRID':
         assert np.array_equal(grid[0], grid[1]), "the grid is the same for every slice"
+
+
+def test_a_full_bake_keeps_one_stack_whatever_the_lights():
+    # Without a partial refresh to feed, each light's stack goes back to the pool for the
+    # next: device memory (and the memory check) for one stack, however many lights.
+    tris = primitives.plane((0, 0, 0), (4, 4), (2, 2))
+    pts, nrm = floor_points(50)
+    lights = [area_light((0.5, 0.5), (x, 0, 2.0), 50.0) for x in (-1.0, 0.0, 1.0)]
+    scene = SceneData(tris, np.zeros((len(tris), 3)), pts, nrm, tuple(lights))
+    one, many = (slices.estimate_bytes(replace(scene, lights=scene.lights[:n]),
+                                       BakeSettings(method='SLICES')) for n in (1, 3))
+    kept = slices.estimate_bytes(scene, BakeSettings(method='SLICES', slice_refresh='QUARTER'))
+    assert many == one and kept > 2.5 * one
+    e = Engine()
+    colors, _ = bake(tris, pts, nrm, lights, engine=e)
+    assert [k for k in e.memory.kept('SLICES').items if k != 'reach'] == []
+    alone = sum(bake(tris, pts, nrm, [light])[0] for light in lights)
+    ref.compare('slices_three_lights', colors, alone, max_abs=1e-5 * alone.max())
+    e.release()

@@ -50,13 +50,16 @@ TUNING = Tuning()
 
 
 def estimate_bytes(scene, settings, tuning=TUNING):
-    """Device bytes at most: per area light a stack of square slices (visibility planes, one
-    channel per light region; slab intervals; occupancy bits) kept between bakes, plus the
-    rasteriser's per-texel scratch and its per-triangle records, or the free-space grid's
-    while it is labelled, whichever is more."""
+    """Device bytes at most: a stack of square slices (visibility planes, one channel per
+    light region; slab intervals; occupancy bits) per area light when a partial refresh keeps
+    them between bakes, else one that the lights take in turn; plus the rasteriser's per-texel
+    scratch and its per-triangle records, or the free-space grid's while it is labelled,
+    whichever is more."""
     areas = sum(light.kind == 'AREA' for light in scene.lights)
     if not areas:
         return 0  # bake refuses the scene, and says why
+    if SLICE_REFRESH[settings.slice_refresh] == 1:
+        areas = 1
     res, count = settings.slice_resolution, settings.slice_count
     plane = res * res
     stack = count * (4 * settings.light_regions ** 2 * res * row_stride(res) + 8 * plane +
@@ -80,7 +83,9 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     box-filtered over ``shadow_filter`` texels. The stacks are kept in
     ``engine.memory.kept('SLICES')``: with ``slice_refresh`` HALF or QUARTER a bake redoes
     only that share of each stack's slices (the next share next time), while the stack
-    settings and the lights' kinds stay the same; anything else is a full update.
+    settings and the lights' kinds stay the same; anything else is a full update, after which
+    each light's stack goes back to the pool for the next (device memory for one stack, not
+    one per light).
 
     Receivers no light can reach through free space are dark (reach.py); its grid is kept
     while the triangles stay the same.
@@ -216,6 +221,8 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     shaded = stack_visibility(queue, program, stack, coords, irradiance[lit],
                               settings.shadow_filter)
     result.colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
+    if SLICE_REFRESH[settings.slice_refresh] == 1:  # no later partial refresh reads it:
+        kept.items.pop(index).release()             # the next light takes its buffers
     t4 = time.perf_counter()
     timings['slices_geometry'] += t2 - t1
     timings['slices_propagate'] += t3 - t2
