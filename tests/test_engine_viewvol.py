@@ -630,3 +630,11 @@ def test_exact_where_that_is_cheaper_and_the_volume_where_not():
     assert vv.exact_seconds(400, 20000) > vv.volume_seconds(20000)
     result = vv.bake(scene_of(pts, nrm, many), DEFAULT, ref.engine())
     assert not result.info['exact'] and 'dims' in result.info
+
+
+def test_suns_alone_are_added_exactly_and_say_only_that():
+    pts, nrm = floor(500)
+    lights = [light('SUN', (0, 0, 5), 3.0)]
+    got, warnings, _ = bake(pts, nrm, lights, tuning=Tuning())  # exact where cheaper
+    ref.compare('view_suns', got, ref.exact_irradiance(pts, nrm, lights), max_abs=1e-6)
+    assert warnings == ["1 sun lights were added exactly (not splatted)"]

@@ -144,9 +144,10 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
         t1 = time.perf_counter()
         colors = exact_sum(queue, program, points, normals, records)
         timings['exact'] = time.perf_counter() - t1
-        warnings.append(f"{len(records)} lights at {len(points)} receivers were summed exactly "
-                        f"(about {exact * 1e3:.0f} ms, the volume {volume * 1e3:.0f} ms): "
-                        "exact where that is cheaper")
+        if len(records):  # with suns only there is nothing to splat, and nothing to say
+            warnings.append(f"{len(records)} lights at {len(points)} receivers were summed "
+                            f"exactly (about {exact * 1e3:.0f} ms, the volume "
+                            f"{volume * 1e3:.0f} ms): exact where that is cheaper")
         info = dict(exact=True, near_far=(near, far))
     else:
         colors, info = _through_volume(queue, program, scene, settings, tuning, records,
