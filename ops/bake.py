@@ -14,6 +14,14 @@ from .writeback import check_target, write_all
 # volumes, so a second bake of an unchanged scene skips voxelisation. It follows the
 # device setting of each bake itself.
 _engine = None
+# The last bake of each scene (by pointer), for the sidebar's results box; this process only.
+_last = {}
+
+
+def last_bake(scene):
+    """The last successful bake of ``scene`` in this Blender: a dict with 'method',
+    'receivers', 'objects', 'timings' (stage -> seconds), 'info' and 'warnings', or None."""
+    return _last.get(scene.as_pointer())
 
 
 def get_engine():
@@ -114,4 +122,8 @@ def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False):
                                                    props.domain)) for r in captured.receivers],
               props.attribute_name, props.domain, props.overwrite_attribute)
     timings = {'capture': capture_s, **result.timings, 'write': time.perf_counter() - start}
+    _last[scene.as_pointer()] = dict(method=settings.method, receivers=len(colors),
+                                     objects=len(captured.receivers), timings=timings,
+                                     info=dict(result.info),
+                                     warnings=captured.warnings + list(result.warnings))
     return captured, result, timings

@@ -3,6 +3,7 @@
 import bpy
 
 from ..ops import preview
+from ..ops.bake import last_bake
 from ..ops.prefs import MACHINE_SETTINGS, preferences
 
 
@@ -138,3 +139,44 @@ class VIEW3D_PT_volume_gi_advanced(VolumeGIPanelMixin, bpy.types.Panel):
         for name in MACHINE_SETTINGS:
             layout.prop(prefs, name)
         layout.label(text="Kept in the preferences, for every file", icon='PREFERENCES')
+
+
+def _info_text(key, value):
+    """One line of a bake's info for the results box, or '' for what it cannot show."""
+    if isinstance(value, bool):
+        return f"{key.replace('_', ' ')}: {'yes' if value else 'no'}"
+    if isinstance(value, (int, float)):
+        return f"{key.replace('_', ' ')}: {value:.4g}"
+    if isinstance(value, tuple) and all(isinstance(v, (int, float)) for v in value):
+        return f"{key.replace('_', ' ')}: {' x '.join(f'{v:.4g}' for v in value)}"
+    return ''
+
+
+class VIEW3D_PT_volume_gi_result(VolumeGIPanelMixin, bpy.types.Panel):
+    """The last bake of this scene in this Blender: what it baked, how long each stage took,
+    the sizes it chose, and its warnings."""
+
+    bl_label = "Last Bake"
+    bl_parent_id = "VIEW3D_PT_volume_gi"
+
+    @classmethod
+    def poll(cls, context):
+        return last_bake(context.scene) is not None
+
+    def draw(self, context):
+        last = last_bake(context.scene)
+        layout = self.layout
+        timings = dict(last['timings'])
+        total = timings.pop('total', sum(timings.values()))
+        layout.label(text=f"{last['method'].replace('_', ' ').title()}: {last['receivers']:,} "
+                          f"receivers of {last['objects']} objects, {total:.2f} s", icon='TIME')
+        col = layout.column(align=True)
+        for stage, seconds in timings.items():
+            col.label(text=f"{stage.replace('_', ' ')}: {seconds * 1e3:.0f} ms")
+        col = layout.column(align=True)
+        for key, value in last['info'].items():
+            text = _info_text(key, value)
+            if text:
+                col.label(text=text)
+        for warning in last['warnings']:
+            layout.label(text=warning, icon='ERROR')

@@ -151,3 +151,22 @@ def test_method_panels_follow_the_method_and_lights_list_each_light(bpy):
     assert not [entry for entry in draw() if entry[0] == 'label']
     scene.objects['Bulb'].volume_gi.use = False
     assert any('No light' in text for kind, text in draw() if kind == 'label')
+
+
+def test_the_last_bake_is_shown_with_its_stages_sizes_and_warnings(bpy):
+    result = bpy.types.VIEW3D_PT_volume_gi_result
+    assert not result.poll(bpy.context)  # nothing baked in this scene yet
+    floor = bpy.data.meshes.new('Floor')
+    floor.from_pydata([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0), (0, -1, 0)], [],
+                      [(0, 1, 2, 3), (0, 4, 1)])  # a zero-area face: a warning
+    bpy.context.scene.collection.objects.link(bpy.data.objects.new('Floor', floor))
+    assert bpy.ops.volume_gi.bake() == {'FINISHED'}
+    assert result.poll(bpy.context)
+    log = []
+    result.draw(type('Panel', (), {'layout': _LayoutRecorder(log)})(), bpy.context)
+    labels = [text for kind, text in log if kind == 'label']
+    assert labels[0].startswith('Sky: 5 receivers of 1 objects')
+    assert any(text.startswith('voxelise: ') and text.endswith(' ms') for text in labels)
+    assert any(text.startswith('dims: ') for text in labels)
+    assert any('zero-area faces were ignored' in text for text in labels)
+    assert any('The world is black' in text for text in labels)  # there is none
