@@ -261,12 +261,12 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
             continue
         try:
             co, normal = _vertex_arrays(mesh)
-            problem = coordinate_problem(_to_world(co, matrix))
+            world_co = _to_world(co, matrix)
+            problem = coordinate_problem(world_co)
             if problem:
                 raise VolumeGIError(f"Object '{original.name}' has vertices at {problem}; fix "
                                     "or delete them (or hide the object for renders)")
-            local, face_albedo = _triangles(obj, mesh, co)
-            world = _to_world(local.reshape(-1, 3), matrix).reshape(-1, 3, 3)
+            world, face_albedo = _triangles(obj, mesh, world_co)
             # A mirroring transform turns the winding round; put it back, as Blender's own
             # renderers do, so outward faces stay counter-clockwise (the SDF's sign reads it).
             tris.append(world[:, ::-1] if np.linalg.det(matrix[:3, :3]) < 0 else world)

@@ -38,7 +38,7 @@ def test_free_space_labels_match_numpy():
     e = ref.engine()
     grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 48, reach.MARGIN)
     buffer, labels = reach.sdf.free_components(e.queue, e.program('sdf'),
-                                               tris.astype(np.float32), grid, reach.sdf.CLEARANCE)
+                                               tris.astype(np.float32), grid)
     buffer.release()
     distance = ref.unsigned_distance(grid.centres().reshape(-1, 3), tris).reshape(labels.shape)
     expected = ref.components(distance <= reach.sdf.CLEARANCE * grid.h)

@@ -83,7 +83,7 @@ def free_space(queue, program, triangles, points, voxels, key=None):
     around them and ``points``; ``program`` is the built 'sdf' program."""
     grid = fit(triangles, points, voxels)
     buffer, labels = sdf.free_components(queue, program, np.asarray(triangles, np.float32),
-                                         grid, sdf.CLEARANCE)
+                                         grid)
     return FreeSpace(grid, labels, buffer, key)
 
 

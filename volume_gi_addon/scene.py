@@ -141,14 +141,15 @@ class SceneData:
             raise VolumeGIError(f"{len(points)} receiver points but {len(normals)} normals")
         if len(points) == 0:
             raise VolumeGIError("Nothing to bake: no mesh vertices to receive light")
-        if coordinate_problem(points) or not np.isfinite(normals).all():
-            raise VolumeGIError(f"Receiver positions or normals have "
-                                f"{coordinate_problem(points) or 'NaN or infinite values'}")
-        if coordinate_problem(tris):
+        problem = coordinate_problem(points) or (
+            '' if np.isfinite(normals).all() else 'NaN or infinite values')
+        if problem:
+            raise VolumeGIError(f"Receiver positions or normals have {problem}")
+        problem = coordinate_problem(tris)
+        if problem:
             flat = tris.reshape(len(tris), -1)
             bad = int((~(np.abs(flat) <= MAX_COORDINATE).all(axis=1)).sum())
-            raise VolumeGIError(f"{bad} triangles have {coordinate_problem(tris)}; "
-                                "fix or delete those vertices")
+            raise VolumeGIError(f"{bad} triangles have {problem}; fix or delete those vertices")
         # Zero-area faces occlude nothing and have no normal: drop them here, once.
         cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
         keep = np.einsum('ij,ij->i', cross, cross) > 0.0

@@ -134,12 +134,13 @@ def flood_outside(queue, program, seed, grid):
     return label
 
 
-def free_components(queue, program, tris, grid, clearance):
-    """Per voxel with no surface within ``clearance`` voxels, the least voxel index of its
-    6-connected component of such voxels, -1 for the others (docs/design.md, Reach).
-    ``tris``: (T, 3, 3) float32. Returns the int32 device buffer and its (nz, ny, nx) copy."""
+def free_components(queue, program, tris, grid):
+    """Per voxel with no surface within CLEARANCE voxels (those the flood fill passes), the
+    least voxel index of its 6-connected component of such voxels, -1 for the others
+    (docs/design.md, Reach). ``tris``: (T, 3, 3) float32. Returns the int32 device buffer
+    and its (nz, ny, nx) copy."""
     tris_buf = upload(queue.context, tris)
-    key = band_keys(queue, program, tris_buf, tris, grid, clearance * grid.h)
+    key = band_keys(queue, program, tris_buf, tris, grid, CLEARANCE * grid.h)
     label = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, 4 * grid.voxels)
     try:
         program.component_init(queue, padded(grid.voxels), (LOCAL_SIZE,), key,
