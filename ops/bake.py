@@ -14,14 +14,15 @@ from .writeback import check_target, write_all
 # volumes, so a second bake of an unchanged scene skips voxelisation. It follows the
 # device setting of each bake itself.
 _engine = None
-# The last bake of each scene (by pointer), for the sidebar's results box; this process only.
+# The last bake of each scene, for the sidebar's results box; this process only. Keyed by
+# session_uid, which Blender never reuses in a session (a freed scene's pointer can be).
 _last = {}
 
 
 def last_bake(scene):
     """The last successful bake of ``scene`` in this Blender: a dict with 'method',
     'receivers', 'objects', 'timings' (stage -> seconds), 'info' and 'warnings', or None."""
-    return _last.get(scene.as_pointer())
+    return _last.get(scene.session_uid)
 
 
 def get_engine():
@@ -122,7 +123,7 @@ def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False):
                                                    props.domain)) for r in captured.receivers],
               props.attribute_name, props.domain, props.overwrite_attribute)
     timings = {'capture': capture_s, **result.timings, 'write': time.perf_counter() - start}
-    _last[scene.as_pointer()] = dict(method=settings.method, receivers=len(colors),
+    _last[scene.session_uid] = dict(method=settings.method, receivers=len(colors),
                                      objects=len(captured.receivers), timings=timings,
                                      info=dict(result.info),
                                      warnings=captured.warnings + list(result.warnings))

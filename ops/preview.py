@@ -21,7 +21,7 @@ POLL_SECONDS = 0.25
 # writes) come as geometry updates of Mesh data and do not trigger a re-bake.
 LIGHTING_TYPES = (bpy.types.Light, bpy.types.Camera, bpy.types.World)
 
-_state = {'scene': None, 'busy': False, 'error': '', 'view': None}  # scene: as_pointer()
+_state = {'scene': None, 'busy': False, 'error': '', 'view': None}  # scene: session_uid
 
 
 def viewport_camera(region_3d, aspect=None):
@@ -108,11 +108,11 @@ def is_running(scene=None):
     """Whether the preview runs (for ``scene``, when given)."""
     if scene is None:
         return _state['scene'] is not None
-    return _state['scene'] == scene.as_pointer()
+    return _state['scene'] == scene.session_uid
 
 
 def start(scene, depsgraph):
-    _state['scene'] = scene.as_pointer()
+    _state['scene'] = scene.session_uid
     if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
     if not bpy.app.timers.is_registered(poll):
