@@ -5,6 +5,7 @@ from .demo import VOLUME_GI_OT_demo_scene
 from .prefs import VolumeGIPreferences
 from .preview import VOLUME_GI_OT_preview
 from .props import VolumeGILightSettings, VolumeGISceneSettings
+from .textures import VOLUME_GI_OT_lightmap_uvs
 
 # The PropertyGroups first: Scene.volume_gi and Object.volume_gi point at them.
 CLASSES = (
@@ -13,5 +14,6 @@ CLASSES = (
     VolumeGISceneSettings,
     VOLUME_GI_OT_bake,
     VOLUME_GI_OT_demo_scene,
+    VOLUME_GI_OT_lightmap_uvs,
     VOLUME_GI_OT_preview,
 )

@@ -7,6 +7,7 @@ import bpy
 
 from ..volume_gi_addon import Engine, VolumeGIError
 from .capture import capture
+from . import textures
 from .prefs import bake_settings
 from .writeback import check_target, write_all
 
@@ -88,43 +89,61 @@ class VOLUME_GI_OT_bake(bpy.types.Operator):
         except VolumeGIError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        for warning in captured.warnings + list(result.warnings):
+        for warning in captured.warnings:
             self.report({'WARNING'}, warning)
-        self.report({'INFO'}, f"Volume GI: baked {len(result.colors)} receivers of "
+        what = "texels" if context.scene.volume_gi.target == 'IMAGE_TEXTURES' else "receivers"
+        self.report({'INFO'}, f"Volume GI: baked {len(result.colors)} {what} of "
                               f"{len(captured.receivers)} objects ({_format_timings(timings)})")
         return {'FINISHED'}
 
 
 def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False):
-    """Capture, bake with ``scene.volume_gi`` and write the colours back: all or nothing.
+    """Capture, bake with ``scene.volume_gi`` and write the light back into colour attributes
+    or image textures (its ``target``): all or nothing.
 
     ``camera`` (a ViewCamera) stands in for the scene camera, as the live preview does with
     the viewport's view; only a ``preview`` bake refreshes part of the slices. Returns
     (capture, BakeResult, timings); raises VolumeGIError before anything is written, and on
-    any failure while writing leaves every mesh as it was.
+    any failure while writing leaves every mesh and image as it was.
     """
     props = scene.volume_gi
     settings = bake_settings(scene)
     if not preview:
         settings = settings.replace(slice_refresh='ALL')
+    images = props.target == 'IMAGE_TEXTURES'
+    engine = get_engine()
     start = time.perf_counter()
-    captured = capture(depsgraph, props.only_selected, props.only_selected_lights)
-    capture_s = time.perf_counter() - start
-    for receiver in captured.receivers:
-        check_target(receiver.object.data, props.attribute_name, props.overwrite_attribute)
+    captured = capture(depsgraph, props.only_selected, props.only_selected_lights,
+                       surfaces=images)
     data = captured.scene if camera is None else replace(captured.scene, camera=camera)
-    result = get_engine().bake(data, settings, progress)
+    timings = {'capture': time.perf_counter() - start}
+    if images:
+        start = time.perf_counter()
+        engine.use_device(settings.device)
+        targets = textures.plan(captured, props, settings.method)
+        points, normals, texelled = textures.receivers(engine, captured, targets)
+        data = replace(data, receiver_points=points, receiver_normals=normals)
+        timings['texels'] = time.perf_counter() - start
+    else:
+        for receiver in captured.receivers:
+            check_target(receiver.object.data, props.attribute_name, props.overwrite_attribute)
+    result = engine.bake(data, settings, progress)
     colors = result.colors.reshape(-1, 3)
-    if len(colors) != len(captured.scene.receiver_points):
+    if len(colors) != len(data.receiver_points):
         raise VolumeGIError(f"The engine returned {len(colors)} colours for "
-                            f"{len(captured.scene.receiver_points)} vertices")
+                            f"{len(data.receiver_points)} receivers")
     start = time.perf_counter()
-    write_all([(r.object.data, r.corners.to_domain(colors[r.start:r.start + r.count],
-                                                   props.domain)) for r in captured.receivers],
-              props.attribute_name, props.domain, props.overwrite_attribute)
-    timings = {'capture': capture_s, **result.timings, 'write': time.perf_counter() - start}
+    warnings = captured.warnings + list(result.warnings)
+    if images:
+        warnings += textures.write_images(engine, texelled, colors, props.margin,
+                                          props.save_images, scene)
+    else:
+        write_all([(r.object.data, r.corners.to_domain(colors[r.start:r.start + r.count],
+                                                       props.domain))
+                   for r in captured.receivers],
+                  props.attribute_name, props.domain, props.overwrite_attribute)
+    timings.update(result.timings, write=time.perf_counter() - start)
     _last[scene.session_uid] = dict(method=settings.method, receivers=len(colors),
                                      objects=len(captured.receivers), timings=timings,
-                                     info=dict(result.info),
-                                     warnings=captured.warnings + list(result.warnings))
-    return captured, result, timings
+                                     info=dict(result.info), warnings=warnings)
+    return captured._replace(warnings=warnings), result, timings

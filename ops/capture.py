@@ -17,15 +17,27 @@ NO_MATERIAL_ALBEDO = (0.8, 0.8, 0.8)
 STRETCH = 4.0
 
 
+class Surface(NamedTuple):
+    """The triangles of a receiving mesh as it is baked, for an image bake: per triangle its
+    corners' face-corner (loop) indices of the original mesh, world positions and unit shading
+    normals, and its material slot."""
+
+    loops: np.ndarray  # (T, 3) int
+    points: np.ndarray  # (T, 3, 3) float64
+    normals: np.ndarray  # (T, 3, 3) float64
+    material: np.ndarray  # (T,) int
+
+
 class ReceiverSlice(NamedTuple):
     """Rows ``start:start+count`` of the receiver arrays are the receivers of ``object.data``:
     its distinct (vertex, corner normal) pairs, which ``corners`` folds back into vertices or
-    face corners (volume_gi_addon.receivers)."""
+    face corners (volume_gi_addon.receivers). ``surface``: its Surface, when asked for."""
 
     object: object  # original (not evaluated) bpy Object
     start: int
     count: int
     corners: object  # CornerReceivers
+    surface: Surface = None
 
 
 class Capture(NamedTuple):
@@ -183,9 +195,25 @@ def _camera(depsgraph):
     return ViewCamera(_matrix(obj.matrix_world), fov_x, aspect), ''
 
 
-def _receiver(original, mesh, co, normal, matrix, warnings):
+def _surface(mesh, co, corner_normal, matrix):
+    """The Surface of ``mesh`` (vertex positions ``co``, corner normals (C, 3)) in world space."""
+    mesh.calc_loop_triangles()
+    t = len(mesh.loop_triangles)
+    loops = np.empty(t * 3, np.int32)
+    material = np.empty(t, np.int32)
+    mesh.loop_triangles.foreach_get('loops', loops)
+    mesh.loop_triangles.foreach_get('material_index', material)
+    loops = loops.reshape(t, 3)
+    vertex = np.empty(len(mesh.loops), np.int32)
+    mesh.loops.foreach_get('vertex_index', vertex)
+    normals = _normals_to_world(corner_normal[loops.ravel()], matrix).reshape(t, 3, 3)
+    return Surface(loops, _to_world(co[vertex[loops.ravel()]], matrix).reshape(t, 3, 3),
+                   normals, material)
+
+
+def _receiver(original, mesh, co, normal, matrix, warnings, surface=False):
     """World-space points and normals of the receivers of the original mesh, where colours are
-    written, and their CornerReceivers.
+    written, their CornerReceivers, and (with ``surface``) its Surface, else None.
 
     ``mesh`` (with ``co``/``normal``) is the evaluated mesh; it is used when its vertices and
     corners map one to one onto the original's.
@@ -195,10 +223,12 @@ def _receiver(original, mesh, co, normal, matrix, warnings):
     if len(co) != len(base.vertices) or len(corners[0]) != len(base.loops):
         warnings.append(f"'{original.name}': modifiers change the vertex count "
                         f"({len(base.vertices)} -> {len(co)}), so the undeformed mesh is baked")
+        mesh = base
         co, normal = _vertex_arrays(base)
         corners = _corner_arrays(base)
     r = corner_receivers(*corners, normal)
-    return _to_world(co[r.vertex], matrix), _normals_to_world(r.normal, matrix), r
+    return (_to_world(co[r.vertex], matrix), _normals_to_world(r.normal, matrix), r,
+            _surface(mesh, co, corners[1], matrix) if surface else None)
 
 
 def _stretching(objects):
@@ -221,14 +251,15 @@ def _stretching(objects):
             "Properties > Visibility) to leave them out")
 
 
-def capture(depsgraph, only_selected=False, only_selected_lights=False):
+def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces=False):
     """Gather occluders, lights, world and receivers from an evaluated depsgraph.
 
     Every visible mesh-like object and instance occludes. Receivers are the distinct (vertex,
     corner normal) pairs of visible mesh objects (only the selected ones with
     ``only_selected``), as a Cycles vertex bake lights them; each original mesh is baked once.
     Lights are the visible ones whose ``volume_gi.use`` is on (and, with
-    ``only_selected_lights``, that are selected). Raises VolumeGIError when there is nothing to bake.
+    ``only_selected_lights``, that are selected). With ``surfaces`` each receiver carries its
+    Surface (an image bake's triangles). Raises VolumeGIError when there is nothing to bake.
     """
     view_layer = depsgraph.view_layer
     warnings = []
@@ -279,12 +310,13 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False):
                                 f"'{baked_meshes[original.data]}', which alone is baked")
                 continue
             baked_meshes[original.data] = original.name
-            p, n, corners = _receiver(original, mesh, co, normal, matrix, warnings)
+            p, n, corners, surface = _receiver(original, mesh, co, normal, matrix, warnings,
+                                               surfaces)
         finally:
             obj.to_mesh_clear()
         points.append(p)
         normals.append(n)
-        receivers.append(ReceiverSlice(original, start, len(p), corners))
+        receivers.append(ReceiverSlice(original, start, len(p), corners, surface))
         start += len(p)
 
     if not receivers:

@@ -179,6 +179,41 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
                ('CLAMP', "Clamp", "The volume's value at its nearest point")],
         default=DEFAULT.view_outside,
     )
+    target: EnumProperty(
+        name="Bake To",
+        description="Where the baked light is stored",
+        items=[('VERTEX_COLORS', "Vertex Colors", "A colour attribute of each mesh: one value "
+                "per vertex or face corner"),
+               ('IMAGE_TEXTURES', "Image Textures", "An image per object through its UV map "
+                "(or the image of each material's active Image Texture node, as Cycles)")],
+        default='VERTEX_COLORS',
+    )
+    image_size: IntProperty(
+        name="Image Size",
+        description="Width and height of the images Volume GI makes, in pixels (a material's "
+                    "own image keeps its size)",
+        default=1024, min=16, max=8192, soft_max=4096,
+    )
+    margin: IntProperty(
+        name="Margin",
+        description="Pixels filled around each UV island from its edge, so filtering and "
+                    "mipmaps do not bleed in the background",
+        default=16, min=0, max=64, subtype='PIXEL',
+    )
+    uv_map: StringProperty(
+        name="UV Map",
+        description="UV map to bake through; empty uses each mesh's active render UV map",
+        default="",
+    )
+    save_images: EnumProperty(
+        name="Save Images",
+        description="Also write the baked images beside the .blend, in a volume_gi folder",
+        items=[('NONE', "Don't Save", "Keep the images in the .blend only (pack or save them "
+                "before closing)"),
+               ('OPEN_EXR', "OpenEXR", "32-bit float: the light as it is"),
+               ('PNG', "PNG 16-bit", "sRGB encoded, light above 1 clipped")],
+        default='NONE',
+    )
     domain: EnumProperty(
         name="Domain",
         description="Where the attribute stores the light",
@@ -195,8 +230,9 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
     )
     overwrite_attribute: BoolProperty(
         name="Overwrite",
-        description="Bake into a colour attribute of that name that Volume GI did not make "
-                    "(its colours are lost); UV maps and other attributes are never replaced",
+        description="Bake into a colour attribute or image of that name that Volume GI did "
+                    "not make (its colours are lost); UV maps and other attributes are never "
+                    "replaced",
         default=False,
     )
     only_selected_lights: BoolProperty(

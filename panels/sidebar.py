@@ -5,6 +5,7 @@ import bpy
 from ..ops import preview
 from ..ops.bake import last_bake
 from ..ops.prefs import MACHINE_SETTINGS, preferences
+from ..ops.textures import meshes_without_uvs
 
 
 class VolumeGIPanelMixin:
@@ -26,12 +27,26 @@ class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
     def draw(self, context):
         props, layout = self.split_layout(context)
         layout.prop(props, "method")
+        layout.prop(props, "target")
         col = layout.column()
-        col.prop(props, "attribute_name")
+        if props.target == 'IMAGE_TEXTURES':
+            col.prop(props, "image_size")
+            col.prop(props, "margin")
+            obj = context.active_object
+            if obj is not None and obj.type == 'MESH':
+                col.prop_search(props, "uv_map", obj.data, "uv_layers")
+            else:
+                col.prop(props, "uv_map")
+            col.prop(props, "save_images")
+        else:
+            col.prop(props, "attribute_name")
+            col.prop(props, "domain")
         col.prop(props, "overwrite_attribute")
-        col.prop(props, "domain")
         col.prop(props, "only_selected")
         layout.use_property_split = False
+        if props.target == 'IMAGE_TEXTURES' and meshes_without_uvs(context):
+            layout.label(text="Some meshes have no UV map to bake into", icon='ERROR')
+            layout.operator("volume_gi.lightmap_uvs", icon='UV')
         layout.operator("volume_gi.bake", icon='RENDER_STILL')
         running = preview.is_running(context.scene)
         layout.operator("volume_gi.preview", icon='PAUSE' if running else 'PLAY',

@@ -637,3 +637,69 @@ def reach_share(labels, grid, points, normals, wanted):
                 out[i] = max(shares)
                 break
     return out
+
+
+def texel_cover(uv, width, height, inside_tol, scale):
+    """Kernels texel_cover and texel_weights in numpy, by brute force over every texel of
+    each triangle's box: ({texel: (triangle, weights (3,))}, overlapping texel count). A texel
+    is touched when its square's farthest corner is inside every edge; it takes the toucher
+    whose edges its centre is deepest inside, in steps of 1/``scale`` texel (ties to the
+    lower index), sampled at the centre or, outside, at the nearest point of the triangle."""
+    p = np.asarray(uv, np.float64).reshape(-1, 3, 2) * (width, height)
+    best, inside = {}, {}
+    for t, (a, b, c) in enumerate(p):
+        area2 = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+        if abs(area2) <= 1e-12:
+            continue
+        corners = (a, b, c)
+        normals = [np.sign(area2) * np.array([-(corners[(i + 1) % 3] - corners[i])[1],
+                                              (corners[(i + 1) % 3] - corners[i])[0]])
+                   for i in range(3)]
+        lo = np.maximum(np.floor(p[t].min(axis=0)), 0).astype(int)
+        hi = np.minimum(np.floor(p[t].max(axis=0)), (width - 1, height - 1)).astype(int)
+        for y in range(lo[1], hi[1] + 1):
+            for x in range(lo[0], hi[0] + 1):
+                q = np.array([x + 0.5, y + 0.5])
+                e = [n @ (q - corners[i]) for i, n in enumerate(normals)]
+                if any(e[i] + 0.5 * np.abs(n).sum() < 0 for i, n in enumerate(normals)):
+                    continue
+                score = min(e[i] / np.linalg.norm(n) for i, n in enumerate(normals))
+                key = y * width + x
+                inside[key] = inside.get(key, 0) + (score > inside_tol)
+                if key not in best or np.floor(score * scale) > np.floor(best[key][0] * scale):
+                    best[key] = (score, t)
+    out = {}
+    for key, (score, t) in best.items():
+        q = np.array([key % width + 0.5, key // width + 0.5])
+        a, b, c = p[t]
+        if score < 0:  # the nearest point on the triangle's edges
+            options = []
+            for i, (s, e) in enumerate(((a, b), (b, c), (c, a))):
+                f = np.clip((q - s) @ (e - s) / ((e - s) @ (e - s)), 0, 1)
+                options.append((np.sum((s + f * (e - s) - q) ** 2), s + f * (e - s)))
+            q = min(options, key=lambda o: o[0])[1]
+        m = np.column_stack([b - a, c - a])
+        w1, w2 = np.linalg.solve(m, q - a)
+        out[key] = (t, np.array([1 - w1 - w2, w1, w2]))
+    return out, sum(1 for v in inside.values() if v > 1)
+
+
+def dilate(rgba, filled, margin):
+    """Kernel texel_dilate, ``margin`` times, in numpy."""
+    rgba, filled = np.array(rgba, np.float64), np.array(filled, bool)
+    h, w = filled.shape
+    for _ in range(margin):
+        total = np.zeros_like(rgba)
+        count = np.zeros((h, w))
+        pad_rgba = np.pad(rgba * filled[..., None], ((1, 1), (1, 1), (0, 0)))
+        pad_f = np.pad(filled, 1).astype(float)
+        for dy in range(3):
+            for dx in range(3):
+                if dy == dx == 1:
+                    continue
+                total += pad_rgba[dy:dy + h, dx:dx + w]
+                count += pad_f[dy:dy + h, dx:dx + w]
+        grow = ~filled & (count > 0)
+        rgba[grow] = total[grow] / count[grow][:, None]
+        filled = filled | grow
+    return rgba, filled

@@ -13,7 +13,8 @@ from tools.build_extension import ROOT, build, extension_cli
 from volume_gi_addon import BakeSettings
 
 UI_ONLY_PROPS = {'attribute_name', 'overwrite_attribute', 'domain', 'only_selected',
-                 'only_selected_lights'}
+                 'only_selected_lights', 'target', 'image_size', 'margin', 'uv_map',
+                 'save_images'}
 MACHINE_SETTINGS = {'memory_mb', 'device'}  # in the preferences, not the scene
 
 
@@ -62,7 +63,8 @@ def test_registration_exposes_settings_and_operators(bpy, volume_gi):
     assert props.attribute_name == 'VolumeGI' and props.only_selected is False
     assert [item.identifier for item in props.bl_rna.properties['method'].enum_items] == \
         ['SKY', 'SLICES', 'VIEW_VOLUME']
-    for op in (bpy.ops.volume_gi.bake, bpy.ops.volume_gi.demo_scene, bpy.ops.volume_gi.preview):
+    for op in (bpy.ops.volume_gi.bake, bpy.ops.volume_gi.demo_scene, bpy.ops.volume_gi.preview,
+               bpy.ops.volume_gi.lightmap_uvs):
         op.get_rna_type()  # KeyError when the operator is not registered
     assert bpy.ops.volume_gi.bake.get_rna_type().bl_rna.identifier == 'VOLUME_GI_OT_bake'
     assert bpy.types.VIEW3D_PT_volume_gi_advanced.bl_parent_id == 'VIEW3D_PT_volume_gi'
@@ -99,6 +101,10 @@ class _LayoutRecorder:
         assert name in data.bl_rna.properties, name
         self.log.append(('prop', name))
 
+    def prop_search(self, data, name, search_data, search_name, **kwargs):
+        assert search_name in search_data.bl_rna.properties, search_name
+        self.prop(data, name)
+
     def operator(self, idname, **kwargs):
         self.log.append(('operator', idname))
 
@@ -109,22 +115,42 @@ class _LayoutRecorder:
         self.log.append(('label', text))
 
 
-def test_panels_draw_every_setting_once_and_both_operators(bpy):
-    log = []
+def test_panels_draw_every_setting_once_and_the_operators(bpy):
     panels = ('VIEW3D_PT_volume_gi', 'VIEW3D_PT_volume_gi_sky', 'VIEW3D_PT_volume_gi_slices',
               'VIEW3D_PT_volume_gi_view', 'VIEW3D_PT_volume_gi_lights',
               'VIEW3D_PT_volume_gi_advanced')
-    for panel in (getattr(bpy.types, name) for name in panels):
-        assert (panel.bl_space_type, panel.bl_region_type, panel.bl_category) == \
-            ('VIEW_3D', 'UI', 'Volume GI')
-        stand_in = type('Panel', (), {'layout': _LayoutRecorder(log),
-                                      'split_layout': panel.split_layout,
-                                      'settings': getattr(panel, 'settings', ())})()
-        panel.draw(stand_in, bpy.context)
-    drawn = [name for kind, name in log if kind == 'prop']
-    assert sorted(drawn) == sorted({f.name for f in fields(BakeSettings)} | UI_ONLY_PROPS)
+
+    def draw(*names):
+        log = []
+        for panel in (getattr(bpy.types, name) for name in names):
+            assert (panel.bl_space_type, panel.bl_region_type, panel.bl_category) == \
+                ('VIEW_3D', 'UI', 'Volume GI')
+            stand_in = type('Panel', (), {'layout': _LayoutRecorder(log),
+                                          'split_layout': panel.split_layout,
+                                          'settings': getattr(panel, 'settings', ())})()
+            panel.draw(stand_in, bpy.context)
+        return log
+    log = draw(*panels)
+    props = [name for kind, name in log if kind == 'prop']
+    assert len(props) == len(set(props))
     assert [name for kind, name in log if kind == 'operator'] == [
         'volume_gi.bake', 'volume_gi.preview', 'volume_gi.demo_scene']
+    bpy.context.scene.volume_gi.target = 'IMAGE_TEXTURES'
+    image_props = [name for kind, name in draw(panels[0]) if kind == 'prop']
+    assert len(image_props) == len(set(image_props))
+    assert {'image_size', 'margin', 'uv_map', 'save_images'} <= set(image_props)
+    assert 'attribute_name' not in image_props and 'image_size' not in props
+    assert set(props) | set(image_props) == {f.name for f in fields(BakeSettings)} | UI_ONLY_PROPS
+    # A mesh without a UV map: the panel says so and offers Lightmap Pack.
+    mesh = bpy.data.meshes.new('Bare')
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])
+    bpy.context.scene.collection.objects.link(bpy.data.objects.new('Bare', mesh))
+    log = draw(panels[0])
+    assert any('no UV map' in text for kind, text in log if kind == 'label')
+    assert ('operator', 'volume_gi.lightmap_uvs') in log
+    assert bpy.ops.volume_gi.lightmap_uvs() == {'FINISHED'}
+    assert [layer.name for layer in mesh.uv_layers] == ['UVMap']
+    assert ('operator', 'volume_gi.lightmap_uvs') not in draw(panels[0])
 
 
 def test_method_panels_follow_the_method_and_lights_list_each_light(bpy):

@@ -11,8 +11,7 @@ import numpy as np
 REFERENCE_ATTRIBUTE = 'CyclesReference'
 
 
-def bake_diffuse_direct(bpy, objects, samples=256, attribute=REFERENCE_ATTRIBUTE, seed=0):
-    """Bake every mesh in ``objects``; return ({object name: (V, 3) float32}, seconds)."""
+def _set_up(bpy, samples, seed, target):
     scene = bpy.context.scene
     scene.render.engine = 'CYCLES'
     scene.cycles.device = 'CPU'
@@ -21,8 +20,14 @@ def bake_diffuse_direct(bpy, objects, samples=256, attribute=REFERENCE_ATTRIBUTE
     scene.cycles.use_adaptive_sampling = False
     scene.cycles.use_denoising = False
     bake = scene.render.bake
-    bake.target = 'VERTEX_COLORS'
+    bake.target = target
     bake.use_pass_direct, bake.use_pass_indirect, bake.use_pass_color = True, False, False
+    return bake
+
+
+def bake_diffuse_direct(bpy, objects, samples=256, attribute=REFERENCE_ATTRIBUTE, seed=0):
+    """Bake every mesh in ``objects``; return ({object name: (V, 3) float32}, seconds)."""
+    _set_up(bpy, samples, seed, 'VERTEX_COLORS')
     for obj in bpy.context.view_layer.objects:
         obj.select_set(False)
     for obj in objects:
@@ -42,3 +47,18 @@ def bake_diffuse_direct(bpy, objects, samples=256, attribute=REFERENCE_ATTRIBUTE
         obj.data.color_attributes[attribute].data.foreach_get('color', rgba)
         out[obj.name] = rgba.reshape(-1, 4)[:, :3].copy()
     return out, seconds
+
+
+def bake_diffuse_direct_image(bpy, obj, samples=256, margin=0, seed=0):
+    """Bake ``obj`` into the image of each of its materials' active Image Texture node, as a
+    user's Cycles image bake does (its active render UV map); returns the seconds it took."""
+    bake = _set_up(bpy, samples, seed, 'IMAGE_TEXTURES')
+    bake.margin = margin
+    for other in bpy.context.view_layer.objects:
+        other.select_set(False)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    start = time.perf_counter()
+    bpy.ops.object.bake(type='DIFFUSE', pass_filter={'DIRECT'}, target='IMAGE_TEXTURES',
+                        margin=margin)
+    return time.perf_counter() - start
