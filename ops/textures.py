@@ -82,7 +82,7 @@ def plan(captured, props, method):
     missing = [r.object.name for r in captured.receivers if uv_layer(r.object.data,
                                                                      props.uv_map) is None]
     if missing:
-        which = f"a UV map '{props.uv_map}'" if props.uv_map else "a UV map"
+        which = f"UV map '{props.uv_map}'" if props.uv_map else "UV map"
         raise VolumeGIError(
             f"{len(missing)} meshes have no {which}: {', '.join(missing[:5])}"
             f"{' ...' if len(missing) > 5 else ''}. Unwrap them (UV > Lightmap Pack, or the "
@@ -320,7 +320,7 @@ def meshes_without_uvs(context):
 
 class VOLUME_GI_OT_lightmap_uvs(bpy.types.Operator):
     """Give the meshes to bake that lack the UV map one, by Lightmap Pack: every face gets its
-    own part of the image, so nothing overlaps"""
+    own part of the object's image, so nothing overlaps"""
 
     bl_idname = "volume_gi.lightmap_uvs"
     bl_label = "Add Lightmap UVs"
@@ -340,6 +340,7 @@ class VOLUME_GI_OT_lightmap_uvs(bpy.types.Operator):
             obj.data.uv_layers.new(name=name)
         with context.temp_override(selected_objects=objects, selected_editable_objects=objects,
                                    active_object=objects[0], object=objects[0]):
-            bpy.ops.uv.lightmap_pack(PREF_CONTEXT='ALL_FACES', PREF_NEW_UVLAYER=False)
+            bpy.ops.uv.lightmap_pack(PREF_CONTEXT='ALL_FACES', PREF_PACK_IN_ONE=False,
+                                     PREF_NEW_UVLAYER=False)
         self.report({'INFO'}, f"Lightmap UVs '{name}' added to {len(objects)} meshes")
         return {'FINISHED'}

@@ -160,11 +160,11 @@ def test_missing_uv_maps_are_named_and_nothing_is_written(bpy):
     props = _scene(bpy, size=32)
     cube = bpy.data.objects['Cube']
     cube.data.uv_layers.remove(cube.data.uv_layers[0])
-    with pytest.raises(RuntimeError, match="1 meshes have no a UV map: Cube|no UV map"):
+    with pytest.raises(RuntimeError, match="1 meshes have no UV map: Cube. Unwrap them"):
         bpy.ops.volume_gi.bake()
     assert not bpy.data.images
     props.uv_map = 'Lightmap'
-    with pytest.raises(RuntimeError, match="3 meshes have no a UV map 'Lightmap'"):
+    with pytest.raises(RuntimeError, match="3 meshes have no UV map 'Lightmap'"):
         bpy.ops.volume_gi.bake()
     props.uv_map, props.save_images = '', 'OPEN_EXR'
     assert bpy.ops.volume_gi.lightmap_uvs() == {'FINISHED'}

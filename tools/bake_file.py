@@ -4,6 +4,8 @@ In Blender:
     blender --background scene.blend --python tools/bake_file.py -- --method SKY --output baked.blend
 With the bpy module (from the repository, after ./setup.sh):
     .venv/bin/python tools/bake_file.py scene.blend --method SLICES --slice-count 64 --output baked.blend
+Into image textures (packed into the saved file, or with --save-images open_exr beside it):
+    .venv/bin/python tools/bake_file.py scene.blend --target image_textures --image-size 2048
 
 Settings not given keep what the file has (the scene's Volume GI panel). Run from the
 repository, the script builds the extension and installs it when Blender does not have it
@@ -30,7 +32,10 @@ SETTINGS = {'method': ('method', str), 'resolution': ('resolution', int), 'k': (
             'view_resolution': ('view_resolution', int),
             'view_slice_count': ('view_slice_count', int),
             'attribute': ('attribute_name', str), 'domain': ('domain', str),
-            'only_selected': ('only_selected', bool)}
+            'target': ('target', str), 'image_size': ('image_size', int),
+            'margin': ('margin', int), 'uv_map': ('uv_map', str),
+            'save_images': ('save_images', str), 'only_selected': ('only_selected', bool)}
+ENUMS = ('method', 'sky_model', 'domain', 'target', 'save_images')  # given in any case
 
 
 def on_off(text):
@@ -74,8 +79,7 @@ def bake(bpy, args, blend):
         if value is None:
             continue
         try:
-            setattr(props, name, value.upper() if name in ('method', 'sky_model', 'domain')
-                    else value)
+            setattr(props, name, value.upper() if name in ENUMS else value)
         except (TypeError, ValueError) as error:
             return fail(f"--{flag.replace('_', '-')} {value}: {error}")
     start = time.perf_counter()
