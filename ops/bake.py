@@ -22,7 +22,8 @@ _last = {}
 
 def last_bake(scene):
     """The last successful bake of ``scene`` in this Blender: a dict with 'method',
-    'receivers', 'objects', 'timings' (stage -> seconds), 'info' and 'warnings', or None."""
+    'receivers' (how many), 'unit' (what they were: 'receivers' or 'texels'), 'objects',
+    'timings' (stage -> seconds), 'info' and 'warnings', or None."""
     return _last.get(scene.session_uid)
 
 
@@ -91,8 +92,8 @@ class VOLUME_GI_OT_bake(bpy.types.Operator):
             return {'CANCELLED'}
         for warning in captured.warnings:
             self.report({'WARNING'}, warning)
-        what = "texels" if context.scene.volume_gi.target == 'IMAGE_TEXTURES' else "receivers"
-        self.report({'INFO'}, f"Volume GI: baked {len(result.colors)} {what} of "
+        unit = last_bake(context.scene)['unit']
+        self.report({'INFO'}, f"Volume GI: baked {len(result.colors)} {unit} of "
                               f"{len(captured.receivers)} objects ({_format_timings(timings)})")
         return {'FINISHED'}
 
@@ -144,6 +145,7 @@ def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False):
                   props.attribute_name, props.domain, props.overwrite_attribute)
     timings.update(result.timings, write=time.perf_counter() - start)
     _last[scene.session_uid] = dict(method=settings.method, receivers=len(colors),
+                                     unit='texels' if images else 'receivers',
                                      objects=len(captured.receivers), timings=timings,
                                      info=dict(result.info), warnings=warnings)
     return captured._replace(warnings=warnings), result, timings

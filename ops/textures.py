@@ -176,11 +176,14 @@ class _SavedImage:
         image.pixels.foreach_get(self.pixels)
         self.mark = image.get(IMAGE_MARK)
         self.filepath, self.source = image.filepath_raw, image.source
+        self.colorspace = image.colorspace_settings.name
 
     def restore(self):
         image = self.image
-        if image.source != self.source:
+        if image.source != self.source or image.filepath_raw != self.filepath:
             image.filepath_raw, image.source = self.filepath, self.source
+        if image.colorspace_settings.name != self.colorspace:
+            image.colorspace_settings.name = self.colorspace
         if tuple(image.size) != self.size:
             image.scale(*self.size)
         image.pixels.foreach_set(self.pixels)
@@ -215,8 +218,9 @@ def write_images(engine, texelled, colors, margin, save='NONE', scene=None):
     """Write ``colors`` (M, 3, the order of ``receivers``) into the images, each texel the
     light of its sample point and ``margin`` rings around the islands filled from them; texels
     farther out keep what they held (a new image's are transparent black). With ``save``
-    ('OPEN_EXR' or 'PNG') each image is saved beside the .blend and becomes that file;
-    without, the images made here (and those packed before) are packed into the .blend. All
+    ('OPEN_EXR' or 'PNG') each image Volume GI makes is saved beside the .blend and becomes
+    that file; without, they are packed into the .blend. A material's own image is left for
+    its owner to save, as Cycles leaves it (or repacked, if it was packed). All
     or nothing: on any failure every image is put back and no file is left written. Returns
     the warnings."""
     warnings, made, saved, files = [], [], [], []
@@ -250,9 +254,9 @@ def write_images(engine, texelled, colors, margin, save='NONE', scene=None):
             warning = _overlap_warning(item)
             if warning:
                 warnings.append(warning)
-            if save != 'NONE':
+            if save != 'NONE' and target.image is None:
                 _save(image, save, scene, files)
-            elif image in made or image.packed_file is not None:
+            elif target.image is None or image.packed_file is not None:
                 image.pack()  # the light is kept in the .blend
     except BaseException:
         for item in reversed(saved):
@@ -266,8 +270,12 @@ def write_images(engine, texelled, colors, margin, save='NONE', scene=None):
 
 
 def _put_back(path, before):
-    """Undo a save: the file's old bytes, or no file when there was none."""
-    if before is None:
+    """Undo a save: the file's old bytes, or no file when there was none (and no folder, when
+    the bake made it: ``before`` is 'folder')."""
+    if before == 'folder':
+        if os.path.isdir(path) and not os.listdir(path):
+            os.rmdir(path)
+    elif before is None:
         if os.path.exists(path):
             os.remove(path)
     else:
@@ -292,7 +300,9 @@ def _save(image, file_format, scene, files):
                                                        'color_mode', 'color_management')}
     view = settings.view_settings.view_transform
     try:
-        os.makedirs(os.path.dirname(path), exist_ok=True)
+        if not os.path.isdir(os.path.dirname(path)):
+            os.makedirs(os.path.dirname(path))
+            files.insert(0, (os.path.dirname(path), 'folder'))  # put back last
         settings.file_format, settings.color_mode = file_format, 'RGBA'
         settings.color_depth = depth
         if file_format == 'PNG':
@@ -307,6 +317,8 @@ def _save(image, file_format, scene, files):
             setattr(settings, name, value)
     image.filepath_raw = relative
     image.source = 'FILE'  # so the .blend finds the light in the file when it is opened again
+    if file_format == 'PNG':
+        image.colorspace_settings.name = 'sRGB'  # how the file holds it; in memory it is linear
 
 
 def meshes_without_uvs(context):

@@ -184,7 +184,8 @@ class VIEW3D_PT_volume_gi_result(VolumeGIPanelMixin, bpy.types.Panel):
         timings = dict(last['timings'])
         total = timings.pop('total', sum(timings.values()))
         layout.label(text=f"{last['method'].replace('_', ' ').title()}: {last['receivers']:,} "
-                          f"receivers of {last['objects']} objects, {total:.2f} s", icon='TIME')
+                          f"{last['unit']} of {last['objects']} objects, {total:.2f} s",
+                     icon='TIME')
         col = layout.column(align=True)
         for stage, seconds in timings.items():
             col.label(text=f"{stage.replace('_', ' ')}: {seconds * 1e3:.0f} ms")

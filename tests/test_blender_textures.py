@@ -173,25 +173,31 @@ def test_missing_uv_maps_are_named_and_nothing_is_written(bpy):
     assert not bpy.data.images
 
 
-def test_a_failure_while_writing_puts_every_image_back(bpy, volume_gi, monkeypatch):
-    _scene(bpy, size=32)
+@pytest.mark.parametrize('stage', ['dilate', '_save'])
+def test_a_failure_while_writing_puts_every_image_back(bpy, volume_gi, monkeypatch, tmp_path,
+                                                       stage):
+    props = _scene(bpy, size=32)
+    props.save_images = 'PNG'
     image = _image_material(bpy, bpy.data.objects['Sphere'], 32)
     before = np.random.default_rng(0).random(32 * 32 * 4).astype(np.float32)
     image.pixels.foreach_set(before)
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / 'scene.blend'))
     textures = volume_gi.ops.textures
-    real, calls = textures.dilate, []
+    real, calls = getattr(textures, stage), []
 
     def failing(*args):
         calls.append(1)
-        if len(calls) == 3:
+        if len(calls) == 2:
             raise MemoryError("out of memory")
         return real(*args)
-    monkeypatch.setattr(textures, 'dilate', failing)
+    monkeypatch.setattr(textures, stage, failing)
     with pytest.raises(RuntimeError, match="out of memory"):
         bpy.ops.volume_gi.bake()
-    assert len(calls) == 3
+    assert len(calls) == 2
     assert [i.name for i in bpy.data.images] == ['SphereBake']  # the images made are gone
     assert np.array_equal(_pixels(image).ravel(), before)
+    assert image.source == 'GENERATED' and not image.filepath_raw
+    assert not (tmp_path / 'volume_gi').exists()  # nor the file saved before the failure
 
 
 def test_overlapping_uvs_are_warned_and_saved_images_link_to_their_files(bpy, volume_gi,
@@ -208,7 +214,9 @@ def test_overlapping_uvs_are_warned_and_saved_images_link_to_their_files(bpy, vo
             uv[loop].vector = first[k]
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / 'scene.blend'))
     assert bpy.ops.volume_gi.bake() == {'FINISHED'}
-    warnings = volume_gi.ops.bake.last_bake(bpy.context.scene)['warnings']
+    last = volume_gi.ops.bake.last_bake(bpy.context.scene)
+    assert last['unit'] == 'texels' and 'texels' in last['timings']
+    warnings = last['warnings']
     assert any("Image 'Cube_VolumeGI_Sky'" in w and 'overlapping UVs' in w for w in warnings)
     assert not any("Sphere" in w for w in warnings)
     image = bpy.data.images['Cube_VolumeGI_Sky']
@@ -218,6 +226,12 @@ def test_overlapping_uvs_are_warned_and_saved_images_link_to_their_files(bpy, vo
     assert baked[..., 3].any()
     assert np.allclose(_pixels(bpy.data.images.load(str(path))), baked, atol=1e-6)
     assert os.path.exists(tmp_path / 'volume_gi' / 'Plane_VolumeGI_Sky.exr')
+    props.save_images, props.image_size = 'PNG', 16
+    assert bpy.ops.volume_gi.bake() == {'FINISHED'}
+    png = bpy.data.images.load(str(tmp_path / 'volume_gi' / 'Cube_VolumeGI_Sky.png'))
+    assert png.size[:] == (16, 16)
+    assert np.allclose(_pixels(png), _pixels(image), atol=2e-3)  # 16 bits, sRGB encoded
+    baked = _pixels(image).copy()
     props.save_images, props.method = 'NONE', 'VIEW_VOLUME'
     bpy.ops.object.light_add(type='POINT', location=(0.0, 0.0, 2.0))
     bpy.ops.object.camera_add(location=(0.0, -6.0, 2.0), rotation=(1.3, 0.0, 0.0))
@@ -227,5 +241,5 @@ def test_overlapping_uvs_are_warned_and_saved_images_link_to_their_files(bpy, vo
     assert bpy.data.images['Cube_VolumeGI_View'].packed_file is not None
     bpy.ops.wm.save_mainfile()
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / 'scene.blend'))
-    assert np.allclose(_pixels(bpy.data.images['Cube_VolumeGI_Sky']), baked, atol=1e-6)
+    assert np.allclose(_pixels(bpy.data.images['Cube_VolumeGI_Sky']), baked, atol=2e-3)  # PNG
     assert np.allclose(_pixels(bpy.data.images['Cube_VolumeGI_View']), packed, atol=1e-6)
