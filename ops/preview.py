@@ -14,7 +14,7 @@ import bpy
 import numpy as np
 
 from ..volume_gi_addon import ViewCamera, VolumeGIError
-from .bake import bake_scene
+from .bake import bake_scene, running
 
 POLL_SECONDS = 0.25
 # Changes to these data types can change the light; mesh edits (and our own attribute
@@ -44,8 +44,12 @@ def _viewport_region():
 
 
 def rebake(scene, depsgraph, camera=None):
-    """One preview bake; a failure is kept for the panel instead of raised."""
-    _state['busy'] = True
+    """One preview bake; a failure is kept for the panel instead of raised. While a bake from
+    the Bake button lights the scene the engine is busy: the timer re-bakes after it."""
+    if running():
+        _state['pending'] = True
+        return
+    _state['busy'], _state['pending'] = True, False
     try:
         bake_scene(scene, depsgraph, camera=camera, preview=True)
         _state['error'] = ''
@@ -84,7 +88,7 @@ def poll():
     if scene is None or not is_running(scene):
         return None  # unregisters the timer
     uses = _light_uses(scene)
-    changed = uses != _state.get('uses')
+    changed = uses != _state.get('uses') or _state.get('pending', False)
     _state['uses'] = uses
     region = _viewport_region()
     if region is not None and scene.volume_gi.method == 'VIEW_VOLUME':
@@ -127,7 +131,7 @@ def stop():
         bpy.app.handlers.depsgraph_update_post.remove(on_depsgraph_update)
     if bpy.app.timers.is_registered(poll):
         bpy.app.timers.unregister(poll)
-    _state.update(view=None, view_key=None, uses=None, error='')
+    _state.update(view=None, view_key=None, uses=None, error='', pending=False)
 
 
 def last_error():

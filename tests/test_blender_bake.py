@@ -1,6 +1,8 @@
 """The volume_gi.bake operator end to end, with the real engine."""
 
 import sys
+import threading
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -204,3 +206,78 @@ def test_a_failure_while_writing_leaves_every_mesh_as_it_was(bpy, volume_gi, mon
         bpy.ops.volume_gi.bake()
     assert len(written) == 2
     assert [state(obj) for obj in (floor, box, extra)] == before
+
+
+class _Event:
+    def __init__(self, type, value='NOTHING'):
+        self.type, self.value = type, value
+
+
+def _modal_bake(volume_gi, bpy, monkeypatch):
+    """A bake as invoke() starts it from the UI, on a stand-in operator, its engine held at
+    a gate until the test opens it. Returns (stand-in, the gate, the reports)."""
+    module = _bake_module(volume_gi)
+    engine = module.get_engine()
+    gate, real = threading.Event(), engine.bake
+
+    def held(*args):
+        assert gate.wait(60)
+        return real(*args)
+    monkeypatch.setattr(engine, 'bake', held)
+    reports = []
+    job = module.Bake(bpy.context.scene, bpy.context.evaluated_depsgraph_get())
+    job.start()
+    stand_in = SimpleNamespace(_job=job, _timer=bpy.context.window_manager.event_timer_add(0.1),
+                               report=lambda kinds, text: reports.append((kinds, text)))
+    return stand_in, gate, reports
+
+
+def _until_done(module, stand_in, bpy):
+    for _ in range(600):
+        state = module.VOLUME_GI_OT_bake.modal(stand_in, bpy.context, _Event('TIMER'))
+        if state != {'RUNNING_MODAL'}:
+            return state
+        time.sleep(0.05)
+    raise AssertionError("the bake never ended")
+
+
+def test_a_bake_from_the_ui_runs_in_the_background_and_writes_when_done(bpy, volume_gi,
+                                                                        monkeypatch):
+    _, box = _box_on_floor(bpy)
+    module = _bake_module(volume_gi)
+    stand_in, gate, reports = _modal_bake(volume_gi, bpy, monkeypatch)
+    assert module.running() and not bpy.ops.volume_gi.bake.poll()  # one bake at a time
+    assert module.VOLUME_GI_OT_bake.modal(stand_in, bpy.context, _Event('TIMER')) == \
+        {'RUNNING_MODAL'}
+    assert NAME not in box.data.attributes  # nothing is written while it lights
+    gate.set()
+    assert _until_done(module, stand_in, bpy) == {'FINISHED'}
+    assert not module.running() and bpy.ops.volume_gi.bake.poll()
+    assert reports[-1][0] == {'INFO'} and 'total' in reports[-1][1]
+    assert read_color(box.data, NAME)[:, 0].max() > 0.1
+
+
+def test_esc_stops_a_bake_and_changes_nothing(bpy, volume_gi, monkeypatch):
+    _, box = _box_on_floor(bpy)
+    module = _bake_module(volume_gi)
+    stand_in, gate, reports = _modal_bake(volume_gi, bpy, monkeypatch)
+    assert module.VOLUME_GI_OT_bake.modal(stand_in, bpy.context, _Event('ESC', 'PRESS')) == \
+        {'RUNNING_MODAL'}  # it stops at the engine's next stage
+    gate.set()
+    assert _until_done(module, stand_in, bpy) == {'CANCELLED'}
+    assert reports == [({'INFO'}, "Volume GI: bake stopped; nothing was changed")]
+    assert NAME not in box.data.attributes and not module.running()
+    monkeypatch.undo()
+    assert bpy.ops.volume_gi.bake() == {'FINISHED'}  # the engine is not left half made
+    assert read_color(box.data, NAME)[:, 0].max() > 0.1
+
+
+def test_an_engine_error_in_the_background_is_reported(bpy, volume_gi, monkeypatch):
+    _, box = _box_on_floor(bpy)
+    bpy.context.scene.volume_gi.method = 'SLICES'  # and no area light
+    module = _bake_module(volume_gi)
+    stand_in, gate, reports = _modal_bake(volume_gi, bpy, monkeypatch)
+    gate.set()
+    assert _until_done(module, stand_in, bpy) == {'CANCELLED'}
+    assert len(reports) == 1 and reports[0][0] == {'ERROR'} and 'area light' in reports[0][1]
+    assert NAME not in box.data.attributes

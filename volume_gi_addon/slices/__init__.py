@@ -128,8 +128,12 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
                                "slices only handle area lights")
     program = engine.program('slices', DEFINES)
     reached = functools.partial(_reach, engine.queue, engine.program('sdf'), space)
+    done = 0
     for index, light in enumerate(lights):
         if light.kind == 'AREA':
+            progress(0.15 + 0.8 * done / areas,
+                     f"Light {done + 1} of {areas}: {_light_name(light, index)}")
+            done += 1
             _bake_light(engine.queue, program, engine.memory.pool, kept, index, light,
                         triangles, points, normals, reached, settings, phase, stride, tuning,
                         result)
