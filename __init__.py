@@ -18,6 +18,9 @@ def register():
     bpy.types.Scene.volume_gi = bpy.props.PointerProperty(type=ops.VolumeGISceneSettings)
     bpy.types.Object.volume_gi = bpy.props.PointerProperty(type=ops.VolumeGILightSettings)
     bpy.app.handlers.load_post.append(ops.preview.on_load_post)
+    if not bpy.app.background:  # a script bakes at once; the UI has time to compile first
+        prefs = ops.prefs.preferences()
+        ops.bake.warm_up_in_background(prefs.device if prefs is not None else '')
 
 
 def unregister():

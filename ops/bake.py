@@ -28,16 +28,43 @@ def last_bake(scene):
     return _last.get(scene.session_uid)
 
 
-def get_engine():
+_warming = None  # the thread compiling the kernels after the extension was enabled
+
+
+def _the_engine():
     global _engine
     if _engine is None:
         _engine = Engine()
     return _engine
 
 
+def get_engine():
+    """The session's engine, once the kernels' warm-up (if one runs) is done with it."""
+    if _warming is not None:
+        _warming.join()
+    return _the_engine()
+
+
+def warm_up_in_background(device=''):
+    """Compile the kernels on ``device`` in a worker thread, so that the first bake does not
+    wait for the compiler (docs/design.md, Blender platform facts); a bake started meanwhile
+    waits for it. Without OpenCL it does nothing: the first bake says what is missing."""
+    global _warming
+
+    def work():
+        try:
+            _the_engine().warm_up(device)
+        except VolumeGIError:
+            pass
+    _warming = threading.Thread(target=work, name='Volume GI warm-up', daemon=True)
+    _warming.start()
+
+
 def release_engine():
     """Free every device buffer the session's engine keeps (the extension is disabled)."""
     global _engine
+    if _warming is not None:
+        _warming.join()
     if _engine is not None:
         _engine.release()
     _engine = None

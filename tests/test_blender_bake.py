@@ -281,3 +281,13 @@ def test_an_engine_error_in_the_background_is_reported(bpy, volume_gi, monkeypat
     assert _until_done(module, stand_in, bpy) == {'CANCELLED'}
     assert len(reports) == 1 and reports[0][0] == {'ERROR'} and 'area light' in reports[0][1]
     assert NAME not in box.data.attributes
+
+
+def test_kernels_compile_in_the_background_and_a_bake_waits_for_them(bpy, volume_gi):
+    module = _bake_module(volume_gi)
+    assert bpy.app.background and module._warming is None  # a script bakes at once: no warm-up
+    _, box = _box_on_floor(bpy)
+    module.warm_up_in_background()
+    assert bpy.ops.volume_gi.bake() == {'FINISHED'}
+    assert not module._warming.is_alive()
+    assert read_color(box.data, NAME)[:, 0].max() > 0.1

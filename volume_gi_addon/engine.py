@@ -80,6 +80,37 @@ class Engine:
         report(1.0, 'Done')
         return result
 
+    def warm_up(self, device=''):
+        """Compile every kernel the bakes use on ``device``: a tiny scene baked with each
+        method and a few texels rasterised, then everything they kept released. For a UI with
+        time to spare before the first bake; PoCL caches what it compiles on disk, so later
+        processes start warm too. Raises VolumeGIError without OpenCL."""
+        import math
+
+        import numpy as np
+
+        from . import primitives, texels
+        from .scene import Light, SceneData, ViewCamera
+        from .settings import BakeSettings
+
+        above = np.eye(4)
+        above[2, 3] = 1.5
+        tris = np.concatenate([primitives.plane((0, 0, 0), (2, 2)),
+                               primitives.box((-0.3, -0.3, 0.0), (0.3, 0.3, 0.6))])
+        points = np.array([[0.6, 0.6, 0.0], [0.0, 0.0, 0.6]])
+        scene = SceneData(tris, np.full((len(tris), 3), 0.8), points, [[0, 0, 1]] * 2,
+                          lights=(Light('AREA', above, (1, 1, 1), 10.0, size=(0.5, 0.5)),
+                                  Light('POINT', above, (1, 1, 1), 10.0)),
+                          camera=ViewCamera.look_at((0, -4, 2), (0, 0, 0), fov=math.radians(50)))
+        small = BakeSettings(device=device, resolution=16, slice_count=4, slice_resolution=16,
+                             view_resolution=16, view_slice_count=4)
+        for changes in (dict(method='SKY'), dict(method='SKY', sky_model='TRACED', bleeding=True),
+                        dict(method='SLICES'), dict(method='VIEW_VOLUME')):
+            self.bake(scene, small.replace(**changes))
+        texels.rasterise(self, primitives.grid_quads(2, 2), 8, 8)
+        texels.dilate(self, np.zeros((8, 8, 4), np.float32), np.eye(8, dtype=bool), 1)
+        self.release()
+
     def use_device(self, device):
         """Bake on ``device`` from now on: a change drops the context, programs and memory."""
         if device != self.device:
