@@ -194,5 +194,6 @@ def test_the_last_bake_is_shown_with_its_stages_sizes_and_warnings(bpy):
     assert labels[0].startswith('Sky: 5 receivers of 1 objects')
     assert any(text.startswith('voxelise: ') and text.endswith(' ms') for text in labels)
     assert any(text.startswith('dims: ') for text in labels)
+    assert any(text.startswith('device memory mb: ') for text in labels)
     assert any('zero-area faces were ignored' in text for text in labels)
     assert any('The world is black' in text for text in labels)  # there is none

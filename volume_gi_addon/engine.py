@@ -74,6 +74,7 @@ class Engine:
             self.memory.release(besides=settings.method)  # what the others keep must go
         result = technique.bake(scene, settings, self, report)
         self.memory.kept(settings.method).bytes = need
+        result.info['device_memory_mb'] = round(need / 2**20, 1)
         if scene.extra['dropped_faces']:
             result.warnings.insert(0, f"{scene.extra['dropped_faces']} zero-area faces were ignored")
         result.timings['total'] = time.perf_counter() - t0
