@@ -280,11 +280,14 @@ VIEW = view_scene()
 
 
 def view_bake(scene, **settings):
-    """A view-volume bake that goes through the volume: scenes this small would otherwise be
-    summed exactly (where that is cheaper), which no view setting changes."""
+    """A view-volume bake that goes through the volume, all of it: scenes this small would
+    otherwise be summed exactly (where that is cheaper), and the near fields, summed exactly
+    within a few voxels of each light, grow as the voxels do, making up for what a coarser
+    volume loses; these checks are of the volume."""
     from volume_gi_addon import viewvol
     return viewvol.bake(scene.validated(), BakeSettings(method='VIEW_VOLUME', **settings),
-                        ref.engine(), tuning=viewvol.Tuning(exact_where_cheaper=False))
+                        ref.engine(), tuning=viewvol.Tuning(exact_where_cheaper=False,
+                                                            near_voxels=0.0))
 VIEW_EXACT = ref.exact_irradiance(VIEW.receiver_points, VIEW.receiver_normals, VIEW.lights)
 
 

@@ -16,6 +16,7 @@ from volume_gi_addon.viewvol.volume import build_volume, fit_depth_range, plan_v
 
 import many_lights
 import reference as ref
+from volume_gi_addon.viewvol import near as nearfield
 
 def volume(**tuning):
     """Tuning that bakes through the volume even where the exact sum is cheaper: the
@@ -99,12 +100,13 @@ def field_ref(records, points):
     d = points[:, None, :] - r[None, :, 0, :3]
     r2 = np.sum(d * d, axis=2)
     t = np.maximum(1 - (r2 * r[None, :, 0, 3]) ** 2, 0)
+    tn = np.maximum(1 - (r2 * r[None, :, 3, 3]) ** 2, 0)  # the near field, summed exactly
     rr = np.maximum(r2, r[None, :, 3, 2])
     inv_r = 1 / np.sqrt(rr)
     c = np.einsum('plk,lk->pl', d, r[:, 2, :3]) * inv_r
     f = np.clip((c - r[None, :, 2, 3]) * r[None, :, 3, 0], 0, 1)
     f = f * f * (3 - 2 * f) * (1 - r[None, :, 3, 1] + r[None, :, 3, 1] * np.maximum(c, 0))
-    a = t * t * f * inv_r * inv_r
+    a = np.maximum(t * t - tn * tn, 0) * f * inv_r * inv_r
     h = -2 * a * inv_r * inv_r * r[None, :, 1, 3]  # d = x - l points away from the light
     G = np.einsum('pl,plk->pk', h, d)
     return np.concatenate([a @ r[:, 1, :3], (a * inv_r) @ r[:, 1, 3:4], G,
@@ -179,13 +181,16 @@ def rel_errors(got, exact):
 
 # ----- kernels against numpy -----
 
-@pytest.mark.parametrize('cutoff,taps', [(0.0, 1), (0.05, 1), (0.2, 3)])
-def test_splat_kernel_matches_numpy(cl, cutoff, taps):
+@pytest.mark.parametrize('cutoff,taps,near_field', [(0.0, 1, (0, 0)), (0.05, 1, (0, 0)),
+                                                    (0.2, 3, (0, 0)), (0.05, 1, (3.0, 2.0))])
+def test_splat_kernel_matches_numpy(cl, cutoff, taps, near_field):
     queue, prog = cl
     records = pack_lights(random_lights(40))[0]
     near, far, _ = fit_depth_range(CAMERA, floor()[0])
-    # The near splat alone (the far field has its own tests below).
-    vol = build_volume(queue, prog, records, CAMERA, near, far, (48, 27, 8), cutoff, taps, False)
+    # The splat alone (the far field has its own tests below).
+    vol = build_volume(queue, prog, records, CAMERA, near, far, (48, 27, 8), cutoff, taps, False,
+                       near_field=near_field)
+    assert (vol.near_radii > 0).all() == (near_field[0] > 0)
     got = vol.array(queue)
     vol.release()
     expected = splat_ref(vol)
@@ -194,12 +199,15 @@ def test_splat_kernel_matches_numpy(cl, cutoff, taps):
     # radii 10% short fails it, 2.8e-5).
     scale = np.abs(expected).max(axis=(0, 1, 2))
     scale[7] = 1.0  # the unused channel: zero
-    ref.compare(f'viewvol_splat_{cutoff}_{taps}', got[..., :4] / scale[:4],
-                expected[..., :4] / scale[:4], max_abs=2e-5)
+    # With a near field the splat's window t^2 - tn^2 cancels close to a light (both near 1,
+    # times a large 1/r^2): measured 2.6e-5 there.
+    bound = 4e-5 if near_field[0] else 2e-5
+    ref.compare(f'viewvol_splat_{cutoff}_{taps}_{near_field[0]}', got[..., :4] / scale[:4],
+                expected[..., :4] / scale[:4], max_abs=bound)
     # G carries inv_r^4 (A inv_r^2, B inv_r^3), so four times rsqrt's relative error at the
     # voxel nearest a light: measured 2.6e-5 of the peak (A 9e-6, B 1.4e-5).
-    ref.compare(f'viewvol_splat_grad_{cutoff}_{taps}', got[..., 4:] / scale[4:],
-                expected[..., 4:] / scale[4:], max_abs=4e-5)
+    ref.compare(f'viewvol_splat_grad_{cutoff}_{taps}_{near_field[0]}', got[..., 4:] / scale[4:],
+                expected[..., 4:] / scale[4:], max_abs=2 * bound)
     assert (expected[..., 0] == 0).mean() < 0.9  # the lights do reach the volume
     # The coherence s = |G| / (2 B) never exceeds 1 (|lhat| = 1, r clamped alike in both).
     assert (np.linalg.norm(got[..., 4:7], axis=-1) <= 2 * got[..., 3] * (1 + 1e-5) + 1e-30).all()
@@ -368,6 +376,52 @@ def test_exact_sum_is_design_units():
     assert np.allclose(got, 3 / math.pi, rtol=1e-5)
 
 
+def test_near_sum_kernel_matches_numpy(cl):
+    queue, prog = cl
+    records = pack_lights(random_lights(300))[0]
+    pts, nrm = floor(3000, tilt=0.4)
+    near, far, _ = fit_depth_range(CAMERA, pts)
+    vol = plan_volume(records, CAMERA, near, far, (48, 27, 8), 0.05, 1, (3.0, 2.0))
+    assert (vol.near_radii > 0).all() and (vol.near_radii <= vol.radii).all()
+    got, count = nearfield.near_sum(queue, prog, vol, pts, nrm)
+    v = CAMERA.view_matrix()
+    P, N = pts @ v[:3, :3].T + v[:3, 3], nrm @ v[:3, :3].T
+    r = vol.records.astype(np.float64)
+    d = P[:, None, :] - r[None, :, 0, :3]
+    r2 = np.sum(d * d, axis=2)
+    qn = r2 * r[None, :, 3, 3]
+    window = np.where(qn < 1, (1 - qn ** 2) ** 2, 0.0)
+    inv_r = 1 / np.sqrt(np.maximum(r2, r[None, :, 3, 2]))
+    cosn = np.maximum(-np.einsum('pk,plk->pl', N, d) * inv_r, 0)
+    c = np.einsum('plk,lk->pl', d, r[:, 2, :3]) * inv_r
+    f = np.clip((c - r[None, :, 2, 3]) * r[None, :, 3, 0], 0, 1)
+    f = f * f * (3 - 2 * f) * (1 - r[None, :, 3, 1] + r[None, :, 3, 1] * np.maximum(c, 0))
+    expected = (4 * window * cosn * f * inv_r ** 2) @ r[:, 1, :3]
+    assert np.array_equal(count, (qn < 1).sum(axis=1))  # every near light found, none else
+    assert count.mean() > 1
+    # float32 and rsqrt against float64: measured 3e-6 of the peak.
+    ref.compare('viewvol_near_sum', got / expected.max(), expected / expected.max(),
+                max_abs=2e-5)
+
+
+def test_the_near_field_takes_the_peak_of_a_light_close_to_the_floor():
+    """A point light 0.15 m over the floor: its 1/r^2 peak is far finer than a voxel or a
+    slice. Near field plus splat plus far field is the whole light, counted once."""
+    pts, nrm = floor(8000)
+    lights = [light('POINT', (0.3, 1.0, 0.15), 20.0)]
+    exact = ref.exact_irradiance(pts, nrm, lights)
+    rmse = {}
+    for voxels in (0.0, 1.0, TUNING.near_voxels):
+        got, _, _ = bake(pts, nrm, lights, tuning=volume(near_voxels=voxels))
+        rmse[voxels] = float(np.sqrt(np.mean((got - exact) ** 2)) / exact.mean())
+    # Measured: 4.33 splatted whole, 0.51 with a near field of 1 voxel, 0.018 of 3 (the
+    # default; 0.005 at 5 voxels).
+    assert rmse[TUNING.near_voxels] < 0.03 and rmse[0.0] > 100 * rmse[TUNING.near_voxels]
+    assert rmse[1.0] > 10 * rmse[TUNING.near_voxels], rmse
+    info = vv.bake(scene_of(pts, nrm, lights), DEFAULT, ref.engine(), tuning=VOLUME).info
+    assert info['near_lights_per_receiver'] > 0
+
+
 # ----- the lighting against the exact sum -----
 
 def test_single_point_light_equals_exact():
@@ -392,13 +446,14 @@ def test_many_lights_against_exact_sum():
     for mode in ('coherence', 'gradient'):
         got, _, _ = bake(pts, nrm, lights, tuning=volume(mode=mode, cutoff=0.0))
         errors[mode] = float(np.sqrt(np.mean((got - exact) ** 2)) / exact.mean())
-    # Relative RMSE, measured: 0.145 with formula (2), 0.49 with the talk's (1) (0.18 and
-    # 0.43 with the finite-difference gradient, which spot cones and the window bent). Many
-    # lights from many directions are where the gradient is an approximation.
+    # Relative RMSE, measured: 0.122 with formula (2), 0.452 with the talk's (1), the near
+    # fields exact in both (0.145 and 0.49 without; 0.18 and 0.43 with the finite-difference
+    # gradient, which spot cones and the window bent). Many lights from many directions are
+    # where the gradient is an approximation.
     assert errors['coherence'] < 0.2 and errors['gradient'] > 1.5 * errors['coherence'], errors
     got, _, _ = bake(pts, nrm, lights)
-    # The default cut-off drops each light's tail below 5% of the view's level: measured 0.18
-    # (0.26 when the window's slope entered the direction).
+    # The default cut-off drops each light's tail below 5% of the view's level: measured 0.116
+    # (0.18 without the near fields, 0.26 when the window's slope entered the direction).
     assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.25
 
 
@@ -407,15 +462,16 @@ def test_error_falls_with_slices_and_resolution():
     lights = [light('POINT', (0.3, 0.5, 0.8), 50.0)]  # one light: discretisation error only
     exact = ref.exact_irradiance(pts, nrm, lights)
     errors = []
+    alone = volume(cutoff=0.0, near_voxels=0.0)  # the volume's own error: no near field
     for slices, res in ((4, 40), (8, 80), (16, 160), (32, 320)):
-        got, _, _ = bake(pts, nrm, lights, tuning=volume(cutoff=0.0), view_slice_count=slices,
+        got, _, _ = bake(pts, nrm, lights, tuning=alone, view_slice_count=slices,
                          view_resolution=res)
         errors.append(rel_errors(got, exact)[1])
     # Mean relative error measured 0.47, 0.10, 0.028, 0.0062 at 4/40, 8/80, 16/160, 32/320.
     assert all(b < 0.7 * a for a, b in zip(errors, errors[1:])), errors
     # Slices alone (resolution fixed) also matter.
-    few, _, _ = bake(pts, nrm, lights, tuning=volume(cutoff=0.0), view_slice_count=4)
-    many, _, _ = bake(pts, nrm, lights, tuning=volume(cutoff=0.0), view_slice_count=32)
+    few, _, _ = bake(pts, nrm, lights, tuning=alone, view_slice_count=4)
+    many, _, _ = bake(pts, nrm, lights, tuning=alone, view_slice_count=32)
     assert rel_errors(many, exact)[1] < 0.5 * rel_errors(few, exact)[1]
 
 

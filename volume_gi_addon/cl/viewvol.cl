@@ -10,8 +10,10 @@
  *   p0 = (position xyz, 1/R^2)          R = cut-off radius, metres
  *   p1 = (avg intensity r, g, b, mean)  average irradiance at 1 m (bake units * m^2)
  *   p2 = (emission axis xyz, cos_half)  spot: cosine of half the cone; others NO_CONE
- *   p3 = (inv_spread, lobe, r_min^2, 0) spot blend 1/((1-cos_half)*blend); lobe 1 = area
- *                                       light's cosine lobe; r_min = the light's radius floor
+ *   p3 = (inv_spread, lobe, r_min^2, 1/Rn^2) spot blend 1/((1-cos_half)*blend); lobe 1 =
+ *                                       area light's cosine lobe; r_min = the light's radius
+ *                                       floor; Rn = near radius (viewvol/near.py), the near
+ *                                       field's window (1 - qn^2)^2, qn = r^2 / Rn^2
  */
 #include "common.h"
 
@@ -60,7 +62,8 @@ inline float8 sample_volume(__global const float8 *vol, int4 dims, float3 f)
  * compare-and-swap loops, or a pass per light; gather writes each voxel once and its cost is
  * bounded by the bin's list length, which the cut-off radius keeps short.
  * Each light adds, per voxel, a = window * emission / max(r, r_min)^2 with the window
- * (1 - q^2)^2, q = r^2 / R^2 (continuous slope at the cut-off radius R), to the float8 voxel
+ * (1 - q^2)^2 - (1 - qn^2)^2, q = r^2 / R^2 (continuous slope at the cut-off radius R) less
+ * the near field that near_sum adds exactly at each receiver, to the float8 voxel
  * (A r, g, b, B, G x, y, z, 0) of viewvol/volume.py: A += a * rgb, B += a * mean / r, and
  * G += 2 a mean (l - x) / max(r, r_min)^2 = 2 A_i lhat_i / r_i, the gradient of the light's
  * unmasked 1/r^2 field times its window and emission (camera space). G costs one multiply and
@@ -104,11 +107,11 @@ __kernel void splat(__global const float4 *lights, __global const int *bin_start
             float8 dx = px - p0.x;
             float dy = py - p0.y, dz = pz - p0.z;
             float8 r2 = dx * dx + (dy * dy + dz * dz);
-            float8 q = r2 * p0.w;
-            float8 t = fmax(1.0f - q * q, 0.0f);
+            float8 q = r2 * p0.w, qn = r2 * p3.w;
+            float8 t = fmax(1.0f - q * q, 0.0f), tn = fmax(1.0f - qn * qn, 0.0f);
             float8 inv_r = rsqrt(fmax(r2, p3.z));
             float8 inv_r2 = inv_r * inv_r;
-            float8 a = t * t * inv_r2;
+            float8 a = fmax(t * t - tn * tn, 0.0f) * inv_r2; /* the near field is exact */
             if (p2.w > NO_CONE || p3.y > 0.0f) { /* spot or area: the emission factor */
                 float8 c = (dx * p2.x + (dy * p2.y + dz * p2.z)) * inv_r;
                 float8 f = clamp((c - p2.w) * p3.x, 0.0f, 1.0f);
@@ -407,4 +410,48 @@ __kernel void exact(__global const float4 *points, __global const float4 *normal
         acc += (4.0f * cosn * emission(d, inv_r, L[2], L[3]) * inv_r * inv_r) * L[1].xyz;
     }
     out[gid] = (float4)(acc, 0.0f);
+}
+
+/* The near field, exactly: per receiver, the sum over the lights within their near radius
+ * Rn of window (1 - qn^2)^2 times the light's exact irradiance (as in exact). The lights
+ * are hashed into a grid of cells no smaller than the largest Rn (viewvol/near.py:
+ * grid = (origin xyz, cell size), gdims its cells, CSR cell_start / cell_lights), so a
+ * receiver reads its cell and the 26 around it. lights are camera-space records; view as in
+ * shade. out.xyz = the near light, out.w = how many lights were near. */
+__kernel void near_sum(__global const float4 *points, __global const float4 *normals, int n,
+                       float4 view0, float4 view1, float4 view2,
+                       __global const float4 *lights, __global const int *cell_start,
+                       __global const int *cell_lights, float4 grid, int4 gdims,
+                       __global float4 *out)
+{
+    int gid = get_global_id(0);
+    if (gid >= n) return;
+    float4 p = (float4)(points[gid].xyz, 1.0f);
+    float3 P = (float3)(dot(view0, p), dot(view1, p), dot(view2, p));
+    float4 nw = (float4)(normals[gid].xyz, 0.0f);
+    float3 N = (float3)(dot(view0, nw), dot(view1, nw), dot(view2, nw));
+    int3 c = convert_int3(floor((P - grid.xyz) / grid.w));
+    float3 acc = (float3)(0.0f);
+    int near = 0;
+    for (int z = max(c.z - 1, 0); z <= min(c.z + 1, gdims.z - 1); ++z) {
+        for (int y = max(c.y - 1, 0); y <= min(c.y + 1, gdims.y - 1); ++y) {
+            for (int x = max(c.x - 1, 0); x <= min(c.x + 1, gdims.x - 1); ++x) {
+                int cell = x + gdims.x * (y + gdims.y * z);
+                for (int e = cell_start[cell]; e < cell_start[cell + 1]; ++e) {
+                    __global const float4 *L = lights + 4 * cell_lights[e];
+                    float3 d = P - L[0].xyz;
+                    float r2 = dot(d, d);
+                    float qn = r2 * L[3].w;
+                    if (qn >= 1.0f) continue;
+                    float v = (1.0f - qn * qn) * (1.0f - qn * qn);
+                    float inv_r = rsqrt(fmax(r2, L[3].z));
+                    float cosn = fmax(-dot(N, d) * inv_r, 0.0f);
+                    acc += (4.0f * v * cosn * emission(d, inv_r, L[2], L[3]) * inv_r * inv_r) *
+                           L[1].xyz;
+                    ++near;
+                }
+            }
+        }
+    }
+    out[gid] = (float4)(acc, (float)near);
 }

@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import VolumeGIError
 from ..result import BakeResult, silent
 from .binning import TILE, tile_spans
+from . import near as nearfield
 from .lights import NO_CONE, pack_lights, sun_irradiance
 from .shading import exact_sum, shade
 from .volume import RECORD_BYTES, build_volume, device_bytes, fit_depth_range, plan_volume, \
@@ -38,6 +39,10 @@ class Tuning:
                  (the talk's super-sampling at surface render time); 1 point-samples
     exact_where_cheaper: sum every light exactly at every receiver instead when the cost
                  model (exact_seconds, volume_seconds) says that is faster
+    near_voxels: each light's near field, summed exactly at the receivers instead of
+                 splatted, reaches this many voxels or slice spacings (the coarser) at its
+                 depth (near.near_radii); 0 splats every light whole
+    near_spacing: ... and at most this many times the lights' mean spacing
     """
 
     cutoff: float = 0.05
@@ -47,6 +52,8 @@ class Tuning:
     splat_taps: int = 3
     lookup_taps: int = 1
     exact_where_cheaper: bool = True
+    near_voxels: float = 3.0
+    near_spacing: float = 2.0
 
 
 TUNING = Tuning()
@@ -98,7 +105,8 @@ def estimate_bytes(scene, settings, tuning=TUNING):
     *_, across, down = tile_spans(vol.records, vol.radii, vol.dims, scene.camera.tangents,
                                   vol.w_near, vol.dw, vol.taps)
     return (device_bytes(vol.dims, len(records), int((across * down).sum()), tuning.far_field)
-            + receivers + RECORD_BYTES * len(records))
+            + receivers + RECORD_BYTES * len(records)
+            + nearfield.device_bytes(len(records), len(scene.receiver_points)))
 
 
 def bake(scene, settings, engine, progress=silent, tuning=TUNING):
@@ -113,9 +121,10 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
 
     Returns a BakeResult: colors (N, 3) float32 in docs/design.md units (Units); timings
     view_fit, view_pack, view_bin, view_splat (view_far: the far field's part of it),
-    view_shade and, when receivers lie outside, view_outside; info exact (True when every
-    light was summed exactly, being cheaper: then timing view_exact), dims, near_far
-    (metres) and clusters (of the far field).
+    view_near (the near fields, summed exactly), view_shade and, when receivers lie outside,
+    view_outside; info exact (True when every light was summed exactly, being cheaper: then
+    timing view_exact), dims, near_far (metres), clusters (of the far field) and
+    near_lights_per_receiver (the mean number of lights whose near field a receiver is in).
     """
     if scene.camera is None:
         why = scene.extra.get('camera_note') or "the scene has none: set one in Scene Properties"
@@ -165,12 +174,20 @@ def _through_volume(queue, program, scene, settings, tuning, records, near, far,
     camera, points, normals = scene.camera, scene.receiver_points, scene.receiver_normals
     dims = (*resolution(camera, settings.view_resolution), settings.view_slice_count)
     volume = build_volume(queue, program, records, camera, near, far, dims, tuning.cutoff,
-                          _splat_taps(settings, tuning), tuning.far_field, timings)
+                          _splat_taps(settings, tuning), tuning.far_field, timings,
+                          (tuning.near_voxels, tuning.near_spacing))
     try:
         t1 = time.perf_counter()
         colors, out = shade(queue, program, volume, points, normals, tuning.mode,
                             tuning.lookup_taps)
         timings['shade'] = time.perf_counter() - t1
+        t1 = time.perf_counter()
+        near_lights = 0.0
+        if (volume.near_radii > 0).any():
+            exact_near, count = nearfield.near_sum(queue, program, volume, points, normals)
+            colors += exact_near
+            near_lights = float(count.mean())
+        timings['near'] = time.perf_counter() - t1
         if out.any():
             t2 = time.perf_counter()
             count = int(out.sum())
@@ -186,4 +203,4 @@ def _through_volume(queue, program, scene, settings, tuning, records, near, far,
     finally:
         volume.release()
     return colors, dict(exact=False, dims=volume.dims, near_far=(near, far),
-                        clusters=volume.clusters)
+                        clusters=volume.clusters, near_lights_per_receiver=near_lights)

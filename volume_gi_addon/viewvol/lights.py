@@ -10,6 +10,7 @@ import numpy as np
 KINDS = ('POINT', 'SPOT', 'AREA')
 MIN_RADIUS = 1e-3  # metres: closer than this a light is treated as this far (no 1/0)
 NO_CONE = -2  # cos_half of a light without a cone: below every cosine, so its cone factor is 1
+NO_NEAR = 1e30  # 1/Rn^2 of a light with no near field (viewvol/near.py): its window is 0
 
 
 def pack_lights(lights):
@@ -54,6 +55,7 @@ def pack_lights(lights):
     records[:, 1, :3], records[:, 1, 3] = rgb, rgb.mean(axis=1)
     records[:, 2, :3], records[:, 2, 3] = axis, cos_half
     records[:, 3, 0], records[:, 3, 1], records[:, 3, 2] = inv_spread, area, r_min * r_min
+    records[:, 3, 3] = NO_NEAR
     return records.astype(np.float32), suns, skipped
 
 

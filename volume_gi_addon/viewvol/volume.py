@@ -14,6 +14,7 @@ from ..errors import VolumeGIError
 from ..scene import ViewCamera
 from .binning import FAR_CLUSTERS, TILE, bin_lights, cluster_lights
 from .lights import cutoff_radii, transform_records
+from .near import inverse_square, near_radii
 
 VOXEL_BYTES = 32  # float8: A (RGB), B, G (xyz, camera space), unused
 RECORD_BYTES = 64  # a light record: 4 float4
@@ -79,6 +80,7 @@ class ViewVolume:
     world_records: np.ndarray
     radii: np.ndarray
     taps: int = 1  # depths box-filtered along the view ray per voxel
+    near_radii: np.ndarray = None
     buffer: object = None
     bin_entries: int = 0
     far_field: bool = False  # the lights' tails beyond their cut-off were added
@@ -108,11 +110,12 @@ class ViewVolume:
         self.buffer.release()
 
 
-def plan_volume(records, camera, near, far, dims, cutoff, taps):
+def plan_volume(records, camera, near, far, dims, cutoff, taps, near_field=(0.0, 0.0)):
     """The host side of a view volume, before any splatting: ViewVolume (no buffer yet) for
     world-space light ``records`` (L, 4, 4) from pack_lights, between depths ``near`` and
     ``far`` (metres) at ``dims`` = (nx, ny, nz), each light cut off at ``cutoff`` times the
-    view's light level (lights.cutoff_radii; 0: never), ``taps`` depths a voxel filters."""
+    view's light level (lights.cutoff_radii; 0: never), ``taps`` depths a voxel filters,
+    and ``near_field`` = (voxels, spacing) of near.near_radii ((0, 0): none)."""
     if not (0 < near < far and np.isfinite(far)):
         raise VolumeGIError(f"The view volume needs 0 < near < far, not {near} .. {far}")
     if dims[2] < 2:
@@ -128,8 +131,10 @@ def plan_volume(records, camera, near, far, dims, cutoff, taps):
     inv_r2 = np.where(np.isinf(radii), 0.0, 1.0 / np.maximum(radii, 1e-30) ** 2)
     cam[:, 0, 3] = inv_r2
     world[:, 0, 3] = inv_r2
+    rn = near_radii(cam, radii, camera, near, far, dims, *near_field)
+    cam[:, 3, 3] = world[:, 3, 3] = inverse_square(rn)
     return ViewVolume(camera, float(near), float(far), tuple(int(d) for d in dims), cam, world,
-                      radii, taps)
+                      radii, taps, rn)
 
 
 def device_bytes(dims, lights, entries, far_field):
@@ -149,19 +154,20 @@ def device_bytes(dims, lights, entries, far_field):
 
 
 def build_volume(queue, program, records, camera, near, far, dims, cutoff, taps, far_field,
-                 timings=None):
+                 timings=None, near_field=(0.0, 0.0)):
     """Splat world-space light ``records`` (L, 4, 4) from pack_lights (suns are never in them:
     lights.sun_irradiance) into a view volume; arguments as plan_volume. taps > 1
     box-filters each voxel along the view ray over one slice spacing. far_field: add the
     lights' tails beyond their cut-off from a coarse volume of far_dims(dims) nodes gathered
     over light clusters (binning.cluster_lights); off, each light simply ends at its cut-off
-    radius. program: the built cl/viewvol.cl (viewvol.DEFINES). Timings: 'bin' is all host
+    radius. near_field: as plan_volume; the near fields are left out of the splat (near.near_sum
+    adds them at the receivers). program: the built cl/viewvol.cl (viewvol.DEFINES). Timings: 'bin' is all host
     work (binning and clustering), 'splat' all device work (far field included; 'far'
     alone). Returns the ViewVolume, its buffer on the device.
     """
     timings = {} if timings is None else timings
     t0 = time.perf_counter()
-    vol = plan_volume(records, camera, near, far, dims, cutoff, taps)
+    vol = plan_volume(records, camera, near, far, dims, cutoff, taps, near_field)
     nx, ny, nz = vol.dims
     records, radii = vol.records, vol.radii
     tx, ty = camera.tangents
