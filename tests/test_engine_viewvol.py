@@ -5,6 +5,7 @@ import math
 import re
 
 import numpy as np
+import pyopencl as cl_module
 import pytest
 
 from volume_gi_addon import BakeSettings, SceneData, VolumeGIError, primitives, viewvol as vv
@@ -249,30 +250,74 @@ def test_far_field_point_lights_match_numpy(cl):
     full.release()
     scale = np.abs(expected).max(axis=(0, 1, 2))[:4]
     err = np.abs(got[..., :4] - expected[..., :4]) / scale
-    # Trilinear reconstruction of the coarse far field (4 x 3 nodes a slice at this 48 x 27
-    # resolution) and the monopole error of far clusters: measured max 8.0e-3 and mean
-    # 1.0e-3 of the peak.
-    assert err.max() < 0.012 and err.mean() < 0.0015, (err.max(), err.mean())
+    # Trilinear reconstruction of the coarse far field (7 x 5 nodes a slice at this 48 x 27
+    # resolution) and the monopole error of far clusters: measured max 3.0e-3 and mean
+    # 3.4e-4 of the peak (8.0e-3 and 1.0e-3 at 1/16 of the resolution, 4 x 3 nodes).
+    assert err.max() < 0.006 and err.mean() < 0.0007, (err.max(), err.mean())
     share = got[..., :3].sum() / expected[..., :3].sum()
-    # Measured 0.965: with 4 x 3 coarse nodes a slice the interpolated tails miss part of
-    # the field between nodes (0.98 at the benchmark's 160 x 90, test below).
-    assert abs(share - 1) < 0.05, share
+    # Measured 0.990: the interpolated tails miss a little of the field between nodes (0.965
+    # at 1/16 of the resolution).
+    assert abs(share - 1) < 0.02, share
+
+
+def test_far_field_cube_matches_numpy(cl):
+    """Point lights: the far field's ambient cube at each coarse node holds the exact
+    irradiance of surfaces facing the six world axes from every light's tail, clusters of
+    far lights taken at their centroid."""
+    queue, prog = cl
+    lights = [light('POINT', p.matrix[:3, 3], p.power, p.color) for p in random_lights(300)]
+    records = pack_lights(lights)[0]
+    near, far, _ = fit_depth_range(CAMERA, floor()[0])
+    vol = build_volume(queue, prog, records, CAMERA, near, far, (48, 27, 8), 0.05, 1, True,
+                       far_basis='cube')
+    _, cube_buf, cdims, _ = vol.far_cube
+    cnx, cny, cnz = cdims[:3]
+    got = np.empty((cnz, cny, cnx, 8), np.float32)
+    cl_module.enqueue_copy(queue, got, cube_buf)
+    # The nodes, in camera space, and the tails there in numpy.
+    tx, ty = CAMERA.tangents
+    cdw = (1 / far - 1 / near) / (cnz - 1)
+    k, j, i = np.meshgrid(np.arange(cnz), np.arange(cny), np.arange(cnx), indexing='ij')
+    z = 1 / (vol.w_near + k * cdw)
+    nodes = np.stack([(2 * i / (cnx - 1) - 1) * tx * z, (2 * j / (cny - 1) - 1) * ty * z, -z],
+                     axis=-1).reshape(-1, 3)
+    r = vol.records.astype(np.float64)
+    d = nodes[:, None, :] - r[None, :, 0, :3]
+    r2 = np.sum(d * d, axis=2)
+    tail = 1 - np.maximum(1 - (r2 * r[None, :, 0, 3]) ** 2, 0) ** 2
+    facing = 4 * tail * r[None, :, 1, 3] / np.maximum(r2, r[None, :, 3, 2])
+    lhat = -d / np.sqrt(r2)[..., None]
+    world = lhat @ CAMERA.view_matrix()[:3, :3]  # camera-space directions in world axes
+    expected = np.stack([np.sum(facing * np.maximum(s * world[..., a], 0), axis=1)
+                         for a in range(3) for s in (1, -1)], axis=-1)
+    vol.release()
+    scale = expected.max()
+    # The clusters taken as points beyond kappa radii: measured max 1.0e-3, mean 8.1e-5 of
+    # the peak.
+    ref.compare('viewvol_far_cube', got.reshape(-1, 8)[:, :6] / scale, expected / scale,
+                max_abs=2e-3, mean_abs=2e-4)
+    assert (got[..., 6:] == 0).all()
 
 
 @pytest.mark.parametrize('n', [1000, 10000])
 def test_far_field_keeps_the_light_of_many_lights(cl, n):
-    """The benchmark scene: without the far field the cut-off kept 0.32 and 0.025 of the
-    exact light at 1,000 and 10,000 lights; with it the bake keeps 1.17 and 1.10 (at least 0.9) of the
-    exact (it is formula (2)'s over-count above 1, the no-cut-off bake's own: 1.22, 1.23),
-    and the average irradiance A at the receivers is within 3% of the no-cut-off volume's."""
+    """The benchmark scene: without the far field the cut-off keeps 0.31 and 0.020 of the
+    exact light at 1,000 and 10,000 lights; with it (the near fields exact, the tails an
+    ambient cube) the bake keeps 0.968 and 0.946 of the exact light, and the volume's average
+    irradiance A at the receivers is within 1 % of the no-cut-off volume's (0.996)."""
     queue, prog = cl
     camera, pts, nrm, lights = bench_scene(n)
     exact = ref.exact_irradiance(pts, nrm, lights)
     got, _, _ = bake(pts, nrm, lights, camera)
     share = got.mean() / exact.mean()
     off, _, _ = bake(pts, nrm, lights, camera, volume(far_field=False))
-    assert share >= 0.9 and share > 3 * off.mean() / exact.mean(), share
-    assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.3  # 0.20, 0.16 measured
+    assert share >= 0.92 and share > 3 * off.mean() / exact.mean(), share
+    # Relative RMSE measured 0.077 and 0.097 (0.20 and 0.16 before the near fields and the
+    # cube, whose tails formula (2) over-counted).
+    assert np.sqrt(np.mean((got - exact) ** 2)) / exact.mean() < 0.12
+    shaded, _, _ = bake(pts, nrm, lights, camera, volume(far_basis='volume'))
+    # Formula (2) on the tails instead: measured 0.178 and 0.205.
+    assert np.sqrt(np.mean((shaded - exact) ** 2)) > 1.3 * np.sqrt(np.mean((got - exact) ** 2))
     if n == 1000:  # the no-cut-off volume at 10,000 lights takes seconds
         near, far, _ = fit_depth_range(camera, pts)
         records = pack_lights(lights)[0]
@@ -283,7 +328,7 @@ def test_far_field_keeps_the_light_of_many_lights(cl, n):
         for v in vols:
             v.release()
         a_share = A[0].mean() / A[1].mean()
-        assert abs(a_share - 1) < 0.03, a_share  # 0.982 measured
+        assert abs(a_share - 1) < 0.01, a_share  # 0.996 measured
 
 
 def test_no_seam_at_the_cut_off_radius():
@@ -313,21 +358,22 @@ def test_no_seam_at_the_cut_off_radius():
     mean = exact.mean()
     crossing = np.sqrt(rho ** 2 + h ** 2) > R
     assert crossing.any() and not crossing.all()
-    # Measured: the largest step of the baked value 0.0074 of the mean (the exact sum's own
-    # 0.0085), and of its error 0.0043: a window cut without a continuous slope would step
+    # Measured: the largest step of the baked value 0.0059 of the mean (the exact sum's own
+    # 0.0085), and of its error 0.0039: a window cut without a continuous slope would step
     # by the light's share there.
     steps = np.abs(np.diff(got.mean(1))) / mean
     exact_steps = np.abs(np.diff(exact.mean(1))) / mean
     assert steps.max() <= exact_steps.max() + 0.01, (steps.max(), exact_steps.max())
     error = got.mean(1) - exact.mean(1)
     assert np.abs(np.diff(error)).max() / mean < 0.01
-    # Within 0.2 R of the cut-off radius, the largest error: measured 0.15 of the mean with
-    # the far field, 0.80 without it (the tails the cut-off drops, every light's together).
+    # Within 0.2 R of the cut-off radius, the largest error: measured 0.033 of the mean with
+    # the far field (0.15 when formula (2) shaded the tails), 0.80 without it (the tails the
+    # cut-off drops, every light's together).
     off, _, _ = bake(pts, nrm, lights, tuning=volume(near_far=(near, far), far_field=False))
     near_r = np.abs(np.sqrt(rho ** 2 + h ** 2) - R) < 0.2 * R
     e_near = np.abs(error)[near_r].max() / mean
     e_off = np.abs(off.mean(1) - exact.mean(1))[near_r].max() / mean
-    assert e_near < 0.25 and e_near < 0.3 * e_off, (e_near, e_off)
+    assert e_near < 0.06 and e_near < 0.1 * e_off, (e_near, e_off)
 
 
 @pytest.mark.parametrize('mode,taps', [('coherence', 1), ('gradient', 1), ('coherence', 3)])

@@ -237,6 +237,19 @@ inline float8 table_lookup8(__global const float *tab, int m, float8 x, float8 y
     return mix(a, b, ty);
 }
 
+/* Add a light's tail to the far field's ambient cube: e4 = 4 x its mean-channel average
+ * irradiance (the irradiance of a surface facing it), (dx, dy, dz) the unit vector from the
+ * light to the node in camera space; ex, ey, ez are the world axes in camera space, so the
+ * cube holds the exact irradiance of surfaces facing world +X, -X, +Y, -Y, +Z, -Z. */
+#define AXIS_CUBE(e4, dx, dy, dz) do { \
+        float8 cx_ = -((dx) * ex.x + (dy) * ex.y + (dz) * ex.z); \
+        float8 cy_ = -((dx) * ey.x + (dy) * ey.y + (dz) * ey.z); \
+        float8 cz_ = -((dx) * ez.x + (dy) * ez.y + (dz) * ez.z); \
+        xp += (e4) * fmax(cx_, 0.0f); xn += (e4) * fmax(-cx_, 0.0f); \
+        yp += (e4) * fmax(cy_, 0.0f); yn += (e4) * fmax(-cy_, 0.0f); \
+        zp += (e4) * fmax(cz_, 0.0f); zn += (e4) * fmax(-cz_, 0.0f); \
+    } while (0)
+
 /* The far field: every light's tail (1 - window) beyond the near splat, gathered into a
  * coarse volume of cdims = (cnx, cny, cnz, blocks_x) nodes, node (i, j, k) at
  * u = -1 + 2 i / (cnx - 1), v likewise, w = w_near + k * cdw. One work-item is a 2 x 2 x 2
@@ -247,12 +260,15 @@ inline float8 table_lookup8(__global const float *tab, int m, float8 x, float8 y
  * host side) each light is added with its tail weight 1 - (1 - q^2)^2 exactly as splat
  * adds its window; beyond it, every light of the cluster is past its cut-off (tail = 1)
  * and the cluster acts as one point at its intensity-weighted centroid with its emission
- * table (far_table). Channels as splat: (A rgb, B, G xyz, 0), G in camera space.
+ * table (far_table). Channels as splat: (A rgb, B, G xyz, 0), G in camera space; and in
+ * cube the same tails as an ambient cube in world axes (AXIS_CUBE), which shade reads when
+ * the far field is not added into the fine volume.
  * frustum = (tx, ty, w_near, cdw). */
 __kernel void far_field(__global const float4 *lights, __global const int *start,
                         __global const float4 *clusters, int n_clusters,
                         __global const float *tables, int m, int4 cdims, int blocks_y,
-                        float4 frustum, __global float8 *far)
+                        float4 frustum, float4 ex, float4 ey, float4 ez,
+                        __global float8 *far, __global float8 *cube)
 {
     int g = get_global_id(0);
     int bx = cdims.w;
@@ -282,6 +298,7 @@ __kernel void far_field(__global const float4 *lights, __global const int *start
     for (int l = 0; l < 8; ++l)
         brad = fmax(brad, length((float3)(px_[l], py_[l], pz_[l]) - centre));
     float8 ar = 0.0f, ag = 0.0f, ab = 0.0f, bb = 0.0f, gx = 0.0f, gy = 0.0f, gz = 0.0f;
+    float8 xp = 0.0f, xn = 0.0f, yp = 0.0f, yn = 0.0f, zp = 0.0f, zn = 0.0f;
     for (int c = 0; c < n_clusters; ++c) {
         float4 c0 = clusters[2 * c], c1 = clusters[2 * c + 1];
         if (length(centre - c0.xyz) < c0.w + brad) {
@@ -309,6 +326,7 @@ __kernel void far_field(__global const float4 *lights, __global const int *start
                 gx += h * dx;
                 gy += h * dy;
                 gz += h * dz;
+                AXIS_CUBE(am * 4.0f, dx * inv_r, dy * inv_r, dz * inv_r);
             }
         } else {
             float8 dx = px - c0.x, dy = py - c0.y, dz = pz - c0.z;
@@ -325,6 +343,7 @@ __kernel void far_field(__global const float4 *lights, __global const int *start
             gx += h * dx;
             gy += h * dy;
             gz += h * dz;
+            AXIS_CUBE(am * 4.0f, dx * inv_r, dy * inv_r, dz * inv_r);
         }
     }
     float r_[8], g_[8], b_[8], w_[8], x_[8], y_[8], zz_[8];
@@ -335,11 +354,21 @@ __kernel void far_field(__global const float4 *lights, __global const int *start
     vstore8(gx * -2.0f, 0, x_);
     vstore8(gy * -2.0f, 0, y_);
     vstore8(gz * -2.0f, 0, zz_);
+    float c_[6][8];
+    vstore8(xp, 0, c_[0]);
+    vstore8(xn, 0, c_[1]);
+    vstore8(yp, 0, c_[2]);
+    vstore8(yn, 0, c_[3]);
+    vstore8(zp, 0, c_[4]);
+    vstore8(zn, 0, c_[5]);
     for (int l = 0; l < 8; ++l) {
         int i = i0 + (l & 1), j = j0 + ((l >> 1) & 1), k = k0 + (l >> 2);
-        if (i < cdims.x && j < cdims.y && k < cdims.z)
-            far[i + cdims.x * (j + cdims.y * k)] =
-                (float8)(r_[l], g_[l], b_[l], w_[l], x_[l], y_[l], zz_[l], 0.0f);
+        if (i < cdims.x && j < cdims.y && k < cdims.z) {
+            int node = i + cdims.x * (j + cdims.y * k);
+            far[node] = (float8)(r_[l], g_[l], b_[l], w_[l], x_[l], y_[l], zz_[l], 0.0f);
+            cube[node] = (float8)(c_[0][l], c_[1][l], c_[2][l], c_[3][l], c_[4][l], c_[5][l],
+                                  0.0f, 0.0f);
+        }
     }
 }
 
@@ -350,12 +379,16 @@ __kernel void far_field(__global const float4 *lights, __global const int *start
  * E = 4 A max(0, N.G^); 1 (default): formula (2), with coherence s = |G| / (2 B). G is the
  * splatted gradient (camera space), trilinearly interpolated like A. taps > 1 supersamples
  * the lookup along the view ray over one slice spacing.
+ * With far_map.w > 0 the far field was not added into vol: its ambient cube (far_field) is
+ * read at the receiver instead, far_map as in splat, E_far = sum_a n_a^2 cube[a, sign n_a]
+ * (world normal n) in the colour of the far A.
  * out.xyz = baked value per channel, out.w = 1 if the receiver lies outside the volume
  * (its value is then the clamped lookup; the host applies the out-of-frustum policy). */
 __kernel void shade(__global const float4 *points, __global const float4 *normals, int n,
                     float4 view0, float4 view1, float4 view2, __global const float8 *vol,
                     int4 dims, float4 frustum, float4 range, int mode, int taps,
-                    __global float4 *out)
+                    __global const float8 *far, __global const float8 *cube, int4 far_dims,
+                    float4 far_map, __global float4 *out)
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
@@ -386,7 +419,19 @@ __kernel void shade(__global const float4 *points, __global const float4 *normal
     float c = glen > 0.0f ? dot(N, grad) / glen : 0.0f;
     float s = mode == 0 ? 1.0f : (A.w > 0.0f ? clamp(glen / (2.0f * A.w), 0.0f, 1.0f) : 0.0f);
     float3 E = fmax(A.xyz, 0.0f) * (4.0f * s * fmax(c, 0.0f) + (1.0f - s) * (1.0f - s * fabs(c)));
-    out[gid] = (float4)(mean > 0.0f ? E : (float3)(0.0f), (float)outside);
+    E = mean > 0.0f ? E : (float3)(0.0f);
+    if (far_map.w > 0.0f) { /* the far field's ambient cube, in world axes */
+        float3 fc = (float3)((u + 1.0f) * far_map.x, (v + 1.0f) * far_map.y,
+                             (w - w_near) * far_map.z);
+        float8 Fa = sample_volume(far, far_dims, fc), Fc = sample_volume(cube, far_dims, fc);
+        float3 nn = nw.xyz * nw.xyz;
+        float e = nn.x * (nw.x >= 0.0f ? Fc.s0 : Fc.s1) + nn.y * (nw.y >= 0.0f ? Fc.s2 : Fc.s3) +
+                  nn.z * (nw.z >= 0.0f ? Fc.s4 : Fc.s5);
+        float fmean = dot(Fa.s012, (float3)(1.0f / 3.0f));
+        if (fmean > 0.0f)
+            E += fmax(e, 0.0f) * fmax(Fa.s012, 0.0f) / fmean;
+    }
+    out[gid] = (float4)(E, (float)outside);
 }
 
 /* The exact unshadowed sum over every light (no cut-off): the out-of-frustum fallback.

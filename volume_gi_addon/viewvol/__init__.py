@@ -43,6 +43,9 @@ class Tuning:
                  splatted, reaches this many voxels or slice spacings (the coarser) at its
                  depth (near.near_radii); 0 splats every light whole
     near_spacing: ... and at most this many times the lights' mean spacing
+    far_basis:   the lights' tails beyond their cut-off as 'cube' (an ambient cube in world
+                 axes, read at the receivers) or 'volume' (added into the fine volume and
+                 shaded by ``mode``)
     """
 
     cutoff: float = 0.05
@@ -54,6 +57,7 @@ class Tuning:
     exact_where_cheaper: bool = True
     near_voxels: float = 3.0
     near_spacing: float = 2.0
+    far_basis: str = 'cube'
 
 
 TUNING = Tuning()
@@ -175,7 +179,7 @@ def _through_volume(queue, program, scene, settings, tuning, records, near, far,
     dims = (*resolution(camera, settings.view_resolution), settings.view_slice_count)
     volume = build_volume(queue, program, records, camera, near, far, dims, tuning.cutoff,
                           _splat_taps(settings, tuning), tuning.far_field, timings,
-                          (tuning.near_voxels, tuning.near_spacing))
+                          (tuning.near_voxels, tuning.near_spacing), tuning.far_basis)
     try:
         t1 = time.perf_counter()
         colors, out = shade(queue, program, volume, points, normals, tuning.mode,

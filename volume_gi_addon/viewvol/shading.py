@@ -29,14 +29,20 @@ def shade(queue, program, volume, points, normals, mode, taps):
     points_buf = upload(ctx, xyz0(points))
     normals_buf = upload(ctx, xyz0(normals))
     out_buf = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * max(n, 1))
+    if volume.far_cube is not None:  # the far field's ambient cube
+        far, cube, far_dims, far_map = volume.far_cube
+        spare = []
+    else:
+        spare = [cl.Buffer(ctx, mf.READ_ONLY, 32)]
+        far, cube, far_dims, far_map = spare[0], spare[0], int4(1, 1, 1), float4(0, 0, 0, 0)
     program.shade(queue, padded(n), (LOCAL_SIZE,), points_buf, normals_buf, np.int32(n),
                   view[0].copy(), view[1].copy(), view[2].copy(), volume.buffer,
                   int4(*volume.dims), volume.frustum(),
                   float4(1.0 / volume.far, DEPTH_MARGIN), np.int32(MODES.index(mode)),
-                  np.int32(max(1, taps)), out_buf)
+                  np.int32(max(1, taps)), far, cube, far_dims, far_map, out_buf)
     out = np.empty((n, 4), np.float32)
     cl.enqueue_copy(queue, out, out_buf)
-    for buf in (points_buf, normals_buf, out_buf):
+    for buf in [points_buf, normals_buf, out_buf] + spare:
         buf.release()
     return out[:, :3], out[:, 3] > 0.5
 

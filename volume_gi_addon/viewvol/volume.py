@@ -19,7 +19,7 @@ from .near import inverse_square, near_radii
 VOXEL_BYTES = 32  # float8: A (RGB), B, G (xyz, camera space), unused
 RECORD_BYTES = 64  # a light record: 4 float4
 MARGIN = 0.02  # fitted near/far widened by this fraction of the depth
-FAR_SCALE = 16  # far-field volume: 1/16 of the fine resolution in x and y (+1 node), all slices
+FAR_SCALE = 8  # far-field volume: 1/8 of the fine resolution in x and y (+1 node), all slices
 FAR_TABLE = 8  # octahedral emission table per cluster: FAR_TABLE x FAR_TABLE directions
 
 
@@ -85,6 +85,9 @@ class ViewVolume:
     bin_entries: int = 0
     far_field: bool = False  # the lights' tails beyond their cut-off were added
     clusters: int = 0  # light clusters the far field gathered
+    # With far_basis 'cube' the tails stay in the coarse volume (far, its ambient cube, the
+    # far_map of the splat kernel) for shade to read; else they are in ``buffer``.
+    far_cube: tuple = None  # (far buffer, cube buffer, far dims, far_map)
 
     @property
     def w_near(self):
@@ -108,6 +111,8 @@ class ViewVolume:
 
     def release(self):
         self.buffer.release()
+        for buf in (self.far_cube or ())[:2]:
+            buf.release()
 
 
 def plan_volume(records, camera, near, far, dims, cutoff, taps, near_field=(0.0, 0.0)):
@@ -154,14 +159,17 @@ def device_bytes(dims, lights, entries, far_field):
 
 
 def build_volume(queue, program, records, camera, near, far, dims, cutoff, taps, far_field,
-                 timings=None, near_field=(0.0, 0.0)):
+                 timings=None, near_field=(0.0, 0.0), far_basis='volume'):
     """Splat world-space light ``records`` (L, 4, 4) from pack_lights (suns are never in them:
     lights.sun_irradiance) into a view volume; arguments as plan_volume. taps > 1
     box-filters each voxel along the view ray over one slice spacing. far_field: add the
     lights' tails beyond their cut-off from a coarse volume of far_dims(dims) nodes gathered
     over light clusters (binning.cluster_lights); off, each light simply ends at its cut-off
     radius. near_field: as plan_volume; the near fields are left out of the splat (near.near_sum
-    adds them at the receivers). program: the built cl/viewvol.cl (viewvol.DEFINES). Timings: 'bin' is all host
+    adds them at the receivers). far_basis: 'volume' adds the tails into the fine volume (its
+    A, B and G, shaded by formula (2)); 'cube' keeps them in the coarse volume as an ambient
+    cube in world axes (``far_cube``), which shade reads. program: the built cl/viewvol.cl
+    (viewvol.DEFINES). Timings: 'bin' is all host
     work (binning and clustering), 'splat' all device work (far field included; 'far'
     alone). Returns the ViewVolume, its buffer on the device.
     """
@@ -191,18 +199,25 @@ def build_volume(queue, program, records, camera, near, far, dims, cutoff, taps,
         bufs = [upload(ctx, a) for a in (sorted_rec, cstart, crec)]
         table_buf = cl.Buffer(ctx, mf.READ_WRITE, 4 * len(crec) * m * m)
         far_buf = cl.Buffer(ctx, mf.READ_WRITE, VOXEL_BYTES * int(np.prod(cdims)))
+        cube_buf = cl.Buffer(ctx, mf.READ_WRITE, VOXEL_BYTES * int(np.prod(cdims)))
         cdw = (1.0 / far - 1.0 / near) / (cdims[2] - 1)
         program.far_table(queue, padded(len(crec) * m * m), (LOCAL_SIZE,), bufs[0], bufs[1],
                           np.int32(len(crec)), np.int32(m), table_buf)
         bx, by, bz = (-(-c // 2) for c in cdims)
+        axes = camera.view_matrix()[:3, :3]  # columns: the world axes in camera space
         program.far_field(queue, padded(bx * by * bz), (LOCAL_SIZE,), bufs[0], bufs[1], bufs[2],
                           np.int32(len(crec)), table_buf, np.int32(m),
                           int4(*cdims, bx), np.int32(by), float4(tx, ty, vol.w_near, cdw),
-                          far_buf)
+                          *(float4(*axes[:, a]) for a in range(3)), far_buf, cube_buf)
         queue.finish()
         timings['far'] = time.perf_counter() - t1
-        keep = bufs + [table_buf, far_buf]
+        keep = bufs + [table_buf]
         far_map = float4(0.5 * (cdims[0] - 1), 0.5 * (cdims[1] - 1), 1.0 / cdw, 1.0)
+        if far_basis == 'cube':
+            vol.far_cube = (far_buf, cube_buf, int4(*cdims, 0), far_map)
+            far_map = float4(0, 0, 0, 0)  # the splat leaves the tails out
+        else:
+            keep += [far_buf, cube_buf]
     else:
         far_buf = cl.Buffer(ctx, mf.READ_ONLY, VOXEL_BYTES)
         keep = [far_buf]
