@@ -3,8 +3,9 @@ of the talk; docs/design.md, View-aligned irradiance volume).
 
 Point, spot and area lights become records (lights), are binned to the screen tiles and
 slices their cut-off spheres reach and clustered for the far field (binning), splatted into
-slices that follow the camera (volume), and read back at each receiver (shading). Suns are
-added exactly. The entry point is ``bake``.
+slices that follow the camera with their tails in a coarse ambient cube (volume), and read
+back at each receiver (shading), which also sums each light's near field exactly (near).
+Suns are added exactly. The entry point is ``bake``.
 """
 
 import time

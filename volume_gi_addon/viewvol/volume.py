@@ -1,7 +1,8 @@
 """The view volume itself: slices parallel to the image, evenly spaced in 1/z between depths
-fitted to the receivers the camera sees, into which every light is splatted (its near field)
-and the tails of all lights beyond their cut-off are added from a coarse far-field volume
-(docs/design.md, View-aligned irradiance volume)."""
+fitted to the receivers the camera sees, into which every light is splatted (within its
+cut-off, less its near field: near.py), and a coarse far-field volume of the tails of all
+lights beyond their cut-off, as an ambient cube the receivers read or added into the fine
+volume (docs/design.md, View-aligned irradiance volume)."""
 
 import time
 from dataclasses import dataclass
@@ -145,7 +146,7 @@ def plan_volume(records, camera, near, far, dims, cutoff, taps, near_field=(0.0,
 def device_bytes(dims, lights, entries, far_field):
     """Device bytes build_volume allocates, at most, for ``lights`` light records with
     ``entries`` (light, bin) pairs: the fine volume, the records and bin lists, and with the
-    far field its sorted records, clusters, emission tables and coarse volume."""
+    far field its sorted records, clusters, emission tables, coarse volume and cube."""
     nx, ny, nz = dims
     bins = -(-nx // TILE) * -(-ny // TILE) * nz
     total = (VOXEL_BYTES * nx * ny * nz + RECORD_BYTES * max(lights, 1)
@@ -155,7 +156,7 @@ def device_bytes(dims, lights, entries, far_field):
     c = min(FAR_CLUSTERS, lights)
     per_cluster = 4 + 32 + 4 * FAR_TABLE * FAR_TABLE  # CSR start, 2 float4, emission table
     return (total + RECORD_BYTES * lights + per_cluster * c + 4
-            + VOXEL_BYTES * int(np.prod(far_dims(dims))))
+            + 2 * VOXEL_BYTES * int(np.prod(far_dims(dims))))  # its A, B, G and its cube
 
 
 def build_volume(queue, program, records, camera, near, far, dims, cutoff, taps, far_field,
