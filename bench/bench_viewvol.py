@@ -5,8 +5,9 @@ Run from the repository root:  .venv/bin/python -m bench.bench_viewvol [--runs N
 Prints medians and ratios and writes bench/results/viewvol.json; the accuracy columns are
 relative RMSE against the exact sum and the ratio of mean baked to mean exact light, with
 the default cut-off and far field, with the cut-off alone (no far field: the dropped tails)
-and without a cut-off (the model's own error). 'splat' includes the far-field kernels
-('far' alone), 'bin' the host's clustering. No Blender needed: the scene is
+and without a cut-off (the model's own error), all with the bake's defaults (the near fields
+summed exactly, the tails' basis). 'splat' includes the far-field kernels ('far' alone),
+'bin' the host's clustering, 'shade' the reading of the volume and the near fields' sum. No Blender needed: the scene is
 tests/many_lights.py, a floor under random point, spot and area lights.
 """
 
@@ -23,8 +24,8 @@ import numpy as np
 from tests.many_lights import lights, scene
 from tests.reference import exact_irradiance
 from volume_gi_addon import BakeSettings, Engine, SceneData, viewvol as vv
-from volume_gi_addon.viewvol.lights import pack_lights
-from volume_gi_addon.viewvol.shading import exact_sum, shade
+from volume_gi_addon.viewvol.lights import pack_lights, radius_floor
+from volume_gi_addon.viewvol.shading import exact_sum
 from volume_gi_addon.viewvol.volume import build_volume, fit_depth_range, resolution
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'viewvol.json'
@@ -53,10 +54,17 @@ def main():
     engine = Engine()
     queue = engine.queue
     program = engine.program('viewvol', vv.DEFINES)
-    settings, cutoff = BakeSettings(method='VIEW_VOLUME'), vv.TUNING.cutoff
+    settings, tuning = BakeSettings(method='VIEW_VOLUME'), vv.TUNING
+    cutoff = tuning.cutoff
     camera, pts_all, nrm_all = scene(max(RECEIVERS))
     near, far, _ = fit_depth_range(camera, pts_all)
     dims = (*resolution(camera, settings.view_resolution), settings.view_slice_count)
+
+    def volume(records, cutoff, far_field, timings=None):
+        """The volume as the bake builds it: near fields and far basis from the tuning."""
+        return build_volume(queue, program, records, camera, near, far, dims, cutoff, 1,
+                            far_field, timings, (tuning.near_voxels, tuning.near_spacing),
+                            tuning.far_basis)
     results = {'machine': {'cpu_count': os.cpu_count(), 'platform': platform.platform(),
                            'device': queue.device.name},
                'runs': args.runs, 'volume': list(dims), 'cutoff': cutoff,
@@ -66,13 +74,13 @@ def main():
                       tuple(lights(10)), camera=camera), settings, engine)
     for n in LIGHT_COUNTS:
         scene_lights = lights(n)
-        records, t_pack = timed(lambda: pack_lights(scene_lights)[0], args.runs)
+        floor = radius_floor(pts_all)
+        records, t_pack = timed(lambda: pack_lights(scene_lights, floor)[0], args.runs)
         row = {'pack': t_pack}
         stages = []
         for _ in range(args.runs):
             t = {}
-            vol = build_volume(queue, program, records, camera, near, far, dims, cutoff, 1, True,
-                               timings=t)
+            vol = volume(records, cutoff, True, t)
             stages.append(t)
             entries = vol.bin_entries
             if _ < args.runs - 1:
@@ -85,8 +93,9 @@ def main():
         row['voxel_light_pairs'] = entries * 64
         for m in RECEIVERS:
             pts, nrm = pts_all[:m], nrm_all[:m]
-            (colors, _), row[f'shade_{m}'] = timed(
-                lambda: shade(queue, program, vol, pts, nrm, 'coherence', 1), args.runs)
+            (colors, _, near_lights), row[f'shade_{m}'] = timed(
+                lambda: vv.light_receivers(queue, program, vol, pts, nrm), args.runs)
+            row[f'near_lights_{m}'] = near_lights
             row[f'total_{m}'] = row['pack'] + row['bin'] + row['splat'] + row[f'shade_{m}']
             # The exact per-light sum (numpy, float64, vectorised), on a subset when long.
             sub = m if n * m <= 2e7 else EXACT_SUBSET
@@ -103,16 +112,15 @@ def main():
             row[f'speedup_vs_numpy_{m}'] = row[f'exact_numpy_{m}'] / row[f'total_{m}']
             row[f'speedup_vs_cl_{m}'] = row[f'exact_cl_{m}'] / row[f'total_{m}']
         vol.release()
-        # Accuracy without the cut-off (every light into every voxel: the model's own error,
-        # formula (2) and discretisation) and the share of light the cut-off keeps, on the
+        # Accuracy without the cut-off (every light into every voxel, the near fields exact:
+        # the model's own error, formula (2) and discretisation) and the share of light the cut-off keeps, on the
         # first EXACT_SUBSET receivers.
         pts, nrm = pts_all[:EXACT_SUBSET], nrm_all[:EXACT_SUBSET]
         exact_sub = exact_irradiance(pts, nrm, scene_lights)
         for key, key_cutoff, far_field in (('', cutoff, True), ('_no_far_field', cutoff, False),
                                            ('_no_cutoff', 0.0, True)):
-            vol = build_volume(queue, program, records, camera, near, far, dims, key_cutoff, 1,
-                               far_field)
-            colors, _ = shade(queue, program, vol, pts, nrm, 'coherence', 1)
+            vol = volume(records, key_cutoff, far_field)
+            colors, _, _ = vv.light_receivers(queue, program, vol, pts, nrm)
             vol.release()
             err = colors - exact_sub
             row[f'rel_rmse{key}_{EXACT_SUBSET}'] = float(np.sqrt(np.mean(err ** 2))

@@ -729,7 +729,7 @@ def test_exact_where_that_is_cheaper_and_the_volume_where_not():
     ref.compare('viewvol_exact_path', result.colors, exact, max_abs=1e-5 * exact.max())
     pts, nrm = floor(20000)
     many = tuple(random_lights(400))
-    assert vv.exact_seconds(400, 20000) > vv.volume_seconds(20000)
+    assert vv.exact_seconds(400, 20000) > vv.volume_seconds(400, 20000)
     result = vv.bake(scene_of(pts, nrm, many), DEFAULT, ref.engine())
     assert not result.info['exact'] and 'dims' in result.info
 

@@ -128,18 +128,24 @@ def light_crossing_a_wall(engine):
 
 
 def scale_invariance(engine):
-    """Every method: the same scene at 1 mm and 1 km scale bakes the same (sky) or the same
-    times 1/scale^2 (lights), within float32."""
+    """Every method: the same scene at 1e-4 and 1e4 times its size bakes the same (sky) or
+    the same times 1/scale^2 (lights), within float32. The view volume's scene has enough
+    lights and receivers to go through the volume, not the exact sum."""
     tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)),
                            primitives.box((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0), 2)])
-    floor = _grid_points(1.8, 0.0, 15)
-    normals = np.tile(UP, (len(floor), 1))
+    rng = np.random.default_rng(0)
+    many = tuple(_point((x, y, z), 5.0) for x, y, z in
+                 zip(rng.uniform(-1.8, 1.8, 400), rng.uniform(-1.8, 1.8, 400),
+                     rng.uniform(0.1, 1.5, 400)))
     rows = []
-    for method, lights, power in (('SKY', (), 0), ('SLICES', (_area((0.4, 0.3, 2.0)),), 2),
-                                  ('VIEW_VOLUME', (_point((0.4, 0.3, 2.0)),), 2)):
+    for method, lights, n, power in (('SKY', (), 15, 0),
+                                     ('SLICES', (_area((0.4, 0.3, 2.0)),), 15, 2),
+                                     ('VIEW_VOLUME', many, 100, 2)):
+        floor = _grid_points(1.8, 0.0, n)
+        normals = np.tile(UP, (len(floor), 1))
         base = None
         worst = 0.0
-        for scale in (1.0, 1e-3, 1e3):
+        for scale in (1.0, 1e-4, 1e4):
             lit = [replace(light, matrix=np.diag([scale] * 3 + [1.0]) @ light.matrix)
                    for light in lights]
             cam = None
@@ -150,13 +156,14 @@ def scale_invariance(engine):
                 cam = ViewCamera(m, 1.2, 1.0)
             scene = SceneData(tris * scale, np.full((len(tris), 3), 0.8), floor * scale,
                               normals, tuple(lit), camera=cam)
-            got = engine.bake(scene, BakeSettings(method=method, resolution=48)).colors[:, 0]
-            got = got.astype(np.float64) * scale ** power
+            result = engine.bake(scene, BakeSettings(method=method, resolution=48))
+            assert not result.info.get('exact'), "the view volume must be measured"
+            got = result.colors[:, 0].astype(np.float64) * scale ** power
             if base is None:
                 base = got
             else:
                 worst = max(worst, float(np.abs(got - base).max() / max(base.max(), 1e-12)))
-        rows.append(Row('1 mm and 1 km copies of a 4 m scene', method.lower().replace('_', ' '),
+        rows.append(Row('1e-4 and 1e4 times a 4 m scene', method.lower().replace('_', ' '),
                         worst, 1e-3, "largest difference from the 4 m bake, of its peak"))
     return rows
 

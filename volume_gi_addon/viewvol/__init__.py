@@ -17,7 +17,7 @@ from ..errors import VolumeGIError
 from ..result import BakeResult, silent
 from .binning import TILE, tile_spans
 from . import near as nearfield
-from .lights import NO_CONE, pack_lights, sun_irradiance
+from .lights import NO_CONE, pack_lights, radius_floor, sun_irradiance
 from .shading import exact_sum, shade
 from .volume import RECORD_BYTES, build_volume, device_bytes, fit_depth_range, plan_volume, \
     resolution
@@ -62,25 +62,27 @@ class Tuning:
 
 
 TUNING = Tuning()
-# The cost model behind exact_where_cheaper, measured on a 2-core CPU under PoCL with
-# bench/bench_scaling.py's synthetic scenes (5k-100k receivers, 10-1,000 lights; not the
-# suite's): the exact sum costs about 1 ms + 5.2 ns per light-receiver pair, a volume bake
-# 12 ms + 0.3 us per receiver. They cross near 3.3M pairs at 20k receivers.
+# The cost model behind exact_where_cheaper, measured on a 2-core CPU under PoCL: the exact
+# sum costs about 1 ms + 5.2 ns per light-receiver pair (bench/bench_scaling.py's synthetic
+# scenes, 5k-100k receivers, 10-1,000 lights); a volume bake, with its near fields and far
+# cube, about 15 ms + 0.45 us per receiver + 4 us per light (bench/bench_viewvol.py's floor,
+# 20k and 100k receivers, 10-10,000 lights: 10-54 ms and 24-87 ms). They cross near 200
+# lights at 20k receivers.
 EXACT_SECONDS = (1e-3, 5.2e-9)  # fixed, per pair
-VOLUME_SECONDS = (12e-3, 0.3e-6)  # fixed, per receiver
+VOLUME_SECONDS = (15e-3, 0.45e-6, 4e-6)  # fixed, per receiver, per light
 
 
 def exact_seconds(lights, receivers):
     return EXACT_SECONDS[0] + EXACT_SECONDS[1] * lights * receivers
 
 
-def volume_seconds(receivers):
-    return VOLUME_SECONDS[0] + VOLUME_SECONDS[1] * receivers
+def volume_seconds(lights, receivers):
+    return VOLUME_SECONDS[0] + VOLUME_SECONDS[1] * receivers + VOLUME_SECONDS[2] * lights
 
 
 def _exact_is_cheaper(lights, receivers, tuning):
     return tuning.exact_where_cheaper and exact_seconds(lights, receivers) < volume_seconds(
-        receivers)
+        lights, receivers)
 
 
 def _depth_range(scene, tuning):
@@ -99,7 +101,7 @@ def estimate_bytes(scene, settings, tuning=TUNING):
     for every receiver. 0 without a camera or lights: ``bake`` refuses those."""
     if scene.camera is None or not scene.lights:
         return 0
-    records = pack_lights(scene.lights)[0]
+    records = pack_lights(scene.lights, radius_floor(scene.receiver_points))[0]
     receivers = 52 * len(scene.receiver_points)  # points, normals, index and output
     if _exact_is_cheaper(len(records), len(scene.receiver_points), tuning):
         return receivers + RECORD_BYTES * len(records)
@@ -144,7 +146,7 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     near, far = _depth_range(scene, tuning)
     timings['fit'] = time.perf_counter() - t0
     t_pack = time.perf_counter()
-    records, suns, skipped = pack_lights(scene.lights)
+    records, suns, skipped = pack_lights(scene.lights, radius_floor(points))
     timings['pack'] = time.perf_counter() - t_pack
     if skipped:
         warnings.append(f"{len(skipped)} lights without power or of an unsupported kind were "
@@ -154,7 +156,8 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
                         "(soft near-field falloff and size are not modelled)")
     queue, program = engine.queue, engine.program('viewvol', DEFINES)
     if _exact_is_cheaper(len(records), len(points), tuning):
-        exact, volume = exact_seconds(len(records), len(points)), volume_seconds(len(points))
+        exact = exact_seconds(len(records), len(points))
+        volume = volume_seconds(len(records), len(points))
         t1 = time.perf_counter()
         colors = exact_sum(queue, program, points, normals, records)
         timings['exact'] = time.perf_counter() - t1
@@ -172,6 +175,26 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     return BakeResult(colors, {f'view_{k}': v for k, v in timings.items()}, warnings, info)
 
 
+def light_receivers(queue, program, volume, points, normals, tuning=TUNING, timings=None):
+    """The light of a built ViewVolume at world-space ``points`` with unit ``normals``: the
+    volume read by ``tuning.mode`` (with its far field) plus each light's near field summed
+    exactly. Returns (colors (N, 3) float32, outside (N,) bool, near lights per receiver);
+    timings 'shade' and 'near' are added to ``timings``."""
+    timings = {} if timings is None else timings
+    t1 = time.perf_counter()
+    colors, out = shade(queue, program, volume, points, normals, tuning.mode,
+                        tuning.lookup_taps)
+    timings['shade'] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    near_lights = 0.0
+    if (volume.near_radii > 0).any():
+        exact_near, count = nearfield.near_sum(queue, program, volume, points, normals)
+        colors += exact_near
+        near_lights = float(count.mean())
+    timings['near'] = time.perf_counter() - t1
+    return colors, out, near_lights
+
+
 def _through_volume(queue, program, scene, settings, tuning, records, near, far, timings,
                     warnings):
     """Colours from a splatted view volume, the receivers outside it by ``view_outside``;
@@ -182,17 +205,8 @@ def _through_volume(queue, program, scene, settings, tuning, records, near, far,
                           _splat_taps(settings, tuning), tuning.far_field, timings,
                           (tuning.near_voxels, tuning.near_spacing), tuning.far_basis)
     try:
-        t1 = time.perf_counter()
-        colors, out = shade(queue, program, volume, points, normals, tuning.mode,
-                            tuning.lookup_taps)
-        timings['shade'] = time.perf_counter() - t1
-        t1 = time.perf_counter()
-        near_lights = 0.0
-        if (volume.near_radii > 0).any():
-            exact_near, count = nearfield.near_sum(queue, program, volume, points, normals)
-            colors += exact_near
-            near_lights = float(count.mean())
-        timings['near'] = time.perf_counter() - t1
+        colors, out, near_lights = light_receivers(queue, program, volume, points, normals,
+                                                   tuning, timings)
         if out.any():
             t2 = time.perf_counter()
             count = int(out.sum())

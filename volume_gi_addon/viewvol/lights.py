@@ -8,19 +8,29 @@ import math
 import numpy as np
 
 KINDS = ('POINT', 'SPOT', 'AREA')
-MIN_RADIUS = 1e-3  # metres: closer than this a light is treated as this far (no 1/0)
+MIN_RADIUS = 1e-3  # metres: closer than this a light is treated as this far (no 1/0) ...
+MIN_RADIUS_SHARE = 1e-4  # ... or this share of the receivers' extent (radius_floor)
 NO_CONE = -2  # cos_half of a light without a cone: below every cosine, so its cone factor is 1
 NO_NEAR = 1e30  # 1/Rn^2 of a light with no near field (viewvol/near.py): its window is 0
 
 
-def pack_lights(lights):
+def radius_floor(points):
+    """The distance below which a light is treated as that far, for receivers ``points``
+    (N, 3): MIN_RADIUS_SHARE of their box's diagonal (1 mm for a 10 m scene), so that a
+    scene scaled by 1e-4 bakes as the unscaled one does (times 1e8)."""
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    extent = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0))) if len(p) else 0.0
+    return MIN_RADIUS_SHARE * extent if extent > 0 else MIN_RADIUS
+
+
+def pack_lights(lights, min_radius=MIN_RADIUS):
     """Point, spot and area lights as world-space kernel records; suns and others left out.
 
     lights: iterable of scene.Light. Returns (records (L, 4, 4) float32, suns list, skipped
     names): a record is (position, 1/R^2 = 0), (average intensity RGB, its mean), (emission
     axis, cos_half), (inv_spread, lobe, r_min^2, 0), as cl/viewvol.cl documents; intensity in
-    bake units times m^2 (average irradiance at 1 m). Vectorised: 10,000 lights take
-    milliseconds.
+    bake units times m^2 (average irradiance at 1 m). r_min is the light's radius, at least
+    ``min_radius`` (radius_floor). Vectorised: 10,000 lights take milliseconds.
     """
     lights = list(lights)
     suns = [light for light in lights if light.kind == 'SUN']
@@ -49,7 +59,7 @@ def pack_lights(lights):
     spread = (1 - cos_half) * blend
     inv_spread = np.where(spot & (spread > 1e-12), 1.0 / np.maximum(spread, 1e-12),
                           np.where(spot, 1e20, 1.0))
-    r_min = np.maximum(radius, MIN_RADIUS)
+    r_min = np.maximum(radius, min_radius)
     records = np.zeros((len(m), 4, 4), np.float64)
     records[:, 0, :3] = m[:, :3, 3]
     records[:, 1, :3], records[:, 1, 3] = rgb, rgb.mean(axis=1)
