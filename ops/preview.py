@@ -1,5 +1,6 @@
-"""Live preview: re-bake whenever a light, the camera, the world or an object's transform
-changes, so an artist sees the lighting follow while dragging things in the viewport.
+"""Live preview: re-bake whenever what the method sees changes (a light, the camera, the
+world or an object's transform), so an artist sees the lighting follow while dragging
+things in the viewport.
 
 A thin UI layer over ``bake_scene`` (docs/design.md, Blender platform facts: background mode
 has no timers, but does run depsgraph handlers). A timer polls what the depsgraph does not
@@ -17,10 +18,6 @@ from ..volume_gi_addon import ViewCamera, VolumeGIError
 from .bake import bake_scene, running
 
 POLL_SECONDS = 0.25
-# Changes to these data types can change the light; mesh edits (and our own attribute
-# writes) come as geometry updates of Mesh data and do not trigger a re-bake.
-LIGHTING_TYPES = (bpy.types.Light, bpy.types.Camera, bpy.types.World)
-
 _state = {'scene': None, 'busy': False, 'error': '', 'view': None}  # scene: session_uid
 
 
@@ -59,18 +56,38 @@ def rebake(scene, depsgraph, camera=None):
         _state['busy'] = False
 
 
-def _lighting_changed(depsgraph):
-    """A light, the camera or the world changed, an object moved, or a light object's own
-    settings (its render visibility) did."""
-    return any(isinstance(u.id, LIGHTING_TYPES) or
-               (isinstance(u.id, bpy.types.Object) and (u.is_updated_transform or
-                                                       u.id.type == 'LIGHT'))
-               for u in depsgraph.updates)
+def _lighting_changed(depsgraph, method):
+    """Whether an update changes what ``method`` bakes. The sky light sees the world and the
+    objects, never lights or the camera; the slices see lights and objects; the view volume
+    lights, objects and the camera it follows. Mesh edits (and our own attribute writes) come
+    as geometry updates and change nothing here."""
+    for update in depsgraph.updates:
+        data = update.id
+        if isinstance(data, bpy.types.World):
+            if method == 'SKY':
+                return True
+        elif isinstance(data, bpy.types.Light):
+            if method != 'SKY':
+                return True
+        elif isinstance(data, bpy.types.Camera):
+            if method == 'VIEW_VOLUME':
+                return True
+        elif isinstance(data, bpy.types.Object):
+            if data.type == 'LIGHT':  # moved, or its own settings (render visibility)
+                if method != 'SKY':
+                    return True
+            elif data.type == 'CAMERA':
+                if method == 'VIEW_VOLUME' and update.is_updated_transform:
+                    return True
+            elif update.is_updated_transform:
+                return True
+    return False
 
 
 @bpy.app.handlers.persistent
 def on_depsgraph_update(scene, depsgraph):
-    if is_running(scene) and not _state['busy'] and _lighting_changed(depsgraph):
+    if (is_running(scene) and not _state['busy']
+            and _lighting_changed(depsgraph, scene.volume_gi.method)):
         rebake(scene, depsgraph, _state['view'])
 
 

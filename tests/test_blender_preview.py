@@ -42,6 +42,32 @@ def test_moving_a_light_rebakes_and_stopping_ends_it(preview, volume_gi):
     assert np.array_equal(read_color(floor.data, 'VolumeGI')[:, 0], moved)
 
 
+def test_each_method_rebakes_only_for_what_it_sees(preview, volume_gi, monkeypatch):
+    """The sky light ignores lights and the camera, the slices the camera and the world;
+    every method follows a moved object."""
+    bpy = preview
+    floor, light = box_under_area_light(bpy)
+    bpy.ops.object.camera_add(location=(0.0, -5.0, 3.0))
+    camera = bpy.context.object
+    bpy.context.scene.camera = camera
+    module = volume_gi.ops.preview
+    bakes = []
+    real = module.bake_scene
+    monkeypatch.setattr(module, 'bake_scene', lambda *a, **k: (bakes.append(1), real(*a, **k)))
+    box = next(o for o in bpy.context.scene.objects if o.type == 'MESH' and o is not floor)
+    sees = {'SKY': {'object'}, 'SLICES': {'object', 'light'},
+            'VIEW_VOLUME': {'object', 'light', 'camera'}}
+    for method, seen in sees.items():
+        bpy.context.scene.volume_gi.method = method
+        assert bpy.ops.volume_gi.preview() == {'FINISHED'}
+        for what, thing in (('light', light), ('camera', camera), ('object', box)):
+            before = len(bakes)
+            thing.location.x += 0.05
+            bpy.context.view_layer.update()
+            assert (len(bakes) > before) == (what in seen), (method, what)
+        bpy.ops.volume_gi.preview()  # stop
+
+
 class _Region:
     """A 3D Viewport's region data as viewport_camera reads it."""
 
