@@ -328,9 +328,10 @@ def propagate_slice(prev, zrange, samples, w_s, delta, merge=True):
     return out.reshape(channels, ny, nx)
 
 
-def stack_lookup(vis, coords, blur=0.0):
-    """The lookup kernel in numpy: vis (S, C, ny, nx), coords (P, 3) (x, y, slice); blur > 0
-    averages four lookups at (+-blur/2, +-blur/2) texels."""
+def stack_lookup(vis, coords, blur=0.0, weights=None):
+    """The lookup kernel in numpy: vis (S, C, ny, nx), coords (P, 3) (x, y, slice); the
+    channels summed with ``weights`` (P, C) (default equal); blur > 0 averages four lookups
+    at (+-blur/2, +-blur/2) texels."""
     s_count = vis.shape[0]
     z = np.clip(coords[:, 2], 0, s_count - 1)
     s0 = np.minimum(z.astype(int), s_count - 1)
@@ -343,8 +344,9 @@ def stack_lookup(vis, coords, blur=0.0):
         for c in range(vis.shape[1]):
             a = np.array([slice_bilinear(vis[s, c], xy[k:k + 1])[0] for k, s in enumerate(s0)])
             b = np.array([slice_bilinear(vis[s, c], xy[k:k + 1])[0] for k, s in enumerate(s1)])
-            total += a + (b - a) * (z - s0)
-    return total / (vis.shape[1] * len(offsets))
+            w = 1.0 / vis.shape[1] if weights is None else weights[:, c]
+            total += w * (a + (b - a) * (z - s0))
+    return total / len(offsets)
 
 
 # The irradiance slices' slab rasteriser in numpy (it ran on the host before the OpenCL

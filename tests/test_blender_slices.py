@@ -8,13 +8,15 @@ import reference as ref
 from blender_scenes import box_under_area_light, read_color
 from tools.cycles import bake_diffuse_direct
 
-# Measured (2026-12, defaults 64 slices x 256 texels x 16 rays, 3 x 3 light regions):
-# relative RMSE 0.008 against Cycles at 256 samples on this scene (most of the floor is
-# unshadowed and exact); in the shade the visibility is within 0.010 (mean) and 0.037 (max)
-# of a ray-traced one (32 slices: 0.012 and 0.043; 2 x 2 regions at 32 x 128: 0.024 and
-# 0.054).
-RELATIVE_RMSE_BOUND = 0.015
-SHADOW_MEAN_BOUND = 0.025
+# Measured (2026-12, defaults 64 slices x 256 texels x 16 rays, 3 x 3 light regions, each
+# region's visibility weighted by the light it gives the receiver): relative RMSE 0.013
+# against Cycles at 256 samples on this scene (most of the floor is unshadowed and exact);
+# in the shade the visibility is within 0.031 (mean, all of it a +0.03 bias) and 0.053
+# (max) of a ray-traced one. With the regions weighted equally it was 0.008, 0.010 and
+# 0.037: this scene, outside the suite, is where the weighting loses (docs/design.md,
+# Irradiance slices, Region weights); the suite's area-light scenes all gain.
+RELATIVE_RMSE_BOUND = 0.02
+SHADOW_MEAN_BOUND = 0.04
 SHADOW_MAX_BOUND = 0.08
 
 

@@ -176,6 +176,10 @@ def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
     looked = slices.stack_visibility(e.queue, program(), stack, coords)
     ref.compare('slices_lookup', looked, ref.stack_lookup(got.astype(np.float64), coords),
                 max_abs=1e-5)
+    weights = rng.dirichlet(np.ones(4), 50).astype(np.float32)
+    weighted = slices.stack_visibility(e.queue, program(), stack, coords, weights=weights)
+    ref.compare('slices_lookup_weighted', weighted,
+                ref.stack_lookup(got.astype(np.float64), coords, weights=weights), max_abs=1e-5)
     stack.release()
 
 
@@ -258,7 +262,16 @@ def box_profile(size, regions, slice_count=32, slice_res=128):
     assert warnings == []
     vis = colors[:, 0] / slices.rect_irradiance(pts, nrm, light)
     k = (LIGHT_Z - HEIGHT) / HEIGHT
-    geometric = np.clip((size / 2 - (BOX / 2 - q * k)) / size, 0, 1)
+    # The light's part beyond x = BOX/2 - q K is what q sees: its share of the irradiance
+    # (Lambert's formula on that part of the rectangle), not of the area, since nearer parts
+    # of the light give more.
+    polygon = slices.light_frame(light).polygon
+    geometric = np.empty(len(q))
+    for i, cut in enumerate(BOX / 2 - q * k):
+        part = polygon.copy()
+        part[:, 0] = np.maximum(part[:, 0], cut)
+        geometric[i] = (slices.polygon_form_factor(pts[i:i + 1], nrm[i:i + 1], part)[0] /
+                        slices.polygon_form_factor(pts[i:i + 1], nrm[i:i + 1], polygon)[0])
     umbra = max(0.0, (BOX - size) / (2 * k))  # fully dark up to here
     lit = (BOX + size) / (2 * k)  # fully lit from here
     return q, vis, geometric, umbra, lit
@@ -281,7 +294,7 @@ def test_small_light_gives_a_sharp_contact_shadow():
     ref.compare('slices_sharp_profile', vis, geometric, max_abs=0.2, mean_abs=0.008)
 
 
-@pytest.mark.parametrize('regions,lit_bound,mean_bound', [(4, 0.06, 0.02), (2, 0.11, 0.045)])
+@pytest.mark.parametrize('regions,lit_bound,mean_bound', [(4, 0.06, 0.016), (2, 0.11, 0.04)])
 def test_large_light_gives_a_soft_shadow_of_geometric_width(regions, lit_bound, mean_bound):
     q, vis, geometric, umbra, lit = box_profile(1.5, regions=regions)
     dark, bright = edges(q, vis)
@@ -289,8 +302,10 @@ def test_large_light_gives_a_soft_shadow_of_geometric_width(regions, lit_bound, 
     assert umbra == 0 and lit == pytest.approx(1 / 3)
     assert dark <= 0.01 and abs(bright - lit) <= lit_bound
     assert 0.2 < vis[np.searchsorted(q, 0.1)] < 0.8  # soft: half-lit 10 cm from the wall
-    # Measured (32 slices of 128^2, 16 rays): mean |V - geometric| 0.014 with 4x4 regions,
-    # 0.04 with 2x2; the worst is at the wall's foot, where the receivers read one slice up.
+    # Measured (32 slices of 128^2, 16 rays): mean |V - geometric| 0.0115 with 4x4 regions,
+    # 0.032 with 2x2 (0.0315 and 0.0365 with the regions weighted equally instead of by the
+    # light each gives the receiver); the worst is at the wall's foot, where the receivers
+    # read one slice up.
     ref.compare(f'slices_soft_profile_{regions}', vis, geometric, max_abs=0.4, mean_abs=mean_bound)
 
 
@@ -444,3 +459,36 @@ def test_a_full_bake_keeps_one_stack_whatever_the_lights():
     alone = sum(bake(tris, pts, nrm, [light])[0] for light in lights)
     ref.compare('slices_three_lights', colors, alone, max_abs=1e-5 * alone.max())
     e.release()
+
+
+@pytest.mark.parametrize('shape', ['RECTANGLE', 'DISK'])
+def test_region_shares_match_numpy_and_the_regions_tile_the_light(shape):
+    """Each receiver's share of the light from each region: the kernel against Lambert's
+    formula in numpy on the region polygons, receivers partly below the light's plane
+    included (clipped to their horizon); the regions' light sums to the whole light's."""
+    m = np.eye(4)
+    m[:3, 3] = (0.2, -0.1, 1.2)
+    m[:3, :3] = np.array([[1.0, 0, 0], [0, 0.8, -0.6], [0, 0.6, 0.8]])  # tilted
+    light = Light('AREA', m, (1.0, 1.0, 1.0), 50.0, size=(1.2, 0.8), shape=shape)
+    frame = slices.light_frame(light)
+    rng = np.random.default_rng(4)
+    pts = np.column_stack([rng.uniform(-2, 2, 400), rng.uniform(-2, 2, 400),
+                           rng.uniform(0, 1.6, 400)])
+    nrm = rng.normal(size=(400, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    front = (pts - frame.centre) @ frame.n > 0
+    pts, nrm = pts[front], nrm[front]
+    e = ref.engine()
+    got = slices.region_shares(e.queue, program(), frame, pts, nrm, 3)
+    polys = slices.region_polygons(frame, 3)
+    ff = np.stack([slices.polygon_form_factor(pts, nrm, poly) for poly in polys], axis=1)
+    whole = slices.polygon_form_factor(pts, nrm, frame.polygon)
+    lit = ff.sum(axis=1) > 1e-6
+    expected = ff[lit] / ff[lit].sum(axis=1, keepdims=True)
+    # float32 atan2 and clipping against float64: measured max 1.5e-4 (rectangle) and 8.7e-4
+    # (disk) at receivers near the light's plane, mean 1.3e-6 and 3.4e-6.
+    ref.compare(f'region_shares_{shape}', got[lit], expected, max_abs=2e-3, mean_abs=1e-5)
+    assert np.allclose(got.sum(axis=1), 1, atol=1e-5) and lit.mean() > 0.5
+    # The regions tile the light (a disk's within its 16-gon's area-kept outline).
+    assert np.allclose(ff.sum(axis=1), whole, atol=2e-3 if shape == 'DISK' else 1e-9)
+    assert slices.region_shares(e.queue, program(), frame, pts, nrm, 1) is None

@@ -554,12 +554,14 @@ __kernel void raster_finish(__global float2 *zr, __global const int *cross_count
 }
 
 /* Trilinear read of the stack at coords[gid] = (centre-based texel x, y, slice index),
- * clamped to the stack (receivers are fitted inside it), averaged over the light's regions
- * (equal areas); times irradiance[gid]. */
+ * clamped to the stack (receivers are fitted inside it), summed over the light's regions
+ * with the receiver's weights (weights[gid * regions + r]: the region's share of the light
+ * the receiver gets; weighted = 0: equal shares); times coords[gid].w (its irradiance). */
 /* blur > 0: average four lookups at (+-blur/2, +-blur/2) texels, a box filter of that width
  * on top of the bilinear one, which hides the texel steps of hard shadow edges. */
 __kernel void lookup(__global const float *vis, __global const float4 *coords, int n, int nx,
-                     int ny, int stride, int ns, int regions, float blur, __global float *out)
+                     int ny, int stride, int ns, int regions, float blur,
+                     __global const float *weights, int weighted, __global float *out)
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
@@ -575,8 +577,49 @@ __kernel void lookup(__global const float *vis, __global const float4 *coords, i
         for (int r = 0; r < regions; ++r) {
             float a = slice_bilinear(vis + (size_t)(s0 * regions + r) * plane + PADX, stride, nx, ny, xy);
             float b = slice_bilinear(vis + (size_t)(s1 * regions + r) * plane + PADX, stride, nx, ny, xy);
-            total += mix(a, b, z - (float)s0);
+            float w = weighted ? weights[(size_t)gid * regions + r] : 1.0f / (float)regions;
+            total += w * mix(a, b, z - (float)s0);
         }
     }
-    out[gid] = total / (float)(regions * taps) * c.w;
+    out[gid] = total / (float)taps * c.w;
+}
+
+/* Each receiver's share of the light from each region: Lambert's form factor of each region
+ * polygon (polys: regions x k world corners, counter-clockwise about the light's normal;
+ * k <= MAX_REGION_CORNERS), the polygon first clipped to the receiver's upper hemisphere
+ * (Sutherland-Hodgman), then normalised over the regions (equal shares where the light
+ * gives nothing). out: n x regions. As slices/area_light.py's polygon_form_factor, in float. */
+#define MAX_REGION_CORNERS 16
+__kernel void region_shares(__global const float4 *points, __global const float4 *normals,
+                            int n, __global const float4 *polys, int regions, int k,
+                            __global float *out)
+{
+    int gid = get_global_id(0);
+    if (gid >= n) return;
+    float3 P = points[gid].xyz, N = normals[gid].xyz;
+    float total = 0.0f;
+    for (int g = 0; g < regions; ++g) {
+        float3 clipped[2 * MAX_REGION_CORNERS];
+        int m = 0;
+        for (int i = 0; i < k; ++i) {
+            float3 a = polys[g * k + i].xyz - P, b = polys[g * k + (i + 1) % k].xyz - P;
+            float da = dot(a, N), db = dot(b, N);
+            if (da >= 0.0f) clipped[m++] = a;
+            if ((da >= 0.0f) != (db >= 0.0f)) clipped[m++] = a + (da / (da - db)) * (b - a);
+        }
+        float sum = 0.0f;
+        for (int i = 0; i < m; ++i) {
+            float3 a = clipped[i], b = clipped[(i + 1) % m];
+            float3 c = cross(a, b);
+            float s = length(c);
+            if (s > 0.0f) sum += atan2(s, dot(a, b)) * dot(c, N) / s;
+        }
+        float ff = fmax(-sum / (2.0f * M_PI_F), 0.0f);
+        out[(size_t)gid * regions + g] = ff;
+        total += ff;
+    }
+    for (int g = 0; g < regions; ++g) {
+        size_t i = (size_t)gid * regions + g;
+        out[i] = total > 0.0f ? out[i] / total : 1.0f / (float)regions;
+    }
 }

@@ -13,8 +13,10 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import pyopencl as cl
 
 from .. import reach
+from ..clctx import LOCAL_SIZE, padded, upload, xyz0
 from ..errors import VolumeGIError
 from ..result import BakeResult, silent
 from ..settings import SLICE_REFRESH
@@ -22,14 +24,15 @@ from .area_light import LightFrame, light_frame, polygon_form_factor, rect_irrad
 from .lookup import lookup_points, stack_visibility
 from .propagate import propagate
 from .raster import build_stack, rasterise_slabs
-from .sampling import light_samples
+from .sampling import light_samples, region_polygons
 from .stack import DEFINES, EMPTY, MAX_CROSSINGS, PADX, W, SliceStack, fit_stack, row_stride, slab_array, \
     stack_array
 
 __all__ = ['DEFINES', 'EMPTY', 'PADX', 'W', 'LightFrame', 'SliceStack', 'Tuning', 'bake',
            'build_stack', 'estimate_bytes', 'fit_stack', 'light_frame', 'light_samples',
            'lookup_points', 'polygon_form_factor', 'propagate', 'rasterise_slabs',
-           'rect_irradiance', 'row_stride', 'slab_array', 'stack_array', 'stack_visibility']
+           'rect_irradiance', 'region_polygons', 'region_shares', 'row_stride', 'slab_array',
+           'stack_array', 'stack_visibility']
 
 SIZE_SETTING, SIZE_LABEL = 'slice_resolution', 'Slice Resolution'
 
@@ -171,6 +174,30 @@ def _reach(queue, program, space, frame, points, normals):
     return space.reached(queue, program, points, normals, seeds)
 
 
+def region_shares(queue, program, frame, points, normals, regions):
+    """(N, regions^2) float32: each receiver's share of the light's irradiance that comes from
+    each region (Lambert's formula per region polygon, kernel region_shares), the weights its
+    regions' visibilities are summed with; None for one region. A receiver under one half of
+    a light gets most of its light from that half: equal weights under-read it wherever a
+    shadow edge runs between regions (a wall through the light, an occluder's edge), by a
+    half at worst."""
+    if regions <= 1:
+        return None
+    polys = region_polygons(frame, regions)
+    n, count = len(points), regions * regions
+    ctx = queue.context
+    bufs = [upload(ctx, xyz0(points)), upload(ctx, xyz0(normals)),
+            upload(ctx, xyz0(polys.reshape(-1, 3)))]
+    out = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n * count, 1))
+    program.region_shares(queue, padded(n), (LOCAL_SIZE,), bufs[0], bufs[1], np.int32(n),
+                          bufs[2], np.int32(count), np.int32(polys.shape[1]), out)
+    shares = np.empty((n, count), np.float32)
+    cl.enqueue_copy(queue, shares, out)
+    for buf in bufs + [out]:
+        buf.release()
+    return shares
+
+
 def _bake_light(queue, program, pool, kept, index, light, triangles, points, normals, reached,
                 settings, phase, stride, tuning, result):
     """Add one area light's shadowed light to ``result.colors``; its stack goes to ``kept``.
@@ -223,7 +250,9 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
         warnings.append(f"{int(outside.sum())} receivers lie outside area light {name}'s "
                         "slices; they read its nearest edge")
     shaded = stack_visibility(queue, program, stack, coords, irradiance[lit],
-                              settings.shadow_filter)
+                              settings.shadow_filter,
+                              region_shares(queue, program, frame, points[lit], normals[lit],
+                                            stack.regions))
     result.colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
     if SLICE_REFRESH[settings.slice_refresh] == 1:  # no later partial refresh reads it:
         kept.items.pop(index).release()             # the next light takes its buffers

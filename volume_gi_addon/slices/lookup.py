@@ -22,10 +22,11 @@ def lookup_points(frame, points, normals, texel, delta, normal_bias, depth_bias)
     return q * (1.0 - alpha)[:, None]
 
 
-def stack_visibility(queue, program, stack, coords, scale=None, blur=0.0):
+def stack_visibility(queue, program, stack, coords, scale=None, blur=0.0, weights=None):
     """Trilinear visibility of the stack at (N, 3) float32 ``coords`` (from texel_coords),
-    times ``scale`` (N,) if given; ``blur`` > 0 box-filters it over that many texels (four
-    taps). Returns (N,) float32."""
+    its regions' channels summed with ``weights`` (N, C), each receiver's share of the light
+    from each region (default: equal), times ``scale`` (N,) if given; ``blur`` > 0
+    box-filters it over that many texels (four taps). Returns (N,) float32."""
     ctx = queue.context
     n = len(coords)
     nx, ny = stack.dims
@@ -33,13 +34,16 @@ def stack_visibility(queue, program, stack, coords, scale=None, blur=0.0):
     packed[:n, :3] = coords
     packed[:n, 3] = 1.0 if scale is None else scale
     coords_buf = upload(ctx, packed)
+    weighted = weights is not None and n > 0
+    weights_buf = upload(ctx, np.asarray(weights, np.float32) if weighted
+                         else np.zeros(1, np.float32))
     out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n, 1))
     program.lookup(queue, padded(n), (LOCAL_SIZE,), stack.vis, coords_buf, np.int32(n),
                    np.int32(nx), np.int32(ny), np.int32(stack.row_stride),
                    np.int32(len(stack.depths)), np.int32(stack.regions ** 2), np.float32(blur),
-                   out_buf)
+                   weights_buf, np.int32(weighted), out_buf)
     out = np.empty(n, np.float32)
     cl.enqueue_copy(queue, out, out_buf)
-    coords_buf.release()
-    out_buf.release()
+    for buf in (coords_buf, weights_buf, out_buf):
+        buf.release()
     return out

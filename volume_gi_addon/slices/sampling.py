@@ -1,4 +1,5 @@
-"""Where each texel's rays meet the light: fixed, stratified points per light region."""
+"""Where each texel's rays meet the light: fixed, stratified points per light region, and
+the regions' polygons (for each receiver's share of the light from each)."""
 
 import numpy as np
 
@@ -38,13 +39,39 @@ def light_samples(frame, stack, per_region, grid, slice_index, pattern):
     cell = np.stack([gx, gy], axis=1)[:, None, :]
     p = 2 * ((cell + xi[..., None, :, :]) / grid).reshape(index.shape + (-1, 2)) - 1
     if frame.disk:
-        a, b = p[..., 0], p[..., 1]
-        big = np.abs(a) > np.abs(b)
-        r = np.where(big, a, b)
-        phi = np.where(big, (np.pi / 4) * b / np.where(a == 0, 1, a),
-                       np.pi / 2 - (np.pi / 4) * a / np.where(b == 0, 1, b))
-        p = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
+        p = concentric(p)
     # Light space of centre + p0 * axis0 + p1 * axis1: the axes' (u, v) components.
     axes_uv = np.stack([frame.axes @ frame.u, frame.axes @ frame.v], axis=1)  # (2, 2)
     uv = p @ axes_uv  # the centre is the light-space origin
     return ((uv - stack.origin) / stack.texel).astype(np.float32)
+
+
+def concentric(p):
+    """Shirley's concentric map of points (..., 2) of the square [-1, 1]^2 onto the unit disk
+    (area-preserving, so equal cells stay equal in area)."""
+    a, b = p[..., 0], p[..., 1]
+    big = np.abs(a) > np.abs(b)
+    r = np.where(big, a, b)
+    phi = np.where(big, (np.pi / 4) * b / np.where(a == 0, 1, a),
+                   np.pi / 2 - (np.pi / 4) * a / np.where(b == 0, 1, b))
+    return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=-1)
+
+
+def region_polygons(frame, grid, per_edge=4):
+    """(grid*grid, K, 3) world polygons of the light's regions, in the channel order of
+    light_samples, each counter-clockwise about the emission normal: the cells of the
+    parameter square on the light's axes (K = 4), or for disks through the concentric map
+    (``per_edge`` points an edge, K = 4 per_edge)."""
+    gy, gx = np.divmod(np.arange(grid * grid), grid)
+    steps = 1 if not frame.disk else per_edge
+    t = np.arange(steps) / steps
+    # Around the unit cell counter-clockwise in (p0, p1): bottom, right, top, left edges.
+    ring = np.concatenate([np.stack([t, 0 * t], 1), np.stack([1 + 0 * t, t], 1),
+                           np.stack([1 - t, 1 + 0 * t], 1), np.stack([0 * t, 1 - t], 1)])
+    p = 2 * (np.stack([gx, gy], 1)[:, None, :] + ring[None]) / grid - 1
+    if frame.disk:
+        p = concentric(p)
+    poly = frame.centre + p[..., :1] * frame.axes[0] + p[..., 1:] * frame.axes[1]
+    if np.dot(np.cross(frame.axes[0], frame.axes[1]), frame.n) < 0:  # mirrored axes
+        poly = poly[:, ::-1]
+    return poly
