@@ -13,8 +13,10 @@ from tools.cycles import bake_diffuse_direct
 # against Cycles at 256 samples on this scene (most of the floor is unshadowed and exact);
 # in the shade the visibility is within 0.031 (mean, all of it a +0.03 bias) and 0.053
 # (max) of a ray-traced one. With the regions weighted equally it was 0.008, 0.010 and
-# 0.037: this scene, outside the suite, is where the weighting loses (docs/design.md,
-# Irradiance slices, Region weights); the suite's area-light scenes all gain.
+# 0.037: this scene, outside the suite, is where the weighting loses, because the
+# regions' visibility, read 2 texels up the normal, is itself 0.01-0.05 too bright here and
+# equal weights' own error hid it (docs/design.md, Irradiance slices, Region weights); the
+# suite's area-light scenes all gain.
 RELATIVE_RMSE_BOUND = 0.02
 SHADOW_MEAN_BOUND = 0.04
 SHADOW_MAX_BOUND = 0.08
