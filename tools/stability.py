@@ -192,8 +192,78 @@ def degenerate_and_coincident(engine):
                 "objects; flipped faces are read as they are)", True)]
 
 
+FLICKER = 1.25  # a bake may change 25 % more from frame to frame than the truth does
+
+
+def _flicker(ours, reference):
+    """The flicker ratio: the RMS of a bake's frame-to-frame change over its reference's (1:
+    it changes as much as the truth does; more: it flickers; less: it lags or blurs)."""
+    d_ours, d_ref = np.diff(np.asarray(ours), axis=0), np.diff(np.asarray(reference), axis=0)
+    return float(np.sqrt(np.mean(d_ours ** 2)) / np.sqrt(np.mean(d_ref ** 2)))
+
+
+def temporal_stability(engine, frames=30):
+    """Every method, something moving in ``frames`` small steps over a floor, at the default
+    settings: the frame-to-frame change of the bake against the reference's own change. The
+    sky: a 0.5 m box sliding 3 cm a frame (reference: cosine-weighted ray casting); the
+    slices: a 1 m area light sliding 2 cm a frame over a box (Lambert's formula times
+    ray-traced visibility); the view volume: 4,000 point lights drifting 2 cm a frame (the
+    exact sum)."""
+    from tests.reference import box_visibility, hemisphere_visibility
+    from volume_gi_addon import ViewCamera, slices, viewvol
+    from volume_gi_addon.viewvol.lights import pack_lights, radius_floor
+    from volume_gi_addon.viewvol.shading import exact_sum
+    floor = primitives.plane((0, 0, 0), (4, 4), (8, 8))
+    points = _grid_points(1.5, 0.0, 21)
+    normals = np.tile(UP, (len(points), 1))
+    rows = []
+    ours, reference = [], []
+    for k in range(frames + 1):
+        lo, hi = (-0.7 + 0.03 * k, -0.25, 0.0), (-0.2 + 0.03 * k, 0.25, 0.5)
+        tris = np.concatenate([floor, primitives.box(lo, hi, 2)])
+        ours.append(_bake(engine, tris, points, normals, method='SKY'))
+        reference.append(hemisphere_visibility(points, normals, [(lo, hi)], n=1024))
+    rows.append(Row(f'an object moving, {frames} steps of 3 cm', 'sky',
+                    _flicker(ours, reference), FLICKER,
+                    "flicker ratio: RMS frame-to-frame change over the reference's (over 1: "
+                    "flickers; under: smoother than the truth)"))
+    box = ((-0.25, -0.25, 0.0), (0.25, 0.25, 0.5))
+    tris = np.concatenate([floor, primitives.box(*box, 2)])
+    ours, reference = [], []
+    for k in range(frames + 1):
+        centre = (-0.3 + 0.02 * k, 0.2, 2.0)
+        light = _area(centre, 1.0, 200.0)
+        ours.append(_bake(engine, tris, points, normals, (light,), method='SLICES'))
+        reference.append(slices.rect_irradiance(points, normals, light) *
+                         box_visibility(points, centre, 1.0, box))
+    rows.append(Row(f'a light moving, {frames} steps of 2 cm', 'slices',
+                    _flicker(ours, reference), FLICKER, "flicker ratio, as above"))
+    rng = np.random.default_rng(0)
+    start = np.column_stack([rng.uniform(-1.8, 1.8, 4000), rng.uniform(-1.8, 1.8, 4000),
+                             rng.uniform(0.1, 1.5, 4000)])
+    drift = rng.normal(0, 1, (4000, 3))
+    drift *= 0.02 / np.linalg.norm(drift, axis=1, keepdims=True)
+    receivers = _grid_points(1.5, 0.0, 50)
+    up = np.tile(UP, (len(receivers), 1))
+    camera = ViewCamera.look_at((0.0, -4.0, 3.0), (0.0, 0.0, 0.0))
+    program = engine.program('viewvol', viewvol.DEFINES)
+    ours, reference = [], []
+    for k in range(frames + 1):
+        lights = tuple(_point(p, 2.0) for p in start + k * drift)
+        scene = SceneData(floor, np.full((len(floor), 3), 0.8), receivers, up, lights,
+                          camera=camera)
+        result = engine.bake(scene, BakeSettings(method='VIEW_VOLUME'))
+        assert not result.info['exact'], "the view volume must be measured"
+        ours.append(result.colors[:, 0].astype(np.float64))
+        records = pack_lights(lights, radius_floor(receivers))[0]
+        reference.append(exact_sum(engine.queue, program, receivers, up, records)[:, 0])
+    rows.append(Row(f'4,000 lights drifting, {frames} steps of 2 cm', 'view volume',
+                    _flicker(ours, reference), FLICKER, "flicker ratio, as above"))
+    return rows
+
+
 CHECKS = (thin_walled_room, covered_receivers, light_inside_a_solid, light_crossing_a_wall,
-          scale_invariance, degenerate_and_coincident)
+          scale_invariance, degenerate_and_coincident, temporal_stability)
 
 
 def run(engine=None):
