@@ -11,6 +11,7 @@ def test_every_failure_mode_is_within_its_bound_or_a_known_failure():
     over = [(r.mode, r.method, r.measured) for r in rows if not r.ok]
     assert over == []
     known = {(r.mode, r.method): r.measured > r.bound for r in rows if r.known_failure}
-    # Both still fail as measured (README, Known limits); when one passes, drop its flag.
+    # All still fail as measured (README, Known limits); when one passes, drop its flag.
     assert known == {('light crossing a wall', 'slices'): True,
-                     ('faces wound inward', 'sky'): True}
+                     ('faces wound inward', 'sky'): True,
+                     ('inside an open box', 'sky'): True}

@@ -192,6 +192,51 @@ def degenerate_and_coincident(engine):
                 "objects; flipped faces are read as they are)", True)]
 
 
+def shells_sheets_and_open_meshes(engine):
+    """Sky: two boxes interpenetrating bake as the one box they make, and the floor inside an
+    open-topped box gets the sky through its opening; slices: a sheet thinner than a slice
+    casts its shadow."""
+    from tests.reference import box_visibility, hemisphere_visibility
+    from volume_gi_addon import slices
+    floor = primitives.plane((0, 0, 0), (4, 4), (8, 8))
+    points = _grid_points(1.5, 0.0, 21)
+    normals = np.tile(UP, (len(points), 1))
+    away = np.abs(points[:, :2]).max(axis=1) > 0.55  # not under the boxes
+    union = _bake(engine, np.concatenate([floor, primitives.box((-0.5, -0.5, 0), (0.5, 0.5, 1),
+                                                                2)]),
+                  points[away], normals[away], method='SKY')
+    shells = _bake(engine, np.concatenate([floor, primitives.box((-0.5, -0.5, 0), (0.2, 0.5, 1), 2),
+                                           primitives.box((-0.2, -0.5, 0), (0.5, 0.5, 1), 2)]),
+                   points[away], normals[away], method='SKY')
+    rows = [Row('intersecting shells', 'sky', float(np.abs(shells - union).max() / union.max()),
+                0.02, "largest change of the floor's sky from two interpenetrating boxes to "
+                "the one box they make, of its peak")]
+    # An open-topped 1 m box of 2 cm walls: the floor inside sees the sky through the top.
+    walls = [((-0.5, -0.5, 0), (-0.48, 0.5, 1)), ((0.48, -0.5, 0), (0.5, 0.5, 1)),
+             ((-0.5, -0.5, 0), (0.5, -0.48, 1)), ((-0.5, 0.48, 0), (0.5, 0.5, 1))]
+    tris = np.concatenate([floor] + [primitives.box(lo, hi, 2) for lo, hi in walls])
+    inside = _grid_points(0.4, 0.0, 9)
+    up = np.tile(UP, (len(inside), 1))
+    ours = _bake(engine, tris, inside, up, method='SKY')
+    truth = hemisphere_visibility(inside, up, walls, n=2048)
+    rows.append(Row('inside an open box', 'sky',
+                    float(np.sqrt(np.mean((ours - truth) ** 2)) / truth.mean()), 0.1,
+                    "relative RMSE of the sky on the floor inside an open-topped box against "
+                    "ray casting (the suite's open box: the same failure)", True))
+    # A 1 mm sheet 0.5 m over the floor under a 1 m light: thinner than any slice.
+    sheet = ((-0.3, -0.3, 0.5), (0.3, 0.3, 0.501))
+    light = _area((0.1, 0.0, 1.5), 1.0, 200.0)
+    ours = _bake(engine, np.concatenate([floor, primitives.box(*sheet, 1)]), points, normals,
+                 (light,), method='SLICES')
+    truth = slices.rect_irradiance(points, normals, light) * box_visibility(
+        points, (0.1, 0.0, 1.5), 1.0, sheet)
+    rows.append(Row('sheet thinner than a slice', 'slices',
+                    float(np.sqrt(np.mean((ours - truth) ** 2)) / truth.mean()), 0.05,
+                    "relative RMSE of the floor under a 1 mm sheet against ray-traced "
+                    "visibility"))
+    return rows
+
+
 FLICKER = 1.25  # a bake may change 25 % more from frame to frame than the truth does
 
 
@@ -263,7 +308,8 @@ def temporal_stability(engine, frames=30):
 
 
 CHECKS = (thin_walled_room, covered_receivers, light_inside_a_solid, light_crossing_a_wall,
-          scale_invariance, degenerate_and_coincident, temporal_stability)
+          scale_invariance, degenerate_and_coincident, shells_sheets_and_open_meshes,
+          temporal_stability)
 
 
 def run(engine=None):
