@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from volume_gi_addon import BakeSettings, Engine, Light, SceneData, VolumeGIError, primitives
+from volume_gi_addon import BakeSettings, Engine, Light, SceneData, primitives
 
 UP = np.array([0.0, 0.0, 1.0])
 
