@@ -588,16 +588,53 @@ __kernel void lookup(__global const float *vis, __global const float4 *coords, i
  * polygon (polys: regions x k world corners, counter-clockwise about the light's normal;
  * k <= MAX_REGION_CORNERS), the polygon first clipped to the receiver's upper hemisphere
  * (Sutherland-Hodgman), then normalised over the regions (equal shares where the light
- * gives nothing). out: n x regions. As slices/area_light.py's polygon_form_factor, in float. */
+ * gives nothing). out: n x regions. As slices/area_light.py's polygon_form_factor, in float.
+ * side > 0 (a rectangle split side x side, at most 4) allows the shared-edge path below. */
 #define MAX_REGION_CORNERS 16
+inline float edge_term(float3 a, float3 b, float3 N)
+{
+    float3 c = cross(a, b);
+    float s = length(c);
+    return s > 0.0f ? atan2(s, dot(a, b)) * dot(c, N) / s : 0.0f;
+}
+
 __kernel void region_shares(__global const float4 *points, __global const float4 *normals,
                             int n, __global const float4 *polys, int regions, int k,
+                            __global const float4 *grid, int side, float orientation,
                             __global float *out)
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
     float3 P = points[gid].xyz, N = normals[gid].xyz;
     float total = 0.0f;
+    /* A rectangle's regions share their edges: with every corner of the (side + 1)^2 grid
+     * above the horizon (no clipping), each edge's term is computed once, not twice. grid:
+     * the corners, row-major over the light's second axis; orientation -1 where its axes
+     * are mirrored about the normal. */
+    int above = side > 0;
+    for (int c = 0; above && c < (side + 1) * (side + 1); ++c)
+        above = dot(grid[c].xyz - P, N) >= 0.0f;
+    if (above && side <= 4) {
+        float h[5][4], v[5][5];  /* h[j][i]: (i, j) -> (i + 1, j); v[j][i]: (i, j) -> (i, j + 1) */
+        for (int j = 0; j <= side; ++j)
+            for (int i = 0; i <= side; ++i) {
+                float3 a = grid[j * (side + 1) + i].xyz - P;
+                if (i < side) h[j][i] = edge_term(a, grid[j * (side + 1) + i + 1].xyz - P, N);
+                if (j < side) v[j][i] = edge_term(a, grid[(j + 1) * (side + 1) + i].xyz - P, N);
+            }
+        for (int j = 0; j < side; ++j)
+            for (int i = 0; i < side; ++i) {
+                float sum = h[j][i] + v[j][i + 1] - h[j + 1][i] - v[j][i];
+                float ff = fmax(-orientation * sum / (2.0f * M_PI_F), 0.0f);
+                out[(size_t)gid * regions + j * side + i] = ff;
+                total += ff;
+            }
+        for (int g = 0; g < regions; ++g) {
+            size_t i = (size_t)gid * regions + g;
+            out[i] = total > 0.0f ? out[i] / total : 1.0f / (float)regions;
+        }
+        return;
+    }
     for (int g = 0; g < regions; ++g) {
         float3 clipped[2 * MAX_REGION_CORNERS];
         int m = 0;

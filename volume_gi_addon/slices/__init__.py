@@ -185,12 +185,18 @@ def region_shares(queue, program, frame, points, normals, regions):
         return None
     polys = region_polygons(frame, regions)
     n, count = len(points), regions * regions
+    # A rectangle's region corners on a grid, for the kernel's shared-edge path.
+    t = 2 * np.linspace(0.0, 1.0, regions + 1) - 1
+    grid = frame.centre + t[None, :, None] * frame.axes[0] + t[:, None, None] * frame.axes[1]
+    side = regions if not frame.disk and regions <= 4 else 0
+    orientation = 1.0 if np.dot(np.cross(frame.axes[0], frame.axes[1]), frame.n) > 0 else -1.0
     ctx = queue.context
     bufs = [upload(ctx, xyz0(points)), upload(ctx, xyz0(normals)),
-            upload(ctx, xyz0(polys.reshape(-1, 3)))]
+            upload(ctx, xyz0(polys.reshape(-1, 3))), upload(ctx, xyz0(grid.reshape(-1, 3)))]
     out = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n * count, 1))
     program.region_shares(queue, padded(n), (LOCAL_SIZE,), bufs[0], bufs[1], np.int32(n),
-                          bufs[2], np.int32(count), np.int32(polys.shape[1]), out)
+                          bufs[2], np.int32(count), np.int32(polys.shape[1]), bufs[3],
+                          np.int32(side), np.float32(orientation), out)
     shares = np.empty((n, count), np.float32)
     cl.enqueue_copy(queue, shares, out)
     for buf in bufs + [out]:
