@@ -1,13 +1,19 @@
 """The Bake operator on random small Blender scenes: it finishes or cancels with a message,
-writes finite colours into the target attribute only, and changes no other data (UV maps,
-painted colours, other attributes, vertex positions) of any mesh."""
+writes finite colours into the target attribute (or images) only, and changes no other data
+(UV maps, painted colours, other attributes, vertex positions) of any mesh.
+
+The tests run 12 scenes; the long run is the same test with more:
+    VOLUME_GI_FUZZ_CASES=500 .venv/bin/python -m pytest -q tests/test_blender_fuzz.py
+"""
+
+import os
 
 import numpy as np
 import pytest
 
 from blender_scenes import mesh_object, plane, uniform_world
 
-CASES = 12
+CASES = int(os.environ.get('VOLUME_GI_FUZZ_CASES', 12))
 
 
 # data_type -> (the field foreach_get reads, values per element, numpy type)
@@ -74,6 +80,13 @@ def test_random_scene_bakes_or_cancels_and_changes_nothing_else(bpy, case):
     props.method = ('SKY', 'SLICES', 'VIEW_VOLUME')[case % 3]
     props.domain = ('POINT', 'CORNER')[rng.integers(2)]
     props.resolution, props.slice_count, props.slice_resolution = 32, 8, 48
+    images = rng.random() < 0.25
+    if images:
+        props.target, props.image_size, props.margin = 'IMAGE_TEXTURES', 32, 2
+        for obj in objects:  # some meshes unwrapped, the others' UVs all at one point
+            if rng.random() < 0.7:
+                uv = obj.data.uv_layers['UVMap'].uv
+                uv.foreach_set('vector', rng.random(len(uv) * 2).astype(np.float32))
     before = {obj.name: _fingerprint(obj.data) for obj in objects}
     try:
         assert bpy.ops.volume_gi.bake() == {'FINISHED'}
@@ -84,8 +97,14 @@ def test_random_scene_bakes_or_cancels_and_changes_nothing_else(bpy, case):
     for obj in objects:
         assert _fingerprint(obj.data) == before[obj.name], obj.name
         attr = obj.data.attributes.get('VolumeGI')
-        assert (attr is not None) == baked
+        assert (attr is not None) == (baked and not images)
         if attr is not None:
             rgba = np.empty(len(attr.data) * 4, np.float32)
             attr.data.foreach_get('color', rgba)
             assert np.isfinite(rgba).all() and rgba.min() >= 0
+    made = [image for image in bpy.data.images if image.get('volume_gi_image')]
+    assert bool(made) == (baked and images)
+    for image in made:
+        rgba = np.empty(len(image.pixels), np.float32)
+        image.pixels.foreach_get(rgba)
+        assert np.isfinite(rgba).all() and rgba.min() >= 0
