@@ -124,7 +124,10 @@ class Texelled(NamedTuple):
 
     target: Target
     texels: list
-    count: int
+
+    @property
+    def count(self):
+        return sum(len(t.texel) for t in self.texels)
 
 
 def receivers(engine, captured, targets):
@@ -137,11 +140,10 @@ def receivers(engine, captured, targets):
             surface = captured.receivers[part.receiver].surface
             t = rasterise(engine, part.uv, target.width, target.height)
             texels.append(t)
-            local = part.triangles
-            points.append(t.interpolate(surface.points[local]))
-            n = t.interpolate(surface.normals[local])
+            points.append(t.interpolate(surface.points[part.triangles]))
+            n = t.interpolate(surface.normals[part.triangles])
             normals.append(n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30))
-        out.append(Texelled(target, texels, sum(len(t.texel) for t in texels)))
+        out.append(Texelled(target, texels))
     if not sum(item.count for item in out):
         raise VolumeGIError("No texel lies on a face: the UV maps are outside the 0-1 square "
                             "or have no area")
@@ -167,7 +169,7 @@ def _to_srgb(linear):
 
 class _SavedImage:
     """What an image bake may change on an image it did not make now, to put back: its size,
-    pixels, mark and file path."""
+    pixels, mark, file path and source, and colour space."""
 
     def __init__(self, image):
         self.image = image
@@ -191,7 +193,6 @@ class _SavedImage:
             image.pack()
         if self.mark is None:
             image.pop(IMAGE_MARK, None)
-        image.filepath_raw = self.filepath
         image.update()
 
 

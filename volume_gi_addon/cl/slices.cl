@@ -629,31 +629,23 @@ __kernel void region_shares(__global const float4 *points, __global const float4
                 out[(size_t)gid * regions + j * side + i] = ff;
                 total += ff;
             }
+    } else {
         for (int g = 0; g < regions; ++g) {
-            size_t i = (size_t)gid * regions + g;
-            out[i] = total > 0.0f ? out[i] / total : 1.0f / (float)regions;
+            float3 clipped[2 * MAX_REGION_CORNERS];
+            int m = 0;
+            for (int i = 0; i < k; ++i) {
+                float3 a = polys[g * k + i].xyz - P, b = polys[g * k + (i + 1) % k].xyz - P;
+                float da = dot(a, N), db = dot(b, N);
+                if (da >= 0.0f) clipped[m++] = a;
+                if ((da >= 0.0f) != (db >= 0.0f)) clipped[m++] = a + (da / (da - db)) * (b - a);
+            }
+            float sum = 0.0f;
+            for (int i = 0; i < m; ++i)
+                sum += edge_term(clipped[i], clipped[(i + 1) % m], N);
+            float ff = fmax(-sum / (2.0f * M_PI_F), 0.0f);
+            out[(size_t)gid * regions + g] = ff;
+            total += ff;
         }
-        return;
-    }
-    for (int g = 0; g < regions; ++g) {
-        float3 clipped[2 * MAX_REGION_CORNERS];
-        int m = 0;
-        for (int i = 0; i < k; ++i) {
-            float3 a = polys[g * k + i].xyz - P, b = polys[g * k + (i + 1) % k].xyz - P;
-            float da = dot(a, N), db = dot(b, N);
-            if (da >= 0.0f) clipped[m++] = a;
-            if ((da >= 0.0f) != (db >= 0.0f)) clipped[m++] = a + (da / (da - db)) * (b - a);
-        }
-        float sum = 0.0f;
-        for (int i = 0; i < m; ++i) {
-            float3 a = clipped[i], b = clipped[(i + 1) % m];
-            float3 c = cross(a, b);
-            float s = length(c);
-            if (s > 0.0f) sum += atan2(s, dot(a, b)) * dot(c, N) / s;
-        }
-        float ff = fmax(-sum / (2.0f * M_PI_F), 0.0f);
-        out[(size_t)gid * regions + g] = ff;
-        total += ff;
     }
     for (int g = 0; g < regions; ++g) {
         size_t i = (size_t)gid * regions + g;

@@ -57,6 +57,24 @@ inline float8 sample_volume(__global const float8 *vol, int4 dims, float3 f)
     return mix(mix(c00, c10, t.y), mix(c01, c11, t.y), t.z);
 }
 
+/* A world point (w = 1) or direction (w = 0) in camera space: view = rows 0..2 of the
+ * world->camera matrix (rigid). */
+inline float3 to_camera(float4 view0, float4 view1, float4 view2, float3 x, float w)
+{
+    float4 h = (float4)(x, w);
+    return (float3)(dot(view0, h), dot(view1, h), dot(view2, h));
+}
+
+/* The irradiance light L (a record) gives a surface with unit normal N at d = P - L's
+ * position, unshadowed: 4 x its average irradiance there (a facing surface's) times the
+ * cosine, r clamped at the light's radius floor. */
+inline float3 light_irradiance(float3 d, float3 N, __global const float4 *L)
+{
+    float inv_r = rsqrt(fmax(dot(d, d), L[3].z));
+    float cosn = fmax(-dot(N, d) * inv_r, 0.0f);
+    return (4.0f * cosn * emission(d, inv_r, L[2], L[3]) * inv_r * inv_r) * L[1].xyz;
+}
+
 /* Splat by gather: each voxel sums the lights binned (on the host) to its tile of one
  * slice. Scatter-per-light would need float atomics, which PoCL's CPU device emulates with
  * compare-and-swap loops, or a pass per light; gather writes each voxel once and its cost is
@@ -392,10 +410,9 @@ __kernel void shade(__global const float4 *points, __global const float4 *normal
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
-    float4 p = (float4)(points[gid].xyz, 1.0f);
-    float3 P = (float3)(dot(view0, p), dot(view1, p), dot(view2, p));
+    float3 P = to_camera(view0, view1, view2, points[gid].xyz, 1.0f);
     float4 nw = (float4)(normals[gid].xyz, 0.0f);
-    float3 N = (float3)(dot(view0, nw), dot(view1, nw), dot(view2, nw));
+    float3 N = to_camera(view0, view1, view2, nw.xyz, 0.0f);
     float z = fmax(-P.z, 1e-6f);
     float w = 1.0f / z;
     float u = P.x * w / frustum.x, v = P.y * w / frustum.y;
@@ -445,20 +462,13 @@ __kernel void exact(__global const float4 *points, __global const float4 *normal
     int r = index[gid];
     float3 P = points[r].xyz, N = normals[r].xyz;
     float3 acc = (float3)(0.0f);
-    for (int e = 0; e < light_count; ++e) {
-        __global const float4 *L = lights + 4 * e;
-        float3 d = P - L[0].xyz;
-        float rr = fmax(dot(d, d), L[3].z);
-        float inv_r = rsqrt(rr);
-        float cosn = fmax(-dot(N, d) * inv_r, 0.0f);
-        /* 4 x average irradiance = irradiance on a surface facing the light. */
-        acc += (4.0f * cosn * emission(d, inv_r, L[2], L[3]) * inv_r * inv_r) * L[1].xyz;
-    }
+    for (int e = 0; e < light_count; ++e)
+        acc += light_irradiance(P - lights[4 * e].xyz, N, lights + 4 * e);
     out[gid] = (float4)(acc, 0.0f);
 }
 
 /* The near field, exactly: per receiver, the sum over the lights within their near radius
- * Rn of window (1 - qn^2)^2 times the light's exact irradiance (as in exact). The lights
+ * Rn of window (1 - qn^2)^2 times the light's exact irradiance (light_irradiance). The lights
  * are hashed into a grid of cells no smaller than the largest Rn (viewvol/near.py:
  * grid = (origin xyz, cell size), gdims its cells, CSR cell_start / cell_lights), so a
  * receiver reads its cell and the 26 around it. lights are camera-space records; view as in
@@ -471,10 +481,8 @@ __kernel void near_sum(__global const float4 *points, __global const float4 *nor
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
-    float4 p = (float4)(points[gid].xyz, 1.0f);
-    float3 P = (float3)(dot(view0, p), dot(view1, p), dot(view2, p));
-    float4 nw = (float4)(normals[gid].xyz, 0.0f);
-    float3 N = (float3)(dot(view0, nw), dot(view1, nw), dot(view2, nw));
+    float3 P = to_camera(view0, view1, view2, points[gid].xyz, 1.0f);
+    float3 N = to_camera(view0, view1, view2, normals[gid].xyz, 0.0f);
     int3 c = convert_int3(floor((P - grid.xyz) / grid.w));
     float3 acc = (float3)(0.0f);
     int near = 0;
@@ -485,14 +493,9 @@ __kernel void near_sum(__global const float4 *points, __global const float4 *nor
                 for (int e = cell_start[cell]; e < cell_start[cell + 1]; ++e) {
                     __global const float4 *L = lights + 4 * cell_lights[e];
                     float3 d = P - L[0].xyz;
-                    float r2 = dot(d, d);
-                    float qn = r2 * L[3].w;
+                    float qn = dot(d, d) * L[3].w;
                     if (qn >= 1.0f) continue;
-                    float v = (1.0f - qn * qn) * (1.0f - qn * qn);
-                    float inv_r = rsqrt(fmax(r2, L[3].z));
-                    float cosn = fmax(-dot(N, d) * inv_r, 0.0f);
-                    acc += (4.0f * v * cosn * emission(d, inv_r, L[2], L[3]) * inv_r * inv_r) *
-                           L[1].xyz;
+                    acc += (1.0f - qn * qn) * (1.0f - qn * qn) * light_irradiance(d, N, L);
                     ++near;
                 }
             }

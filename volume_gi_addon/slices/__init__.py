@@ -24,7 +24,7 @@ from .area_light import LightFrame, light_frame, polygon_form_factor, rect_irrad
 from .lookup import lookup_points, stack_visibility
 from .propagate import propagate
 from .raster import build_stack, rasterise_slabs
-from .sampling import light_samples, region_polygons
+from .sampling import light_samples, mirrored, region_corners, region_polygons
 from .stack import DEFINES, EMPTY, MAX_CROSSINGS, PADX, W, SliceStack, fit_stack, row_stride, slab_array, \
     stack_array
 
@@ -185,14 +185,11 @@ def region_shares(queue, program, frame, points, normals, regions):
         return None
     polys = region_polygons(frame, regions)
     n, count = len(points), regions * regions
-    # A rectangle's region corners on a grid, for the kernel's shared-edge path.
-    t = 2 * np.linspace(0.0, 1.0, regions + 1) - 1
-    grid = frame.centre + t[None, :, None] * frame.axes[0] + t[:, None, None] * frame.axes[1]
-    side = regions if not frame.disk and regions <= 4 else 0
-    orientation = 1.0 if np.dot(np.cross(frame.axes[0], frame.axes[1]), frame.n) > 0 else -1.0
+    side = regions if not frame.disk and regions <= 4 else 0  # the kernel's shared-edge path
+    orientation = -1.0 if mirrored(frame) else 1.0
     ctx = queue.context
-    bufs = [upload(ctx, xyz0(points)), upload(ctx, xyz0(normals)),
-            upload(ctx, xyz0(polys.reshape(-1, 3))), upload(ctx, xyz0(grid.reshape(-1, 3)))]
+    bufs = [upload(ctx, xyz0(a)) for a in (points, normals, polys.reshape(-1, 3),
+                                          region_corners(frame, regions))]
     out = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n * count, 1))
     program.region_shares(queue, padded(n), (LOCAL_SIZE,), bufs[0], bufs[1], np.int32(n),
                           bufs[2], np.int32(count), np.int32(polys.shape[1]), bufs[3],

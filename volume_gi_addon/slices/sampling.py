@@ -71,7 +71,24 @@ def region_polygons(frame, grid, per_edge=4):
     p = 2 * (np.stack([gx, gy], 1)[:, None, :] + ring[None]) / grid - 1
     if frame.disk:
         p = concentric(p)
-    poly = frame.centre + p[..., :1] * frame.axes[0] + p[..., 1:] * frame.axes[1]
-    if np.dot(np.cross(frame.axes[0], frame.axes[1]), frame.n) < 0:  # mirrored axes
-        poly = poly[:, ::-1]
-    return poly
+    poly = on_light(frame, p)
+    return poly[:, ::-1] if mirrored(frame) else poly
+
+
+def region_corners(frame, grid):
+    """((grid + 1)^2, 3) world corners of a rectangle's regions, row-major over its second
+    axis: the vertices region_polygons' quadrilaterals share."""
+    t = 2 * np.linspace(0.0, 1.0, grid + 1) - 1
+    p = np.stack(np.broadcast_arrays(t[None, :], t[:, None]), axis=-1).reshape(-1, 2)
+    return on_light(frame, p)
+
+
+def on_light(frame, p):
+    """World points (..., 3) of the light at parameter points p (..., 2): centre + p0 axis0 +
+    p1 axis1."""
+    return frame.centre + p[..., :1] * frame.axes[0] + p[..., 1:] * frame.axes[1]
+
+
+def mirrored(frame):
+    """True when the light's axes turn clockwise about its emission normal."""
+    return np.dot(np.cross(frame.axes[0], frame.axes[1]), frame.n) < 0

@@ -8,8 +8,8 @@ import math
 import numpy as np
 
 KINDS = ('POINT', 'SPOT', 'AREA')
-MIN_RADIUS = 1e-3  # metres: closer than this a light is treated as this far (no 1/0) ...
-MIN_RADIUS_SHARE = 1e-4  # ... or this share of the receivers' extent (radius_floor)
+MIN_RADIUS = 1e-3  # metres: closer than this a light is treated as this far (no 1/0), unless
+MIN_RADIUS_SHARE = 1e-4  # the receivers' extent gives this share of it instead (radius_floor)
 NO_CONE = -2  # cos_half of a light without a cone: below every cosine, so its cone factor is 1
 NO_NEAR = 1e30  # 1/Rn^2 of a light with no near field (viewvol/near.py): its window is 0
 
@@ -28,9 +28,10 @@ def pack_lights(lights, min_radius=MIN_RADIUS):
 
     lights: iterable of scene.Light. Returns (records (L, 4, 4) float32, suns list, skipped
     names): a record is (position, 1/R^2 = 0), (average intensity RGB, its mean), (emission
-    axis, cos_half), (inv_spread, lobe, r_min^2, 0), as cl/viewvol.cl documents; intensity in
-    bake units times m^2 (average irradiance at 1 m). r_min is the light's radius, at least
-    ``min_radius`` (radius_floor). Vectorised: 10,000 lights take milliseconds.
+    axis, cos_half), (inv_spread, lobe, r_min^2, 1/Rn^2 = NO_NEAR), as cl/viewvol.cl
+    documents (plan_volume fills in 1/R^2 and 1/Rn^2); intensity in bake units times m^2
+    (average irradiance at 1 m). r_min is the light's radius, at least ``min_radius``
+    (radius_floor). Vectorised: 10,000 lights take milliseconds.
     """
     lights = list(lights)
     suns = [light for light in lights if light.kind == 'SUN']

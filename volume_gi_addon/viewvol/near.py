@@ -23,7 +23,8 @@ def near_radii(records, radii, camera, near, far, dims, voxels, spacing):
     depth range), so the field the volume must carry is smooth at its own scale; at most
     ``spacing`` times the lights' mean spacing (the cube root of their box's volume per
     light, each side at least their median voxel radius), so the exact part stays a few
-    lights per receiver however many there are; and at most the cut-off radius R_i. 0 everywhere when ``voxels`` is 0."""
+    lights per receiver however many there are; and at most the cut-off radius R_i. 0
+    everywhere when ``voxels`` is 0."""
     n = len(records)
     if voxels <= 0 or n == 0:
         return np.zeros(n)
