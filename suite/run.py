@@ -2,7 +2,7 @@
 quality settings, and Cycles at 1 to 256 samples in the same run, all scored against the
 stored references (make them first: python -m suite.reference).
 
-  .venv/bin/python -m suite.run [SCENE ...] [--runs N]   # named scenes: update their rows
+  .venv/bin/python -m suite.run [SCENE ...] [--method M] [--runs N]   # update those rows
 
 Writes bench/results/suite.json and suite.csv, a chart per scene and method in docs/suite/,
 the summary chart docs/suite_summary.png and the README table bench/results/suite.md.
@@ -264,6 +264,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('scenes', nargs='*', help='scene names (default: all)')
     parser.add_argument('--runs', type=int, default=3, help='timed bakes per setting (median)')
+    parser.add_argument('--method', choices=sorted(SWEEPS),
+                        help='only this method of each scene (its rows are updated)')
     args = parser.parse_args()
     harness = Harness()
     from . import scenes  # noqa: F401  (registers the scenes; imports bpy)
@@ -271,6 +273,8 @@ def main():
     rows = []
     for name in args.scenes or SCENES:
         for method in SCENES[name].methods:
+            if args.method and method != args.method:
+                continue
             row = measure(harness, SCENES[name], method, args.runs)
             rows.append(row)
             chart(row)
@@ -278,7 +282,7 @@ def main():
             print(f"{name:22s} {method:12s} ours {d['relative_rmse']:.3f} in "
                   f"{d['seconds']:.2f} s; Cycles then {fmt(row['cycles_error_at_our_time'])}",
                   flush=True)
-    if args.scenes:  # a partial run updates those rows of the last full one
+    if args.scenes or args.method:  # a partial run updates those rows of the last full one
         done = {(r['scene'], r['method']) for r in rows}
         kept = [r for r in json.loads((RESULTS / 'suite.json').read_text())['rows']
                 if (r['scene'], r['method']) not in done]

@@ -220,6 +220,35 @@ def sky_traced(level0, grid, points, normals, cones, start, hit, max_steps):
     return out
 
 
+def covered(points, normals, tris, reach, touch, level0, grid, facing=-0.5, bary_eps=1e-5):
+    """The covered kernel in numpy, every receiver against every triangle (Moller-Trumbore):
+    True where the segment P .. P + reach N meets a triangle beyond ``touch``, or touches one
+    facing it (N . n < ``facing``) with the SDF ``level0`` a voxel before or behind P inside."""
+    p, d = np.asarray(points, np.float64), np.asarray(normals, np.float64)
+    t = np.asarray(tris, np.float64)
+    a, e1, e2 = t[:, 0], t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    n = np.cross(e1, e2)
+    area2 = np.linalg.norm(n, axis=1)
+    n /= area2[:, None]
+    out = np.zeros(len(p), bool)
+    for i in range(len(p)):
+        pv = np.cross(d[i], e2)
+        det = np.einsum('ij,ij->i', e1, pv)
+        ok = np.abs(det) > 1e-4 * area2
+        det = np.where(ok, det, 1.0)
+        tv = p[i] - a
+        qv = np.cross(tv, e1)
+        u, v = np.einsum('ij,ij->i', tv, pv) / det, (qv @ d[i]) / det
+        s = np.einsum('ij,ij->i', e2, qv) / det
+        inside = ok & (u >= -bary_eps) & (v >= -bary_eps) & (u + v <= 1 + bary_eps)
+        beside = p[i] + grid.h * np.array([d[i], -d[i]])
+        behind = sample_level(level0, grid, 0, beside)[:, 3].max() > 0
+        hit = ((s > touch) & (s <= reach)) | ((np.abs(s) <= touch) & (n @ d[i] < facing) &
+                                              behind)
+        out[i] = np.any(inside & hit)
+    return out
+
+
 def slice_bilinear(plane, g):
     """The slices kernel's bilinear read: plane (ny, nx), g (P, 2) centre-based texel coords,
     clamped to the edge."""

@@ -102,16 +102,21 @@ def test_texels_at_the_vertices_match_a_vertex_bake(bpy):
         step = 1.5 / 256 / np.linalg.norm(towards, axis=1, keepdims=True)
         texel = np.floor((uv + towards * np.minimum(step, 1)) * 256).astype(int)
         image = _pixels(bpy.data.images[f'{name}_VolumeGI_Sky'])
-        ours.append(image[texel[:, 1], texel[:, 0], 0])
-        theirs.append(corner.reshape(-1, 4)[:, 0])
+        # Not the corners within 2 cm of the floor: texels between the sphere's pole, which
+        # touches the floor, and its lowest ring (1 cm up) are covered by the floor where
+        # the ring's corners are not (docs/design.md, Covered receivers).
+        z = np.array([bpy.data.objects[name].matrix_world @ mesh.vertices[loop.vertex_index].co
+                      for loop in mesh.loops])[:, 2]
+        ours.append(image[texel[:, 1], texel[:, 0], 0][z > 0.02])
+        theirs.append(corner.reshape(-1, 4)[:, 0][z > 0.02])
     ours, theirs = np.concatenate(ours), np.concatenate(theirs)
     # Each texel is lit within two texels (1/128 of the UV square) of its corner: close, but
     # not the same point where the light changes fast.
     gap = np.abs(ours - theirs) / theirs.mean()
     print(f"texel - corner over the mean: median {np.median(gap):.4f}, "
           f"95 % {np.percentile(gap, 95):.4f}, worst {gap.max():.4f}")
-    # Measured: median 0.0034, 95 % 0.099, worst 0.148, all the worst on the sphere's lowest
-    # ring, 4 cm over the floor, where the light doubles within a few centimetres.
+    # Measured: median 0.0029, 95 % 0.083, worst 0.142, the worst on the sphere's lowest
+    # rings, where the light doubles within a few centimetres.
     assert np.median(gap) < 0.01 and np.percentile(gap, 95) < 0.12 and gap.max() < 0.2
 
 

@@ -112,6 +112,54 @@ def test_faces_pressed_onto_another_object_see_no_sky():
     assert c[2] > 0.9, c
 
 
+def covering_scene():
+    """A box on an open floor, a plate 5 mm over the floor beside it, a sheet with a reversed
+    twin, and receivers of every kind: the box's base and the floor under it (face to face),
+    under the plate (a gap), beside both, on the box's sides and top, on the twinned sheet
+    (not covered), and random points and normals."""
+    plate = primitives.box((1.0, -0.5, 0.005), (1.6, 0.5, 0.03), 2)
+    sheet = primitives.plane((-1.2, 1.2, 0.5), (0.6, 0.6), (2, 2))
+    tris = np.concatenate([box_on_floor(), plate, sheet, sheet[:, ::-1]])
+    pts = np.array([[0.1, 0.2, 0.0], [0.3, -0.1, 0.0], [0.1, 0.2, 0.0], [1.3, 0.0, 0.0],
+                    [-1.2, 0.0, 0.0], [0.0, 0.5, 0.5], [0.0, 0.0, 1.0], [1.3, 0.0, 0.03],
+                    [-1.1, 1.1, 0.5]])
+    nrm = np.array([[0, 0, -1.0], [0, 0, -1], [0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 1, 0],
+                    [0, 0, 1], [0, 0, 1], [0, 0, 1]])
+    rng = np.random.default_rng(11)
+    fp, fn = face_points(tris)
+    pick = rng.choice(len(fp), 400)
+    jitter = fn[pick] + rng.normal(0, 0.5, (400, 3))
+    pts = np.concatenate([pts, fp[pick] + rng.normal(0, 0.01, (400, 3))])
+    nrm = np.concatenate([nrm, jitter / np.linalg.norm(jitter, axis=1, keepdims=True)])
+    return tris, pts, nrm
+
+
+def test_covered_kernel_matches_numpy():
+    tris, pts, nrm = covering_scene()
+    e = ref.engine()
+    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 64, 3)
+    pyr = sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
+                            np.full((len(tris), 3), 0.8, np.float32), grid, 0.0)
+    reach, touch = 0.01, 1e-4
+    got = sky.covered(e.queue, e.program('sky'), pyr, tris.astype(np.float32),
+                      pts.astype(np.float32), nrm.astype(np.float32), reach, touch)
+    expected = ref.covered(pts, nrm, tris, reach, touch,
+                           pyr.level_array(e.queue, 0).astype(np.float64), grid)
+    assert list(got[:9]) == [True, True, True, True, False, False, False, False, False]
+    assert expected[9:].sum() > 100 and (~expected[9:]).sum() > 100  # both kinds at random
+    assert (got != expected).sum() == 0, np.flatnonzero(got != expected)
+
+
+@pytest.mark.parametrize('model', ['CONES', 'TRACED'])
+def test_covered_faces_see_no_sky(model):
+    """A box resting on an open floor: distances cannot tell its base from the floor it
+    touches, so both read as open sky but for the covered test."""
+    tris, pts, nrm = covering_scene()
+    c = bake(tris, pts[:8], nrm[:8], sky_model=model, cones=16).colors[:, 0]
+    assert c[:4].max() < 1e-6, c  # the base, the floor under the box and under the plate
+    assert c[4] > 0.75 and c[6] > 0.9 and 0.2 < c[5] < 0.8, c
+
+
 def red_and_white_walls():
     floor = primitives.plane((0, 0, 0), (4, 4), (8, 8))
     red = primitives.box((-0.1, -2, 0), (0.1, 2, 2), 4) + [-1.0, 0, 0]

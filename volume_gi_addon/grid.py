@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .clctx import float4, int4
 from .errors import VolumeGIError
 
 # Device bytes per finest voxel: seed float4 + triangle id + flood label + SDF float4, plus
@@ -64,3 +65,30 @@ def fit_grid(lo, hi, resolution, margin):
 def estimate_bytes(grid, extra_bytes=0):
     """Device bytes of an SDF pyramid over ``grid`` plus ``extra_bytes`` (per-triangle data)."""
     return int(grid.voxels * BYTES_PER_VOXEL + extra_bytes)
+
+
+def cell_box(points, size, max_cells, pad=0.0):
+    """Cubic cells over ``points`` ((P, 3) metres) and ``pad`` metres around them, ``size``
+    metres or, past ``max_cells`` cells, larger: (lo (3,) float64, cell size, dims (3,)
+    int64)."""
+    pos = np.asarray(points, np.float64).reshape(-1, 3)
+    lo = pos.min(axis=0) - pad
+    ext = pos.max(axis=0) + pad - lo
+    size = float(size)
+    while np.prod(np.maximum(np.ceil(ext / size), 1)) > max_cells:
+        size *= 1.25
+    return lo, size, np.maximum(np.ceil(ext / size), 1).astype(np.int64)
+
+
+def hash_grid(points, size, max_cells, pad=0.0):
+    """The points binned in the cells of cell_box: (origin xyz and cell size as a float4,
+    dims int4, cell start (cells + 1,) int32 CSR, point indices (P,) int32 sorted by cell,
+    stable)."""
+    pos = np.asarray(points, np.float64).reshape(-1, 3)
+    lo, size, dims = cell_box(pos, size, max_cells, pad)
+    idx = np.minimum(((pos - lo) / size).astype(np.int64), dims - 1)
+    cell = idx[:, 0] + dims[0] * (idx[:, 1] + dims[1] * idx[:, 2])
+    order = np.argsort(cell, kind='stable')
+    start = np.zeros(int(np.prod(dims)) + 1, np.int64)
+    np.cumsum(np.bincount(cell, minlength=int(np.prod(dims))), out=start[1:])
+    return float4(*lo, size), int4(*dims), start.astype(np.int32), order.astype(np.int32)

@@ -9,11 +9,16 @@ import numpy as np
 import pyopencl as cl
 
 from . import grid as gridmod, sdf
-from .clctx import float4, padded, upload, xyz0, LOCAL_SIZE
+from .grid import cell_box
+from .clctx import float4, int4, padded, upload, xyz0, LOCAL_SIZE
 from .result import BakeResult, silent
 
 SIZE_SETTING, SIZE_LABEL = 'resolution', 'Resolution'
 TRACE_HIT = 1.0  # TRACED: every surface counts as this many voxels thick
+# covered(): a surface this many voxels from a receiver touches it; one crossing its normal
+# within COVER_REACH voxels covers it. The triangles are hashed by cells COVER_CELL times their
+# median longest edge, within [COVER_MIN_CELL, 1] voxels.
+TOUCH, COVER_REACH, COVER_CELL, COVER_MIN_CELL = 1e-3, 0.25, 1.0, 0.05
 TRIANGLE_BYTES = 60  # device bytes per triangle while voxelising: corners (36) + albedo + ids
 RECEIVER_BYTES = 48  # point, normal and output float4s of the trace
 
@@ -72,6 +77,17 @@ def bake(scene, settings, engine, progress=silent):
     visibility = trace(engine.queue, engine.program('sky'), kept.items['pyramid'],
                        scene.receiver_points, scene.receiver_normals, settings)
     result.timings['trace'] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    receivers = hashlib.blake2b(scene.receiver_points.tobytes() +
+                                scene.receiver_normals.tobytes(), digest_size=16).hexdigest()
+    if kept.state.get('covered', (None,))[0] != receivers:  # kept with the pyramid
+        kept.state['covered'] = receivers, covered(
+            engine.queue, engine.program('sky'), kept.items['pyramid'], scene.triangles,
+            scene.receiver_points, scene.receiver_normals, COVER_REACH * grid.h, TOUCH * grid.h)
+    hidden = kept.state['covered'][1]
+    visibility[hidden] = 0.0
+    result.timings['covered'] = time.perf_counter() - t1
+    result.info['covered'] = int(hidden.sum())
     outside = ~np.all((scene.receiver_points >= grid.origin) &
                       (scene.receiver_points <= grid.upper), axis=1)
     if outside.any():
@@ -99,6 +115,56 @@ def _per_receiver(queue, kernel, pyramid, points, normals, *args):
     for buf in (points_buf, normals_buf, out_buf):
         buf.release()
     return out[:, :3]
+
+
+def covered(queue, program, pyramid, triangles, points, normals, reach, touch):
+    """(N,) bool: the receivers a surface covers, which no sky reaches: one crossing the
+    segment from the point ``reach`` metres along its normal, or pressed against it face to
+    face within ``touch`` metres with a solid beside the point in ``pyramid`` (a box's base
+    on a floor: the two surfaces' distances cannot tell them apart). Kernels 'cover_cells'
+    (the triangles into a hashed grid over the receivers) and 'covered'."""
+    n, count = len(points), len(triangles)
+    h = pyramid.grid.h
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    e1, e2 = b - a, c - a
+    longest = np.maximum(np.maximum(np.einsum('ij,ij->i', e1, e1), np.einsum('ij,ij->i', e2, e2)),
+                         np.einsum('ij,ij->i', c - b, c - b))
+    cell = float(np.clip(COVER_CELL * math.sqrt(float(np.median(longest))),
+                         COVER_MIN_CELL * h, h))
+    # Buckets: half the (triangle, cell) entries, about (a triangle's box in cells flattened to
+    # its two longest sides: cover_cells keeps the cells near its plane), so that a few
+    # triangles share a cell and cells rarely share a bucket; at least the receivers.
+    sides = np.sort((np.maximum(np.maximum(a, b), c) - np.minimum(np.minimum(a, b), c)) / cell
+                    + 2, axis=1)
+    entries = max(2 * n, int((sides[:, 1] * sides[:, 2]).sum()))
+    buckets = 1 << max(1, int(entries // 2 - 1).bit_length())
+    lo, cell, box = cell_box(points, cell, 1 << 62, pad=reach)
+    origin, dims = float4(*lo, cell), int4(*box, buckets - 1)
+    ctx, mf = queue.context, cl.mem_flags
+    tris = upload(ctx, np.ascontiguousarray(triangles, np.float32))
+    counts = cl.Buffer(ctx, mf.READ_WRITE, 4 * buckets)
+    cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * buckets)
+    args = (tris, np.int32(count), origin, dims, np.float32(touch + 0.25 * float(origin[3])))
+    program.cover_cells(queue, padded(count), (LOCAL_SIZE,), *args, np.int32(0), counts,
+                        counts, counts)
+    start = np.zeros(buckets + 1, np.int32)
+    cl.enqueue_copy(queue, start[1:], counts)
+    np.cumsum(start, out=start)
+    start_buf = upload(ctx, start)
+    entries = cl.Buffer(ctx, mf.READ_WRITE, 4 * max(int(start[-1]), 1))
+    cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * buckets)
+    program.cover_cells(queue, padded(count), (LOCAL_SIZE,), *args, np.int32(1), counts,
+                        start_buf, entries)
+    normal = np.cross(e1, e2)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    frames = upload(ctx, np.stack([xyz0(v) for v in (a, e1, e2, normal)], axis=1))
+    grid = pyramid.grid
+    out = _per_receiver(queue, program.covered, pyramid, points, normals, frames, start_buf,
+                        entries, origin, dims, np.float32(reach), np.float32(touch),
+                        float4(*grid.origin, grid.h), float4(*grid.upper))
+    for buf in (tris, counts, start_buf, entries, frames):
+        buf.release()
+    return out[:, 0] > 0
 
 
 def sky_visibility(queue, program, pyramid, points, normals, settings):

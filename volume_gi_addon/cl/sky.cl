@@ -143,3 +143,97 @@ __kernel void sky_traced(__global const float4 *points, __global const float4 *n
     float3 contact = exp(-CONTACT_K * fmax(at.xyz / h + start, 0.0f));
     out[gid] = (float4)(contact * total / (float)cones, 1.0f);
 }
+
+/* Receivers a surface covers (docs/design.md, Covered receivers). The triangles are put in a
+ * hashed grid of cells over the receivers' box: each triangle in every cell its box, grown by
+ * `pad`, overlaps and whose centre lies within pad and half a cell diagonal of its plane
+ * (cover_cells counts the cells per bucket, then fills them at the offsets the host summed).
+ * A receiver then tests the triangles in the cells its segment passes (kernel covered). */
+inline void cover_cell_range(__global const float *tris, int t, float4 origin_size, int4 dims,
+                             float pad, float3 *a, float3 *n, int3 *c0, int3 *c1)
+{
+    *a = triangle_corner(tris, t, 0);
+    float3 b = triangle_corner(tris, t, 1), c = triangle_corner(tris, t, 2);
+    *n = normalize(cross(b - *a, c - *a));
+    float3 lo = fmin(fmin(*a, b), c) - pad, hi = fmax(fmax(*a, b), c) + pad;
+    int3 top = dims.xyz - 1;
+    *c0 = clamp(convert_int3(floor((lo - origin_size.xyz) / origin_size.w)), 0, top);
+    *c1 = clamp(convert_int3(floor((hi - origin_size.xyz) / origin_size.w)), 0, top);
+}
+
+/* fill = 0: count[bucket] += 1 per (triangle, cell); fill = 1: entries[start[bucket] +
+ * cursor[bucket]++] = triangle. */
+__kernel void cover_cells(__global const float *tris, int n_tris, float4 origin_size,
+                          int4 dims, float pad, int fill, __global int *count,
+                          __global const int *start, __global int *entries)
+{
+    int t = get_global_id(0);
+    if (t >= n_tris) return;
+    float3 a, n;
+    int3 c0, c1;
+    cover_cell_range(tris, t, origin_size, dims, pad, &a, &n, &c0, &c1);
+    /* A cell overlaps the triangle's plane (grown by pad) when its centre is within pad plus
+     * the cell's half extent along n of it. */
+    float slab = pad + 0.5f * origin_size.w * (fabs(n.x) + fabs(n.y) + fabs(n.z));
+    for (int z = c0.z; z <= c1.z; ++z)
+        for (int y = c0.y; y <= c1.y; ++y)
+            for (int x = c0.x; x <= c1.x; ++x) {
+                int3 c = (int3)(x, y, z);
+                float3 centre = origin_size.xyz + (convert_float3(c) + 0.5f) * origin_size.w;
+                if (fabs(dot(centre - a, n)) > slab) continue;
+                int b = cell_hash(c, dims);
+                int k = atomic_inc(&count[b]);
+                if (fill) entries[start[b] + k] = t;
+            }
+}
+
+/* A receiver is covered when the segment P .. P + reach N meets a triangle beyond `touch`,
+ * or touches it (|t| <= touch, P in the triangle) while the two face each other
+ * (N . n < CONTACT_FACING) and a solid lies behind or before P (the SDF a voxel along -N or
+ * N is inside): a solid's face pressed onto another surface, or a surface under a solid.
+ * Own faces contain P but face its way; a sheet's reversed twin faces it with no solid on
+ * either side. The segment is walked in steps of half a cell; the triangles were padded by
+ * a quarter cell, so every triangle it meets is in the cell of a step. frames: per triangle
+ * its corner a, edges b - a and c - a and unit normal, float4s. out[r].x = 1 when covered,
+ * else 0. */
+#define CONTACT_FACING -0.5f
+#define BARY_EPS 1e-5f
+__kernel void covered(__global const float4 *points, __global const float4 *normals, int n,
+                      __global const float4 *pyramid, __global const int4 *levels,
+                      __global const float4 *frames, __global const int *start,
+                      __global const int *entries, float4 origin_size, int4 dims, float reach,
+                      float touch, float4 origin_h, float4 grid_hi, __global float4 *out)
+{
+    int r = get_global_id(0);
+    if (r >= n) return;
+    float3 p = points[r].xyz, d = normals[r].xyz;
+    int steps = (int)ceil(reach / (0.5f * origin_size.w));
+    int hit = 0, last = -1;
+    for (int k = 0; k <= steps && !hit; ++k) {
+        float3 q = p + (reach * (float)k / (float)max(steps, 1)) * d;
+        int3 c = clamp(convert_int3(floor((q - origin_size.xyz) / origin_size.w)), 0,
+                       dims.xyz - 1);
+        int b = cell_hash(c, dims);
+        if (b == last) continue;
+        last = b;
+        for (int i = start[b]; i < start[b + 1] && !hit; ++i) {
+            __global const float4 *f = frames + 4 * entries[i];
+            float3 a = f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz, nt = f[3].xyz;
+            /* Where the segment's line meets the triangle's plane, first. */
+            float3 tv = p - a;
+            float dn = dot(d, nt), dp = dot(tv, nt);
+            if (fabs(dn) <= 1e-4f || -dp / dn < -touch || -dp / dn > reach) continue;
+            float3 pv = cross(d, e2), qv = cross(tv, e1);
+            float det = dot(e1, pv);  /* -(d . n) * |e1 x e2| */
+            float u = dot(tv, pv) / det, v = dot(d, qv) / det, s = dot(e2, qv) / det;
+            if (u < -BARY_EPS || v < -BARY_EPS || u + v > 1.0f + BARY_EPS) continue;
+            if (s > touch && s <= reach) hit = 1;
+            else if (fabs(s) <= touch && dn < CONTACT_FACING) {
+                float3 side = origin_h.w * d;
+                hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, p - side).w > 0.0f
+                   || sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, p + side).w > 0.0f;
+            }
+        }
+    }
+    out[r] = (float4)((float)hit, 0.0f, 0.0f, 0.0f);
+}

@@ -12,6 +12,7 @@ import numpy as np
 import pyopencl as cl
 
 from ..clctx import LOCAL_SIZE, float4, int4, padded, upload, xyz0
+from ..grid import hash_grid
 from .lights import NO_NEAR
 
 MAX_CELLS = 1 << 20  # the lights' hash grid has at most this many cells
@@ -54,20 +55,9 @@ def light_grid(records, rn):
     has = np.flatnonzero(rn > 0)
     if not len(has):
         return float4(0, 0, 0, 1), int4(1, 1, 1), np.zeros(2, np.int32), np.zeros(1, np.int32)
-    pos = records[has, 0, :3].astype(np.float64)
-    lo = pos.min(axis=0) - rn[has].max()
-    ext = pos.max(axis=0) + rn[has].max() - lo
-    size = float(rn[has].max())
-    while np.prod(np.ceil(ext / size)) > MAX_CELLS:
-        size *= 1.25
-    dims = np.maximum(np.ceil(ext / size), 1).astype(np.int64)
-    idx = np.minimum(((pos - lo) / size).astype(np.int64), dims - 1)
-    cell = idx[:, 0] + dims[0] * (idx[:, 1] + dims[1] * idx[:, 2])
-    order = np.argsort(cell, kind='stable')
-    start = np.zeros(int(np.prod(dims)) + 1, np.int64)
-    np.cumsum(np.bincount(cell, minlength=int(np.prod(dims))), out=start[1:])
-    return (float4(*lo, size), int4(*dims), start.astype(np.int32),
-            has[order].astype(np.int32))
+    reach = float(rn[has].max())
+    origin, dims, start, order = hash_grid(records[has, 0, :3], reach, MAX_CELLS, pad=reach)
+    return origin, dims, start, has[order].astype(np.int32)
 
 
 def device_bytes(lights, receivers):
