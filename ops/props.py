@@ -48,11 +48,11 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
     sky_model: EnumProperty(
         name="Sky Model",
         description="How the sky's visibility is traced through the distance volume",
-        items=[('CONES', "Cones (talk)", "The talk's sum of distance samples along a few "
+        items=[('TRACED', "Traced", "Cones sphere-traced through the volume to the scene's "
+                "bounds: closed rooms are dark and openings let the sky in"),
+               ('CONES', "Cones (talk)", "The talk's sum of distance samples along a few "
                 "cones near the surface: fast, an ambient-occlusion look; enclosed spaces "
-                "come out too bright"),
-               ('TRACED', "Traced", "Cones sphere-traced through the volume to the scene's "
-                "bounds: closed rooms are dark and openings let the sky in")],
+                "come out too bright")],
         default=DEFAULT.sky_model,
     )
     k: FloatProperty(
@@ -81,8 +81,9 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
     )
     cones: IntProperty(
         name="Cones",
-        description="1 traces along the skewed normal only; more spread cones over "
-                    "the hemisphere for smoother, more accurate occlusion",
+        description="Cones over the hemisphere: more are smoother and more accurate, and "
+                    "cost in proportion (the talk's model: 1 traces along the skewed normal "
+                    "only)",
         default=DEFAULT.cones, min=1, soft_max=16, max=64,
     )
     cone_angle: FloatProperty(

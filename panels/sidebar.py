@@ -84,17 +84,17 @@ class VIEW3D_PT_volume_gi_sky(_MethodPanel, bpy.types.Panel):
         props, layout = self.split_layout(context)
         layout.prop(props, "resolution")
         layout.prop(props, "sky_model")
+        layout.prop(props, "cones")
+        layout.prop(props, "normal_offset")
         col = layout.column()
-        col.active = props.sky_model == 'CONES'  # the traced model reads cones and offset only
+        col.active = props.sky_model == 'CONES'  # the talk's knobs
         col.prop(props, "k")
         col.prop(props, "d0")
         col.prop(props, "steps")
         col.prop(props, "sky_skew")
-        col.prop(props, "cones")
         sub = col.column()
         sub.active = props.cones > 1
         sub.prop(props, "cone_angle")
-        col.prop(props, "normal_offset")
         col = layout.column(heading="Bleeding")
         col.prop(props, "bleeding", text="Colour")
         sub = col.column()

@@ -34,9 +34,8 @@ CYCLES_BUDGET = 90.0  # seconds: a sample count projected past this is not baked
 CYCLES_REPEAT, CYCLES_REPEAT_UNDER = 3, 5.0  # bakes shorter than this (s) are timed 3 times
 # Quality settings swept per method; the BakeSettings defaults are among them.
 SWEEPS = {
-    'SKY': [dict(resolution=r) for r in (48, 64, 96, 128, 192)] +
-           [dict(sky_model='TRACED', resolution=r, cones=c) for r, c in ((64, 16), (96, 16),
-                                                                        (128, 16), (128, 32))],
+    'SKY': [dict(resolution=r) for r in (64, 96, 128, 192)] + [dict(resolution=128, cones=32)] +
+           [dict(sky_model='CONES', cones=9, resolution=r) for r in (64, 128, 192)],
     'SLICES': [dict(slice_count=c, slice_resolution=r)
                for c, r in ((16, 128), (32, 256), (64, 256), (64, 512))],
     'VIEW_VOLUME': [dict(view_resolution=r, view_slice_count=s)

@@ -200,17 +200,19 @@ def sky_traced(level0, grid, points, normals, cones, start, hit, max_steps):
             u, phi = (c + 0.5) / cones, 2.39996322973 * c
             d = (np.sqrt(u) * (np.cos(phi) * t_axis + np.sin(phi) * b_axis)
                  + np.sqrt(1 - u) * n)
-            vis, t = np.ones(3), 0.0
+            vis, t, before = np.ones(3), 0.0, np.inf
             for _ in range(max_steps):
                 p = origin + t * d
                 if np.any(p < lo) or np.any(p > hi):
                     break
                 s = sample_level(level0, grid, 0, p[None])[0]
                 dist = -s[:3]
-                occ = np.clip(0.5 + 0.5 * (dist - hit * h) / (tan_half * max(t, h)), 0, 1)
+                occ = np.clip(0.5 + 0.5 * dist / (tan_half * max(t, h)), 0, 1)
                 occ = np.where(dist < hit * h, 0.0, occ)
                 plane = start * h + t * (d @ n) - 0.25 * h
-                vis = np.minimum(vis, np.where(dist >= plane, 1.0, occ))
+                if -s[3] <= before:
+                    vis = np.minimum(vis, np.where(dist >= plane, 1.0, occ))
+                before = -s[3]
                 if np.all(vis < 1e-3):
                     break
                 t += max(-s[3] - 0.5 * h, 0.5 * h)
@@ -222,31 +224,42 @@ def sky_traced(level0, grid, points, normals, cones, start, hit, max_steps):
 
 def covered(points, normals, tris, reach, touch, level0, grid, facing=-0.5, bary_eps=1e-5):
     """The covered kernel in numpy, every receiver against every triangle (Moller-Trumbore):
-    True where the segment P .. P + reach N meets a triangle beyond ``touch``, or touches one
-    facing it (N . n < ``facing``) with the SDF ``level0`` a voxel before or behind P inside."""
+    (covered (N,) bool, inward (N, 3)). Covered where the segment P .. P + reach N meets a
+    triangle beyond ``touch``, or touches one facing it (N . n < ``facing``) with the SDF
+    ``level0`` inside a voxel along N or -N from a voxel into P's own faces (those it is a
+    corner of that face its way); inward = the sum of those faces' centroids - P, along its
+    tangent plane, over the sum of their lengths."""
     p, d = np.asarray(points, np.float64), np.asarray(normals, np.float64)
     t = np.asarray(tris, np.float64)
     a, e1, e2 = t[:, 0], t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
     n = np.cross(e1, e2)
-    area2 = np.linalg.norm(n, axis=1)
-    n /= area2[:, None]
-    out = np.zeros(len(p), bool)
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    centroid = t.mean(axis=1)
+    hidden, inward = np.zeros(len(p), bool), np.zeros((len(p), 3))
     for i in range(len(p)):
         pv = np.cross(d[i], e2)
         det = np.einsum('ij,ij->i', e1, pv)
-        ok = np.abs(det) > 1e-4 * area2
+        dn = n @ d[i]
+        ok = np.abs(dn) > 1e-4
         det = np.where(ok, det, 1.0)
         tv = p[i] - a
         qv = np.cross(tv, e1)
         u, v = np.einsum('ij,ij->i', tv, pv) / det, (qv @ d[i]) / det
         s = np.einsum('ij,ij->i', e2, qv) / det
         inside = ok & (u >= -bary_eps) & (v >= -bary_eps) & (u + v <= 1 + bary_eps)
-        beside = p[i] + grid.h * np.array([d[i], -d[i]])
-        behind = sample_level(level0, grid, 0, beside)[:, 3].max() > 0
-        hit = ((s > touch) & (s <= reach)) | ((np.abs(s) <= touch) & (n @ d[i] < facing) &
-                                              behind)
-        out[i] = np.any(inside & hit)
-    return out
+        touching = inside & (np.abs(s) <= touch)
+        corner = np.linalg.norm(t - p[i], axis=2).min(axis=1) <= touch
+        own = touching & (dn > -facing) & corner
+        to = centroid[own] - p[i]
+        to -= np.outer(to @ d[i], d[i])
+        spread = np.linalg.norm(to, axis=1).sum()
+        inward[i] = to.sum(axis=0) / spread if spread > 0 else 0.0
+        hidden[i] = np.any(inside & (s > touch) & (s <= reach))
+        if not hidden[i] and np.any(touching & (dn < facing)):
+            q = p[i] + grid.h * inward[i]
+            beside = q + grid.h * np.array([d[i], -d[i]])
+            hidden[i] = sample_level(level0, grid, 0, beside)[:, 3].max() > 0
+    return hidden, inward
 
 
 def slice_bilinear(plane, g):

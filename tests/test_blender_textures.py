@@ -102,21 +102,23 @@ def test_texels_at_the_vertices_match_a_vertex_bake(bpy):
         step = 1.5 / 256 / np.linalg.norm(towards, axis=1, keepdims=True)
         texel = np.floor((uv + towards * np.minimum(step, 1)) * 256).astype(int)
         image = _pixels(bpy.data.images[f'{name}_VolumeGI_Sky'])
-        # Not the corners within 2 cm of the floor: texels between the sphere's pole, which
-        # touches the floor, and its lowest ring (1 cm up) are covered by the floor where
-        # the ring's corners are not (docs/design.md, Covered receivers).
+        # Not the corners within 5 cm of the floor, the sphere's two lowest rings: texels
+        # between its pole, which touches the floor, and the lowest ring (1 cm up) are
+        # covered by the floor where the ring's corners are not (docs/design.md, Covered
+        # receivers), and on the next ring (4 cm up) the sky doubles within the 2 cm
+        # between a corner and its texel.
         z = np.array([bpy.data.objects[name].matrix_world @ mesh.vertices[loop.vertex_index].co
                       for loop in mesh.loops])[:, 2]
-        ours.append(image[texel[:, 1], texel[:, 0], 0][z > 0.02])
-        theirs.append(corner.reshape(-1, 4)[:, 0][z > 0.02])
+        ours.append(image[texel[:, 1], texel[:, 0], 0][z > 0.05])
+        theirs.append(corner.reshape(-1, 4)[:, 0][z > 0.05])
     ours, theirs = np.concatenate(ours), np.concatenate(theirs)
     # Each texel is lit within two texels (1/128 of the UV square) of its corner: close, but
     # not the same point where the light changes fast.
     gap = np.abs(ours - theirs) / theirs.mean()
     print(f"texel - corner over the mean: median {np.median(gap):.4f}, "
           f"95 % {np.percentile(gap, 95):.4f}, worst {gap.max():.4f}")
-    # Measured: median 0.0029, 95 % 0.083, worst 0.142, the worst on the sphere's lowest
-    # rings, where the light doubles within a few centimetres.
+    # Measured: median 0.0009, 95 % 0.014, worst 0.125, the worst on the sphere's lowest
+    # rings left in, where the light changes fast.
     assert np.median(gap) < 0.01 and np.percentile(gap, 95) < 0.12 and gap.max() < 0.2
 
 

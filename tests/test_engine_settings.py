@@ -47,7 +47,9 @@ WALL_FACE = slice(9, 14)
 
 
 def sky(**settings):
-    return bake(SKY, **dict(dict(method='SKY', resolution=48), **settings)).colors
+    """The talk's model unless told: k, d0, steps, skew and the cone angle shape only it."""
+    return bake(SKY, **dict(dict(method='SKY', resolution=48, sky_model='CONES', cones=9),
+                            **settings)).colors
 
 
 def window_room(size=6.0, wall=0.2, height=2.0, window=(-0.4, 0.4, 0.8, 1.4)):
@@ -103,8 +105,8 @@ def check_sky_skew():
     wall = primitives.box((-0.2, -2, 0), (0.0, 2, 2.0), 4)
     tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)), wall])
     scene = SceneData(tris, np.full((len(tris), 3), 0.8), [[0.0, 0.0, 0.3]], [[1.0, 0, 0]])
-    flat, up = (bake(scene, method='SKY', resolution=64, cones=1, sky_skew=skew).colors[0, 1]
-                for skew in (0.0, 1.0))
+    flat, up = (bake(scene, method='SKY', resolution=64, sky_model='CONES', cones=1,
+                     sky_skew=skew).colors[0, 1] for skew in (0.0, 1.0))
     assert up > flat + 0.1, (flat, up)
 
 
@@ -137,13 +139,16 @@ def check_normal_offset():
 
 
 def check_resolution():
-    # Voxels along the longest side: the grid's longest axis has that many (margin included),
-    # and since trace distances are in voxels the bake changes with it (issue: sky reach in
-    # metres).
-    coarse = bake(SKY, method='SKY', resolution=32)
-    fine = bake(SKY, method='SKY', resolution=96)
-    assert max(coarse.info['dims']) == 32 and max(fine.info['dims']) == 96
-    assert np.abs(fine.colors - coarse.colors).mean() > 0.05
+    # Voxels along the longest side: the grid's longest axis has that many (margin included).
+    # The talk's trace distances are in voxels, so its bake changes with the resolution; the
+    # traced cones run to the bounds and change less.
+    change = {}
+    for model in ('CONES', 'TRACED'):
+        coarse = bake(SKY, method='SKY', resolution=32, sky_model=model)
+        fine = bake(SKY, method='SKY', resolution=96, sky_model=model)
+        assert max(coarse.info['dims']) == 32 and max(fine.info['dims']) == 96
+        change[model] = float(np.abs(fine.colors - coarse.colors).mean())
+    assert change['CONES'] > 0.05 and 0.002 < change['TRACED'] < change['CONES'], change
 
 
 def check_bleeding():

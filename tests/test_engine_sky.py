@@ -50,7 +50,7 @@ def test_trace_kernel_matches_numpy(cones, bleed, skew):
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
     s = BakeSettings(cones=cones, bleeding=bleed, sky_skew=skew, steps=6, k=0.2)
     got = sky.sky_visibility(e.queue, e.program('sky'), pyr, pts[pick].astype(np.float32),
-                             nrm.astype(np.float32), s)
+                             nrm.astype(np.float32), s)[:, :3]
     expected = ref.sky_visibility(levels, grid, pts[pick], nrm, s)
     # float32 and -cl-fast-relaxed-math against float64 numpy: measured max 1e-6.
     ref.compare(f'sky_trace_{cones}', got, expected, max_abs=1e-4)
@@ -70,8 +70,8 @@ def test_traced_kernel_matches_numpy(bleed):
     s = BakeSettings(sky_model='TRACED', cones=8, bleeding=bleed)
     got = sky.traced_visibility(e.queue, e.program('sky'), pyr, pts[pick].astype(np.float32),
                                 nrm.astype(np.float32), s)
-    expected = ref.sky_traced(level0, grid, pts[pick], nrm, 8, sky.TRACE_HIT + s.normal_offset,
-                              sky.TRACE_HIT, 4 * max(grid.dims))
+    expected = ref.sky_traced(level0, grid, pts[pick], nrm, 8, s.normal_offset, sky.TRACE_HIT,
+                              4 * max(grid.dims))
     # float32 and relaxed maths against float64; a step's length follows the sampled
     # distance, so rounding could move later steps: measured max 3.2e-6, mean 6e-7.
     ref.compare(f'sky_traced_{bleed}', got, expected, max_abs=1e-4, mean_abs=1e-5)
@@ -95,7 +95,7 @@ def test_crease_is_darker_than_open_floor():
     pts = np.array([[0, -1.78, 0.0], [0, -1.5, 0.0], [0, -1.0, 0], [0, 1.5, 0.0]])
     nrm = np.tile([0.0, 0, 1], (4, 1))
     # Five steps reach 16 voxels: the crease is inside that reach, the open point outside it.
-    c = bake(tris, pts, nrm, steps=5).colors[:, 0]
+    c = bake(tris, pts, nrm, sky_model='CONES', cones=9, steps=5).colors[:, 0]
     assert c[0] < c[1] < c[2] <= c[3] + 1e-6, c
     assert c[0] < 0.75 * c[3]
     assert c[3] > 0.98
@@ -122,7 +122,7 @@ def covering_scene():
     tris = np.concatenate([box_on_floor(), plate, sheet, sheet[:, ::-1]])
     pts = np.array([[0.1, 0.2, 0.0], [0.3, -0.1, 0.0], [0.1, 0.2, 0.0], [1.3, 0.0, 0.0],
                     [-1.2, 0.0, 0.0], [0.0, 0.5, 0.5], [0.0, 0.0, 1.0], [1.3, 0.0, 0.03],
-                    [-1.1, 1.1, 0.5]])
+                    [-1.05, 1.0, 0.5]])
     nrm = np.array([[0, 0, -1.0], [0, 0, -1], [0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 1, 0],
                     [0, 0, 1], [0, 0, 1], [0, 0, 1]])
     rng = np.random.default_rng(11)
@@ -141,13 +141,33 @@ def test_covered_kernel_matches_numpy():
     pyr = sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
                             np.full((len(tris), 3), 0.8, np.float32), grid, 0.0)
     reach, touch = 0.01, 1e-4
-    got = sky.covered(e.queue, e.program('sky'), pyr, tris.astype(np.float32),
-                      pts.astype(np.float32), nrm.astype(np.float32), reach, touch)
-    expected = ref.covered(pts, nrm, tris, reach, touch,
-                           pyr.level_array(e.queue, 0).astype(np.float64), grid)
+    got, inward = sky.covered(e.queue, e.program('sky'), pyr, tris.astype(np.float32),
+                              pts.astype(np.float32), nrm.astype(np.float32), reach, touch)
+    expected, expected_inward = ref.covered(pts, nrm, tris, reach, touch,
+                                            pyr.level_array(e.queue, 0).astype(np.float64), grid)
     assert list(got[:9]) == [True, True, True, True, False, False, False, False, False]
     assert expected[9:].sum() > 100 and (~expected[9:]).sum() > 100  # both kinds at random
     assert (got != expected).sum() == 0, np.flatnonzero(got != expected)
+    # The direction into a receiver's own faces (and how one-sided they lie): float32
+    # against float64, measured max 1e-7.
+    ref.compare('covered_inward', inward, expected_inward, max_abs=1e-5, mask=~expected)
+
+
+def test_inward_points_from_an_edge_into_its_own_face():
+    """A corner of a floor where it meets a wall: its faces lie on one side of it."""
+    floor = primitives.plane((0, 0, 0), (2, 2), (2, 2))
+    wall = primitives.plane((0, 0, 0), (2, 2), (2, 2))[:, :, [2, 1, 0]] + [-1.0, 0, 1.0]
+    tris = np.concatenate([floor, wall])
+    e = ref.engine()
+    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 32, 3)
+    pyr = sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
+                            np.full((len(tris), 3), 0.8, np.float32), grid, 0.0)
+    pts = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], np.float32)  # edge, middle
+    nrm = np.array([[0, 0, 1.0], [0, 0, 1.0]], np.float32)
+    _, inward = sky.covered(e.queue, e.program('sky'), pyr, tris.astype(np.float32), pts, nrm,
+                            0.01, 1e-4)
+    assert inward[0, 0] > 0.5 and abs(inward[0, 2]) < 1e-5
+    assert np.abs(inward[1]).max() < 1e-5  # faces all round it
 
 
 @pytest.mark.parametrize('model', ['CONES', 'TRACED'])
@@ -169,11 +189,12 @@ def red_and_white_walls():
     return tris, albedo, pts, np.tile([0.0, 0, 1], (3, 1))
 
 
-def test_white_floor_beside_red_wall_turns_red_with_bleeding():
+@pytest.mark.parametrize('model', ['CONES', 'TRACED'])
+def test_white_floor_beside_red_wall_turns_red_with_bleeding(model):
     tris, albedo, pts, nrm = red_and_white_walls()
-    plain = bake(tris, pts, nrm, albedo, cones=5).colors
+    plain = bake(tris, pts, nrm, albedo, sky_model=model, cones=5).colors
     assert np.allclose(plain[:, 0], plain[:, 1]) and np.allclose(plain[:, 1], plain[:, 2])
-    bled = bake(tris, pts, nrm, albedo, cones=5, bleeding=True).colors
+    bled = bake(tris, pts, nrm, albedo, sky_model=model, cones=5, bleeding=True).colors
     near = bled[0]
     assert near[0] > near[1] + 0.05 and near[0] > near[2] + 0.05, near
     assert near[0] - near[1] > bled[1, 0] - bled[1, 1] >= 0, "the tint fades away from the wall"
@@ -185,10 +206,12 @@ def test_changing_trace_settings_reuses_the_volume():
     pts, nrm = face_points(tris)
     e = Engine()
     scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, nrm)
-    first = e.bake(scene, BakeSettings(resolution=40))
+    talk = BakeSettings(resolution=40, sky_model='CONES', cones=9)
+    first = e.bake(scene, talk)
     assert not first.info['cached'] and 'voxelise' in first.timings
-    for change in (dict(k=0.3), dict(sky_skew=0.1), dict(steps=4), dict(cones=1)):
-        again = e.bake(scene, BakeSettings(resolution=40, **change))
+    for change in (dict(k=0.3), dict(sky_skew=0.1), dict(steps=4), dict(cones=1),
+                   dict(sky_model='TRACED'), dict(sky_model='TRACED', cones=4)):
+        again = e.bake(scene, talk.replace(**change))
         assert again.info['cached'] and 'voxelise' not in again.timings, change
         assert not np.allclose(again.colors, first.colors), change
     moved = SceneData(tris + [0, 0, 0.01], scene.triangle_albedo, pts, nrm)

@@ -25,15 +25,16 @@ class BakeSettings:
                     area lights with soft shadows) or 'VIEW_VOLUME' (many lights, unshadowed,
                     through a volume that follows the camera)
     resolution:     voxels along the longest axis of the occluders' bounds
-    sky_model:      SKY: 'CONES', the talk's sum of SDF samples along a few cones (k, d0,
-                    steps, skew and cone angle shape it), or 'TRACED': cones sphere-traced
-                    through the SDF to the scene's bounds (enclosed spaces are dark)
+    sky_model:      SKY: 'TRACED' (the default: cones sphere-traced through the SDF to the
+                    scene's bounds, so enclosed spaces are dark; chosen on the scene suite,
+                    docs/design.md) or 'CONES', the talk's sum of SDF samples along a few
+                    cones (k, d0, steps, skew and cone angle shape only it)
     k:              extinction per voxel of summed (SDF + d), the talk's k
     d0:             first sample distance along the skewed normal, voxels; then doubles
     steps:          samples per cone; sample i reads pyramid level i
     sky_skew:       bends traces toward +Z: N' = normalize(N + skew Z) (1 tilts a wall's 45 deg)
-    cones:          1 traces N' only; more spread cones over the hemisphere around N'
-    cone_angle:     angle between N' and the outer cones, degrees
+    cones:          cones over the hemisphere (CONES: 1 traces N' only, the rest on a ring)
+    cone_angle:     CONES: angle between N' and the outer cones, degrees
     normal_offset:  start each trace this far along N, voxels, against self-occlusion
     bleeding:       per-channel SDFs offset by albedo (fake bounce light)
     bleed_strength: SDF offset per unit albedo, voxels
@@ -60,12 +61,12 @@ class BakeSettings:
 
     method: str = 'SKY'
     resolution: int = 128
-    sky_model: str = 'CONES'
+    sky_model: str = 'TRACED'
     k: float = 0.06
     d0: float = 1.0
     steps: int = 7
     sky_skew: float = 0.3
-    cones: int = 9
+    cones: int = 16
     cone_angle: float = 45.0
     normal_offset: float = 0.5
     bleeding: bool = False

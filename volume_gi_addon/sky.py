@@ -14,7 +14,9 @@ from .clctx import float4, int4, padded, upload, xyz0, LOCAL_SIZE
 from .result import BakeResult, silent
 
 SIZE_SETTING, SIZE_LABEL = 'resolution', 'Resolution'
-TRACE_HIT = 1.0  # TRACED: every surface counts as this many voxels thick
+TRACE_HIT = 0.6  # TRACED: a cone whose axis comes this near a surface (voxels) is blocked
+TRACE_INWARD = 1.0  # TRACED: a corner or edge starts this far into its own surface, voxels
+MAX_TINT = 4.0  # TRACED with bleeding: the talk's tint, bled over plain visibility, at most
 # covered(): a surface this many voxels from a receiver touches it; one crossing its normal
 # within COVER_REACH voxels covers it. The triangles are hashed by cells COVER_CELL times their
 # median longest edge, within [COVER_MIN_CELL, 1] voxels.
@@ -73,20 +75,31 @@ def bake(scene, settings, engine, progress=silent):
         kept.key = key
     progress(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
     t1 = time.perf_counter()
-    trace = sky_visibility if settings.sky_model == 'CONES' else traced_visibility
-    visibility = trace(engine.queue, engine.program('sky'), kept.items['pyramid'],
-                       scene.receiver_points, scene.receiver_normals, settings)
-    result.timings['trace'] = time.perf_counter() - t1
-    t1 = time.perf_counter()
     receivers = hashlib.blake2b(scene.receiver_points.tobytes() +
                                 scene.receiver_normals.tobytes(), digest_size=16).hexdigest()
     if kept.state.get('covered', (None,))[0] != receivers:  # kept with the pyramid
-        kept.state['covered'] = receivers, covered(
+        kept.state['covered'] = receivers, *covered(
             engine.queue, engine.program('sky'), kept.items['pyramid'], scene.triangles,
             scene.receiver_points, scene.receiver_normals, COVER_REACH * grid.h, TOUCH * grid.h)
-    hidden = kept.state['covered'][1]
-    visibility[hidden] = 0.0
+    _, hidden, inward = kept.state['covered']
     result.timings['covered'] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    talk = None
+    if settings.sky_model == 'CONES' or bleed:
+        talk = sky_visibility(engine.queue, engine.program('sky'), kept.items['pyramid'],
+                              scene.receiver_points, scene.receiver_normals, settings)
+    if settings.sky_model == 'CONES':
+        visibility = talk[:, :3]
+    else:
+        starts = scene.receiver_points + np.float32(TRACE_INWARD * grid.h) * inward
+        visibility = traced_visibility(engine.queue, engine.program('sky'),
+                                       kept.items['pyramid'], starts.astype(np.float32),
+                                       scene.receiver_normals, settings)
+        if bleed:  # the talk's tint: its bled visibility over its plain one
+            visibility = visibility * np.minimum(
+                talk[:, :3] / np.maximum(talk[:, 3:], 1e-6), MAX_TINT)
+    result.timings['trace'] = time.perf_counter() - t1
+    visibility[hidden] = 0.0
     result.info['covered'] = int(hidden.sum())
     outside = ~np.all((scene.receiver_points >= grid.origin) &
                       (scene.receiver_points <= grid.upper), axis=1)
@@ -103,7 +116,7 @@ def bake(scene, settings, engine, progress=silent):
 
 def _per_receiver(queue, kernel, pyramid, points, normals, *args):
     """Run a trace kernel of signature (points, normals, n, pyramid, levels, *args, out) over
-    the receivers; returns its (N, 3) float32 output."""
+    the receivers; returns its (N, 4) float32 output."""
     ctx = queue.context
     n = len(points)
     points_buf, normals_buf = upload(ctx, xyz0(points)), upload(ctx, xyz0(normals))
@@ -114,7 +127,7 @@ def _per_receiver(queue, kernel, pyramid, points, normals, *args):
     cl.enqueue_copy(queue, out, out_buf)
     for buf in (points_buf, normals_buf, out_buf):
         buf.release()
-    return out[:, :3]
+    return out
 
 
 def covered(queue, program, pyramid, triangles, points, normals, reach, touch):
@@ -164,14 +177,19 @@ def covered(queue, program, pyramid, triangles, points, normals, reach, touch):
                         float4(*grid.origin, grid.h), float4(*grid.upper))
     for buf in (tris, counts, start_buf, entries, frames):
         buf.release()
-    return out[:, 0] > 0
+    length = np.linalg.norm(out[:, :3], axis=1, keepdims=True)
+    spread = out[:, 3:]
+    share = np.where(spread > 0, length / np.maximum(spread, 1e-30), 0.0)
+    return out[:, 3] < 0, np.where(length > 0, out[:, :3] / np.maximum(length, 1e-30), 0.0) * share
 
 
 def sky_visibility(queue, program, pyramid, points, normals, settings):
-    """Per-channel sky visibility in [0, 1] of each receiver.
+    """Per-channel sky visibility in [0, 1] of each receiver, the talk's model (kernel
+    'sky_trace').
 
     points, normals: (N, 3) float32 world positions (metres) and unit normals. Channels are
-    red, green, blue; they differ only with colour bleeding. Returns (N, 3) float32.
+    red, green, blue, then the plain SDF's; the first three differ from it only with colour
+    bleeding. Returns (N, 4) float32.
     """
     grid = pyramid.grid
     return _per_receiver(queue, program.sky_trace, pyramid, points, normals,
@@ -186,10 +204,10 @@ def sky_visibility(queue, program, pyramid, points, normals, settings):
 def traced_visibility(queue, program, pyramid, points, normals, settings):
     """Per-channel sky visibility in [0, 1] of each receiver from ``settings.cones`` cones
     sphere-traced through the SDF to the grid's bounds (kernel 'sky_traced'), starting
-    TRACE_HIT + normal_offset voxels off the surface. Same shapes as sky_visibility."""
+    normal_offset voxels off the surface. Same shapes as sky_visibility."""
     grid = pyramid.grid
     return _per_receiver(queue, program.sky_traced, pyramid, points, normals,
                          float4(*grid.origin, grid.h), float4(*grid.upper),
                          np.int32(settings.cones),
-                         np.float32(TRACE_HIT + settings.normal_offset), np.float32(TRACE_HIT),
-                         np.int32(4 * max(grid.dims)))
+                         np.float32(settings.normal_offset), np.float32(TRACE_HIT),
+                         np.int32(4 * max(grid.dims)))[:, :3]

@@ -37,7 +37,8 @@ inline float4 sample_level(__global const float4 *pyramid, __global const int4 *
  * tilting a cone toward the sky does not make a flat surface shade itself. Each cone gives
  * exp(-k * sum max(0, excess)) per channel; cones are averaged with weight N.dir, which
  * approaches cosine-weighted sky visibility (Cycles' diffuse direct bake under a uniform sky).
- * out.xyz = visibility per channel (multiply by the sky colour on the host). */
+ * out.xyz = visibility per channel (multiply by the sky colour on the host), out.w the same
+ * from the plain SDF (no colour bleeding). */
 __kernel void sky_trace(__global const float4 *points, __global const float4 *normals, int n,
                         __global const float4 *pyramid, __global const int4 *levels,
                         int level_count, float4 origin_h, float4 grid_hi, float k, float d0,
@@ -57,7 +58,7 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
     float3 T = (float3)(1.0f + sgn * axis.x * axis.x * a, sgn * b, -sgn * axis.x);
     float3 B = (float3)(b, sgn + axis.y * axis.y * a, -axis.y);
     float cone_sin = sqrt(max(0.0f, 1.0f - cone_cos * cone_cos));
-    float3 total = (float3)(0.0f);
+    float4 total = (float4)(0.0f);
     float weight = 0.0f;
     for (int c = 0; c < cones; ++c) {
         float3 dir = axis;
@@ -67,12 +68,12 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
         }
         float facing = dot(dir, N);
         if (facing <= 0.0f) continue;
-        float3 excess = (float3)(0.0f);
+        float4 excess = (float4)(0.0f);
         float d = d0;
         for (int i = 0; i < steps; ++i, d *= 2.0f) {
             float4 s = sample_level(pyramid, levels, min(i, level_count - 1), origin_h,
                                     grid_hi.xyz, P + (d * h) * dir);
-            excess += fmax(s.xyz / h + offset + d * facing, 0.0f);
+            excess += fmax(s / h + offset + d * facing, 0.0f);
         }
         total += facing * exp(-k * excess);
         weight += facing;
@@ -82,20 +83,23 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
      * on an open surface S(P) = -offset, inside something it is higher. CONTACT_K = 4 per
      * voxel of excess (measured on the demo scene: relative RMSE vs Cycles 0.296 -> 0.259). */
     float4 start = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, P);
-    float3 contact = exp(-CONTACT_K * fmax(start.xyz / h + offset, 0.0f));
-    out[gid] = (float4)(weight > 0.0f ? contact * total / weight : (float3)(0.0f), 1.0f);
+    float4 contact = exp(-CONTACT_K * fmax(start / h + offset, 0.0f));
+    out[gid] = weight > 0.0f ? contact * total / weight : (float4)(0.0f);
 }
 
 /* Long-range sky visibility (docs/design.md, Traced cones). `cones` cones about
  * the receiver's normal, cosine-distributed (a fixed spiral: cone c at u = (c + 1/2)/cones,
  * phi = c * golden angle), each of the half-angle that tiles the hemisphere, are sphere
  * traced through the finest SDF level until they leave the grid, where the sky is. A cone's
- * visibility is the least over its steps of (d - hit) / (t tan), d the distance to the
- * nearest surface (every surface, open sheets included, counts as `hit` voxels thick): the
- * cone occlusion of Unreal's distance-field AO, but run to the scene's bounds, so a closed
- * room is dark however large. A step where no surface is nearer than the receiver's own
- * tangent plane occludes nothing (grazing cones would otherwise shade a flat floor). Steps are d - h/2 long (at least h/2): with distances good to
- * about h/2 no step crosses a surface. Channels: the SDF's colour-bled distances. */
+ * visibility is the least over its steps of the share of its disc (radius t tan) beyond the
+ * nearest surface, 1/2 + 1/2 d / (t tan), and 0 where its axis comes within `hit` voxels of
+ * one (so distances, good to about half a voxel beside a sheet, do not let it slip through):
+ * the cone occlusion of distance-field AO, but run to the scene's bounds, so a closed room
+ * is dark however large. Steps occlude only while the cone closes on the nearest surface
+ * (the distance does not grow): a cone leaving a surface it starts beside is not shaded by
+ * it. A step where no surface is nearer than the receiver's own tangent plane occludes
+ * nothing (grazing cones would otherwise shade a flat floor). Steps are d - h/2 long (at
+ * least h/2), so none crosses a surface. Channels: the SDF's colour-bled distances. */
 __kernel void sky_traced(__global const float4 *points, __global const float4 *normals, int n,
                          __global const float4 *pyramid, __global const int4 *levels,
                          float4 origin_h, float4 grid_hi, int cones, float start, float hit,
@@ -120,7 +124,7 @@ __kernel void sky_traced(__global const float4 *points, __global const float4 *n
         float r = sqrt(u);
         float3 dir = r * cos(phi) * T + r * sin(phi) * B + sqrt(1.0f - u) * N;
         float3 vis = (float3)(1.0f);
-        float t = 0.0f;
+        float t = 0.0f, before = FAR_AWAY;
         for (int i = 0; i < max_steps; ++i) {
             float3 p = P + t * dir;
             if (any(p < lo) || any(p > hi3)) break;
@@ -129,11 +133,11 @@ __kernel void sky_traced(__global const float4 *points, __global const float4 *n
             /* No nearer than the receiver's own tangent plane: nothing but its own surface
              * (or one curving away) is there, which must not shade it. */
             float plane = start * h + t * dot(dir, N) - 0.25f * h;
-            /* The share of the cone's disc (radius t tan) beyond a surface d - hit from its
-             * axis: a half the axis touches it, none once the axis is in it. */
-            float3 occ = clamp(0.5f + 0.5f * (d - hit * h) / (tan_half * fmax(t, h)), 0.0f, 1.0f);
+            float3 occ = clamp(0.5f + 0.5f * d / (tan_half * fmax(t, h)), 0.0f, 1.0f);
             occ = select(occ, (float3)(0.0f), isless(d, (float3)(hit * h)));
-            vis = fmin(vis, select(occ, (float3)(1.0f), isgreaterequal(d, (float3)(plane))));
+            if (-s.w <= before)
+                vis = fmin(vis, select(occ, (float3)(1.0f), isgreaterequal(d, (float3)(plane))));
+            before = -s.w;
             if (all(vis < 1e-3f)) break;
             t += fmax(-s.w - 0.5f * h, 0.5f * h);
         }
@@ -194,8 +198,11 @@ __kernel void cover_cells(__global const float *tris, int n_tris, float4 origin_
  * Own faces contain P but face its way; a sheet's reversed twin faces it with no solid on
  * either side. The segment is walked in steps of half a cell; the triangles were padded by
  * a quarter cell, so every triangle it meets is in the cell of a step. frames: per triangle
- * its corner a, edges b - a and c - a and unit normal, float4s. out[r].x = 1 when covered,
- * else 0. */
+ * its corner a, edges b - a and c - a and unit normal, float4s. out[r].w = -1 when covered;
+ * else out[r].xyz = the sum, over the faces P is a corner of that face its way (its own), of
+ * their centroids - P along its tangent plane, and .w the sum of those vectors' lengths:
+ * the ratio is 0 inside a surface and 1 where all its faces lie to one side (an edge or
+ * corner of a sheet); a point inside a face (a texel) has none. */
 #define CONTACT_FACING -0.5f
 #define BARY_EPS 1e-5f
 __kernel void covered(__global const float4 *points, __global const float4 *normals, int n,
@@ -209,6 +216,9 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
     float3 p = points[r].xyz, d = normals[r].xyz;
     int steps = (int)ceil(reach / (0.5f * origin_size.w));
     int hit = 0, last = -1;
+    float3 inward = (float3)(0.0f);
+    float spread = 0.0f;
+    int contact = 0;
     for (int k = 0; k <= steps && !hit; ++k) {
         float3 q = p + (reach * (float)k / (float)max(steps, 1)) * d;
         int3 c = clamp(convert_int3(floor((q - origin_size.xyz) / origin_size.w)), 0,
@@ -228,12 +238,28 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
             float u = dot(tv, pv) / det, v = dot(d, qv) / det, s = dot(e2, qv) / det;
             if (u < -BARY_EPS || v < -BARY_EPS || u + v > 1.0f + BARY_EPS) continue;
             if (s > touch && s <= reach) hit = 1;
-            else if (fabs(s) <= touch && dn < CONTACT_FACING) {
-                float3 side = origin_h.w * d;
-                hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, p - side).w > 0.0f
-                   || sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, p + side).w > 0.0f;
-            }
+            else if (fabs(s) <= touch && dn > -CONTACT_FACING && k == 0) {
+                /* One of its own faces; those it is a corner of say which way they lie. */
+                float corner = fmin(fmin(dot(tv, tv), dot(tv - e1, tv - e1)),
+                                    dot(tv - e2, tv - e2));
+                if (corner <= touch * touch) {
+                    float3 to = a + (e1 + e2) / 3.0f - p;
+                    to -= dot(to, d) * d;  /* along its tangent plane */
+                    inward += to;
+                    spread += length(to);
+                }
+            } else if (fabs(s) <= touch && dn < CONTACT_FACING)
+                contact = 1;
         }
     }
-    out[r] = (float4)((float)hit, 0.0f, 0.0f, 0.0f);
+    /* A solid beside the point, looked for a voxel along N and -N from a voxel into
+     * its own surface (at an edge of a box's base the point itself lies on the side faces). */
+    if (!hit && contact) {
+        /* inward / spread: the unit direction into its surface times how one-sided it is */
+        float3 q = spread > 0.0f ? p + (origin_h.w / spread) * inward : p;
+        float3 side = origin_h.w * d;
+        hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q - side).w > 0.0f ||
+              sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q + side).w > 0.0f;
+    }
+    out[r] = (float4)(inward, hit ? -1.0f : spread);
 }
