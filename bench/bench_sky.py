@@ -18,9 +18,9 @@ from tools.cycles import bake_diffuse_direct
 
 RESULTS = ROOT / 'bench' / 'results' / 'sky.json'
 CHART = ROOT / 'docs' / 'sky_speed_accuracy.png'
-STAGES = ('prepare', 'voxelise', 'sdf', 'pyramid', 'trace', 'total')
+STAGES = ('prepare', 'voxelise', 'sdf', 'pyramid', 'covered', 'trace', 'total')
 SWEEP_RESOLUTIONS = (32, 48, 64, 96, 128, 192)
-SWEEP_CONES = (1, 9)
+SWEEP_MODELS = (('TRACED', 16), ('CONES', 9))  # (sky model, cones): the default first
 CYCLES_SAMPLES = (4, 16, 64, 256)
 REFERENCE_SAMPLES = 1024
 
@@ -45,9 +45,9 @@ def stage_medians(engine, scene, settings, runs):
 
 
 def rebake_median(engine, scene, settings, runs):
-    """Median total of bakes that change only k, skew or steps (volume reused)."""
+    """Median total of bakes that change only the cones, the offset or k (volume reused)."""
     engine.bake(scene, settings)
-    changes = [dict(k=settings.k * 1.5), dict(sky_skew=0.1), dict(steps=settings.steps - 1)]
+    changes = [dict(cones=settings.cones - 2), dict(normal_offset=0.4), dict(k=settings.k * 1.5)]
     totals = []
     for i in range(runs):
         result = engine.bake(scene, settings.replace(**changes[i % len(changes)]))
@@ -89,7 +89,7 @@ def main():
     default = engine_mod.BakeSettings()
     results = {'machine': {'cpu_count': os.cpu_count(), 'platform': platform.platform()},
                'runs': args.runs, 'settings': {k: getattr(default, k) for k in
-                                               ('k', 'd0', 'steps', 'sky_skew', 'cones')},
+                                               ('sky_model', 'cones', 'normal_offset')},
                'scenes': {}}
     for name in ('demo', 'cornell', 'dense'):
         objects = getattr(scenes, name)(bpy)
@@ -118,8 +118,8 @@ def main():
 
 
 def accuracy_sweep(bpy, objects, scene, capture, engine, default, engine_mod, runs):
-    """Relative RMSE against a 1024-sample Cycles bake, for Volume GI at several resolutions
-    and cone counts, and for Cycles itself at fewer samples; each with its median time."""
+    """Relative RMSE against a 1024-sample Cycles bake, for Volume GI's sky models at several
+    resolutions, and for Cycles itself at fewer samples; each with its median time."""
     import numpy as np
     captured = capture(bpy.context.evaluated_depsgraph_get(), only_selected=False)
     stack = lambda per_object: np.concatenate([per_object[r.object.name]
@@ -132,15 +132,16 @@ def accuracy_sweep(bpy, objects, scene, capture, engine, default, engine_mod, ru
         baked, seconds = bake_diffuse_direct(bpy, objects, samples=samples, seed=1)
         out['cycles'].append({'samples': samples, 'seconds': seconds,
                               'relative_rmse': relative_rmse(stack(baked), reference)})
-    for cones in SWEEP_CONES:
+    for model, cones in SWEEP_MODELS:
         for res in SWEEP_RESOLUTIONS:
-            settings = default.replace(resolution=res, cones=cones)
+            settings = default.replace(resolution=res, sky_model=model, cones=cones)
             times = []
             for _ in range(max(1, runs // 2)):
                 engine.release()
                 result, seconds = timed(lambda: engine.bake(scene, settings))
                 times.append(seconds)
-            out['volume_gi'].append({'resolution': res, 'cones': cones, 'seconds': median(times),
+            out['volume_gi'].append({'resolution': res, 'model': model, 'cones': cones,
+                                     'seconds': median(times),
                                      'relative_rmse': relative_rmse(
                                          captured.to_domain(result.colors), reference)})
     return out
@@ -160,7 +161,7 @@ def print_scene(name, row):
         print(f"  Cycles {entry['samples']:4d} spp: {entry['seconds']:6.2f} s  "
               f"rel. RMSE {entry['relative_rmse']:.3f}")
     for entry in row.get('accuracy', {}).get('volume_gi', []):
-        print(f"  Volume GI res {entry['resolution']:3d} cones {entry['cones']}: "
+        print(f"  Volume GI {entry['model']} res {entry['resolution']:3d} cones {entry['cones']}: "
               f"{entry['seconds']:6.3f} s  rel. RMSE {entry['relative_rmse']:.3f}")
 
 
@@ -172,10 +173,10 @@ def chart(results):
     fig, axes = plt.subplots(1, len(names), figsize=(6 * len(names), 4.4), squeeze=False)
     for ax, name in zip(axes[0], names):
         acc = results['scenes'][name]['accuracy']
-        for cones, marker in zip(SWEEP_CONES, 'os'):
-            labelled_line(ax, [e for e in acc['volume_gi'] if e['cones'] == cones], 'seconds',
+        for (model, cones), marker in zip(SWEEP_MODELS, 'os'):
+            labelled_line(ax, [e for e in acc['volume_gi'] if e['model'] == model], 'seconds',
                           'relative_rmse', lambda e: str(e['resolution']), marker=marker,
-                          label=f"Volume GI, {cones} cone{'s' * (cones > 1)}")
+                          label=f"Volume GI, {model.lower()}, {cones} cones")
         cycles_line(ax, acc['cycles'])
         row = results['scenes'][name]
         ax.set_xscale('log')

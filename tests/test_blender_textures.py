@@ -83,6 +83,10 @@ def test_islands_and_their_margin_are_lit_and_nothing_beyond(bpy):
 
 def test_texels_at_the_vertices_match_a_vertex_bake(bpy):
     props = _scene(bpy, size=256, margin=2)
+    # 3 cm voxels (resolution 128 over the 4 m floor), where this was measured: with 4 cm
+    # ones (96, the default) the sky near the sphere's contact changes over fewer texels and
+    # the worst texel is 0.30 of the mean from its corner.
+    props.resolution = 128
     assert bpy.ops.volume_gi.bake() == {'FINISHED'}
     props.target, props.domain = 'VERTEX_COLORS', 'CORNER'
     assert bpy.ops.volume_gi.bake() == {'FINISHED'}

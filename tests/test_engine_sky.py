@@ -192,9 +192,12 @@ def red_and_white_walls():
 @pytest.mark.parametrize('model', ['CONES', 'TRACED'])
 def test_white_floor_beside_red_wall_turns_red_with_bleeding(model):
     tris, albedo, pts, nrm = red_and_white_walls()
-    plain = bake(tris, pts, nrm, albedo, sky_model=model, cones=5).colors
+    # Resolution 128: the talk's trace (which gives the tint) reaches 2 m, short of the far
+    # point 2.5 m from the wall.
+    plain = bake(tris, pts, nrm, albedo, sky_model=model, cones=5, resolution=128).colors
     assert np.allclose(plain[:, 0], plain[:, 1]) and np.allclose(plain[:, 1], plain[:, 2])
-    bled = bake(tris, pts, nrm, albedo, sky_model=model, cones=5, bleeding=True).colors
+    bled = bake(tris, pts, nrm, albedo, sky_model=model, cones=5, resolution=128,
+                bleeding=True).colors
     near = bled[0]
     assert near[0] > near[1] + 0.05 and near[0] > near[2] + 0.05, near
     assert near[0] - near[1] > bled[1, 0] - bled[1, 1] >= 0, "the tint fades away from the wall"

@@ -60,7 +60,7 @@ class BakeSettings:
     """
 
     method: str = 'SKY'
-    resolution: int = 128
+    resolution: int = 96
     sky_model: str = 'TRACED'
     k: float = 0.06
     d0: float = 1.0
