@@ -9,17 +9,17 @@ from suite import SCENES, metrics
 from suite.harness import Harness, load_reference
 
 # (scene, method, settings changed from the defaults, bound on relative RMSE, bound on p95):
-# measured on this machine (bench/results/suite.json at the same settings; the ceiling light
-# at these settings by the same harness) plus 3 %.
+# measured on this machine by the same harness at these settings, plus 3 %.
 CASES = [
-    ('open_box', 'SKY', dict(resolution=64), 1.653 * 1.03, 2.778 * 1.03),
-    ('resting_objects', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.1285 * 1.03,
-     0.1517 * 1.03),
-    ('ceiling_light_box', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.0716 * 1.03,
-     0.1469 * 1.03),
+    ('open_box', 'SKY', dict(resolution=64), 0.3823 * 1.03, 0.8503 * 1.03),
+    ('window_room', 'SKY', dict(resolution=64), 0.0321 * 1.03, 0.0651 * 1.03),
+    ('resting_objects', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.1120 * 1.03,
+     0.1235 * 1.03),
+    ('ceiling_light_box', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.0617 * 1.03,
+     0.1064 * 1.03),
     # (1,000 lights: past where the exact sum is cheaper, so the volume is what is measured)
-    ('points_1000', 'VIEW_VOLUME', dict(view_resolution=80, view_slice_count=8), 0.5644 * 1.03,
-     1.0701 * 1.03),
+    ('points_1000', 'VIEW_VOLUME', dict(view_resolution=80, view_slice_count=8), 0.0997 * 1.03,
+     0.2022 * 1.03),
 ]
 
 
