@@ -45,9 +45,10 @@ def stage_medians(engine, scene, settings, runs):
 
 
 def rebake_median(engine, scene, settings, runs):
-    """Median total of bakes that change only the cones, the offset or k (volume reused)."""
+    """Median total of bakes that change only the cones or the offset (volume reused, the
+    trace redone)."""
     engine.bake(scene, settings)
-    changes = [dict(cones=settings.cones - 2), dict(normal_offset=0.4), dict(k=settings.k * 1.5)]
+    changes = [dict(cones=settings.cones - 2), dict(normal_offset=0.4), dict(cones=settings.cones)]
     totals = []
     for i in range(runs):
         result = engine.bake(scene, settings.replace(**changes[i % len(changes)]))
@@ -58,7 +59,8 @@ def rebake_median(engine, scene, settings, runs):
 
 def operator_rebake_median(bpy, runs):
     """Median wall time of bpy.ops.volume_gi.bake() when only k changes: capture, cached
-    volume, trace and write-back, as an artist dragging the k slider gets it."""
+    volume (and, in the traced model, which does not read k, the kept trace) and
+    write-back, as an artist dragging the k slider gets it."""
     props = bpy.context.scene.volume_gi
     bpy.ops.volume_gi.bake()
     times = []

@@ -221,6 +221,24 @@ def test_changing_trace_settings_reuses_the_volume():
     assert not e.bake(moved, BakeSettings(resolution=40)).info['cached']
 
 
+def test_a_new_world_or_an_unread_knob_reuses_the_trace():
+    tris = box_on_floor()
+    pts, nrm = face_points(tris)
+    e = Engine()
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, nrm)
+    first = e.bake(scene, BakeSettings(resolution=40))  # the traced model
+    assert 'trace' in first.timings
+    blue = SceneData(tris, scene.triangle_albedo, pts, nrm, world_color=(0.2, 0.4, 1.0),
+                     world_strength=2.0)
+    for again, scale in ((e.bake(blue, BakeSettings(resolution=40)), [0.4, 0.8, 2.0]),
+                         (e.bake(scene, BakeSettings(resolution=40, k=0.2)), [1.0, 1.0, 1.0])):
+        assert 'trace' not in again.timings
+        ref.compare('reused_trace', again.colors, first.colors * scale, max_abs=1e-6)
+    assert 'trace' in e.bake(scene, BakeSettings(resolution=40, cones=8)).timings
+    moved = SceneData(tris, scene.triangle_albedo, pts + [0.01, 0, 0], nrm)
+    assert 'trace' in e.bake(moved, BakeSettings(resolution=40)).timings
+
+
 def test_bad_input_gets_a_clear_error():
     tris = box_on_floor()
     pts, nrm = face_points(tris)

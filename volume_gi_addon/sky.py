@@ -54,8 +54,10 @@ def _volume_key(scene, grid, bleed):
 def bake(scene, settings, engine, progress=silent):
     """Sky light of ``scene``'s world at its receivers. The pyramid is kept in
     ``engine.memory.kept('SKY')`` and reused while the triangles, grid and bleeding match,
-    so changing only k, skew or the cones re-traces without voxelising (steps, d0 and the
-    normal offset set the grid's margin)."""
+    so changing only the cones or the talk's knobs re-traces without voxelising (steps, d0
+    and the normal offset set the grid's margin); with it the covered receivers and the
+    last trace are kept, so a new world colour, or a knob the model does not read (k in
+    the traced model), re-bakes without tracing."""
     result = BakeResult(None)
     t0 = time.perf_counter()
     progress(0.05, 'Fitting the volume')
@@ -84,21 +86,15 @@ def bake(scene, settings, engine, progress=silent):
     _, hidden, inward = kept.state['covered']
     result.timings['covered'] = time.perf_counter() - t1
     t1 = time.perf_counter()
-    talk = None
-    if settings.sky_model == 'CONES' or bleed:
-        talk = sky_visibility(engine.queue, engine.program('sky'), kept.items['pyramid'],
-                              scene.receiver_points, scene.receiver_normals, settings)
-    if settings.sky_model == 'CONES':
-        visibility = talk[:, :3]
-    else:
-        starts = scene.receiver_points + np.float32(TRACE_INWARD * grid.h) * inward
-        visibility = traced_visibility(engine.queue, engine.program('sky'),
-                                       kept.items['pyramid'], starts.astype(np.float32),
-                                       scene.receiver_normals, settings)
-        if bleed:  # the talk's tint: its bled visibility over its plain one
-            visibility = visibility * np.minimum(
-                talk[:, :3] / np.maximum(talk[:, 3:], 1e-6), MAX_TINT)
-    result.timings['trace'] = time.perf_counter() - t1
+    talk_reads = settings.sky_model == 'CONES' or bool(bleed)
+    trace_key = (receivers, settings.sky_model, settings.cones, settings.normal_offset) + (
+        (settings.k, settings.d0, settings.steps, settings.sky_skew, settings.cone_angle)
+        if talk_reads else ())
+    if kept.state.get('visibility', (None,))[0] != trace_key:  # a new world or k alone: kept
+        kept.state['visibility'] = trace_key, _visibility(engine, kept.items['pyramid'], scene,
+                                                          settings, inward, talk_reads)
+        result.timings['trace'] = time.perf_counter() - t1
+    visibility = kept.state['visibility'][1].copy()
     visibility[hidden] = 0.0
     result.info['covered'] = int(hidden.sum())
     outside = ~np.all((scene.receiver_points >= grid.origin) &
@@ -112,6 +108,22 @@ def bake(scene, settings, engine, progress=silent):
                                "black: give the scene a World with a Background colour")
     result.colors = visibility * sky_rgb
     return result
+
+
+def _visibility(engine, pyramid, scene, settings, inward, talk_reads):
+    """(N, 3) sky visibility of the receivers in ``settings.sky_model``, before covering."""
+    queue, program = engine.queue, engine.program('sky')
+    talk = (sky_visibility(queue, program, pyramid, scene.receiver_points,
+                           scene.receiver_normals, settings) if talk_reads else None)
+    if settings.sky_model == 'CONES':
+        return talk[:, :3]
+    starts = scene.receiver_points + np.float32(TRACE_INWARD * pyramid.grid.h) * inward
+    visibility = traced_visibility(queue, program, pyramid, starts.astype(np.float32),
+                                   scene.receiver_normals, settings)
+    if talk_reads:  # bleeding: the talk's tint, its bled visibility over its plain one
+        visibility = visibility * np.minimum(talk[:, :3] / np.maximum(talk[:, 3:], 1e-6),
+                                             MAX_TINT)
+    return visibility
 
 
 def _per_receiver(queue, kernel, pyramid, points, normals, *args):
