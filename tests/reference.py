@@ -145,7 +145,8 @@ def sample_level(level, grid, lv, p):
 
 
 def sky_visibility(levels, grid, points, normals, s):
-    """The sky_trace kernel in numpy: levels is a list of (nz, ny, nx, 4) arrays."""
+    """The sky_trace kernel in numpy: levels is a list of (nz, ny, nx, 4) arrays. Returns
+    (N, 4): red, green, blue, then the plain SDF's."""
     h = grid.h
     P = points + s.normal_offset * h * normals
     axis = normals + np.array([0, 0, s.sky_skew])
@@ -159,7 +160,7 @@ def sky_visibility(levels, grid, points, normals, s):
     B = np.stack([b, sgn + y * y * a, -y], axis=1)
     cc = np.cos(np.radians(s.cone_angle))
     sc = np.sqrt(max(0.0, 1 - cc * cc))
-    total, weight = np.zeros((len(points), 3)), np.zeros((len(points), 1))
+    total, weight = np.zeros((len(points), 4)), np.zeros((len(points), 1))
     for c in range(s.cones):
         if c == 0:
             d = axis
@@ -167,16 +168,16 @@ def sky_visibility(levels, grid, points, normals, s):
             phi = 2 * np.pi * (c - 1) / (s.cones - 1)
             d = cc * axis + sc * (np.cos(phi) * T + np.sin(phi) * B)
         facing = np.sum(d * normals, axis=1, keepdims=True)
-        excess = np.zeros((len(points), 3))
+        excess = np.zeros((len(points), 4))
         for i in range(s.steps):
             di = s.d0 * 2 ** i
             lv = min(i, len(levels) - 1)
-            v = sample_level(levels[lv], grid, lv, P + di * h * d)[:, :3]
+            v = sample_level(levels[lv], grid, lv, P + di * h * d)
             excess += np.maximum(v / h + s.normal_offset + di * facing, 0)
         use = facing > 0
         total += np.where(use, facing * np.exp(-s.k * excess), 0)
         weight += np.where(use, facing, 0)
-    start = sample_level(levels[0], grid, 0, P)[:, :3]
+    start = sample_level(levels[0], grid, 0, P)
     contact = np.exp(-4.0 * np.maximum(start / h + s.normal_offset, 0))
     return np.where(weight > 0, contact * total / np.maximum(weight, 1e-30), 0)
 

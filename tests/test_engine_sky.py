@@ -50,7 +50,7 @@ def test_trace_kernel_matches_numpy(cones, bleed, skew):
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
     s = BakeSettings(cones=cones, bleeding=bleed, sky_skew=skew, steps=6, k=0.2)
     got = sky.sky_visibility(e.queue, e.program('sky'), pyr, pts[pick].astype(np.float32),
-                             nrm.astype(np.float32), s)[:, :3]
+                             nrm.astype(np.float32), s)
     expected = ref.sky_visibility(levels, grid, pts[pick], nrm, s)
     # float32 and -cl-fast-relaxed-math against float64 numpy: measured max 1e-6.
     ref.compare(f'sky_trace_{cones}', got, expected, max_abs=1e-4)

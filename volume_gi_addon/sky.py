@@ -11,6 +11,7 @@ import pyopencl as cl
 from . import grid as gridmod, sdf
 from .grid import cell_box
 from .clctx import float4, int4, padded, upload, xyz0, LOCAL_SIZE
+from .errors import VolumeGIError
 from .result import BakeResult, silent
 
 SIZE_SETTING, SIZE_LABEL = 'resolution', 'Resolution'
@@ -19,10 +20,14 @@ TRACE_INWARD = 1.0  # TRACED: a corner or edge starts this far into its own surf
 MAX_TINT = 4.0  # TRACED with bleeding: the talk's tint, bled over plain visibility, at most
 # covered(): a surface this many voxels from a receiver touches it; one crossing its normal
 # within COVER_REACH voxels covers it. The triangles are hashed by cells COVER_CELL times their
-# median longest edge, within [COVER_MIN_CELL, 1] voxels.
+# median longest edge, within [COVER_MIN_CELL, 1] voxels, wider where the triangles would
+# visit more than COVER_VISITS cells or fill more than COVER_ENTRIES (8 bytes each).
 TOUCH, COVER_REACH, COVER_CELL, COVER_MIN_CELL = 1e-3, 0.25, 1.0, 0.05
-TRIANGLE_BYTES = 60  # device bytes per triangle while voxelising: corners (36) + albedo + ids
+COVER_VISITS, COVER_ENTRIES = 64e6, 8e6
+TRIANGLE_BYTES = 64  # device bytes per triangle: voxelising (60), covered()'s frames (64)
 RECEIVER_BYTES = 48  # point, normal and output float4s of the trace
+COVER_BYTES = 12  # covered(): per entry (8) and per bucket (4, about half an entry each x 2)
+COVER_TYPICAL = 16  # covered(): entries per triangle the memory estimate allows for
 
 
 def trace_reach(settings):
@@ -39,9 +44,12 @@ def fit(scene, settings):
 
 
 def estimate_bytes(scene, settings):
-    """The pyramid and the voxeliser's scratch, the triangles, and the trace's receivers."""
+    """The pyramid and the voxeliser's scratch, the triangles, the trace's receivers and the
+    covered receivers' grid."""
     return gridmod.estimate_bytes(fit(scene, settings), TRIANGLE_BYTES * len(scene.triangles) +
-                                  RECEIVER_BYTES * len(scene.receiver_points))
+                                  RECEIVER_BYTES * len(scene.receiver_points) + COVER_BYTES *
+                                  min(COVER_ENTRIES, COVER_TYPICAL * len(scene.triangles) +
+                                      2 * len(scene.receiver_points)))
 
 
 def _volume_key(scene, grid, bleed):
@@ -83,8 +91,8 @@ def bake(scene, settings, engine, progress=silent):
         kept.state['covered'] = receivers, *covered(
             engine.queue, engine.program('sky'), kept.items['pyramid'], scene.triangles,
             scene.receiver_points, scene.receiver_normals, COVER_REACH * grid.h, TOUCH * grid.h)
+        result.timings['covered'] = time.perf_counter() - t1
     _, hidden, inward = kept.state['covered']
-    result.timings['covered'] = time.perf_counter() - t1
     t1 = time.perf_counter()
     talk_reads = settings.sky_model == 'CONES' or bool(bleed)
     trace_key = (receivers, settings.sky_model, settings.cones, settings.normal_offset) + (
@@ -121,8 +129,8 @@ def _visibility(engine, pyramid, scene, settings, inward, talk_reads):
     visibility = traced_visibility(queue, program, pyramid, starts.astype(np.float32),
                                    scene.receiver_normals, settings)
     if talk_reads:  # bleeding: the talk's tint, its bled visibility over its plain one
-        visibility = visibility * np.minimum(talk[:, :3] / np.maximum(talk[:, 3:], 1e-6),
-                                             MAX_TINT)
+        visibility = np.minimum(visibility * np.minimum(
+            talk[:, :3] / np.maximum(talk[:, 3:], 1e-6), MAX_TINT), 1.0)
     return visibility
 
 
@@ -143,11 +151,12 @@ def _per_receiver(queue, kernel, pyramid, points, normals, *args):
 
 
 def covered(queue, program, pyramid, triangles, points, normals, reach, touch):
-    """(N,) bool: the receivers a surface covers, which no sky reaches: one crossing the
-    segment from the point ``reach`` metres along its normal, or pressed against it face to
-    face within ``touch`` metres with a solid beside the point in ``pyramid`` (a box's base
-    on a floor: the two surfaces' distances cannot tell them apart). Kernels 'cover_cells'
-    (the triangles into a hashed grid over the receivers) and 'covered'."""
+    """The receivers a surface covers, which no sky reaches: one crossing the segment from
+    the point ``reach`` metres along its normal, or pressed against it face to face within
+    ``touch`` metres with a solid beside the point in ``pyramid`` (a box's base on a floor:
+    the two surfaces' distances cannot tell them apart). Returns ((N,) bool covered, (N, 3)
+    the direction into each receiver's own faces, times how one-sided they lie). Kernels
+    'cover_cells' (the triangles into a hashed grid over the receivers) and 'covered'."""
     n, count = len(points), len(triangles)
     h = pyramid.grid.h
     a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
@@ -156,43 +165,50 @@ def covered(queue, program, pyramid, triangles, points, normals, reach, touch):
                          np.einsum('ij,ij->i', c - b, c - b))
     cell = float(np.clip(COVER_CELL * math.sqrt(float(np.median(longest))),
                          COVER_MIN_CELL * h, h))
-    # Buckets: half the (triangle, cell) entries, about (a triangle's box in cells flattened to
-    # its two longest sides: cover_cells keeps the cells near its plane), so that a few
-    # triangles share a cell and cells rarely share a bucket; at least the receivers.
-    sides = np.sort((np.maximum(np.maximum(a, b), c) - np.minimum(np.minimum(a, b), c)) / cell
-                    + 2, axis=1)
-    entries = max(2 * n, int((sides[:, 1] * sides[:, 2]).sum()))
-    buckets = 1 << max(1, int(entries // 2 - 1).bit_length())
+    # Each triangle visits its box in cells and keeps those near its plane (about its two
+    # longest sides): wider cells where that work or those entries pass their budgets (one
+    # large tilted triangle among fine ones).
+    extent = np.maximum(np.maximum(a, b), c) - np.minimum(np.minimum(a, b), c)
+    while True:
+        sides = np.sort(extent / cell + 2, axis=1)
+        visits, entries = np.prod(sides, axis=1).sum(), (sides[:, 1] * sides[:, 2]).sum()
+        if visits <= COVER_VISITS and entries <= COVER_ENTRIES or cell >= h:
+            break
+        cell = min(1.5 * cell, h)
+    # Buckets: about half the entries, so a few triangles share a cell; at least the receivers.
+    buckets = 1 << max(1, int(max(2 * n, entries) // 2 - 1).bit_length())
     lo, cell, box = cell_box(points, cell, 1 << 62, pad=reach)
     origin, dims = float4(*lo, cell), int4(*box, buckets - 1)
+    normal = np.cross(e1, e2)
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    normal = np.where(length > 0, normal / np.maximum(length, 1e-30), 0.0)
     ctx, mf = queue.context, cl.mem_flags
-    tris = upload(ctx, np.ascontiguousarray(triangles, np.float32))
+    frames = upload(ctx, np.stack([xyz0(v) for v in (a, e1, e2, normal)], axis=1))
     counts = cl.Buffer(ctx, mf.READ_WRITE, 4 * buckets)
     cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * buckets)
-    args = (tris, np.int32(count), origin, dims, np.float32(touch + 0.25 * float(origin[3])))
+    args = (frames, np.int32(count), origin, dims, np.float32(touch + 0.25 * float(origin[3])))
     program.cover_cells(queue, padded(count), (LOCAL_SIZE,), *args, np.int32(0), counts,
                         counts, counts)
-    start = np.zeros(buckets + 1, np.int32)
-    cl.enqueue_copy(queue, start[1:], counts)
-    np.cumsum(start, out=start)
-    start_buf = upload(ctx, start)
-    entries = cl.Buffer(ctx, mf.READ_WRITE, 4 * max(int(start[-1]), 1))
+    filled = np.empty(buckets, np.int32)
+    cl.enqueue_copy(queue, filled, counts)
+    start = np.zeros(buckets + 1, np.int64)
+    np.cumsum(filled, out=start[1:])
+    if start[-1] >= 2 ** 31:
+        raise VolumeGIError(f"The covered-receiver test needs {start[-1]:,} cell entries; "
+                            "lower the resolution")
+    start_buf = upload(ctx, start.astype(np.int32))
+    entries = cl.Buffer(ctx, mf.READ_WRITE, 8 * max(int(start[-1]), 1))
     cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * buckets)
     program.cover_cells(queue, padded(count), (LOCAL_SIZE,), *args, np.int32(1), counts,
                         start_buf, entries)
-    normal = np.cross(e1, e2)
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    frames = upload(ctx, np.stack([xyz0(v) for v in (a, e1, e2, normal)], axis=1))
     grid = pyramid.grid
     out = _per_receiver(queue, program.covered, pyramid, points, normals, frames, start_buf,
                         entries, origin, dims, np.float32(reach), np.float32(touch),
                         float4(*grid.origin, grid.h), float4(*grid.upper))
-    for buf in (tris, counts, start_buf, entries, frames):
+    for buf in (counts, start_buf, entries, frames):
         buf.release()
-    length = np.linalg.norm(out[:, :3], axis=1, keepdims=True)
     spread = out[:, 3:]
-    share = np.where(spread > 0, length / np.maximum(spread, 1e-30), 0.0)
-    return out[:, 3] < 0, np.where(length > 0, out[:, :3] / np.maximum(length, 1e-30), 0.0) * share
+    return out[:, 3] < 0, np.where(spread > 0, out[:, :3] / np.maximum(spread, 1e-30), 0.0)
 
 
 def sky_visibility(queue, program, pyramid, points, normals, settings):
@@ -216,7 +232,7 @@ def sky_visibility(queue, program, pyramid, points, normals, settings):
 def traced_visibility(queue, program, pyramid, points, normals, settings):
     """Per-channel sky visibility in [0, 1] of each receiver from ``settings.cones`` cones
     sphere-traced through the SDF to the grid's bounds (kernel 'sky_traced'), starting
-    normal_offset voxels off the surface. Same shapes as sky_visibility."""
+    normal_offset voxels off the surface. Returns (N, 3) float32, red, green, blue."""
     grid = pyramid.grid
     return _per_receiver(queue, program.sky_traced, pyramid, points, normals,
                          float4(*grid.origin, grid.h), float4(*grid.upper),

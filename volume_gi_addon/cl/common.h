@@ -7,13 +7,6 @@
 
 inline int voxel_index(int3 v, int4 dims) { return v.x + dims.x * (v.y + dims.y * v.z); }
 
-/* The bucket of cell c in a hashed grid of dims.w + 1 buckets (grid.hash_grid, hashed=True). */
-inline int cell_hash(int3 c, int4 dims)
-{
-    uint3 u = convert_uint3(c) * (uint3)(73856093u, 19349663u, 83492791u);
-    return (int)((u.x ^ u.y ^ u.z) & (uint)dims.w);
-}
-
 inline float3 voxel_centre(int3 v, float4 origin_h)
 {
     return origin_h.xyz + (convert_float3(v) + 0.5f) * origin_h.w;

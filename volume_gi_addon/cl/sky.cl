@@ -99,7 +99,8 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
  * (the distance does not grow): a cone leaving a surface it starts beside is not shaded by
  * it. A step where no surface is nearer than the receiver's own tangent plane occludes
  * nothing (grazing cones would otherwise shade a flat floor). Steps are d - h/2 long (at
- * least h/2), so none crosses a surface. Channels: the SDF's colour-bled distances. */
+ * least h/2): with distances good to about h/2, and a cone blocked within `hit` of a
+ * surface, none passes one unseen. Channels: the SDF's colour-bled distances. */
 __kernel void sky_traced(__global const float4 *points, __global const float4 *normals, int n,
                          __global const float4 *pyramid, __global const int4 *levels,
                          float4 origin_h, float4 grid_hi, int cones, float start, float hit,
@@ -114,7 +115,8 @@ __kernel void sky_traced(__global const float4 *points, __global const float4 *n
     float a = -1.0f / (sgn + N.z), b = N.x * N.y * a;
     float3 T = (float3)(1.0f + sgn * N.x * N.x * a, sgn * b, -sgn * N.x);
     float3 B = (float3)(b, sgn + N.y * N.y * a, -N.y);
-    float cos_half = 1.0f - 1.0f / (float)cones;  /* 2 pi (1 - cos) = 2 pi / cones */
+    /* 2 pi (1 - cos) = 2 pi / cones; one cone is given a half-angle of 84 degrees, not 90 */
+    float cos_half = fmax(1.0f - 1.0f / (float)cones, 0.1f);
     float tan_half = sqrt(1.0f - cos_half * cos_half) / cos_half;
     float3 lo = origin_h.xyz, hi3 = grid_hi.xyz;
     float3 total = (float3)(0.0f);
@@ -150,44 +152,44 @@ __kernel void sky_traced(__global const float4 *points, __global const float4 *n
 
 /* Receivers a surface covers (docs/design.md, Covered receivers). The triangles are put in a
  * hashed grid of cells over the receivers' box: each triangle in every cell its box, grown by
- * `pad`, overlaps and whose centre lies within pad and half a cell diagonal of its plane
- * (cover_cells counts the cells per bucket, then fills them at the offsets the host summed).
- * A receiver then tests the triangles in the cells its segment passes (kernel covered). */
-inline void cover_cell_range(__global const float *tris, int t, float4 origin_size, int4 dims,
-                             float pad, float3 *a, float3 *n, int3 *c0, int3 *c1)
+ * `pad`, overlaps and that overlaps its plane, grown by pad (cover_cells counts the cells per
+ * bucket, then fills them at the offsets the host summed). Each entry keeps the cell's full
+ * hash beside the triangle, so a receiver reads only the triangles of its own cell, once.
+ * frames: per triangle its corner a, edges b - a and c - a and unit normal (0 for a
+ * degenerate one), float4s. fill = 0: count[bucket] += 1 per (triangle, cell); fill = 1:
+ * entries[start[bucket] + cursor[bucket]++] = (triangle, cell hash). */
+/* A 32-bit hash of cell c; its low bits pick the cell's bucket. */
+inline uint cell_hash(int3 c)
 {
-    *a = triangle_corner(tris, t, 0);
-    float3 b = triangle_corner(tris, t, 1), c = triangle_corner(tris, t, 2);
-    *n = normalize(cross(b - *a, c - *a));
-    float3 lo = fmin(fmin(*a, b), c) - pad, hi = fmax(fmax(*a, b), c) + pad;
-    int3 top = dims.xyz - 1;
-    *c0 = clamp(convert_int3(floor((lo - origin_size.xyz) / origin_size.w)), 0, top);
-    *c1 = clamp(convert_int3(floor((hi - origin_size.xyz) / origin_size.w)), 0, top);
+    uint3 u = convert_uint3(c) * (uint3)(73856093u, 19349663u, 83492791u);
+    return u.x ^ u.y ^ u.z;
 }
 
-/* fill = 0: count[bucket] += 1 per (triangle, cell); fill = 1: entries[start[bucket] +
- * cursor[bucket]++] = triangle. */
-__kernel void cover_cells(__global const float *tris, int n_tris, float4 origin_size,
+__kernel void cover_cells(__global const float4 *frames, int n_tris, float4 origin_size,
                           int4 dims, float pad, int fill, __global int *count,
-                          __global const int *start, __global int *entries)
+                          __global const int *start, __global int2 *entries)
 {
     int t = get_global_id(0);
     if (t >= n_tris) return;
-    float3 a, n;
-    int3 c0, c1;
-    cover_cell_range(tris, t, origin_size, dims, pad, &a, &n, &c0, &c1);
-    /* A cell overlaps the triangle's plane (grown by pad) when its centre is within pad plus
-     * the cell's half extent along n of it. */
+    __global const float4 *f = frames + 4 * t;
+    float3 a = f[0].xyz, b = a + f[1].xyz, c = a + f[2].xyz, n = f[3].xyz;
+    float3 lo = fmin(fmin(a, b), c) - pad, hi = fmax(fmax(a, b), c) + pad;
+    int3 top = dims.xyz - 1;
+    int3 c0 = clamp(convert_int3(floor((lo - origin_size.xyz) / origin_size.w)), 0, top);
+    int3 c1 = clamp(convert_int3(floor((hi - origin_size.xyz) / origin_size.w)), 0, top);
+    /* A cell overlaps the plane (grown by pad) when its centre is within pad plus the cell's
+     * half extent along n of it. */
     float slab = pad + 0.5f * origin_size.w * (fabs(n.x) + fabs(n.y) + fabs(n.z));
     for (int z = c0.z; z <= c1.z; ++z)
         for (int y = c0.y; y <= c1.y; ++y)
             for (int x = c0.x; x <= c1.x; ++x) {
-                int3 c = (int3)(x, y, z);
-                float3 centre = origin_size.xyz + (convert_float3(c) + 0.5f) * origin_size.w;
+                int3 cell = (int3)(x, y, z);
+                float3 centre = origin_size.xyz + (convert_float3(cell) + 0.5f) * origin_size.w;
                 if (fabs(dot(centre - a, n)) > slab) continue;
-                int b = cell_hash(c, dims);
-                int k = atomic_inc(&count[b]);
-                if (fill) entries[start[b] + k] = t;
+                uint full = cell_hash(cell);
+                int bucket = (int)(full & (uint)dims.w);
+                int k = atomic_inc(&count[bucket]);
+                if (fill) entries[start[bucket] + k] = (int2)(t, (int)full);
             }
 }
 
@@ -197,8 +199,8 @@ __kernel void cover_cells(__global const float *tris, int n_tris, float4 origin_
  * N is inside): a solid's face pressed onto another surface, or a surface under a solid.
  * Own faces contain P but face its way; a sheet's reversed twin faces it with no solid on
  * either side. The segment is walked in steps of half a cell; the triangles were padded by
- * a quarter cell, so every triangle it meets is in the cell of a step. frames: per triangle
- * its corner a, edges b - a and c - a and unit normal, float4s. out[r].w = -1 when covered;
+ * a quarter cell, so every triangle it meets is in the cell of a step. out[r].w = -1 when
+ * covered;
  * else out[r].xyz = the sum, over the faces P is a corner of that face its way (its own), of
  * their centroids - P along its tangent plane, and .w the sum of those vectors' lengths:
  * the ratio is 0 inside a surface and 1 where all its faces lie to one side (an edge or
@@ -208,7 +210,7 @@ __kernel void cover_cells(__global const float *tris, int n_tris, float4 origin_
 __kernel void covered(__global const float4 *points, __global const float4 *normals, int n,
                       __global const float4 *pyramid, __global const int4 *levels,
                       __global const float4 *frames, __global const int *start,
-                      __global const int *entries, float4 origin_size, int4 dims, float reach,
+                      __global const int2 *entries, float4 origin_size, int4 dims, float reach,
                       float touch, float4 origin_h, float4 grid_hi, __global float4 *out)
 {
     int r = get_global_id(0);
@@ -223,11 +225,14 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
         float3 q = p + (reach * (float)k / (float)max(steps, 1)) * d;
         int3 c = clamp(convert_int3(floor((q - origin_size.xyz) / origin_size.w)), 0,
                        dims.xyz - 1);
-        int b = cell_hash(c, dims);
+        uint full = cell_hash(c);
+        int b = (int)(full & (uint)dims.w);
         if (b == last) continue;
         last = b;
         for (int i = start[b]; i < start[b + 1] && !hit; ++i) {
-            __global const float4 *f = frames + 4 * entries[i];
+            int2 entry = entries[i];
+            if (entry.y != (int)full) continue;  /* another cell in the same bucket */
+            __global const float4 *f = frames + 4 * entry.x;
             float3 a = f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz, nt = f[3].xyz;
             /* Where the segment's line meets the triangle's plane, first. */
             float3 tv = p - a;
