@@ -170,6 +170,29 @@ def test_inward_points_from_an_edge_into_its_own_face():
     assert np.abs(inward[1]).max() < 1e-5  # faces all round it
 
 
+def test_covered_grid_widens_for_a_large_tilted_triangle():
+    """A fine floor (8 mm triangles) and one 8 m triangle tilted through the scene: cells as
+    wide as the fine triangles would have the large one visit about 10^8 of them."""
+    fine = primitives.plane((0, 0, 0), (2, 2), (256, 256))
+    roof = np.array([[[-4.0, -4.0, 0.0], [4.0, -4.0, 4.0], [0.0, 4.0, 8.0]]])
+    tris = np.concatenate([fine, roof])
+    e = ref.engine()
+    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 64, 3)
+    pyr = sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
+                            np.full((len(tris), 3), 0.8, np.float32), grid, 0.0)
+    rng = np.random.default_rng(2)
+    pts = np.column_stack([rng.uniform(-1, 1, (40, 2)), np.zeros(40)])
+    pts[:5, 2] = 0.5 * pts[:5, 0] + 0.75 * pts[:5, 1] + 5.0 - 0.02  # 2 cm under the roof
+    nrm = np.tile([0.0, 0, 1], (40, 1))
+    reach = 0.04
+    got, _ = sky.covered(e.queue, e.program('sky'), pyr, tris.astype(np.float32),
+                         pts.astype(np.float32), nrm.astype(np.float32), reach, 1e-4)
+    expected, _ = ref.covered(pts, nrm, tris, reach, 1e-4,
+                              pyr.level_array(e.queue, 0).astype(np.float64), grid)
+    assert expected[:5].all() and not expected[5:].any()
+    assert (got == expected).all(), np.flatnonzero(got != expected)
+
+
 @pytest.mark.parametrize('model', ['CONES', 'TRACED'])
 def test_covered_faces_see_no_sky(model):
     """A box resting on an open floor: distances cannot tell its base from the floor it
