@@ -26,15 +26,21 @@ def box_on_floor():
                            primitives.box((-0.5, -0.5, 0), (0.5, 0.5, 1), 4)])
 
 
+def pyramid_over(tris, resolution, albedo=None, bleed=False):
+    """``tris`` voxelised at ``resolution`` (grey unless ``albedo``): (grid, device pyramid)."""
+    albedo = np.full((len(tris), 3), 0.8) if albedo is None else albedo
+    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), resolution, 3)
+    e = ref.engine()
+    return grid, sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
+                                   albedo.astype(np.float32), grid, bleed * grid.h)
+
+
 def box_pyramid(resolution, bleed):
     """The box on the floor (its box red) voxelised at ``resolution``: (triangles, grid,
     device pyramid)."""
     tris = box_on_floor()
     albedo = np.where(np.arange(len(tris))[:, None] < 128, [0.9, 0.9, 0.9], [0.8, 0.1, 0.1])
-    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), resolution, 3)
-    e = ref.engine()
-    return tris, grid, sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
-                                         albedo.astype(np.float32), grid, bleed * grid.h)
+    return (tris, *pyramid_over(tris, resolution, albedo, bleed))
 
 
 @pytest.mark.parametrize('cones,bleed,skew', [(1, False, 0.5), (5, True, 0.3), (9, False, 0.0)])
@@ -137,9 +143,7 @@ def covering_scene():
 def test_covered_kernel_matches_numpy():
     tris, pts, nrm = covering_scene()
     e = ref.engine()
-    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 64, 3)
-    pyr = sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
-                            np.full((len(tris), 3), 0.8, np.float32), grid, 0.0)
+    grid, pyr = pyramid_over(tris, 64)
     reach, touch = 0.01, 1e-4
     got, inward = sky.covered(e.queue, e.program('sky'), pyr, tris.astype(np.float32),
                               pts.astype(np.float32), nrm.astype(np.float32), reach, touch)
@@ -159,9 +163,7 @@ def test_inward_points_from_an_edge_into_its_own_face():
     wall = primitives.plane((0, 0, 0), (2, 2), (2, 2))[:, :, [2, 1, 0]] + [-1.0, 0, 1.0]
     tris = np.concatenate([floor, wall])
     e = ref.engine()
-    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 32, 3)
-    pyr = sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
-                            np.full((len(tris), 3), 0.8, np.float32), grid, 0.0)
+    _, pyr = pyramid_over(tris, 32)
     pts = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], np.float32)  # edge, middle
     nrm = np.array([[0, 0, 1.0], [0, 0, 1.0]], np.float32)
     _, inward = sky.covered(e.queue, e.program('sky'), pyr, tris.astype(np.float32), pts, nrm,
@@ -177,9 +179,7 @@ def test_covered_grid_widens_for_a_large_tilted_triangle():
     roof = np.array([[[-4.0, -4.0, 0.0], [4.0, -4.0, 4.0], [0.0, 4.0, 8.0]]])
     tris = np.concatenate([fine, roof])
     e = ref.engine()
-    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 64, 3)
-    pyr = sdf.build_pyramid(e.queue, e.program('sdf'), tris.astype(np.float32),
-                            np.full((len(tris), 3), 0.8, np.float32), grid, 0.0)
+    grid, pyr = pyramid_over(tris, 64)
     rng = np.random.default_rng(2)
     pts = np.column_stack([rng.uniform(-1, 1, (40, 2)), np.zeros(40)])
     pts[:5, 2] = 0.5 * pts[:5, 0] + 0.75 * pts[:5, 1] + 5.0 - 0.02  # 2 cm under the roof

@@ -9,7 +9,6 @@ import numpy as np
 import pyopencl as cl
 
 from . import grid as gridmod, sdf
-from .grid import cell_box
 from .clctx import float4, int4, padded, upload, xyz0, LOCAL_SIZE
 from .errors import VolumeGIError
 from .result import BakeResult, silent
@@ -177,7 +176,7 @@ def covered(queue, program, pyramid, triangles, points, normals, reach, touch):
         cell = min(1.5 * cell, h)
     # Buckets: about half the entries, so a few triangles share a cell; at least the receivers.
     buckets = 1 << max(1, int(max(2 * n, entries) // 2 - 1).bit_length())
-    lo, cell, box = cell_box(points, cell, 1 << 62, pad=reach)
+    lo, cell, box = gridmod.cell_box(points, cell, 1 << 62, pad=reach)
     origin, dims = float4(*lo, cell), int4(*box, buckets - 1)
     normal = np.cross(e1, e2)
     length = np.linalg.norm(normal, axis=1, keepdims=True)

@@ -165,6 +165,12 @@ inline uint cell_hash(int3 c)
     return u.x ^ u.y ^ u.z;
 }
 
+/* The cell of the receivers' box (origin xyz, cell size w; dims cells) holding p, clamped. */
+inline int3 cell_of(float3 p, float4 origin_size, int4 dims)
+{
+    return clamp(convert_int3(floor((p - origin_size.xyz) / origin_size.w)), 0, dims.xyz - 1);
+}
+
 __kernel void cover_cells(__global const float4 *frames, int n_tris, float4 origin_size,
                           int4 dims, float pad, int fill, __global int *count,
                           __global const int *start, __global int2 *entries)
@@ -174,9 +180,7 @@ __kernel void cover_cells(__global const float4 *frames, int n_tris, float4 orig
     __global const float4 *f = frames + 4 * t;
     float3 a = f[0].xyz, b = a + f[1].xyz, c = a + f[2].xyz, n = f[3].xyz;
     float3 lo = fmin(fmin(a, b), c) - pad, hi = fmax(fmax(a, b), c) + pad;
-    int3 top = dims.xyz - 1;
-    int3 c0 = clamp(convert_int3(floor((lo - origin_size.xyz) / origin_size.w)), 0, top);
-    int3 c1 = clamp(convert_int3(floor((hi - origin_size.xyz) / origin_size.w)), 0, top);
+    int3 c0 = cell_of(lo, origin_size, dims), c1 = cell_of(hi, origin_size, dims);
     /* A cell overlaps the plane (grown by pad) when its centre is within pad plus the cell's
      * half extent along n of it. */
     float slab = pad + 0.5f * origin_size.w * (fabs(n.x) + fabs(n.y) + fabs(n.z));
@@ -223,9 +227,7 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
     int contact = 0;
     for (int k = 0; k <= steps && !hit; ++k) {
         float3 q = p + (reach * (float)k / (float)max(steps, 1)) * d;
-        int3 c = clamp(convert_int3(floor((q - origin_size.xyz) / origin_size.w)), 0,
-                       dims.xyz - 1);
-        uint full = cell_hash(c);
+        uint full = cell_hash(cell_of(q, origin_size, dims));
         int b = (int)(full & (uint)dims.w);
         if (b == last) continue;
         last = b;
