@@ -226,9 +226,9 @@ def sky_traced(level0, grid, points, normals, cones, start, hit, max_steps):
 def covered(points, normals, tris, reach, touch, level0, grid, facing=-0.5, bary_eps=1e-5):
     """The covered kernel in numpy, every receiver against every triangle (Moller-Trumbore):
     (covered (N,) bool, inward (N, 3)). Covered where the segment P .. P + reach N meets a
-    triangle beyond ``touch``, or touches one facing it (N . n < ``facing``) with the SDF
-    ``level0`` inside a voxel along N or -N from a voxel into P's own faces (those it is a
-    corner of that face its way); inward = the sum of those faces' centroids - P, along its
+    triangle beyond ``touch``, or touches one along its surface (|N . n| > -``facing``) not
+    its own with the SDF ``level0`` inside a voxel along N (or, for one facing it, along N
+    or -N) from a voxel into P's own faces (those it is a corner of that face its way); inward = the sum of those faces' centroids - P, along its
     tangent plane, over the sum of their lengths."""
     p, d = np.asarray(points, np.float64), np.asarray(normals, np.float64)
     t = np.asarray(tris, np.float64)
@@ -256,10 +256,12 @@ def covered(points, normals, tris, reach, touch, level0, grid, facing=-0.5, bary
         spread = np.linalg.norm(to, axis=1).sum()
         inward[i] = to.sum(axis=0) / spread if spread > 0 else 0.0
         hidden[i] = np.any(inside & (s > touch) & (s <= reach))
-        if not hidden[i] and np.any(touching & (dn < facing)):
+        facing_it, along = touching & (dn < facing), touching & ~own & (dn > -facing)
+        if not hidden[i] and (facing_it.any() or along.any()):
             q = p[i] + grid.h * inward[i]
             beside = q + grid.h * np.array([d[i], -d[i]])
-            hidden[i] = sample_level(level0, grid, 0, beside)[:, 3].max() > 0
+            inside = sample_level(level0, grid, 0, beside)[:, 3] > 0
+            hidden[i] = inside[0] or (facing_it.any() and inside[1])
     return hidden, inward
 
 

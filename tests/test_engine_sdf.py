@@ -6,7 +6,7 @@ import pytest
 
 from volume_gi_addon import primitives, sdf
 from volume_gi_addon.clctx import upload
-from volume_gi_addon.grid import fit_grid
+from volume_gi_addon.grid import Grid, fit_grid
 
 import reference as ref
 
@@ -90,11 +90,13 @@ def signed_volume(tris, grid, bleed=0.0, albedo=None):
     return e, pyr
 
 
-def test_sphere_sdf_is_analytic():
+@pytest.mark.parametrize('wound', ['outward', 'inward'])
+def test_sphere_sdf_is_analytic(wound):
     # A finely tessellated sphere: the flat facets sit up to r(1 - cos(pi/128)) = 0.0003 r
-    # inside the true sphere, far below the tolerance.
+    # inside the true sphere, far below the tolerance. Its facets are smaller than a voxel.
     r = 0.7
     tris = primitives.sphere((0.1, -0.05, 0.02), r, 128, 64)
+    tris = tris if wound == 'outward' else tris[:, ::-1]
     grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 40, 4)
     e, pyr = signed_volume(tris, grid)
     level0 = pyr.level_array(e.queue, 0)
@@ -161,6 +163,30 @@ def test_open_plane_is_negative_on_both_sides():
     z = grid.centres()[..., 2]
     inner = np.all(np.abs(grid.centres()[..., :2]) < 0.95, axis=-1)
     ref.compare('plane', -level0[inner] / grid.h, np.abs(z[inner]) / grid.h, max_abs=1e-3)
+
+
+@pytest.mark.parametrize('wound, cuts', [('outward', 2), ('inward', 2), ('inward', 24)])
+def test_box_on_a_floor_has_its_inside_whatever_the_winding(wound, cuts):
+    # The floor runs under the box, so voxels just above it inside the box and just outside
+    # the box's wall share the floor as their closest face: only the wall between them tells
+    # them apart; with 24 cuts a side that wall is not the closest triangle of any voxel
+    # beside it. Grids of random voxel size and offset; every voxel's sign is checked.
+    box = primitives.box((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0), cuts)
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (2 * cuts, 2 * cuts)),
+                           box if wound == 'outward' else box[:, ::-1]])
+    rng = np.random.default_rng(3)
+    for _ in range(6):
+        h = rng.uniform(0.03, 0.1)
+        origin = np.array([-2.3, -2.3, -0.5]) - rng.uniform(0, 1, 3) * h
+        grid = Grid(tuple(origin), h, tuple(int(n) for n in np.ceil([4.6 / h, 4.6 / h, 2 / h])))
+        e, pyr = signed_volume(tris, grid)
+        level0 = pyr.level_array(e.queue, 0)[..., 3]
+        pyr.release()
+        c = grid.centres()
+        inside = (np.abs(c[..., 0]) < 0.5) & (np.abs(c[..., 1]) < 0.5) & (c[..., 2] > 0) & (
+            c[..., 2] < 1)
+        decided = np.abs(level0) > 1e-3 * h  # a centre on a surface has either sign
+        assert ((level0 > 0) == inside)[decided].all(), f"wrong sign at h = {h:.3f}"
 
 
 def test_pyramid_levels_match_reference():

@@ -118,14 +118,17 @@ def test_faces_pressed_onto_another_object_see_no_sky():
     assert c[2] > 0.9, c
 
 
-def covering_scene():
+def covering_scene(wound='outward'):
     """A box on an open floor, a plate 5 mm over the floor beside it, a sheet with a reversed
     twin, and receivers of every kind: the box's base and the floor under it (face to face),
     under the plate (a gap), beside both, on the box's sides and top, on the twinned sheet
-    (not covered), and random points and normals."""
+    (not covered), and random points and normals. ``wound='inward'`` reverses the box's and
+    the plate's faces, and the normals of the box's side and top as a mesh's would turn."""
     plate = primitives.box((1.0, -0.5, 0.005), (1.6, 0.5, 0.03), 2)
     sheet = primitives.plane((-1.2, 1.2, 0.5), (0.6, 0.6), (2, 2))
-    tris = np.concatenate([box_on_floor(), plate, sheet, sheet[:, ::-1]])
+    solids = np.concatenate([box_on_floor()[128:], plate])
+    solids = solids if wound == 'outward' else solids[:, ::-1]
+    tris = np.concatenate([box_on_floor()[:128], solids, sheet, sheet[:, ::-1]])
     pts = np.array([[0.1, 0.2, 0.0], [0.3, -0.1, 0.0], [0.1, 0.2, 0.0], [1.3, 0.0, 0.0],
                     [-1.2, 0.0, 0.0], [0.0, 0.5, 0.5], [0.0, 0.0, 1.0], [1.3, 0.0, 0.03],
                     [-1.05, 1.0, 0.5]])
@@ -135,13 +138,16 @@ def covering_scene():
     fp, fn = face_points(tris)
     pick = rng.choice(len(fp), 400)
     jitter = fn[pick] + rng.normal(0, 0.5, (400, 3))
+    if wound == 'inward':
+        nrm[5:7] *= -1
     pts = np.concatenate([pts, fp[pick] + rng.normal(0, 0.01, (400, 3))])
     nrm = np.concatenate([nrm, jitter / np.linalg.norm(jitter, axis=1, keepdims=True)])
     return tris, pts, nrm
 
 
-def test_covered_kernel_matches_numpy():
-    tris, pts, nrm = covering_scene()
+@pytest.mark.parametrize('wound', ['outward', 'inward'])
+def test_covered_kernel_matches_numpy(wound):
+    tris, pts, nrm = covering_scene(wound)
     e = ref.engine()
     grid, pyr = pyramid_over(tris, 64)
     reach, touch = 0.01, 1e-4
@@ -193,14 +199,19 @@ def test_covered_grid_widens_for_a_large_tilted_triangle():
     assert (got == expected).all(), np.flatnonzero(got != expected)
 
 
-@pytest.mark.parametrize('model', ['CONES', 'TRACED'])
-def test_covered_faces_see_no_sky(model):
+@pytest.mark.parametrize('model, wound', [('CONES', 'outward'), ('TRACED', 'outward'),
+                                          ('TRACED', 'inward')])
+def test_covered_faces_see_no_sky(model, wound):
     """A box resting on an open floor: distances cannot tell its base from the floor it
     touches, so both read as open sky but for the covered test."""
-    tris, pts, nrm = covering_scene()
+    tris, pts, nrm = covering_scene(wound)
     c = bake(tris, pts[:8], nrm[:8], sky_model=model, cones=16).colors[:, 0]
     assert c[:4].max() < 1e-6, c  # the base, the floor under the box and under the plate
-    assert c[4] > 0.75 and c[6] > 0.9 and 0.2 < c[5] < 0.8, c
+    assert c[4] > 0.75, c  # the floor beside them
+    if wound == 'outward':
+        assert c[6] > 0.9 and 0.2 < c[5] < 0.8, c
+    else:  # normals into the box's inside: dark, as Cycles bakes them
+        assert c[5:7].max() < 0.05, c
 
 
 def red_and_white_walls():
@@ -351,3 +362,4 @@ def test_a_black_world_bakes_black_and_says_so():
     result = bake(tris, pts, nrm, world=(0, 0, 0), strength=1.0, resolution=32)
     assert not result.colors.any() and any('world is black' in w for w in result.warnings)
     assert not any('world' in w for w in bake(tris, pts, nrm, resolution=32).warnings)
+

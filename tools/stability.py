@@ -127,45 +127,72 @@ def light_crossing_a_wall(engine):
                 "relative RMSE against the exact half light", True)]
 
 
-def scale_invariance(engine):
-    """Every method: the same scene at 1e-4 and 1e4 times its size bakes the same (sky) or
-    the same times 1/scale^2 (lights), within float32. The view volume's scene has enough
-    lights and receivers to go through the volume, not the exact sum."""
+def _unchanged_under(engine, maps):
+    """Every method's scene of a box on a floor baked through each linear map (a (3, 3)
+    matrix applied to triangles, receivers, lights and camera, and the factor that undoes
+    what it does to the lights' irradiance: scale^2 for a scale) and compared receiver by
+    receiver: the largest difference from the plain bake, of its peak, per method. The view volume's scene has enough lights and receivers to
+    go through the volume, not the exact sum."""
+    from volume_gi_addon import ViewCamera
     tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)),
                            primitives.box((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0), 2)])
     rng = np.random.default_rng(0)
     many = tuple(_point((x, y, z), 5.0) for x, y, z in
                  zip(rng.uniform(-1.8, 1.8, 400), rng.uniform(-1.8, 1.8, 400),
                      rng.uniform(0.1, 1.5, 400)))
-    rows = []
-    for method, lights, n, power in (('SKY', (), 15, 0),
-                                     ('SLICES', (_area((0.4, 0.3, 2.0)),), 15, 2),
-                                     ('VIEW_VOLUME', many, 100, 2)):
+    worst = {}
+    for method, lights, n in (('SKY', (), 15), ('SLICES', (_area((0.4, 0.3, 2.0)),), 15),
+                              ('VIEW_VOLUME', many, 100)):
         floor = _grid_points(1.8, 0.0, n)
-        normals = np.tile(UP, (len(floor), 1))
         base = None
-        worst = 0.0
-        for scale in (1.0, 1e-4, 1e4):
-            lit = [replace(light, matrix=np.diag([scale] * 3 + [1.0]) @ light.matrix)
-                   for light in lights]
-            cam = None
+        worst[method] = 0.0
+        for linear, factor in [(np.eye(3), 1.0)] + list(maps):
+            m4 = np.eye(4)
+            m4[:3, :3] = linear
+            normals = np.tile(np.linalg.inv(linear).T @ UP, (len(floor), 1))
+            normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+            camera = None
             if method == 'VIEW_VOLUME':
-                from volume_gi_addon import ViewCamera
                 m = np.eye(4)
-                m[:3, 3] = (0.0, 0.0, 8.0 * scale)
-                cam = ViewCamera(m, 1.2, 1.0)
-            scene = SceneData(tris * scale, np.full((len(tris), 3), 0.8), floor * scale,
-                              normals, tuple(lit), camera=cam)
+                m[:3, 3] = (0.0, 0.0, 8.0)
+                camera = ViewCamera(m4 @ m, 1.2, 1.0)
+            scene = SceneData(tris @ linear.T, np.full((len(tris), 3), 0.8), floor @ linear.T,
+                              normals, tuple(replace(light, matrix=m4 @ light.matrix)
+                                             for light in lights), camera=camera)
             result = engine.bake(scene, BakeSettings(method=method, resolution=48))
             assert not result.info.get('exact'), "the view volume must be measured"
-            got = result.colors[:, 0].astype(np.float64) * scale ** power
+            got = result.colors[:, 0].astype(np.float64) * (factor if lights else 1.0)
             if base is None:
                 base = got
             else:
-                worst = max(worst, float(np.abs(got - base).max() / max(base.max(), 1e-12)))
-        rows.append(Row('1e-4 and 1e4 times a 4 m scene', method.lower().replace('_', ' '),
-                        worst, 1e-3, "largest difference from the 4 m bake, of its peak"))
-    return rows
+                worst[method] = max(worst[method],
+                                    float(np.abs(got - base).max() / max(base.max(), 1e-12)))
+    return worst
+
+
+def _method_name(method):
+    return method.lower().replace('_', ' ')
+
+
+def scale_invariance(engine):
+    """Every method: the same scene at 1e-4 and 1e4 times its size bakes the same (sky) or
+    the same times 1/scale^2 (lights), within float32."""
+    worst = _unchanged_under(engine, [(np.eye(3) * 1e-4, 1e-8), (np.eye(3) * 1e4, 1e8)])
+    return [Row('1e-4 and 1e4 times a 4 m scene', _method_name(method), value, 1e-3,
+                "largest difference from the 4 m bake, of its peak")
+            for method, value in worst.items()]
+
+
+def mirrored(engine):
+    """Every method: the scene mirrored in x (its triangles' winding reversed with it, as
+    the engine gets it before the capture rewinds it) bakes the same at the mirrored
+    receivers. The sky's cones are a fixed spiral in each receiver's frame, which a mirror
+    turns the other way round, so the sky differs by its cones' sampling error (a known
+    failure: 0.115 at 16 cones, 0.037 at 64, 0.009 at 256)."""
+    worst = _unchanged_under(engine, [(np.diag([-1.0, 1.0, 1.0]), 1.0)])
+    return [Row('mirrored scene', _method_name(method), value, 1e-3,
+                "largest difference from the unmirrored bake, of its peak", method == 'SKY')
+            for method, value in worst.items()]
 
 
 def degenerate_and_coincident(engine):
@@ -188,8 +215,8 @@ def degenerate_and_coincident(engine):
             Row('coincident faces', 'sky', float(np.abs(doubled - base).max()), 1e-3,
                 "largest change from a reversed copy of every face"),
             Row('faces wound inward', 'sky', float(np.abs(inward - base).max()), 1e-3,
-                "largest change from reversing every face (the capture rewinds mirrored "
-                "objects; flipped faces are read as they are)", True)]
+                "largest change from reversing every face (the receivers keep their "
+                "normals)")]
 
 
 def shells_sheets_and_open_meshes(engine):
@@ -308,7 +335,7 @@ def temporal_stability(engine, frames=30):
 
 
 CHECKS = (thin_walled_room, covered_receivers, light_inside_a_solid, light_crossing_a_wall,
-          scale_invariance, degenerate_and_coincident, shells_sheets_and_open_meshes,
+          scale_invariance, mirrored, degenerate_and_coincident, shells_sheets_and_open_meshes,
           temporal_stability)
 
 

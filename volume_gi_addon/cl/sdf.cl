@@ -262,6 +262,56 @@ __kernel void reach_share(__global const int *label, int4 dims, float4 origin_h,
  * (26-neighbourhood) an enclosed voxel: so open sheets and slabs thinner than a voxel, which
  * enclose nothing, stay unsigned (negative on both sides) instead of growing a false interior.
  * out = (SDF - bleed*albedo.rgb, SDF), in metres. */
+/* Does segment p -> q cross the plane of triangle t, through point o of it, where it passes
+ * within `reach` (metres) of o? Ends within eps of the plane are not across it, so a voxel
+ * centre lying on a surface joins its neighbours on either side. */
+inline bool crosses_near(float3 p, float3 q, __global const float *tris, int t, float3 o,
+                         float reach, float eps)
+{
+    float3 a = triangle_corner(tris, t, 0);
+    float3 n = cross(triangle_corner(tris, t, 1) - a, triangle_corner(tris, t, 2) - a);
+    float len = length(n);
+    if (len == 0.0f) return false;
+    n /= len;
+    float dp = dot(p - o, n), dq = dot(q - o, n);
+    if (!((dp > eps && dq < -eps) || (dp < -eps && dq > eps))) return false;
+    return distance(p + (dp / (dp - dq)) * (q - p), o) <= reach;
+}
+
+/* A blocked voxel is inside when the straight way to an enclosed neighbour crosses no
+ * surface: not the plane of its own closest point, nor that of any of the 26 around it near
+ * their closest points (every surface between neighbouring centres passes within 1.75 voxels
+ * of one). The winding plays no part (docs/design.md, Sky light), so a mirrored or
+ * inward-wound solid has the same inside. */
+inline bool joins_enclosed(int3 v, __global const float4 *seed, __global const int *seed_tri,
+                           __global const uchar *label, __global const float *tris, int4 dims,
+                           float4 origin_h)
+{
+    int3 lo = max(v - 1, (int3)(0)), hi = min(v + 1, dims.xyz - 1);
+    float3 p = voxel_centre(v, origin_h);
+    int own = voxel_index(v, dims);
+    float eps = 1e-3f * origin_h.w, reach = 1.75f * origin_h.w;
+    for (int z = lo.z; z <= hi.z; ++z)
+        for (int y = lo.y; y <= hi.y; ++y)
+            for (int x = lo.x; x <= hi.x; ++x) {
+                int3 u = (int3)(x, y, z);
+                if (label[voxel_index(u, dims)] != UNKNOWN) continue;
+                float3 q = voxel_centre(u, origin_h);
+                bool crossed = crosses_near(p, q, tris, seed_tri[own], seed[own].xyz,
+                                            FAR_AWAY, eps);
+                for (int k = lo.z; k <= hi.z && !crossed; ++k)
+                    for (int j = lo.y; j <= hi.y && !crossed; ++j)
+                        for (int i = lo.x; i <= hi.x && !crossed; ++i) {
+                            int w = voxel_index((int3)(i, j, k), dims);
+                            crossed = w != own && seed_tri[w] >= 0 &&
+                                      crosses_near(p, q, tris, seed_tri[w], seed[w].xyz,
+                                                   reach, eps);
+                        }
+                if (!crossed) return true;
+            }
+    return false;
+}
+
 __kernel void finalize_sdf(__global const float4 *seed, __global const int *seed_tri,
                            __global const uchar *label, __global const float *tris,
                            __global const float *albedo, int4 dims, float4 origin_h,
@@ -274,17 +324,8 @@ __kernel void finalize_sdf(__global const float4 *seed, __global const int *seed
     int t = seed_tri[idx];
     uchar l = label[idx];
     bool inside = l == UNKNOWN;
-    if (l == BLOCKED && t >= 0) {
-        float3 a = triangle_corner(tris, t, 0);
-        float3 n = cross(triangle_corner(tris, t, 1) - a, triangle_corner(tris, t, 2) - a);
-        if (dot(voxel_centre(v, origin_h) - s.xyz, n) < 0.0f) {
-            int3 lo = max(v - 1, (int3)(0)), hi = min(v + 1, dims.xyz - 1);
-            for (int z = lo.z; z <= hi.z; ++z)
-                for (int y = lo.y; y <= hi.y; ++y)
-                    for (int x = lo.x; x <= hi.x; ++x)
-                        inside |= label[voxel_index((int3)(x, y, z), dims)] == UNKNOWN;
-        }
-    }
+    if (l == BLOCKED && t >= 0)
+        inside = joins_enclosed(v, seed, seed_tri, label, tris, dims, origin_h);
     float d = inside ? s.w : -s.w;
     float3 rgb = t >= 0 ? vload3(t, albedo) : (float3)(0.0f);
     out[idx] = (float4)(d - bleed * rgb, d);

@@ -198,11 +198,12 @@ __kernel void cover_cells(__global const float4 *frames, int n_tris, float4 orig
 }
 
 /* A receiver is covered when the segment P .. P + reach N meets a triangle beyond `touch`,
- * or touches it (|t| <= touch, P in the triangle) while the two face each other
- * (N . n < CONTACT_FACING) and a solid lies behind or before P (the SDF a voxel along -N or
- * N is inside): a solid's face pressed onto another surface, or a surface under a solid.
- * Own faces contain P but face its way; a sheet's reversed twin faces it with no solid on
- * either side. The segment is walked in steps of half a cell; the triangles were padded by
+ * or touches one lying along its surface (|t| <= touch, P in the triangle, |N . n| >
+ * -CONTACT_FACING), not one of its own, while a solid lies before P (the SDF a voxel along
+ * N is inside) or, for one facing it, behind P: a solid's face pressed onto another surface,
+ * or a surface under a solid, whichever way the solid is wound. Own faces have P as a corner
+ * and face its way; one P lies inside (a texel's) faces its way with its solid behind; a
+ * sheet's reversed twin faces it with no solid on either side. The segment is walked in steps of half a cell; the triangles were padded by
  * a quarter cell, so every triangle it meets is in the cell of a step. out[r].w = -1 when
  * covered;
  * else out[r].xyz = the sum, over the faces P is a corner of that face its way (its own), of
@@ -224,7 +225,7 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
     int hit = 0, last = -1;
     float3 inward = (float3)(0.0f);
     float spread = 0.0f;
-    int contact = 0;
+    int contact = 0, ahead = 0;
     for (int k = 0; k <= steps && !hit; ++k) {
         float3 q = p + (reach * (float)k / (float)max(steps, 1)) * d;
         uint full = cell_hash(cell_of(q, origin_size, dims));
@@ -244,29 +245,33 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
             float det = dot(e1, pv);  /* -(d . n) * |e1 x e2| */
             float u = dot(tv, pv) / det, v = dot(d, qv) / det, s = dot(e2, qv) / det;
             if (u < -BARY_EPS || v < -BARY_EPS || u + v > 1.0f + BARY_EPS) continue;
+            bool touching = fabs(s) <= touch;
+            float corner = fmin(fmin(dot(tv, tv), dot(tv - e1, tv - e1)), dot(tv - e2, tv - e2));
             if (s > touch && s <= reach) hit = 1;
-            else if (fabs(s) <= touch && dn > -CONTACT_FACING && k == 0) {
-                /* One of its own faces; those it is a corner of say which way they lie. */
-                float corner = fmin(fmin(dot(tv, tv), dot(tv - e1, tv - e1)),
-                                    dot(tv - e2, tv - e2));
-                if (corner <= touch * touch) {
+            else if (touching && dn > -CONTACT_FACING && corner <= touch * touch) {
+                /* One of its own faces (read once, from P's own cell): they say which way
+                 * its surface lies. */
+                if (k == 0) {
                     float3 to = a + (e1 + e2) / 3.0f - p;
                     to -= dot(to, d) * d;  /* along its tangent plane */
                     inward += to;
                     spread += length(to);
                 }
-            } else if (fabs(s) <= touch && dn < CONTACT_FACING)
+            } else if (touching && dn < CONTACT_FACING)
                 contact = 1;
+            else if (touching && dn > -CONTACT_FACING)
+                ahead = 1;
         }
     }
     /* A solid beside the point, looked for a voxel along N and -N from a voxel into
      * its own surface (at an edge of a box's base the point itself lies on the side faces). */
-    if (!hit && contact) {
+    if (!hit && (contact || ahead)) {
         /* inward / spread: the unit direction into its surface times how one-sided it is */
         float3 q = spread > 0.0f ? p + (origin_h.w / spread) * inward : p;
         float3 side = origin_h.w * d;
-        hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q - side).w > 0.0f ||
-              sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q + side).w > 0.0f;
+        hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q + side).w > 0.0f ||
+              (contact && sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz,
+                                       q - side).w > 0.0f);
     }
     out[r] = (float4)(inward, hit ? -1.0f : spread);
 }
