@@ -140,6 +140,8 @@ def _light(obj, matrix):
         kwargs.update(size=(float(data.size), float(size_y)), shape=data.shape)
     if data.type == 'SPOT':
         kwargs.update(spot_size=float(data.spot_size), spot_blend=float(data.spot_blend))
+    if data.type == 'SUN':
+        kwargs['angle'] = float(data.angle)
     return Light(**kwargs)
 
 

@@ -29,7 +29,7 @@ class Harness:
 
     def build(self, suite_scene, method):
         """An empty file, the scene built in it, and only what ``method`` measures left on:
-        the sky sees the world and no lights; the light methods see their lights and a black
+        the sky sees the world and its suns; the light methods see their lights and a black
         world; the view volume's lights cast no shadows (its reference is the exact
         unshadowed sum). Returns the mesh objects that receive."""
         bpy = self.bpy
@@ -38,8 +38,8 @@ class Harness:
         scene = bpy.context.scene
         for obj in scene.objects:
             if obj.type == 'LIGHT':
-                obj.hide_render = method == 'SKY' or (method == 'SLICES' and
-                                                      obj.data.type != 'AREA')
+                obj.hide_render = ((method == 'SKY' and obj.data.type != 'SUN') or
+                                   (method == 'SLICES' and obj.data.type != 'AREA'))
                 obj.volume_gi.use = not obj.hide_render  # nor chosen (capture reads 'use')
             elif obj.type == 'MESH':
                 obj.visible_shadow = method != 'VIEW_VOLUME'
@@ -95,7 +95,8 @@ def scene_key(captured, method, samples):
         digest.update(repr((light.kind, np.round(light.matrix, 4).tolist(),
                             np.round(light.color, 4).tolist(), round(light.power, 4),
                             light.size, light.shape, round(light.spot_size, 4),
-                            round(light.spot_blend, 4))).encode())
+                            round(light.spot_blend, 4)) +
+                           ((round(light.angle, 6),) if light.kind == 'SUN' else ())).encode())
     digest.update(repr((np.round(data.world_color, 4).tolist(), round(data.world_strength, 4),
                         method, samples)).encode())
     return digest.hexdigest()

@@ -280,6 +280,15 @@ def _area_light(name, size, power, location, rotation=(0.0, 0.0, 0.0), size_y=No
     return _link(bpy.data.objects.new(name, light), location, rotation)
 
 
+def _sun(name, strength, elevation, azimuth):
+    """A sun light of ``strength`` W/m^2 shining from ``elevation`` above the horizon at
+    ``azimuth`` (degrees from +X toward +Y), with Blender's default disc (0.526 degrees)."""
+    light = bpy.data.lights.new(name, 'SUN')
+    light.energy = strength
+    return _link(bpy.data.objects.new(name, light), (0.0, 0.0, 5.0),
+                 (0.0, math.radians(90.0 - elevation), math.radians(azimuth)))
+
+
 def _camera(name, location, target, lens=30.0):
     """A perspective camera at ``location`` looking at ``target``; the scene's camera."""
     camera = bpy.data.cameras.new(name)
@@ -460,6 +469,14 @@ def thin_wall_room(bpy):
 def courtyard(bpy):
     """The courtyard under a white sky."""
     _courtyard()
+
+
+@_scene(methods=('SKY',), what="sun and sky over the yard: a sun 35 degrees up casts hard "
+                               "shadows of walls, columns and Suzanne")
+def sun_courtyard(bpy):
+    """The courtyard under a white sky and a sun of 4 W/m^2 from 35 degrees up."""
+    _courtyard()
+    _sun('Sun', 4.0, 35.0, 60.0)
 
 
 @_scene(methods=('SKY', 'SLICES'), what="contact: objects resting on, sunk into and pressed "

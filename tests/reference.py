@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from volume_gi_addon import Engine
-from volume_gi_addon.viewvol.lights import pack_lights, sun_irradiance
+from volume_gi_addon.scene import sun_irradiance
+from volume_gi_addon.viewvol.lights import pack_lights
 
 FAILURES = Path(__file__).resolve().parent.parent / 'out' / 'test-failures'
 

@@ -202,9 +202,14 @@ def test_lights_are_read_after_evaluation(bpy, capture):
     spot = bpy.data.lights.new('Spot', 'SPOT')
     spot.spot_size, spot.spot_blend = 0.8, 0.25
     bpy.context.scene.collection.objects.link(bpy.data.objects.new('Spot', spot))
+    sun = bpy.data.lights.new('Sun', 'SUN')
+    sun.energy, sun.angle = 3.0, 0.05
+    sun_obj = bpy.data.objects.new('Sun', sun)
+    bpy.context.scene.collection.objects.link(sun_obj)
+    sun_obj.rotation_euler = (0.0, 0.5, 0.0)
 
     lights = {light.name: light for light in capture().scene.lights}
-    assert set(lights) == {'Point', 'Area', 'Spot'}
+    assert set(lights) == {'Point', 'Area', 'Spot', 'Sun'}
     p = lights['Point']
     assert p.kind == 'POINT' and p.power == 100.0 and np.allclose(p.color, (1.0, 0.5, 0.25))
     assert np.allclose(p.matrix[:3, 3], (1.0, 2.0, 3.0)) and p.radius == pytest.approx(0.3)
@@ -212,6 +217,9 @@ def test_lights_are_read_after_evaluation(bpy, capture):
     assert lights['Area'].size == (2.0, 3.0)
     assert lights['Spot'].spot_size == pytest.approx(0.8)
     assert lights['Spot'].spot_blend == pytest.approx(0.25)
+    s = lights['Sun']
+    assert s.kind == 'SUN' and s.power == 3.0 and s.angle == pytest.approx(0.05)
+    assert np.allclose(s.toward, (np.sin(0.5), 0.0, np.cos(0.5)))  # its local +Z
 
 
 def test_world_colour_and_strength(bpy, capture):

@@ -1,9 +1,12 @@
 """Sky light: the trace kernel against numpy, and what a bake must get right."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from volume_gi_addon import BakeSettings, Engine, SceneData, VolumeGIError, primitives, sdf, sky
+from volume_gi_addon import (BakeSettings, Engine, Light, SceneData, VolumeGIError, primitives,
+                             sdf, sky)
 from volume_gi_addon.grid import BYTES_PER_VOXEL, fit_grid
 
 import reference as ref
@@ -363,3 +366,75 @@ def test_a_black_world_bakes_black_and_says_so():
     assert not result.colors.any() and any('world is black' in w for w in result.warnings)
     assert not any('world' in w for w in bake(tris, pts, nrm, resolution=32).warnings)
 
+
+def sun(elevation, azimuth, strength, angle=0.0, color=(1.0, 1.0, 1.0)):
+    """A sun light shining from ``elevation`` above the horizon at ``azimuth`` (radians)."""
+    toward = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                       np.sin(elevation)])
+    z = toward
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x /= np.linalg.norm(x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2] = x, np.cross(z, x), z
+    return Light('SUN', m, color, strength, angle=angle)
+
+
+def box_shadowed(points, toward, lo, hi):
+    """Does the ray from each point toward ``toward`` meet the box [lo, hi] (slab test)?"""
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t0, t1 = (np.asarray(lo) - points) / toward, (np.asarray(hi) - points) / toward
+    near = np.nanmax(np.minimum(t0, t1), axis=1)
+    far = np.nanmin(np.maximum(t0, t1), axis=1)
+    return (far >= np.maximum(near, 0.0))
+
+
+def test_a_sun_casts_the_shadow_of_a_box_and_lights_the_rest():
+    """A box on a floor under a sun 40 degrees up and no sky: the floor is lit by S cos/pi
+    but where the box hides the sun, to within the voxel-wide edge of the shadow."""
+    tris = box_on_floor()
+    light = sun(np.radians(40), np.radians(30), 3.0, np.radians(0.5))
+    rng = np.random.default_rng(5)
+    pts = np.column_stack([rng.uniform(-1.9, 1.9, (3000, 2)), np.zeros(3000)])
+    up = np.tile([0.0, 0, 1], (3000, 1))
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, up, (light,),
+                      world_strength=0.0)
+    result = ref.engine().bake(scene, BakeSettings(resolution=64))
+    lit = result.colors[:, 0]
+    full = 3.0 * np.sin(np.radians(40)) / np.pi
+    shadowed = box_shadowed(pts, light.toward, (-0.5, -0.5, 0.0), (0.5, 0.5, 1.0))
+    under = np.all(np.abs(pts[:, :2]) < 0.5, axis=1)
+    # Within 1.5 voxels of the shadow's edge either answer stands.
+    h = result.info['voxel_size']
+    edge = np.zeros(len(pts), bool)
+    for dx in np.linspace(-1.5 * h, 1.5 * h, 7):
+        for dy in np.linspace(-1.5 * h, 1.5 * h, 7):
+            edge |= box_shadowed(pts + [dx, dy, 0.0], light.toward, (-0.5, -0.5, 0.0),
+                                 (0.5, 0.5, 1.0)) != shadowed
+    clear = ~edge & ~under
+    assert clear.sum() > 2000 and (shadowed & clear).sum() > 150
+    ref.compare('sun_lit', lit[clear & ~shadowed], np.full((clear & ~shadowed).sum(), full),
+                max_abs=0.01 * full)
+    assert lit[clear & shadowed].max() < 0.01 * full
+    assert lit[under].max() < 1e-6  # covered by the box
+
+
+def test_a_sun_change_retraces_only_its_shadow_and_other_lights_are_reported():
+    tris = box_on_floor()
+    pts, nrm = face_points(tris)
+    e = Engine()
+    noon = sun(np.radians(60), 0.0, 2.0)
+
+    def bake_with(*lights):
+        return e.bake(SceneData(tris, np.full((len(tris), 3), 0.8), pts, nrm, lights,
+                                world_strength=0.0), BakeSettings(resolution=40))
+    first = bake_with(noon)
+    assert 'suns' in first.timings and first.colors.max() > 0.3
+    again = bake_with(replace(noon, power=4.0, color=(1.0, 0.5, 0.25)))
+    assert 'suns' not in again.timings and 'trace' not in again.timings
+    ref.compare('sun_recoloured', again.colors, first.colors * [2.0, 1.0, 0.5], max_abs=1e-6)
+    moved = bake_with(sun(np.radians(20), 1.0, 2.0))
+    assert 'suns' in moved.timings and 'trace' not in moved.timings
+    assert np.abs(moved.colors - first.colors).max() > 0.1
+    with_lamp = bake_with(noon, Light('POINT', np.eye(4), (1.0, 1.0, 1.0), 10.0))
+    assert any(w.startswith('1 point light(s) ignored') for w in with_lamp.warnings)
+    ref.compare('lamp_ignored', with_lamp.colors, first.colors, max_abs=0.0)

@@ -38,7 +38,24 @@ class Light:
     shape: str = 'SQUARE'  # area: 'SQUARE', 'RECTANGLE', 'DISK', 'ELLIPSE'
     spot_size: float = 0.0  # full cone angle, radians
     spot_blend: float = 0.0
+    angle: float = 0.0  # sun: angular diameter of its disc, radians
     name: str = ''
+
+    @property
+    def toward(self):
+        """(3,) float64 unit world vector against the light's direction (toward a sun)."""
+        d = np.asarray(self.matrix, np.float64)[:3, 2]
+        return d / max(np.linalg.norm(d), 1e-30)
+
+
+def sun_irradiance(normals, suns):
+    """(N, 3) float32 exact value of sun lights: strength S W/m^2 gives S/pi on a facing
+    surface (Cycles' diffuse bake, colour off); normals (N, 3) unit world vectors."""
+    out = np.zeros((len(normals), 3), np.float64)
+    for sun in suns:
+        facing = np.maximum(np.asarray(normals, np.float64) @ sun.toward, 0.0)
+        out += facing[:, None] * (sun.power / math.pi) * np.asarray(sun.color, np.float64)
+    return out.astype(np.float32)
 
 
 @dataclass(frozen=True, eq=False)

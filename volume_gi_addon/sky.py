@@ -12,6 +12,7 @@ from . import grid as gridmod, sdf
 from .clctx import float4, int4, padded, upload, xyz0, LOCAL_SIZE
 from .errors import VolumeGIError
 from .result import BakeResult, silent
+from .scene import sun_irradiance
 
 SIZE_SETTING, SIZE_LABEL = 'resolution', 'Resolution'
 TRACE_HIT = 0.6  # TRACED: a cone whose axis comes this near a surface (voxels) is blocked
@@ -110,11 +111,50 @@ def bake(scene, settings, engine, progress=silent):
         result.warnings.append(f"{int(outside.sum())} receivers lie outside the volume; "
                                "they see empty space around it")
     sky_rgb = np.asarray(scene.world_color, np.float32) * np.float32(scene.world_strength)
-    if not sky_rgb.any():
+    suns = [light for light in scene.lights if light.kind == 'SUN']
+    others = sorted({light.kind.lower() for light in scene.lights if light.kind != 'SUN'})
+    if others:
+        result.warnings.append(f"{len(scene.lights) - len(suns)} {'/'.join(others)} light(s) "
+                               "ignored: the sky light adds only suns (bake the others with "
+                               "Irradiance slices or the View volume)")
+    if not sky_rgb.any() and not suns:
         result.warnings.append("The world is black (or there is none), so the sky light bakes "
                                "black: give the scene a World with a Background colour")
     result.colors = visibility * sky_rgb
+    if suns:
+        shadows = _sun_shadows(engine, kept, scene, settings, receivers, inward, suns,
+                               result.timings)
+        for sun, shadow in zip(suns, shadows):
+            lit = sun_irradiance(scene.receiver_normals, [sun]) * shadow[:, None]
+            lit[hidden] = 0.0
+            result.colors += lit
     return result
+
+
+def _sun_shadows(engine, kept, scene, settings, receivers, inward, suns, timings):
+    """(N,) shadow of each sun at the receivers in [0, 1] (docs/design.md, Suns); the last
+    ones are kept with the pyramid, keyed by the receivers, the directions and disc sizes,
+    so a sun's colour or strength re-bakes without tracing ('suns' in ``timings`` when it
+    traced)."""
+    key = (receivers, settings.normal_offset,
+           tuple((tuple(sun.toward.round(9)), sun.angle) for sun in suns))
+    if kept.state.get('suns', (None,))[0] != key:
+        t0 = time.perf_counter()
+        pyramid = kept.items['pyramid']
+        grid = pyramid.grid
+        starts = (scene.receiver_points + np.float32(TRACE_INWARD * grid.h) * inward)
+        shadows = []
+        for sun in suns:
+            tan_half = math.tan(0.5 * min(max(sun.angle, 0.0), math.radians(179)))
+            shadows.append(_per_receiver(
+                engine.queue, engine.program('sky').sun_traced, pyramid,
+                starts.astype(np.float32), scene.receiver_normals,
+                float4(*grid.origin, grid.h), float4(*grid.upper),
+                float4(*sun.toward, tan_half), np.float32(settings.normal_offset),
+                np.float32(TRACE_HIT), np.int32(4 * max(grid.dims)))[:, 0])
+        kept.state['suns'] = key, shadows
+        timings['suns'] = time.perf_counter() - t0
+    return kept.state['suns'][1]
 
 
 def _visibility(engine, pyramid, scene, settings, inward, talk_reads):

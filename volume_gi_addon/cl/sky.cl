@@ -101,6 +101,37 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
  * nothing (grazing cones would otherwise shade a flat floor). Steps are d - h/2 long (at
  * least h/2): with distances good to about h/2, and a cone blocked within `hit` of a
  * surface, none passes one unseen. Channels: the SDF's colour-bled distances. */
+/* One cone's visibility from P (its receiver's normal N, `start` voxels along it) along
+ * unit `dir`, half-angle tangent `tan_half`, per colour channel of the bled SDF (or, plain,
+ * of the SDF itself); as sky_traced tells. */
+inline float3 cone_visibility(__global const float4 *pyramid, __global const int4 *levels,
+                              float4 origin_h, float3 hi3, float3 P, float3 N, float3 dir,
+                              float tan_half, float start, float hit, int max_steps, bool plain)
+{
+    float h = origin_h.w;
+    float3 lo = origin_h.xyz;
+    float3 vis = (float3)(1.0f);
+    float t = 0.0f, before = FAR_AWAY;
+    for (int i = 0; i < max_steps; ++i) {
+        float3 p = P + t * dir;
+        if (any(p < lo) || any(p > hi3)) break;
+        float4 s = sample_level(pyramid, levels, 0, origin_h, hi3, p);
+        /* distance outside, per channel (positive inside is solid); plain: uncoloured */
+        float3 d = plain ? (float3)(-s.w) : -s.xyz;
+        /* No nearer than the receiver's own tangent plane: nothing but its own surface
+         * (or one curving away) is there, which must not shade it. */
+        float plane = start * h + t * dot(dir, N) - 0.25f * h;
+        float3 occ = clamp(0.5f + 0.5f * d / (tan_half * fmax(t, h)), 0.0f, 1.0f);
+        occ = select(occ, (float3)(0.0f), isless(d, (float3)(hit * h)));
+        if (-s.w <= before)
+            vis = fmin(vis, select(occ, (float3)(1.0f), isgreaterequal(d, (float3)(plane))));
+        before = -s.w;
+        if (all(vis < 1e-3f)) break;
+        t += fmax(-s.w - 0.5f * h, 0.5f * h);
+    }
+    return vis;
+}
+
 __kernel void sky_traced(__global const float4 *points, __global const float4 *normals, int n,
                          __global const float4 *pyramid, __global const int4 *levels,
                          float4 origin_h, float4 grid_hi, int cones, float start, float hit,
@@ -118,36 +149,41 @@ __kernel void sky_traced(__global const float4 *points, __global const float4 *n
     /* 2 pi (1 - cos) = 2 pi / cones; one cone is given a half-angle of 84 degrees, not 90 */
     float cos_half = fmax(1.0f - 1.0f / (float)cones, 0.1f);
     float tan_half = sqrt(1.0f - cos_half * cos_half) / cos_half;
-    float3 lo = origin_h.xyz, hi3 = grid_hi.xyz;
     float3 total = (float3)(0.0f);
     for (int c = 0; c < cones; ++c) {
         float u = ((float)c + 0.5f) / (float)cones;
         float phi = 2.39996322973f * (float)c;
         float r = sqrt(u);
         float3 dir = r * cos(phi) * T + r * sin(phi) * B + sqrt(1.0f - u) * N;
-        float3 vis = (float3)(1.0f);
-        float t = 0.0f, before = FAR_AWAY;
-        for (int i = 0; i < max_steps; ++i) {
-            float3 p = P + t * dir;
-            if (any(p < lo) || any(p > hi3)) break;
-            float4 s = sample_level(pyramid, levels, 0, origin_h, hi3, p);
-            float3 d = -s.xyz;  /* distance outside, per channel (positive inside is solid) */
-            /* No nearer than the receiver's own tangent plane: nothing but its own surface
-             * (or one curving away) is there, which must not shade it. */
-            float plane = start * h + t * dot(dir, N) - 0.25f * h;
-            float3 occ = clamp(0.5f + 0.5f * d / (tan_half * fmax(t, h)), 0.0f, 1.0f);
-            occ = select(occ, (float3)(0.0f), isless(d, (float3)(hit * h)));
-            if (-s.w <= before)
-                vis = fmin(vis, select(occ, (float3)(1.0f), isgreaterequal(d, (float3)(plane))));
-            before = -s.w;
-            if (all(vis < 1e-3f)) break;
-            t += fmax(-s.w - 0.5f * h, 0.5f * h);
-        }
-        total += vis;
+        total += cone_visibility(pyramid, levels, origin_h, grid_hi.xyz, P, N, dir, tan_half,
+                                 start, hit, max_steps, false);
     }
-    float4 at = sample_level(pyramid, levels, 0, origin_h, hi3, P);
+    float4 at = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, P);
     float3 contact = exp(-CONTACT_K * fmax(at.xyz / h + start, 0.0f));
     out[gid] = (float4)(contact * total / (float)cones, 1.0f);
+}
+
+/* A sun's shadow (docs/design.md, Suns): one cone toward it, `sun`.xyz the unit direction
+ * and .w its half-angle's tangent, traced as sky_traced's cones through the plain SDF; out.x
+ * its visibility times the contact darkening, 0 facing away. */
+__kernel void sun_traced(__global const float4 *points, __global const float4 *normals, int n,
+                         __global const float4 *pyramid, __global const int4 *levels,
+                         float4 origin_h, float4 grid_hi, float4 sun, float start, float hit,
+                         int max_steps, __global float4 *out)
+{
+    int gid = get_global_id(0);
+    if (gid >= n) return;
+    float h = origin_h.w;
+    float3 N = normals[gid].xyz;
+    float3 P = points[gid].xyz + (start * h) * N;
+    float vis = 0.0f;
+    if (dot(N, sun.xyz) > 0.0f) {
+        vis = cone_visibility(pyramid, levels, origin_h, grid_hi.xyz, P, N, sun.xyz, sun.w,
+                              start, hit, max_steps, true).x;
+        vis *= exp(-CONTACT_K * fmax(sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz,
+                                                  P).w / h + start, 0.0f));
+    }
+    out[gid] = (float4)(vis, 0.0f, 0.0f, 0.0f);
 }
 
 /* Receivers a surface covers (docs/design.md, Covered receivers). The triangles are put in a

@@ -17,7 +17,8 @@ from ..errors import VolumeGIError
 from ..result import BakeResult, silent
 from .binning import TILE, tile_spans
 from . import near as nearfield
-from .lights import NO_CONE, pack_lights, radius_floor, sun_irradiance
+from ..scene import sun_irradiance
+from .lights import NO_CONE, pack_lights, radius_floor
 from .shading import exact_sum, shade
 from .volume import RECORD_BYTES, build_volume, device_bytes, fit_depth_range, plan_volume, \
     resolution

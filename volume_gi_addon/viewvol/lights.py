@@ -79,18 +79,6 @@ def transform_records(records, matrix):
     return out.astype(np.float32)
 
 
-def sun_irradiance(normals, suns):
-    """(N, 3) float32 exact value of sun lights: strength S W/m^2 gives S/pi on a facing
-    surface (Cycles' diffuse bake, colour off); normals (N, 3) unit world vectors."""
-    out = np.zeros((len(normals), 3), np.float64)
-    for sun in suns:
-        d = -np.asarray(sun.matrix, np.float64)[:3, 2]
-        d /= max(np.linalg.norm(d), 1e-30)
-        facing = np.maximum(np.asarray(normals, np.float64) @ -d, 0.0)
-        out += facing[:, None] * (sun.power / math.pi) * np.asarray(sun.color, np.float64)
-    return out.astype(np.float32)
-
-
 def cutoff_radii(records, centre, radius, cutoff):
     """(L,) cut-off radius R_i in metres of each light record: where its average irradiance
     Imax_i / r^2 falls to ``cutoff`` times the view level Lv = sum_i Imax_i / max(d_i, D)^2

@@ -162,7 +162,7 @@ def device_bytes(dims, lights, entries, far_field):
 def build_volume(queue, program, records, camera, near, far, dims, cutoff, taps, far_field,
                  timings=None, near_field=(0.0, 0.0), far_basis='volume'):
     """Splat world-space light ``records`` (L, 4, 4) from pack_lights (suns are never in them:
-    lights.sun_irradiance) into a view volume; arguments as plan_volume. taps > 1
+    scene.sun_irradiance) into a view volume; arguments as plan_volume. taps > 1
     box-filters each voxel along the view ray over one slice spacing. far_field: add the
     lights' tails beyond their cut-off from a coarse volume of far_dims(dims) nodes gathered
     over light clusters (binning.cluster_lights); off, each light simply ends at its cut-off
