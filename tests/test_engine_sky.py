@@ -148,14 +148,25 @@ def covering_scene(wound='outward'):
     return tris, pts, nrm
 
 
+def covered_by(tris, pts, nrm, pyr, reach, touch):
+    """sky.covered over a TriangleGrid of ``tris`` made for the call."""
+    e = ref.engine()
+    tris, pts = tris.astype(np.float32), pts.astype(np.float32)
+    tgrid = sky.triangle_grid(e.queue, e.program('sky'), tris, pts, pyr.grid.h, reach)
+    try:
+        return sky.covered(e.queue, e.program('sky'), pyr, tgrid, pts, nrm.astype(np.float32),
+                           reach, touch)
+    finally:
+        tgrid.release()
+
+
 @pytest.mark.parametrize('wound', ['outward', 'inward'])
 def test_covered_kernel_matches_numpy(wound):
     tris, pts, nrm = covering_scene(wound)
     e = ref.engine()
     grid, pyr = pyramid_over(tris, 64)
     reach, touch = 0.01, 1e-4
-    got, inward = sky.covered(e.queue, e.program('sky'), pyr, tris.astype(np.float32),
-                              pts.astype(np.float32), nrm.astype(np.float32), reach, touch)
+    got, inward = covered_by(tris, pts, nrm, pyr, reach, touch)
     expected, expected_inward = ref.covered(pts, nrm, tris, reach, touch,
                                             pyr.level_array(e.queue, 0).astype(np.float64), grid)
     assert list(got[:9]) == [True, True, True, True, False, False, False, False, False]
@@ -175,8 +186,7 @@ def test_inward_points_from_an_edge_into_its_own_face():
     _, pyr = pyramid_over(tris, 32)
     pts = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], np.float32)  # edge, middle
     nrm = np.array([[0, 0, 1.0], [0, 0, 1.0]], np.float32)
-    _, inward = sky.covered(e.queue, e.program('sky'), pyr, tris.astype(np.float32), pts, nrm,
-                            0.01, 1e-4)
+    _, inward = covered_by(tris, pts, nrm, pyr, 0.01, 1e-4)
     assert inward[0, 0] > 0.5 and abs(inward[0, 2]) < 1e-5
     assert np.abs(inward[1]).max() < 1e-5  # faces all round it
 
@@ -194,8 +204,7 @@ def test_covered_grid_widens_for_a_large_tilted_triangle():
     pts[:5, 2] = 0.5 * pts[:5, 0] + 0.75 * pts[:5, 1] + 5.0 - 0.02  # 2 cm under the roof
     nrm = np.tile([0.0, 0, 1], (40, 1))
     reach = 0.04
-    got, _ = sky.covered(e.queue, e.program('sky'), pyr, tris.astype(np.float32),
-                         pts.astype(np.float32), nrm.astype(np.float32), reach, 1e-4)
+    got, _ = covered_by(tris, pts, nrm, pyr, reach, 1e-4)
     expected, _ = ref.covered(pts, nrm, tris, reach, 1e-4,
                               pyr.level_array(e.queue, 0).astype(np.float64), grid)
     assert expected[:5].all() and not expected[5:].any()
@@ -390,7 +399,7 @@ def box_shadowed(points, toward, lo, hi):
 
 def test_a_sun_casts_the_shadow_of_a_box_and_lights_the_rest():
     """A box on a floor under a sun 40 degrees up and no sky: the floor is lit by S cos/pi
-    but where the box hides the sun, to within the voxel-wide edge of the shadow."""
+    but where the box hides the sun, exactly but within 1 mm of the shadow's edge."""
     tris = box_on_floor()
     light = sun(np.radians(40), np.radians(30), 3.0, np.radians(0.5))
     rng = np.random.default_rng(5)
@@ -403,19 +412,49 @@ def test_a_sun_casts_the_shadow_of_a_box_and_lights_the_rest():
     full = 3.0 * np.sin(np.radians(40)) / np.pi
     shadowed = box_shadowed(pts, light.toward, (-0.5, -0.5, 0.0), (0.5, 0.5, 1.0))
     under = np.all(np.abs(pts[:, :2]) < 0.5, axis=1)
-    # Within 1.5 voxels of the shadow's edge either answer stands.
-    h = result.info['voxel_size']
     edge = np.zeros(len(pts), bool)
-    for dx in np.linspace(-1.5 * h, 1.5 * h, 7):
-        for dy in np.linspace(-1.5 * h, 1.5 * h, 7):
+    for dx in (-1e-3, 0.0, 1e-3):
+        for dy in (-1e-3, 0.0, 1e-3):
             edge |= box_shadowed(pts + [dx, dy, 0.0], light.toward, (-0.5, -0.5, 0.0),
                                  (0.5, 0.5, 1.0)) != shadowed
     clear = ~edge & ~under
-    assert clear.sum() > 2000 and (shadowed & clear).sum() > 150
+    assert clear.sum() > 2500 and (shadowed & clear).sum() > 200
     ref.compare('sun_lit', lit[clear & ~shadowed], np.full((clear & ~shadowed).sum(), full),
-                max_abs=0.01 * full)
-    assert lit[clear & shadowed].max() < 0.01 * full
+                max_abs=1e-5)
+    assert lit[clear & shadowed].max() == 0.0
     assert lit[under].max() < 1e-6  # covered by the box
+
+
+def test_a_wide_sun_casts_a_penumbra_as_its_disc_is_hidden():
+    """A 10-degree sun: in the penumbra the share of its disc the box hides, against 1,024
+    rays per receiver in numpy (ours: 16 per receiver); exact outside it."""
+    tris = box_on_floor()
+    light = sun(np.radians(40), np.radians(30), 3.0, np.radians(10))
+    x, y = np.meshgrid(np.linspace(-1.9, 0.6, 40), np.linspace(-1.9, 0.6, 40))
+    pts = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+    pts = pts[~np.all(np.abs(pts[:, :2]) < 0.5, axis=1)]  # not under the box
+    up = np.tile([0.0, 0, 1], (len(pts), 1))
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, up, (light,), world_strength=0.0)
+    got = ref.engine().bake(scene, BakeSettings(resolution=64)).colors[:, 0]
+    rng = np.random.default_rng(1)
+    u, phi = rng.uniform(0, 1, 1024), rng.uniform(0, 2 * np.pi, 1024)
+    toward = light.toward
+    side = np.cross([0.0, 0, 1], toward)
+    side /= np.linalg.norm(side)
+    up_disc = np.cross(toward, side)
+    tan = np.tan(np.radians(5))
+    share = np.zeros(len(pts))
+    for uu, pp in zip(u, phi):
+        d = toward + tan * np.sqrt(uu) * (np.cos(pp) * side + np.sin(pp) * up_disc)
+        d /= np.linalg.norm(d)
+        share += ~box_shadowed(pts, d, (-0.5, -0.5, 0.0), (0.5, 0.5, 1.0))
+    expected = share / len(u) * 3.0 * toward[2] / np.pi
+    penumbra = (share > 0) & (share < len(u))
+    assert penumbra.sum() > 40
+    assert np.abs(got - expected)[~penumbra].max() < 1e-5
+    # measured: 0.10 and 0.03 of the full sun
+    ref.compare('sun_penumbra', got[penumbra], expected[penumbra], max_abs=0.2 * expected.max(),
+                mean_abs=0.05 * expected.max())
 
 
 def test_a_sun_change_retraces_only_its_shadow_and_other_lights_are_reported():

@@ -4,6 +4,7 @@ docs/design.md, Sky light (SDF))."""
 import hashlib
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import pyopencl as cl
@@ -28,6 +29,8 @@ TRIANGLE_BYTES = 64  # device bytes per triangle: voxelising (60), covered()'s f
 RECEIVER_BYTES = 48  # point, normal and output float4s of the trace
 COVER_BYTES = 12  # covered(): per entry (8) and per bucket (4, about half an entry each x 2)
 COVER_TYPICAL = 16  # covered(): entries per triangle the memory estimate allows for
+# A sun whose disc is wider than SUN_SOFT (radians) casts SUN_RAYS rays over it; others one.
+SUN_SOFT, SUN_RAYS = math.radians(1.0), 16
 
 
 def trace_reach(settings):
@@ -89,8 +92,9 @@ def bake(scene, settings, engine, progress=silent):
                                 scene.receiver_normals.tobytes(), digest_size=16).hexdigest()
     if kept.state.get('covered', (None,))[0] != receivers:  # kept with the pyramid
         kept.state['covered'] = receivers, *covered(
-            engine.queue, engine.program('sky'), kept.items['pyramid'], scene.triangles,
-            scene.receiver_points, scene.receiver_normals, COVER_REACH * grid.h, TOUCH * grid.h)
+            engine.queue, engine.program('sky'), kept.items['pyramid'],
+            _triangle_grid(engine, kept, scene, receivers), scene.receiver_points,
+            scene.receiver_normals, COVER_REACH * grid.h, TOUCH * grid.h)
         result.timings['covered'] = time.perf_counter() - t1
     _, hidden, inward = kept.state['covered']
     t1 = time.perf_counter()
@@ -122,8 +126,7 @@ def bake(scene, settings, engine, progress=silent):
                                "black: give the scene a World with a Background colour")
     result.colors = visibility * sky_rgb
     if suns:
-        shadows = _sun_shadows(engine, kept, scene, settings, receivers, inward, suns,
-                               result.timings)
+        shadows = _sun_shadows(engine, kept, scene, receivers, suns, result.timings)
         for sun, shadow in zip(suns, shadows):
             lit = sun_irradiance(scene.receiver_normals, [sun]) * shadow[:, None]
             lit[hidden] = 0.0
@@ -131,27 +134,39 @@ def bake(scene, settings, engine, progress=silent):
     return result
 
 
-def _sun_shadows(engine, kept, scene, settings, receivers, inward, suns, timings):
-    """(N,) shadow of each sun at the receivers in [0, 1] (docs/design.md, Suns); the last
-    ones are kept with the pyramid, keyed by the receivers, the directions and disc sizes,
-    so a sun's colour or strength re-bakes without tracing ('suns' in ``timings`` when it
-    traced)."""
-    key = (receivers, settings.normal_offset,
-           tuple((tuple(sun.toward.round(9)), sun.angle) for sun in suns))
+def _triangle_grid(engine, kept, scene, receivers):
+    """The TriangleGrid over the scene's triangles and receivers, kept with the pyramid."""
+    if kept.state.get('triangle_grid') != receivers:
+        if 'triangle_grid' in kept.items:
+            kept.items.pop('triangle_grid').release()
+        kept.items['triangle_grid'] = triangle_grid(
+            engine.queue, engine.program('sky'), scene.triangles, scene.receiver_points,
+            kept.items['pyramid'].grid.h, COVER_REACH * kept.items['pyramid'].grid.h)
+        kept.state['triangle_grid'] = receivers
+    return kept.items['triangle_grid']
+
+
+def _sun_shadows(engine, kept, scene, receivers, suns, timings):
+    """(N,) shadow of each sun at the receivers in [0, 1]: the share of rays toward its disc
+    no triangle blocks (docs/design.md, Suns). The last ones are kept with the pyramid,
+    keyed by the receivers and the suns' directions and discs, so a sun's colour or strength
+    re-bakes without tracing ('suns' in ``timings`` when it traced)."""
+    key = (receivers, tuple((tuple(sun.toward.round(9)), sun.angle) for sun in suns))
     if kept.state.get('suns', (None,))[0] != key:
         t0 = time.perf_counter()
         pyramid = kept.items['pyramid']
         grid = pyramid.grid
-        starts = (scene.receiver_points + np.float32(TRACE_INWARD * grid.h) * inward)
+        tgrid = _triangle_grid(engine, kept, scene, receivers)
         shadows = []
         for sun in suns:
-            tan_half = math.tan(0.5 * min(max(sun.angle, 0.0), math.radians(179)))
+            half = 0.5 * min(max(sun.angle, 0.0), math.radians(179))
+            rays = SUN_RAYS if sun.angle > SUN_SOFT else 1
             shadows.append(_per_receiver(
-                engine.queue, engine.program('sky').sun_traced, pyramid,
-                starts.astype(np.float32), scene.receiver_normals,
-                float4(*grid.origin, grid.h), float4(*grid.upper),
-                float4(*sun.toward, tan_half), np.float32(settings.normal_offset),
-                np.float32(TRACE_HIT), np.int32(4 * max(grid.dims)))[:, 0])
+                engine.queue, engine.program('sky').sun_shadow, pyramid, scene.receiver_points,
+                scene.receiver_normals, tgrid.frames, tgrid.start, tgrid.entries, tgrid.origin,
+                tgrid.dims, float4(*grid.origin, grid.h), float4(*grid.upper),
+                float4(*sun.toward, math.tan(half)), np.int32(rays),
+                np.float32(TOUCH * grid.h))[:, 0])
         kept.state['suns'] = key, shadows
         timings['suns'] = time.perf_counter() - t0
     return kept.state['suns'][1]
@@ -189,15 +204,30 @@ def _per_receiver(queue, kernel, pyramid, points, normals, *args):
     return out
 
 
-def covered(queue, program, pyramid, triangles, points, normals, reach, touch):
-    """The receivers a surface covers, which no sky reaches: one crossing the segment from
-    the point ``reach`` metres along its normal, or pressed against it face to face within
-    ``touch`` metres with a solid beside the point in ``pyramid`` (a box's base on a floor:
-    the two surfaces' distances cannot tell them apart). Returns ((N,) bool covered, (N, 3)
-    the direction into each receiver's own faces, times how one-sided they lie). Kernels
-    'cover_cells' (the triangles into a hashed grid over the receivers) and 'covered'."""
-    n, count = len(points), len(triangles)
-    h = pyramid.grid.h
+@dataclass
+class TriangleGrid:
+    """The triangles in a hashed grid of cubic cells over them and the receivers (kernel
+    cover_cells; read by covered and sun_shadow). ``frames``: per triangle its corner, two
+    edges and unit normal; ``start``/``entries``: per bucket its (triangle, cell hash)
+    entries; ``origin``: the box's corner and the cell size; ``dims``: its cells and the
+    bucket mask."""
+
+    frames: object
+    start: object
+    entries: object
+    origin: np.ndarray
+    dims: np.ndarray
+
+    def release(self):
+        for buf in (self.frames, self.start, self.entries):
+            buf.release()
+
+
+def triangle_grid(queue, program, triangles, points, h, pad):
+    """Bin ``triangles`` ((T, 3, 3) float32) into cells as wide as their median longest edge
+    (within [COVER_MIN_CELL, 1] voxels of ``h`` metres, wider past the COVER_VISITS and
+    COVER_ENTRIES budgets) over the box of them and ``points``, grown by ``pad`` metres."""
+    count = len(triangles)
     a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
     e1, e2 = b - a, c - a
     longest = np.maximum(np.maximum(np.einsum('ij,ij->i', e1, e1), np.einsum('ij,ij->i', e2, e2)),
@@ -214,9 +244,10 @@ def covered(queue, program, pyramid, triangles, points, normals, reach, touch):
         if visits <= COVER_VISITS and entries <= COVER_ENTRIES or cell >= h:
             break
         cell = min(1.5 * cell, h)
-    # Buckets: about half the entries, so a few triangles share a cell; at least the receivers.
-    buckets = 1 << max(1, int(max(2 * n, entries) // 2 - 1).bit_length())
-    lo, cell, box = gridmod.cell_box(points, cell, 1 << 62, pad=reach)
+    # Buckets: about half the entries, so a few triangles share a cell; at least the points.
+    buckets = 1 << max(1, int(max(2 * len(points), entries) // 2 - 1).bit_length())
+    lo, cell, box = gridmod.cell_box(np.concatenate([points, triangles.reshape(-1, 3)]), cell,
+                                     1 << 62, pad=pad)
     origin, dims = float4(*lo, cell), int4(*box, buckets - 1)
     normal = np.cross(e1, e2)
     length = np.linalg.norm(normal, axis=1, keepdims=True)
@@ -225,27 +256,44 @@ def covered(queue, program, pyramid, triangles, points, normals, reach, touch):
     frames = upload(ctx, np.stack([xyz0(v) for v in (a, e1, e2, normal)], axis=1))
     counts = cl.Buffer(ctx, mf.READ_WRITE, 4 * buckets)
     cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * buckets)
-    args = (frames, np.int32(count), origin, dims, np.float32(touch + 0.25 * float(origin[3])))
-    program.cover_cells(queue, padded(count), (LOCAL_SIZE,), *args, np.int32(0), counts,
-                        counts, counts)
-    filled = np.empty(buckets, np.int32)
-    cl.enqueue_copy(queue, filled, counts)
-    start = np.zeros(buckets + 1, np.int64)
-    np.cumsum(filled, out=start[1:])
-    if start[-1] >= 2 ** 31:
-        raise VolumeGIError(f"The covered-receiver test needs {start[-1]:,} cell entries; "
-                            "lower the resolution")
-    start_buf = upload(ctx, start.astype(np.int32))
-    entries = cl.Buffer(ctx, mf.READ_WRITE, 8 * max(int(start[-1]), 1))
-    cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * buckets)
-    program.cover_cells(queue, padded(count), (LOCAL_SIZE,), *args, np.int32(1), counts,
-                        start_buf, entries)
+    args = (frames, np.int32(count), origin, dims,
+            np.float32(TOUCH * h + 0.25 * float(origin[3])))
+    try:
+        program.cover_cells(queue, padded(count), (LOCAL_SIZE,), *args, np.int32(0), counts,
+                            counts, counts)
+        filled = np.empty(buckets, np.int32)
+        cl.enqueue_copy(queue, filled, counts)
+        start = np.zeros(buckets + 1, np.int64)
+        np.cumsum(filled, out=start[1:])
+        if start[-1] >= 2 ** 31:
+            raise VolumeGIError(f"The triangle grid needs {start[-1]:,} cell entries; "
+                                "lower the resolution")
+        start_buf = upload(ctx, start.astype(np.int32))
+        entries_buf = cl.Buffer(ctx, mf.READ_WRITE, 8 * max(int(start[-1]), 1))
+        cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * buckets)
+        program.cover_cells(queue, padded(count), (LOCAL_SIZE,), *args, np.int32(1), counts,
+                            start_buf, entries_buf)
+        queue.finish()
+    except BaseException:
+        frames.release()
+        raise
+    finally:
+        counts.release()
+    return TriangleGrid(frames, start_buf, entries_buf, origin, dims)
+
+
+def covered(queue, program, pyramid, tgrid, points, normals, reach, touch):
+    """The receivers a surface covers, which no sky reaches: one crossing the segment from
+    the point ``reach`` metres along its normal, or pressed against it face to face within
+    ``touch`` metres with a solid beside the point in ``pyramid`` (a box's base on a floor:
+    the two surfaces' distances cannot tell them apart); ``tgrid``: the triangles'
+    TriangleGrid, padded by at least ``reach``. Returns ((N,) bool covered, (N, 3) the
+    direction into each receiver's own faces, times how one-sided they lie). Kernel
+    'covered'."""
     grid = pyramid.grid
-    out = _per_receiver(queue, program.covered, pyramid, points, normals, frames, start_buf,
-                        entries, origin, dims, np.float32(reach), np.float32(touch),
-                        float4(*grid.origin, grid.h), float4(*grid.upper))
-    for buf in (counts, start_buf, entries, frames):
-        buf.release()
+    out = _per_receiver(queue, program.covered, pyramid, points, normals, tgrid.frames,
+                        tgrid.start, tgrid.entries, tgrid.origin, tgrid.dims, np.float32(reach),
+                        np.float32(touch), float4(*grid.origin, grid.h), float4(*grid.upper))
     spread = out[:, 3:]
     return out[:, 3] < 0, np.where(spread > 0, out[:, :3] / np.maximum(spread, 1e-30), 0.0)
 

@@ -102,11 +102,10 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
  * least h/2): with distances good to about h/2, and a cone blocked within `hit` of a
  * surface, none passes one unseen. Channels: the SDF's colour-bled distances. */
 /* One cone's visibility from P (its receiver's normal N, `start` voxels along it) along
- * unit `dir`, half-angle tangent `tan_half`, per colour channel of the bled SDF (or, plain,
- * of the SDF itself); as sky_traced tells. */
+ * unit `dir`, half-angle tangent `tan_half`, per colour channel; as sky_traced tells. */
 inline float3 cone_visibility(__global const float4 *pyramid, __global const int4 *levels,
                               float4 origin_h, float3 hi3, float3 P, float3 N, float3 dir,
-                              float tan_half, float start, float hit, int max_steps, bool plain)
+                              float tan_half, float start, float hit, int max_steps)
 {
     float h = origin_h.w;
     float3 lo = origin_h.xyz;
@@ -116,8 +115,7 @@ inline float3 cone_visibility(__global const float4 *pyramid, __global const int
         float3 p = P + t * dir;
         if (any(p < lo) || any(p > hi3)) break;
         float4 s = sample_level(pyramid, levels, 0, origin_h, hi3, p);
-        /* distance outside, per channel (positive inside is solid); plain: uncoloured */
-        float3 d = plain ? (float3)(-s.w) : -s.xyz;
+        float3 d = -s.xyz;  /* distance outside, per channel (positive inside is solid) */
         /* No nearer than the receiver's own tangent plane: nothing but its own surface
          * (or one curving away) is there, which must not shade it. */
         float plane = start * h + t * dot(dir, N) - 0.25f * h;
@@ -156,34 +154,11 @@ __kernel void sky_traced(__global const float4 *points, __global const float4 *n
         float r = sqrt(u);
         float3 dir = r * cos(phi) * T + r * sin(phi) * B + sqrt(1.0f - u) * N;
         total += cone_visibility(pyramid, levels, origin_h, grid_hi.xyz, P, N, dir, tan_half,
-                                 start, hit, max_steps, false);
+                                 start, hit, max_steps);
     }
     float4 at = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, P);
     float3 contact = exp(-CONTACT_K * fmax(at.xyz / h + start, 0.0f));
     out[gid] = (float4)(contact * total / (float)cones, 1.0f);
-}
-
-/* A sun's shadow (docs/design.md, Suns): one cone toward it, `sun`.xyz the unit direction
- * and .w its half-angle's tangent, traced as sky_traced's cones through the plain SDF; out.x
- * its visibility times the contact darkening, 0 facing away. */
-__kernel void sun_traced(__global const float4 *points, __global const float4 *normals, int n,
-                         __global const float4 *pyramid, __global const int4 *levels,
-                         float4 origin_h, float4 grid_hi, float4 sun, float start, float hit,
-                         int max_steps, __global float4 *out)
-{
-    int gid = get_global_id(0);
-    if (gid >= n) return;
-    float h = origin_h.w;
-    float3 N = normals[gid].xyz;
-    float3 P = points[gid].xyz + (start * h) * N;
-    float vis = 0.0f;
-    if (dot(N, sun.xyz) > 0.0f) {
-        vis = cone_visibility(pyramid, levels, origin_h, grid_hi.xyz, P, N, sun.xyz, sun.w,
-                              start, hit, max_steps, true).x;
-        vis *= exp(-CONTACT_K * fmax(sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz,
-                                                  P).w / h + start, 0.0f));
-    }
-    out[gid] = (float4)(vis, 0.0f, 0.0f, 0.0f);
 }
 
 /* Receivers a surface covers (docs/design.md, Covered receivers). The triangles are put in a
@@ -248,6 +223,19 @@ __kernel void cover_cells(__global const float4 *frames, int n_tris, float4 orig
  * corner of a sheet); a point inside a face (a texel) has none. */
 #define CONTACT_FACING -0.5f
 #define BARY_EPS 1e-5f
+
+/* Where the line a + tv + s d meets the triangle of corner a and edges e1, e2
+ * (Moller-Trumbore, barycentrics allowed BARY_EPS beyond its edges): s, or NAN. */
+inline float line_hits(float3 tv, float3 d, float3 e1, float3 e2)
+{
+    float3 pv = cross(d, e2), qv = cross(tv, e1);
+    float det = dot(e1, pv);  /* -(d . n) * |e1 x e2| */
+    if (det == 0.0f) return NAN;
+    float u = dot(tv, pv) / det, v = dot(d, qv) / det;
+    if (u < -BARY_EPS || v < -BARY_EPS || u + v > 1.0f + BARY_EPS) return NAN;
+    return dot(e2, qv) / det;
+}
+
 __kernel void covered(__global const float4 *points, __global const float4 *normals, int n,
                       __global const float4 *pyramid, __global const int4 *levels,
                       __global const float4 *frames, __global const int *start,
@@ -258,7 +246,8 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
     if (r >= n) return;
     float3 p = points[r].xyz, d = normals[r].xyz;
     int steps = (int)ceil(reach / (0.5f * origin_size.w));
-    int hit = 0, last = -1;
+    int hit = 0;
+    uint last = 0;
     float3 inward = (float3)(0.0f);
     float spread = 0.0f;
     int contact = 0, ahead = 0;
@@ -266,8 +255,8 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
         float3 q = p + (reach * (float)k / (float)max(steps, 1)) * d;
         uint full = cell_hash(cell_of(q, origin_size, dims));
         int b = (int)(full & (uint)dims.w);
-        if (b == last) continue;
-        last = b;
+        if (k > 0 && full == last) continue;  /* the cell of the step before */
+        last = full;
         for (int i = start[b]; i < start[b + 1] && !hit; ++i) {
             int2 entry = entries[i];
             if (entry.y != (int)full) continue;  /* another cell in the same bucket */
@@ -277,10 +266,8 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
             float3 tv = p - a;
             float dn = dot(d, nt), dp = dot(tv, nt);
             if (fabs(dn) <= 1e-4f || -dp / dn < -touch || -dp / dn > reach) continue;
-            float3 pv = cross(d, e2), qv = cross(tv, e1);
-            float det = dot(e1, pv);  /* -(d . n) * |e1 x e2| */
-            float u = dot(tv, pv) / det, v = dot(d, qv) / det, s = dot(e2, qv) / det;
-            if (u < -BARY_EPS || v < -BARY_EPS || u + v > 1.0f + BARY_EPS) continue;
+            float s = line_hits(tv, d, e1, e2);
+            if (isnan(s)) continue;
             bool touching = fabs(s) <= touch;
             float corner = fmin(fmin(dot(tv, tv), dot(tv - e1, tv - e1)), dot(tv - e2, tv - e2));
             if (s > touch && s <= reach) hit = 1;
@@ -310,4 +297,88 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
                                        q - side).w > 0.0f);
     }
     out[r] = (float4)(inward, hit ? -1.0f : spread);
+}
+
+/* Does the ray p + s dir, s > touch, meet a triangle (docs/design.md, Suns)? It is walked
+ * through the triangle grid (origin_size, dims: the box of cover_cells) in half-cell steps
+ * wherever the SDF puts a surface within SUN_MARGIN voxels plus a cell, and jumps the rest:
+ * the SDF is good to about a voxel, and a cell's triangles were padded by a quarter cell.
+ * Faces p is a corner of (its own) never block it. */
+#define SUN_MARGIN 2.0f
+inline bool ray_blocked(float3 p, float3 dir, __global const float4 *pyramid,
+                        __global const int4 *levels, float4 origin_h, float3 hi3,
+                        __global const float4 *frames, __global const int *start,
+                        __global const int2 *entries, float4 origin_size, int4 dims,
+                        float touch)
+{
+    float h = origin_h.w, cell = origin_size.w;
+    float3 box_lo = origin_size.xyz, box_hi = box_lo + convert_float3(dims.xyz) * cell;
+    float t = 0.0f;
+    uint last = 0;
+    bool fresh = true;  /* no cell read since the last jump */
+    int limit = 8 * (dims.x + dims.y + dims.z) + 4096;
+    for (int i = 0; i < limit; ++i) {
+        float3 q = p + t * dir;
+        if (any(q < box_lo) || any(q > box_hi)) return false;
+        /* the free distance: the SDF inside its grid, the distance to the grid outside */
+        float3 out3 = fmax(fmax(origin_h.xyz - q, q - hi3), 0.0f);
+        float free = any(out3 > 0.0f) ? length(out3)
+                     : -sample_level(pyramid, levels, 0, origin_h, hi3, q).w;
+        if (free > SUN_MARGIN * h + cell) {
+            t += free - SUN_MARGIN * h;
+            fresh = true;
+            continue;
+        }
+        uint full = cell_hash(cell_of(q, origin_size, dims));
+        int b = (int)(full & (uint)dims.w);
+        if (fresh || full != last) {
+            last = full;
+            fresh = false;
+            for (int k = start[b]; k < start[b + 1]; ++k) {
+                int2 entry = entries[k];
+                if (entry.y != (int)full) continue;
+                __global const float4 *f = frames + 4 * entry.x;
+                float3 tv = p - f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz;
+                float s = line_hits(tv, dir, e1, e2);
+                if (isnan(s) || s <= touch) continue;
+                float corner = fmin(fmin(dot(tv, tv), dot(tv - e1, tv - e1)),
+                                    dot(tv - e2, tv - e2));
+                if (corner > touch * touch) return true;
+            }
+        }
+        t += 0.5f * cell;
+    }
+    return false;
+}
+
+/* A sun's shadow at each receiver: the share of `rays` rays toward its disc (`sun`.xyz the
+ * unit direction to its centre, .w the tangent of its half-angle; one ray: the centre) that
+ * no triangle blocks, 0 for those below the receiver's tangent plane. The rays are a spiral
+ * over the disc turned by a hash of the receiver, so a soft shadow's edge is noise, not
+ * bands. out.x: the share. */
+__kernel void sun_shadow(__global const float4 *points, __global const float4 *normals, int n,
+                         __global const float4 *pyramid, __global const int4 *levels,
+                         __global const float4 *frames, __global const int *start,
+                         __global const int2 *entries, float4 origin_size, int4 dims,
+                         float4 origin_h, float4 grid_hi, float4 sun, int rays, float touch,
+                         __global float4 *out)
+{
+    int r = get_global_id(0);
+    if (r >= n) return;
+    float3 p = points[r].xyz, N = normals[r].xyz, L = sun.xyz;
+    float sgn = L.z >= 0.0f ? 1.0f : -1.0f;
+    float a = -1.0f / (sgn + L.z), b = L.x * L.y * a;
+    float3 T = (float3)(1.0f + sgn * L.x * L.x * a, sgn * b, -sgn * L.x);
+    float3 B = (float3)(b, sgn + L.y * L.y * a, -L.y);
+    float turn = (float)(cell_hash((int3)(r, 0, 0)) >> 8) * (6.28318531f / 16777216.0f);
+    int clear = 0;
+    for (int j = 0; j < rays; ++j) {
+        float u = rays > 1 ? ((float)j + 0.5f) / (float)rays : 0.0f;
+        float phi = 2.39996322973f * (float)j + turn;
+        float3 dir = normalize(L + (sun.w * sqrt(u)) * (cos(phi) * T + sin(phi) * B));
+        if (dot(dir, N) <= 0.0f) continue;
+        clear += !ray_blocked(p, dir, pyramid, levels, origin_h, grid_hi.xyz, frames, start,
+                              entries, origin_size, dims, touch);
+    }
+    out[r] = (float4)((float)clear / (float)rays, 0.0f, 0.0f, 0.0f);
 }
