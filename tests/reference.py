@@ -183,44 +183,79 @@ def sky_visibility(levels, grid, points, normals, s):
     return np.where(weight > 0, contact * total / np.maximum(weight, 1e-30), 0)
 
 
+def cone_frame(n):
+    """The kernels' frame_of: (t, b) about unit n (Duff et al. 2017)."""
+    x, y, z = n
+    sgn = 1.0 if z >= 0 else -1.0
+    a = -1 / (sgn + z)
+    b = x * y * a
+    return np.array([1 + sgn * x * x * a, sgn * b, -sgn * x]), np.array([b, sgn + y * y * a, -y])
+
+
+def cone_directions(n, cones):
+    """The traced model's (cones, 3) cone axes about unit n."""
+    t_axis, b_axis = cone_frame(n)
+    c = np.arange(cones)
+    u, phi = (c + 0.5) / cones, 2.39996322973 * c
+    return (np.sqrt(u)[:, None] * (np.cos(phi)[:, None] * t_axis + np.sin(phi)[:, None] * b_axis)
+            + np.sqrt(1 - u)[:, None] * n)
+
+
 def sky_traced(level0, grid, points, normals, cones, start, hit, max_steps):
-    """The sky_traced kernel in numpy, one receiver at a time: level0 (nz, ny, nx, 4)."""
+    """The sky_traced kernel in numpy, one receiver at a time: level0 (nz, ny, nx, 4).
+    Returns ((N, cones) visibility per cone, (N,) contact darkening)."""
     h, lo, hi = grid.h, np.array(grid.origin), np.array(grid.upper)
     cos_half = 1 - 1 / cones
     tan_half = np.sqrt(1 - cos_half ** 2) / cos_half
-    out = np.zeros((len(points), 3))
+    out, contact = np.zeros((len(points), cones)), np.zeros(len(points))
     for k, (p0, n) in enumerate(zip(points, normals)):
-        x, y, z = n
-        sgn = 1.0 if z >= 0 else -1.0
-        a = -1 / (sgn + z)
-        b = x * y * a
-        t_axis = np.array([1 + sgn * x * x * a, sgn * b, -sgn * x])
-        b_axis = np.array([b, sgn + y * y * a, -y])
         origin = p0 + start * h * n
-        total = np.zeros(3)
-        for c in range(cones):
-            u, phi = (c + 0.5) / cones, 2.39996322973 * c
-            d = (np.sqrt(u) * (np.cos(phi) * t_axis + np.sin(phi) * b_axis)
-                 + np.sqrt(1 - u) * n)
-            vis, t, before = np.ones(3), 0.0, np.inf
+        for c, d in enumerate(cone_directions(n, cones)):
+            vis, t, before = 1.0, 0.0, np.inf
             for _ in range(max_steps):
                 p = origin + t * d
                 if np.any(p < lo) or np.any(p > hi):
                     break
-                s = sample_level(level0, grid, 0, p[None])[0]
-                dist = -s[:3]
-                occ = np.clip(0.5 + 0.5 * dist / (tan_half * max(t, h)), 0, 1)
-                occ = np.where(dist < hit * h, 0.0, occ)
+                dist = -sample_level(level0, grid, 0, p[None])[0, 3]
+                occ = 0.0 if dist < hit * h else np.clip(0.5 + 0.5 * dist / (tan_half * max(t, h)),
+                                                         0, 1)
                 plane = start * h + t * (d @ n) - 0.25 * h
-                if -s[3] <= before:
-                    vis = np.minimum(vis, np.where(dist >= plane, 1.0, occ))
-                before = -s[3]
-                if np.all(vis < 1e-3):
+                if dist <= before and dist < plane:
+                    vis = min(vis, occ)
+                before = dist
+                if vis < 1e-3:
                     break
-                t += max(-s[3] - 0.5 * h, 0.5 * h)
-            total += vis
-        at = sample_level(level0, grid, 0, origin[None])[0, :3]
-        out[k] = np.exp(-4.0 * np.maximum(at / h + start, 0)) * total / cones
+                t += max(dist - 0.5 * h, 0.5 * h)
+            out[k, c] = vis
+        at = sample_level(level0, grid, 0, origin[None])[0, 3]
+        contact[k] = np.exp(-4.0 * max(at / h + start, 0))
+    return out, contact
+
+
+def world_radiance(env, d):
+    """The kernels' bilinear equirectangular lookup of (H, W, 3) ``env`` toward (3,) d."""
+    rows, columns = env.shape[:2]
+    u = 0.5 - np.arctan2(d[1], d[0]) / (2 * np.pi)
+    v = 1 - np.arccos(np.clip(d[2], -1, 1)) / np.pi
+    x, y = u * columns - 0.5, np.clip(v * rows - 0.5, 0, rows - 1)
+    x0, y0 = int(np.floor(x)), int(y)
+    fx, fy = x - x0, y - y0
+    y1 = min(y0 + 1, rows - 1)
+    xa, xb = x0 % columns, (x0 + 1) % columns
+    bottom = env[y0, xa] * (1 - fx) + env[y0, xb] * fx
+    top = env[y1, xa] * (1 - fx) + env[y1, xb] * fx
+    return bottom * (1 - fy) + top * fy
+
+
+def sky_weigh(normals, visibility, contact, env):
+    """The sky_weigh kernel in numpy: (N, 4), per receiver contact x the mean over its cones
+    of visibility x the radiance toward them (xyz) and of visibility (w)."""
+    cones = visibility.shape[1]
+    out = np.zeros((len(normals), 4))
+    for k, n in enumerate(normals):
+        radiance = np.array([world_radiance(env, d) for d in cone_directions(n, cones)])
+        out[k, :3] = contact[k] * (visibility[k, :, None] * radiance).mean(axis=0)
+        out[k, 3] = contact[k] * visibility[k].mean()
     return out
 
 

@@ -3,11 +3,13 @@
 from dataclasses import replace
 
 import numpy as np
+import pyopencl as cl
 import pytest
 
 from volume_gi_addon import (BakeSettings, Engine, Light, SceneData, VolumeGIError, primitives,
                              sdf, sky)
 from volume_gi_addon.grid import BYTES_PER_VOXEL, fit_grid
+from volume_gi_addon.scene import equirect_directions
 
 import reference as ref
 
@@ -68,6 +70,7 @@ def test_trace_kernel_matches_numpy(cones, bleed, skew):
 
 @pytest.mark.parametrize('bleed', [False, True])
 def test_traced_kernel_matches_numpy(bleed):
+    """Per cone, from the plain SDF (a pyramid with colour bleeding traces the same)."""
     tris, grid, pyr = box_pyramid(40, bleed)
     e = ref.engine()
     level0 = pyr.level_array(e.queue, 0).astype(np.float64)
@@ -77,14 +80,42 @@ def test_traced_kernel_matches_numpy(bleed):
     nrm = nrm[pick] + rng.normal(0, 0.3, (60, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
     s = BakeSettings(sky_model='TRACED', cones=8, bleeding=bleed)
-    got = sky.traced_visibility(e.queue, e.program('sky'), pyr, pts[pick].astype(np.float32),
-                                nrm.astype(np.float32), s)
-    expected = ref.sky_traced(level0, grid, pts[pick], nrm, 8, s.normal_offset, sky.TRACE_HIT,
-                              4 * max(grid.dims))
+    trace = sky.trace_cones(e.queue, e.program('sky'), pyr, pts[pick].astype(np.float32),
+                            nrm.astype(np.float32), s)
+    got = np.empty((60, 8), np.float32)
+    cl.enqueue_copy(e.queue, got, trace.visibility)
+    expected, contact = ref.sky_traced(level0, grid, pts[pick], nrm, 8, s.normal_offset,
+                                       sky.TRACE_HIT, 4 * max(grid.dims))
     # float32 and relaxed maths against float64; a step's length follows the sampled
     # distance, so rounding could move later steps: measured max 3.2e-6, mean 6e-7.
     ref.compare(f'sky_traced_{bleed}', got, expected, max_abs=1e-4, mean_abs=1e-5)
-    assert expected.min() < 0.5 and expected.max() > 0.9  # shade and open sky both
+    ref.compare(f'sky_contact_{bleed}', trace.contact[:, 0], contact, max_abs=1e-5)
+    assert expected.min() < 0.1 and expected.max() > 0.99  # shade and open sky both
+    # The weighing against a world brighter toward +Z and +X, 5 x 7 texels (wrapping in u).
+    rows, columns = np.meshgrid(np.arange(5), np.arange(7), indexing='ij')
+    env = np.stack([1.0 + rows, 0.5 + 0.2 * columns, 0.3 + rows * columns / 10], axis=-1)
+    weighed = sky.weigh(e.queue, e.program('sky'), trace, nrm.astype(np.float32),
+                        env.astype(np.float32))
+    trace.release()
+    ref.compare(f'sky_weigh_{bleed}', weighed,
+                ref.sky_weigh(nrm, expected, contact, env), max_abs=1e-4)
+
+
+def test_world_map_is_averaged_over_a_cone_and_lights_an_open_floor():
+    """A world whose radiance is a + b cos(theta) above the horizon (64 x 32 texels): an
+    open up-facing floor bakes its cosine-weighted mean, a + 2b/3, from 16 cones."""
+    dirs, area = equirect_directions(32, 64)
+    a, b = np.array([0.2, 0.3, 0.5]), np.array([1.0, 0.6, 0.2])
+    world = (a + b * dirs[:, 2:3].clip(0)).reshape(32, 64, 3)
+    tris = primitives.plane((0, 0, 0), (3, 2), (6, 4))
+    pts = np.random.default_rng(0).uniform([-1.5, -1, 0], [1.5, 1, 0], (50, 3))
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, np.tile([0.0, 0, 1], (50, 1)),
+                      world_strength=2.0, world_map=world)
+    got = ref.engine().bake(scene, BakeSettings(resolution=32, cones=16)).colors
+    cosine = np.clip(dirs[:, 2], 0, None)
+    exact = 2.0 * (world.reshape(-1, 3) * (cosine * area)[:, None]).sum(0) / np.pi
+    ref.compare('world_map_floor', got, np.tile(exact, (50, 1)), max_abs=0.02 * exact.max())  # measured 0.016
+    assert np.allclose(exact, 2.0 * (a + 2 * b / 3), rtol=2e-3)  # the integral itself
 
 
 def test_open_plane_bakes_to_the_world_colour():

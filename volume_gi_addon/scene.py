@@ -58,6 +58,22 @@ def sun_irradiance(normals, suns):
     return out.astype(np.float32)
 
 
+def equirect_directions(rows, columns):
+    """Unit directions (rows * columns, 3) of the texel centres of an equirectangular map
+    in Blender's layout (row 0 at the bottom, the nadir; u = 1/2 - atan2(y, x) / 2 pi
+    across, v = 1 - acos(z) / pi up), and each texel's solid angle (rows * columns,)."""
+    v = (np.arange(rows) + 0.5) / rows
+    u = (np.arange(columns) + 0.5) / columns
+    theta = (1.0 - v)[:, None] * math.pi  # from the zenith
+    phi = (0.5 - u)[None, :] * 2 * math.pi
+    sin = np.sin(theta)
+    dirs = np.stack(np.broadcast_arrays(sin * np.cos(phi), sin * np.sin(phi), np.cos(theta)),
+                    axis=-1).reshape(-1, 3)
+    area = np.broadcast_to(sin * (math.pi / rows) * (2 * math.pi / columns),
+                           (rows, columns)).reshape(-1)
+    return dirs, area
+
+
 @dataclass(frozen=True, eq=False)
 class ViewCamera:
     """A perspective camera, independent of Blender.
@@ -127,7 +143,10 @@ class SceneData:
     triangle_albedo:  (T, 3) float32, linear diffuse albedo of each triangle
     receiver_points:  (N, 3) float32, world-space points to bake (mesh vertices)
     receiver_normals: (N, 3) float32, unit world-space normals of those points
-    world_color:      (3,) linear RGB of a uniform world; world_strength scales it
+    world_color:      (3,) linear RGB of a uniform world (of a mapped one: its mean);
+                      world_strength scales it
+    world_map:        None, or the world's radiance per unit strength as an (H, W, 3)
+                      float32 equirectangular map (equirect_directions' layout)
     camera:           the ViewCamera a view-aligned volume follows, or None
     extra:            notes of the capture (e.g. 'camera_note': why there is no camera)
     """
@@ -140,6 +159,7 @@ class SceneData:
     world_color: tuple = (1.0, 1.0, 1.0)
     world_strength: float = 1.0
     camera: ViewCamera = None
+    world_map: np.ndarray = None
     extra: dict = field(default_factory=dict, compare=False)
 
     def validated(self):
@@ -175,7 +195,15 @@ class SceneData:
             raise VolumeGIError("The scene has no mesh faces with area to occlude light")
         length = np.linalg.norm(normals, axis=1, keepdims=True)
         normals = np.where(length > 0, normals / np.maximum(length, 1e-30), [0.0, 0.0, 1.0])
+        world_map = self.world_map
+        if world_map is not None:
+            world_map = np.ascontiguousarray(world_map, dtype=np.float32)
+            if world_map.ndim != 3 or world_map.shape[2] != 3 or min(world_map.shape[:2]) < 1:
+                raise VolumeGIError(f"The world map must be (rows, columns, 3), not "
+                                    f"{world_map.shape}")
+            if not np.isfinite(world_map).all() or world_map.min() < 0:
+                raise VolumeGIError("The world map has negative, NaN or infinite values")
         return SceneData(tris, np.clip(albedo, 0.0, 1.0), points, normals.astype(np.float32),
                          tuple(self.lights), tuple(float(c) for c in self.world_color),
-                         float(self.world_strength), self.camera,
+                         float(self.world_strength), self.camera, world_map,
                          dict(self.extra, dropped_faces=int((~keep).sum())))

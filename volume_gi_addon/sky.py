@@ -13,7 +13,7 @@ from . import grid as gridmod, sdf
 from .clctx import float4, int4, padded, upload, xyz0, LOCAL_SIZE
 from .errors import VolumeGIError
 from .result import BakeResult, silent
-from .scene import sun_irradiance
+from .scene import equirect_directions, sun_irradiance
 
 SIZE_SETTING, SIZE_LABEL = 'resolution', 'Resolution'
 TRACE_HIT = 0.6  # TRACED: a cone whose axis comes this near a surface (voxels) is blocked
@@ -27,6 +27,8 @@ TOUCH, COVER_REACH, COVER_CELL, COVER_MIN_CELL = 1e-3, 0.25, 1.0, 0.05
 COVER_VISITS, COVER_ENTRIES = 64e6, 8e6
 TRIANGLE_BYTES = 64  # device bytes per triangle: voxelising (60), covered()'s frames (64)
 RECEIVER_BYTES = 48  # point, normal and output float4s of the trace
+CONE_BYTES = 4  # the traced model's kept visibility, per receiver and cone
+ENV_ROWS, ENV_COLUMNS = 16, 32  # the world map the traced model reads, averaged per cone
 COVER_BYTES = 12  # covered(): per entry (8) and per bucket (4, about half an entry each x 2)
 COVER_TYPICAL = 16  # covered(): entries per triangle the memory estimate allows for
 # A sun whose disc is wider than SUN_SOFT (radians) casts SUN_RAYS rays over it; others one.
@@ -50,7 +52,8 @@ def estimate_bytes(scene, settings):
     """The pyramid and the voxeliser's scratch, the triangles, the trace's receivers and the
     covered receivers' grid."""
     return gridmod.estimate_bytes(fit(scene, settings), TRIANGLE_BYTES * len(scene.triangles) +
-                                  RECEIVER_BYTES * len(scene.receiver_points) + COVER_BYTES *
+                                  (RECEIVER_BYTES + CONE_BYTES * settings.cones) *
+                                  len(scene.receiver_points) + COVER_BYTES *
                                   min(COVER_ENTRIES, COVER_TYPICAL * len(scene.triangles) +
                                       2 * len(scene.receiver_points)))
 
@@ -103,18 +106,36 @@ def bake(scene, settings, engine, progress=silent):
         (settings.k, settings.d0, settings.steps, settings.sky_skew, settings.cone_angle)
         if talk_reads else ())
     if kept.state.get('visibility', (None,))[0] != trace_key:  # a new world or k alone: kept
-        kept.state['visibility'] = trace_key, _visibility(engine, kept.items['pyramid'], scene,
-                                                          settings, inward, talk_reads)
+        if 'cones' in kept.items:
+            kept.items.pop('cones').release()
+        trace, talk = _trace(engine, kept.items['pyramid'], scene, settings, inward, talk_reads)
+        if trace is not None:
+            kept.items['cones'] = trace
+        kept.state['visibility'] = trace_key, talk
         result.timings['trace'] = time.perf_counter() - t1
-    visibility = kept.state['visibility'][1].copy()
-    visibility[hidden] = 0.0
+    talk = kept.state['visibility'][1]
+    sky_rgb = np.asarray(scene.world_color, np.float32) * np.float32(scene.world_strength)
+    if settings.sky_model == 'CONES':
+        colors = talk[:, :3] * sky_rgb
+        if scene.world_map is not None:
+            result.warnings.append("The talk's sky model bakes a textured world as its mean "
+                                   "colour (the traced model follows it per direction)")
+    else:
+        env = world_env(scene, settings.cones)
+        weighed = weigh(engine.queue, engine.program('sky'), kept.items['cones'],
+                        scene.receiver_normals, env)
+        colors = weighed[:, :3]
+        if talk_reads:  # bleeding: the talk's tint, its bled visibility over its plain one,
+            # with the tinted visibility at most 1
+            tint = np.minimum(talk[:, :3] / np.maximum(talk[:, 3:], 1e-6), MAX_TINT)
+            colors = colors * np.minimum(tint, 1.0 / np.maximum(weighed[:, 3:], 1e-6))
+    colors[hidden] = 0.0
     result.info['covered'] = int(hidden.sum())
     outside = ~np.all((scene.receiver_points >= grid.origin) &
                       (scene.receiver_points <= grid.upper), axis=1)
     if outside.any():
         result.warnings.append(f"{int(outside.sum())} receivers lie outside the volume; "
                                "they see empty space around it")
-    sky_rgb = np.asarray(scene.world_color, np.float32) * np.float32(scene.world_strength)
     suns = [light for light in scene.lights if light.kind == 'SUN']
     others = sorted({light.kind.lower() for light in scene.lights if light.kind != 'SUN'})
     if others:
@@ -124,7 +145,7 @@ def bake(scene, settings, engine, progress=silent):
     if not sky_rgb.any() and not suns:
         result.warnings.append("The world is black (or there is none), so the sky light bakes "
                                "black: give the scene a World with a Background colour")
-    result.colors = visibility * sky_rgb
+    result.colors = colors.astype(np.float32)
     if suns:
         shadows = _sun_shadows(engine, kept, scene, receivers, suns, result.timings)
         for sun, shadow in zip(suns, shadows):
@@ -172,20 +193,17 @@ def _sun_shadows(engine, kept, scene, receivers, suns, timings):
     return kept.state['suns'][1]
 
 
-def _visibility(engine, pyramid, scene, settings, inward, talk_reads):
-    """(N, 3) sky visibility of the receivers in ``settings.sky_model``, before covering."""
+def _trace(engine, pyramid, scene, settings, inward, talk_reads):
+    """The trace ``settings.sky_model`` reads, before covering: (the traced model's
+    ConeTrace or None, the talk's (N, 4) visibility when ``talk_reads`` or None)."""
     queue, program = engine.queue, engine.program('sky')
     talk = (sky_visibility(queue, program, pyramid, scene.receiver_points,
                            scene.receiver_normals, settings) if talk_reads else None)
     if settings.sky_model == 'CONES':
-        return talk[:, :3]
+        return None, talk
     starts = scene.receiver_points + np.float32(TRACE_INWARD * pyramid.grid.h) * inward
-    visibility = traced_visibility(queue, program, pyramid, starts.astype(np.float32),
-                                   scene.receiver_normals, settings)
-    if talk_reads:  # bleeding: the talk's tint, its bled visibility over its plain one
-        visibility = np.minimum(visibility * np.minimum(
-            talk[:, :3] / np.maximum(talk[:, 3:], 1e-6), MAX_TINT), 1.0)
-    return visibility
+    return trace_cones(queue, program, pyramid, starts.astype(np.float32),
+                       scene.receiver_normals, settings), talk
 
 
 def _per_receiver(queue, kernel, pyramid, points, normals, *args):
@@ -316,13 +334,79 @@ def sky_visibility(queue, program, pyramid, points, normals, settings):
                          np.float32(settings.normal_offset))
 
 
-def traced_visibility(queue, program, pyramid, points, normals, settings):
-    """Per-channel sky visibility in [0, 1] of each receiver from ``settings.cones`` cones
-    sphere-traced through the SDF to the grid's bounds (kernel 'sky_traced'), starting
-    normal_offset voxels off the surface. Returns (N, 3) float32, red, green, blue."""
+@dataclass
+class ConeTrace:
+    """The traced model's trace: per receiver and cone its visibility (``visibility``, a
+    device buffer of N x ``cones`` float32) and per receiver its contact darkening
+    (``contact``, (N, 4) float32, in x)."""
+
+    visibility: object
+    contact: np.ndarray
+    cones: int
+
+    def release(self):
+        self.visibility.release()
+
+
+def trace_cones(queue, program, pyramid, points, normals, settings):
+    """``settings.cones`` cones per receiver sphere-traced through the SDF to the grid's
+    bounds (kernel 'sky_traced'), starting normal_offset voxels off the surface: a
+    ConeTrace."""
     grid = pyramid.grid
-    return _per_receiver(queue, program.sky_traced, pyramid, points, normals,
-                         float4(*grid.origin, grid.h), float4(*grid.upper),
-                         np.int32(settings.cones),
-                         np.float32(settings.normal_offset), np.float32(TRACE_HIT),
-                         np.int32(4 * max(grid.dims)))[:, :3]
+    n = len(points)
+    visibility = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, 4 * max(n * settings.cones, 1))
+    try:
+        contact = _per_receiver(queue, program.sky_traced, pyramid, points, normals,
+                                float4(*grid.origin, grid.h), float4(*grid.upper),
+                                np.int32(settings.cones), np.float32(settings.normal_offset),
+                                np.float32(TRACE_HIT), np.int32(4 * max(grid.dims)), visibility)
+    except BaseException:
+        visibility.release()
+        raise
+    return ConeTrace(visibility, contact, settings.cones)
+
+
+def weigh(queue, program, trace, normals, env):
+    """(N, 4) float32: per receiver the sky from a ConeTrace of ``normals`` and ``env``, the
+    world's radiance as an equirectangular (H, W, 3) map averaged over a cone (world_env),
+    in xyz, and the mean visibility in w (both times the contact darkening; kernel
+    'sky_weigh')."""
+    ctx = queue.context
+    n = len(normals)
+    env4 = np.zeros(env.shape[:2] + (4,), np.float32)
+    env4[..., :3] = env
+    bufs = [upload(ctx, xyz0(normals)), upload(ctx, trace.contact), upload(ctx, env4),
+            cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))]
+    try:
+        program.sky_weigh(queue, padded(n), (LOCAL_SIZE,), bufs[0], np.int32(n),
+                          trace.visibility, bufs[1], bufs[2], int4(env.shape[1], env.shape[0]),
+                          np.int32(trace.cones), bufs[3])
+        out = np.empty((n, 4), np.float32)
+        cl.enqueue_copy(queue, out, bufs[3])
+    finally:
+        for buf in bufs:
+            buf.release()
+    return out
+
+
+def world_env(scene, cones):
+    """The world sky_weigh reads: ``scene``'s world map (radiance per unit strength) times
+    its strength, averaged over a cap of half the half-angle of the traced model's cones
+    (for ``cones`` of them) around each of ENV_ROWS x ENV_COLUMNS directions; a uniform
+    world's colour times its strength as a 1 x 1 map. float32 (H, W, 3). A cap as wide as a
+    cone would flatten a smooth sky's gradient (a cap averages a + b cos from the zenith to
+    a + b cos (1 + cos alpha) / 2: 3 % of b at 16 cones); half of it keeps that under 1 %
+    and still spreads a sharp feature over several cones."""
+    if scene.world_map is None:
+        rgb = np.asarray(scene.world_color, np.float64) * scene.world_strength
+        return rgb[None, None].astype(np.float32)
+    src = np.asarray(scene.world_map, np.float64)
+    dirs, area = equirect_directions(*src.shape[:2])
+    out_dirs, _ = equirect_directions(ENV_ROWS, ENV_COLUMNS)
+    cap = 0.5 * math.acos(max(1.0 - 1.0 / cones, 0.1))
+    near = out_dirs @ dirs.T
+    weight = (near >= math.cos(cap)) * area
+    nearest = np.argmax(near, axis=1)  # where no texel's centre lies inside the cone
+    weight[np.arange(len(out_dirs)), nearest] += area[nearest] * (weight.sum(axis=1) == 0)
+    env = weight @ src.reshape(-1, 3) / weight.sum(axis=1, keepdims=True)
+    return (env * scene.world_strength).reshape(ENV_ROWS, ENV_COLUMNS, 3).astype(np.float32)

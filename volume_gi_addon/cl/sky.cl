@@ -30,6 +30,15 @@ inline float4 sample_level(__global const float4 *pyramid, __global const int4 *
     return s - distance(p, pc);
 }
 
+/* The frame of unit n (Duff et al. 2017): t, b with t x b = n. */
+inline void frame_of(float3 n, float3 *t, float3 *b)
+{
+    float sgn = n.z >= 0.0f ? 1.0f : -1.0f;
+    float a = -1.0f / (sgn + n.z), c = n.x * n.y * a;
+    *t = (float3)(1.0f + sgn * n.x * n.x * a, sgn * c, -sgn * n.x);
+    *b = (float3)(c, sgn + n.y * n.y * a, -n.y);
+}
+
 /* Per receiver: N' = normalize(N + skew*Z); cone 0 runs along N', cones 1.. sit on a ring
  * `cone_cos` from N'. Sample i of a cone is d_i = d0 * 2^i voxels out and reads level i.
  * The talk sums SDF(P + d N) + d, which is 0 when nothing is near; we measure against the
@@ -52,11 +61,8 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
     float3 P = points[gid].xyz + (offset * h) * N;
     float3 axis = N + (float3)(0.0f, 0.0f, skew);
     axis = dot(axis, axis) > 1e-8f ? normalize(axis) : N;
-    /* An orthonormal frame around the cone axis (Duff et al. 2017, branch-free). */
-    float sgn = axis.z >= 0.0f ? 1.0f : -1.0f;
-    float a = -1.0f / (sgn + axis.z), b = axis.x * axis.y * a;
-    float3 T = (float3)(1.0f + sgn * axis.x * axis.x * a, sgn * b, -sgn * axis.x);
-    float3 B = (float3)(b, sgn + axis.y * axis.y * a, -axis.y);
+    float3 T, B;
+    frame_of(axis, &T, &B);
     float cone_sin = sqrt(max(0.0f, 1.0f - cone_cos * cone_cos));
     float4 total = (float4)(0.0f);
     float weight = 0.0f;
@@ -100,65 +106,107 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
  * it. A step where no surface is nearer than the receiver's own tangent plane occludes
  * nothing (grazing cones would otherwise shade a flat floor). Steps are d - h/2 long (at
  * least h/2): with distances good to about h/2, and a cone blocked within `hit` of a
- * surface, none passes one unseen. Channels: the SDF's colour-bled distances. */
-/* One cone's visibility from P (its receiver's normal N, `start` voxels along it) along
- * unit `dir`, half-angle tangent `tan_half`, per colour channel; as sky_traced tells. */
-inline float3 cone_visibility(__global const float4 *pyramid, __global const int4 *levels,
-                              float4 origin_h, float3 hi3, float3 P, float3 N, float3 dir,
-                              float tan_half, float start, float hit, int max_steps)
+ * surface, none passes one unseen. Distances are the plain SDF's (colour bleeding tints
+ * the result on the host). */
+inline float cone_visibility(__global const float4 *pyramid, __global const int4 *levels,
+                             float4 origin_h, float3 hi3, float3 P, float3 N, float3 dir,
+                             float tan_half, float start, float hit, int max_steps)
 {
     float h = origin_h.w;
     float3 lo = origin_h.xyz;
-    float3 vis = (float3)(1.0f);
+    float vis = 1.0f;
     float t = 0.0f, before = FAR_AWAY;
     for (int i = 0; i < max_steps; ++i) {
         float3 p = P + t * dir;
         if (any(p < lo) || any(p > hi3)) break;
-        float4 s = sample_level(pyramid, levels, 0, origin_h, hi3, p);
-        float3 d = -s.xyz;  /* distance outside, per channel (positive inside is solid) */
+        float d = -sample_level(pyramid, levels, 0, origin_h, hi3, p).w;  /* + outside */
         /* No nearer than the receiver's own tangent plane: nothing but its own surface
          * (or one curving away) is there, which must not shade it. */
         float plane = start * h + t * dot(dir, N) - 0.25f * h;
-        float3 occ = clamp(0.5f + 0.5f * d / (tan_half * fmax(t, h)), 0.0f, 1.0f);
-        occ = select(occ, (float3)(0.0f), isless(d, (float3)(hit * h)));
-        if (-s.w <= before)
-            vis = fmin(vis, select(occ, (float3)(1.0f), isgreaterequal(d, (float3)(plane))));
-        before = -s.w;
-        if (all(vis < 1e-3f)) break;
-        t += fmax(-s.w - 0.5f * h, 0.5f * h);
+        float occ = d < hit * h ? 0.0f : clamp(0.5f + 0.5f * d / (tan_half * fmax(t, h)),
+                                               0.0f, 1.0f);
+        if (d <= before && d < plane)
+            vis = fmin(vis, occ);
+        before = d;
+        if (vis < 1e-3f) break;
+        t += fmax(d - 0.5f * h, 0.5f * h);
     }
     return vis;
 }
 
+/* Cone c of `cones` about N (frame T, B): the cosine-distributed spiral of sky_traced. */
+inline float3 cone_direction(float3 N, float3 T, float3 B, int c, int cones)
+{
+    float u = ((float)c + 0.5f) / (float)cones;
+    float phi = 2.39996322973f * (float)c;
+    float r = sqrt(u);
+    return r * cos(phi) * T + r * sin(phi) * B + sqrt(1.0f - u) * N;
+}
+
+/* cone_vis[r * cones + c]: cone c's visibility; out[r].x: the contact darkening. */
 __kernel void sky_traced(__global const float4 *points, __global const float4 *normals, int n,
                          __global const float4 *pyramid, __global const int4 *levels,
                          float4 origin_h, float4 grid_hi, int cones, float start, float hit,
-                         int max_steps, __global float4 *out)
+                         int max_steps, __global float *cone_vis, __global float4 *out)
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
     float h = origin_h.w;
     float3 N = normals[gid].xyz;
     float3 P = points[gid].xyz + (start * h) * N;
-    float sgn = N.z >= 0.0f ? 1.0f : -1.0f;
-    float a = -1.0f / (sgn + N.z), b = N.x * N.y * a;
-    float3 T = (float3)(1.0f + sgn * N.x * N.x * a, sgn * b, -sgn * N.x);
-    float3 B = (float3)(b, sgn + N.y * N.y * a, -N.y);
+    float3 T, B;
+    frame_of(N, &T, &B);
     /* 2 pi (1 - cos) = 2 pi / cones; one cone is given a half-angle of 84 degrees, not 90 */
     float cos_half = fmax(1.0f - 1.0f / (float)cones, 0.1f);
     float tan_half = sqrt(1.0f - cos_half * cos_half) / cos_half;
-    float3 total = (float3)(0.0f);
+    for (int c = 0; c < cones; ++c)
+        cone_vis[gid * cones + c] = cone_visibility(pyramid, levels, origin_h, grid_hi.xyz, P,
+                                                    N, cone_direction(N, T, B, c, cones),
+                                                    tan_half, start, hit, max_steps);
+    float at = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, P).w;
+    out[gid] = (float4)(exp(-CONTACT_K * fmax(at / h + start, 0.0f)), 0.0f, 0.0f, 0.0f);
+}
+
+/* The world's radiance toward unit d from an equirectangular map (Blender's: u = 1/2 -
+ * atan2(y, x) / 2 pi across, v = 1 - acos(z) / pi up from its bottom row), bilinear,
+ * wrapping in u. */
+inline float3 world_radiance(__global const float4 *env, int4 dims, float3 d)
+{
+    float u = 0.5f - atan2(d.y, d.x) * (0.5f / M_PI_F);
+    float v = 1.0f - acos(clamp(d.z, -1.0f, 1.0f)) / M_PI_F;
+    float x = u * (float)dims.x - 0.5f, y = clamp(v * (float)dims.y - 0.5f, 0.0f,
+                                                    (float)(dims.y - 1));
+    int x0 = (int)floor(x), y0 = (int)y;
+    float fx = x - (float)x0, fy = y - (float)y0;
+    int y1 = min(y0 + 1, dims.y - 1);
+    int xa = ((x0 % dims.x) + dims.x) % dims.x, xb = (xa + 1) % dims.x;
+    float4 c = mix(mix(env[y0 * dims.x + xa], env[y0 * dims.x + xb], fx),
+                   mix(env[y1 * dims.x + xa], env[y1 * dims.x + xb], fx), fy);
+    return c.xyz;
+}
+
+/* The sky at each receiver from its cones' visibility (sky_traced) and the world `env`
+ * (an equirectangular map already averaged over a cone's width; 1 x 1 for a uniform
+ * world): out.xyz = contact x the mean over the cones of visibility x radiance toward the
+ * cone, out.w = contact x the mean visibility. */
+__kernel void sky_weigh(__global const float4 *normals, int n, __global const float *cone_vis,
+                        __global const float4 *contact, __global const float4 *env,
+                        int4 env_dims, int cones, __global float4 *out)
+{
+    int gid = get_global_id(0);
+    if (gid >= n) return;
+    float3 N = normals[gid].xyz;
+    float3 T, B;
+    frame_of(N, &T, &B);
+    float3 sum = (float3)(0.0f);
+    float seen = 0.0f;
     for (int c = 0; c < cones; ++c) {
-        float u = ((float)c + 0.5f) / (float)cones;
-        float phi = 2.39996322973f * (float)c;
-        float r = sqrt(u);
-        float3 dir = r * cos(phi) * T + r * sin(phi) * B + sqrt(1.0f - u) * N;
-        total += cone_visibility(pyramid, levels, origin_h, grid_hi.xyz, P, N, dir, tan_half,
-                                 start, hit, max_steps);
+        float v = cone_vis[gid * cones + c];
+        sum += v * world_radiance(env, env_dims, cone_direction(N, T, B, c, cones));
+        seen += v;
     }
-    float4 at = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, P);
-    float3 contact = exp(-CONTACT_K * fmax(at.xyz / h + start, 0.0f));
-    out[gid] = (float4)(contact * total / (float)cones, 1.0f);
+    float k = contact[gid].x / (float)cones;
+    out[gid] = (float4)(k * sum, k * seen);
 }
 
 /* Receivers a surface covers (docs/design.md, Covered receivers). The triangles are put in a
@@ -366,10 +414,8 @@ __kernel void sun_shadow(__global const float4 *points, __global const float4 *n
     int r = get_global_id(0);
     if (r >= n) return;
     float3 p = points[r].xyz, N = normals[r].xyz, L = sun.xyz;
-    float sgn = L.z >= 0.0f ? 1.0f : -1.0f;
-    float a = -1.0f / (sgn + L.z), b = L.x * L.y * a;
-    float3 T = (float3)(1.0f + sgn * L.x * L.x * a, sgn * b, -sgn * L.x);
-    float3 B = (float3)(b, sgn + L.y * L.y * a, -L.y);
+    float3 T, B;
+    frame_of(L, &T, &B);
     float turn = (float)(cell_hash((int3)(r, 0, 0)) >> 8) * (6.28318531f / 16777216.0f);
     int clear = 0;
     for (int j = 0; j < rays; ++j) {
