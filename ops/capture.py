@@ -6,7 +6,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..volume_gi_addon import Light, SceneData, ViewCamera, VolumeGIError
-from ..volume_gi_addon.scene import coordinate_problem
+from ..volume_gi_addon.scene import coordinate_problem, equirect_mean, shrink_equirect
 from ..volume_gi_addon.receivers import corner_receivers
 
 # Object types whose evaluated geometry converts to a mesh, so they occlude light.
@@ -145,10 +145,36 @@ def _light(obj, matrix):
     return Light(**kwargs)
 
 
+def _srgb_to_linear(c):
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def _environment_map(node, world, warnings):
+    """The (H, W, 3) linear map of an Environment Texture node, shrunk (scene.shrink_equirect),
+    or None with a warning when it cannot be read as one."""
+    image = node.image
+    if image is None or node.projection != 'EQUIRECTANGULAR' or min(image.size[:]) == 0:
+        warnings.append(f"World '{world.name}': the environment texture has no image or is "
+                        "not equirectangular; baked as the world's viewport colour")
+        return None
+    if node.inputs['Vector'].is_linked:
+        warnings.append(f"World '{world.name}': the environment texture's Vector input "
+                        "(a rotation or mapping) is ignored")
+    width, height = image.size[:]
+    pixels = np.empty(width * height * image.channels, np.float32)
+    image.pixels.foreach_get(pixels)
+    rgb = pixels.reshape(height, width, image.channels)[..., :3]
+    if image.colorspace_settings.name == 'sRGB':
+        rgb = _srgb_to_linear(rgb)
+    return shrink_equirect(np.maximum(rgb, 0.0))
+
+
 def _world(world, warnings):
-    """(colour, strength) of a uniform world: the Background node feeding the output, else world.color."""
+    """(colour, strength, map) of the world: the Background node feeding the output (its
+    colour, or an equirectangular Environment Texture image feeding it, as a map whose mean
+    is the colour), else world.color; map None for a uniform world."""
     if world is None:
-        return (0.0, 0.0, 0.0), 0.0
+        return (0.0, 0.0, 0.0), 0.0, None
     tree = world.node_tree
     if tree is not None:
         output = tree.get_output_node('ALL')
@@ -158,16 +184,22 @@ def _world(world, warnings):
                 color, strength = node.inputs['Color'], node.inputs['Strength']
                 if strength.is_linked:
                     warnings.append(f"World '{world.name}': linked Strength is read as 1")
-                if color.is_linked:
-                    warnings.append(f"World '{world.name}': a textured world is baked as its "
-                                    "viewport colour")
-                    rgb = tuple(world.color)
-                else:
-                    rgb = tuple(color.default_value[:3])
-                return rgb, 1.0 if strength.is_linked else float(strength.default_value)
+                strength = 1.0 if strength.is_linked else float(strength.default_value)
+                if not color.is_linked:
+                    return tuple(color.default_value[:3]), strength, None
+                source = color.links[0].from_node
+                world_map = (_environment_map(source, world, warnings)
+                             if source.bl_idname == 'ShaderNodeTexEnvironment' else None)
+                if world_map is not None:
+                    return tuple(float(c) for c in equirect_mean(world_map)), strength, world_map
+                if source.bl_idname != 'ShaderNodeTexEnvironment':
+                    warnings.append(f"World '{world.name}': a '{source.name}' world is baked as "
+                                    "its viewport colour (only an Environment Texture image "
+                                    "is read per direction)")
+                return tuple(world.color), strength, None
             warnings.append(f"World '{world.name}': '{node.name}' is not a Background node; "
                             "baked as the world's viewport colour")
-    return tuple(world.color), 1.0
+    return tuple(world.color), 1.0, None
 
 
 def _camera(depsgraph):
@@ -331,7 +363,7 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
     stretched = _stretching(list(zip(owners, tris)))
     if stretched:
         warnings.append(stretched)
-    world_color, world_strength = _world(depsgraph.scene.world, warnings)
+    world_color, world_strength, world_map = _world(depsgraph.scene.world, warnings)
     camera, camera_note = _camera(depsgraph)
     scene = SceneData(
         triangles=np.concatenate(tris).astype(np.float32),
@@ -342,6 +374,7 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
         world_color=world_color,
         world_strength=world_strength,
         camera=camera,
+        world_map=world_map,
         extra=dict(camera_note=camera_note),
     )
     return Capture(scene, receivers, warnings)

@@ -99,6 +99,8 @@ def scene_key(captured, method, samples):
                            ((round(light.angle, 6),) if light.kind == 'SUN' else ())).encode())
     digest.update(repr((np.round(data.world_color, 4).tolist(), round(data.world_strength, 4),
                         method, samples)).encode())
+    if data.world_map is not None:
+        digest.update(np.round(data.world_map, 4).tobytes())
     return digest.hexdigest()
 
 

@@ -266,6 +266,30 @@ def _world(strength):
     bpy.context.scene.world = world
 
 
+def _gradient_sky(strength):
+    """A world of an equirectangular float image (256 x 128): a blue zenith falling to a
+    paler horizon, a warm glow low in the south-west, a dark ground below the horizon."""
+    _world(strength)
+    world = bpy.context.scene.world
+    v = (np.arange(128) + 0.5) / 128
+    u = (np.arange(256) + 0.5) / 256
+    theta, phi = (1 - v)[:, None] * math.pi, (0.5 - u)[None, :] * 2 * math.pi
+    d = np.stack(np.broadcast_arrays(np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
+                                     np.cos(theta)), axis=-1)
+    up = np.clip(d[..., 2:], 0.0, 1.0)
+    glow = np.clip(-(d[..., :1] + d[..., 1:2]) / math.sqrt(2), 0.0, 1.0) ** 3 * (1 - up) ** 2
+    sky = (np.array([0.55, 0.7, 0.9]) * (1 - up) + np.array([0.15, 0.3, 0.9]) * up +
+           np.array([1.6, 0.8, 0.3]) * glow)
+    rgb = np.where(d[..., 2:] >= 0, sky, 0.05)
+    image = bpy.data.images.new('Gradient Sky', 256, 128, float_buffer=True)
+    image.pixels.foreach_set(np.concatenate([rgb, np.ones((128, 256, 1))], axis=2)
+                             .astype(np.float32).ravel())
+    texture = world.node_tree.nodes.new('ShaderNodeTexEnvironment')
+    texture.image = image
+    world.node_tree.links.new(texture.outputs['Color'],
+                              world.node_tree.nodes['Background'].inputs['Color'])
+
+
 def _aim(location, target):
     """The rotation that points an object's -Z (a light's or camera's view) at ``target``."""
     return (Vector(target) - Vector(location)).to_track_quat('-Z', 'Y').to_euler()
@@ -403,14 +427,15 @@ def _leaves(count, taken, rng):
 
 # --- the scenes -------------------------------------------------------------------------------
 
-def _scene(methods, what, samples=1024, focus=None):
-    """``suite.scene`` for a builder that leaves the world to this: white, of strength 1
-    where the sky is measured and 0 where only lights are; then the view layer is updated."""
+def _scene(methods, what, samples=1024, focus=None, world=None):
+    """``suite.scene`` for a builder that leaves the world to this: ``world(strength)``
+    (default white), of strength 1 where the sky is measured and 0 where only lights are;
+    then the view layer is updated."""
     def register(build):
         @functools.wraps(build)
         def build_lit(bpy):
             build(bpy)
-            _world(1.0 if 'SKY' in methods else 0.0)
+            (world or _world)(1.0 if 'SKY' in methods else 0.0)
             bpy.context.view_layer.update()
         return scene(methods, what, samples, focus)(build_lit)
     return register
@@ -479,18 +504,31 @@ def sun_courtyard(bpy):
     _sun('Sun', 4.0, 35.0, 60.0)
 
 
+@_scene(methods=('SKY',), world=_gradient_sky,
+        what="a sky of its own colours: a blue zenith, a pale horizon and a warm glow low on "
+             "one side (an environment image), over objects on a floor")
+def gradient_sky(bpy):
+    """The objects of resting_objects under an environment image (no lights)."""
+    _resting_objects()
+
+
 @_scene(methods=('SKY', 'SLICES'), what="contact: objects resting on, sunk into and pressed "
                                         "into surfaces (creases, buried receivers)")
 def resting_objects(bpy):
     """A floor with a cube on it, a sphere sunk 20 % of its radius, a cylinder standing and a
     box pressed half into another, under a 1 m, 200 W area light 2.5 m up."""
+    _resting_objects()
+    _area_light('Area Light', 1.0, 200.0, (0.0, 0.0, 2.5))
+
+
+def _resting_objects():
+    """resting_objects' floor and objects."""
     _ground()
     _box('Cube', (0.5, 0.5, 0.5), FINE, (-0.8, -0.6, 0.25), (0.0, 0.0, math.radians(15)))
     _object(_icosphere('Sunk Sphere', 0.4, 4), location=(0.7, -0.6, 0.4 - 0.2 * 0.4))
     _object(_mesh('Cylinder', *_cylinder_arrays(0.25, 0.8, FINE)), location=(-0.7, 0.7, 0.0))
     _box('Base Box', (0.8, 0.6, 0.4), FINE, (0.7, 0.7, 0.2))
     _box('Pressed Box', (0.3, 0.3, 0.3), FINE, (0.7, 0.7, 0.4), (0.0, 0.0, math.radians(30)))
-    _area_light('Area Light', 1.0, 200.0, (0.0, 0.0, 2.5))
 
 
 @_scene(methods=('SKY', 'SLICES'), what="thin sheets: single-sided leaves at various heights "

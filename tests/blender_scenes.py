@@ -33,6 +33,21 @@ def uniform_world(bpy, rgb=(1.0, 1.0, 1.0), strength=1.0):
     return world
 
 
+def mapped_world(bpy, rgb, strength=1.0):
+    """A world whose Background reads an equirectangular Environment Texture of the linear
+    (H, W, 3) float image ``rgb`` (row 0 at the bottom, as Blender stores pixels)."""
+    world = uniform_world(bpy, (0.5, 0.5, 0.5), strength)
+    height, width = rgb.shape[:2]
+    image = bpy.data.images.new('Sky Map', width, height, float_buffer=True)
+    rgba = np.concatenate([rgb, np.ones((height, width, 1))], axis=2).astype(np.float32)
+    image.pixels.foreach_set(rgba.ravel())
+    texture = world.node_tree.nodes.new('ShaderNodeTexEnvironment')
+    texture.image = image
+    world.node_tree.links.new(texture.outputs['Color'],
+                              world.node_tree.nodes['Background'].inputs['Color'])
+    return world
+
+
 def read_color(mesh, name):
     attr = mesh.attributes[name]
     rgba = np.empty(len(mesh.vertices) * 4, dtype=np.float32)

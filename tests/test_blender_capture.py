@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from blender_scenes import CUBE_VERTS, grid_plane, mesh_object, plane, uniform_world
+from blender_scenes import CUBE_VERTS, grid_plane, mapped_world, mesh_object, plane, uniform_world
 
 
 @pytest.fixture
@@ -230,6 +230,24 @@ def test_world_colour_and_strength(bpy, capture):
     got = capture()
     assert np.allclose(got.scene.world_color, (0.2, 0.3, 0.4))
     assert got.scene.world_strength == pytest.approx(2.5)
+    assert got.scene.world_map is None
+
+
+def test_an_environment_texture_world_is_read_as_a_map(bpy, capture):
+    mesh_object(bpy, 'Box')
+    rows, columns = np.meshgrid(np.arange(64), np.arange(128), indexing='ij')
+    rgb = np.stack([rows / 63.0, columns / 127.0, np.full(rows.shape, 0.25)], axis=-1)
+    mapped_world(bpy, rgb, 3.0)
+    got = capture()
+    assert got.scene.world_strength == pytest.approx(3.0)
+    world_map = got.scene.world_map
+    assert world_map.shape == (32, 64, 3)
+    expected = rgb.reshape(32, 2, 64, 2, 3).mean(axis=(1, 3))  # 2 x 2 texels each
+    assert np.allclose(world_map, expected, atol=1e-6)
+    weight = np.sin((np.arange(32) + 0.5) / 32 * np.pi)[:, None, None]  # a row's solid angle
+    mean = (expected * weight).sum(axis=(0, 1)) / (weight.sum() * 64)
+    assert np.allclose(got.scene.world_color, mean, atol=1e-6)
+    assert not any('viewport colour' in w for w in got.warnings)
 
 
 @pytest.mark.parametrize('only_selected', [False, True])

@@ -13,6 +13,8 @@ from suite.harness import Harness, load_reference
 CASES = [
     ('open_box', 'SKY', dict(resolution=64), 0.3823 * 1.03, 0.8503 * 1.03),
     ('window_room', 'SKY', dict(resolution=64), 0.0321 * 1.03, 0.0651 * 1.03),
+    # (an environment image for a world: its colour per direction)
+    ('gradient_sky', 'SKY', dict(resolution=64), 0.1599 * 1.03, 0.3768 * 1.03),
     ('resting_objects', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.1120 * 1.03,
      0.1235 * 1.03),
     ('ceiling_light_box', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.0617 * 1.03,

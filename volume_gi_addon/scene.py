@@ -74,6 +74,31 @@ def equirect_directions(rows, columns):
     return dirs, area
 
 
+MAP_COLUMNS = 64  # a world map is kept at most this wide (and half as high): 5.6 deg texels
+
+
+def shrink_equirect(image, columns=MAP_COLUMNS):
+    """An (H, W, 3) equirectangular image box-averaged to at most ``columns`` x
+    ``columns`` / 2 texels (float32); smaller images are returned as they are."""
+    image = np.asarray(image, np.float32)
+    rows_in, columns_in = image.shape[:2]
+    rows, columns = min(rows_in, max(columns // 2, 1)), min(columns_in, columns)
+    for axis, n_in, n in ((1, columns_in, columns), (0, rows_in, rows)):
+        edges = (np.arange(n) * n_in) // n
+        counts = np.diff(np.append(edges, n_in)).astype(np.float32)
+        shape = [1, 1, 1]
+        shape[axis] = n
+        image = np.add.reduceat(image, edges, axis=axis) / counts.reshape(shape)
+    return image.astype(np.float32)
+
+
+def equirect_mean(world_map):
+    """(3,) mean radiance of an equirectangular map over the sphere (by solid angle)."""
+    rows, columns = world_map.shape[:2]
+    _, area = equirect_directions(rows, columns)
+    return (np.asarray(world_map, np.float64).reshape(-1, 3) * area[:, None]).sum(0) / area.sum()
+
+
 @dataclass(frozen=True, eq=False)
 class ViewCamera:
     """A perspective camera, independent of Blender.
