@@ -161,10 +161,14 @@ def _environment_map(node, world, warnings):
         warnings.append(f"World '{world.name}': the environment texture's Vector input "
                         "(a rotation or mapping) is ignored")
     width, height = image.size[:]
-    pixels = np.empty(width * height * image.channels, np.float32)
+    channels = image.channels
+    pixels = np.empty(width * height * channels, np.float32)
     image.pixels.foreach_get(pixels)
-    rgb = pixels.reshape(height, width, image.channels)[..., :3]
-    if image.colorspace_settings.name == 'sRGB':
+    rgb = pixels.reshape(height, width, channels)[..., :3]
+    if channels < 3:
+        rgb = np.repeat(rgb[..., :1], 3, axis=2)
+    # Byte images keep their colour space's values; float buffers are linear already.
+    if not image.is_float and image.colorspace_settings.name == 'sRGB':
         rgb = _srgb_to_linear(rgb)
     return shrink_equirect(np.maximum(rgb, 0.0))
 

@@ -57,24 +57,24 @@ def rebake(scene, depsgraph, camera=None):
 
 
 def _lighting_changed(depsgraph, method):
-    """Whether an update changes what ``method`` bakes. The sky light sees the world and the
-    objects, never lights or the camera; the slices see lights and objects; the view volume
-    lights, objects and the camera it follows. Mesh edits (and our own attribute writes) come
-    as geometry updates and change nothing here."""
+    """Whether an update changes what ``method`` bakes. The sky light sees the world, the
+    objects and sun lights, never other lights or the camera; the slices see lights and
+    objects; the view volume lights, objects and the camera it follows. Mesh edits (and our
+    own attribute writes) come as geometry updates and change nothing here."""
     for update in depsgraph.updates:
         data = update.id
         if isinstance(data, bpy.types.World):
             if method == 'SKY':
                 return True
         elif isinstance(data, bpy.types.Light):
-            if method != 'SKY':
+            if method != 'SKY' or data.type == 'SUN':
                 return True
         elif isinstance(data, bpy.types.Camera):
             if method == 'VIEW_VOLUME':
                 return True
         elif isinstance(data, bpy.types.Object):
             if data.type == 'LIGHT':  # moved, or its own settings (render visibility)
-                if method != 'SKY':
+                if method != 'SKY' or data.data.type == 'SUN':
                     return True
             elif data.type == 'CAMERA':
                 if method == 'VIEW_VOLUME' and update.is_updated_transform:

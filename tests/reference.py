@@ -263,8 +263,9 @@ def covered(points, normals, tris, reach, touch, level0, grid, facing=-0.5, bary
     """The covered kernel in numpy, every receiver against every triangle (Moller-Trumbore):
     (covered (N,) bool, inward (N, 3)). Covered where the segment P .. P + reach N meets a
     triangle beyond ``touch``, or touches one along its surface (|N . n| > -``facing``) not
-    its own with the SDF ``level0`` inside a voxel along N (or, for one facing it, along N
-    or -N) from a voxel into P's own faces (those it is a corner of that face its way); inward = the sum of those faces' centroids - P, along its
+    its own with the SDF ``level0`` inside, from a voxel into P's own faces (those it is a
+    corner of that face its way), a voxel along N or -N for one facing it, else ``reach``
+    along N; inward = the sum of those faces' centroids - P, along its
     tangent plane, over the sum of their lengths."""
     p, d = np.asarray(points, np.float64), np.asarray(normals, np.float64)
     t = np.asarray(tris, np.float64)
@@ -295,9 +296,9 @@ def covered(points, normals, tris, reach, touch, level0, grid, facing=-0.5, bary
         facing_it, along = touching & (dn < facing), touching & ~own & (dn > -facing)
         if not hidden[i] and (facing_it.any() or along.any()):
             q = p[i] + grid.h * inward[i]
-            beside = q + grid.h * np.array([d[i], -d[i]])
-            inside = sample_level(level0, grid, 0, beside)[:, 3] > 0
-            hidden[i] = inside[0] or (facing_it.any() and inside[1])
+            near = (q + grid.h * np.array([d[i], -d[i]]) if facing_it.any()
+                    else (q + reach * d[i])[None])
+            hidden[i] = (sample_level(level0, grid, 0, near)[:, 3] > 0).any()
     return hidden, inward
 
 

@@ -248,6 +248,13 @@ def test_an_environment_texture_world_is_read_as_a_map(bpy, capture):
     mean = (expected * weight).sum(axis=(0, 1)) / (weight.sum() * 64)
     assert np.allclose(got.scene.world_color, mean, atol=1e-6)
     assert not any('viewport colour' in w for w in got.warnings)
+    # An 8-bit sRGB image is linearised: 0.5 stored is 0.214 of light.
+    texture = bpy.context.scene.world.node_tree.nodes['Environment Texture']
+    texture.image = bpy.data.images.new('Byte Sky', 16, 8)
+    texture.image.pixels.foreach_set(np.full(16 * 8 * 4, 0.5, np.float32))
+    got = capture()
+    assert got.scene.world_map.shape == (8, 16, 3)
+    assert np.allclose(got.scene.world_map, 0.2140, atol=2e-3)
 
 
 @pytest.mark.parametrize('only_selected', [False, True])

@@ -43,26 +43,28 @@ def test_moving_a_light_rebakes_and_stopping_ends_it(preview, volume_gi):
 
 
 def test_each_method_rebakes_only_for_what_it_sees(preview, volume_gi, monkeypatch):
-    """The sky light ignores lights and the camera, the slices the camera and the world;
-    every method follows a moved object."""
+    """The sky light ignores lights but suns, and the camera; the slices the camera and the
+    world; every method follows a moved object."""
     bpy = preview
     floor, light = box_under_area_light(bpy)
     bpy.ops.object.camera_add(location=(0.0, -5.0, 3.0))
     camera = bpy.context.object
     bpy.context.scene.camera = camera
+    sun = bpy.data.objects.new('Sun', bpy.data.lights.new('Sun', 'SUN'))
+    bpy.context.scene.collection.objects.link(sun)
     module = volume_gi.ops.preview
     bakes = []
     real = module.bake_scene
     monkeypatch.setattr(module, 'bake_scene', lambda *a, **k: (bakes.append(1), real(*a, **k)))
     box = next(o for o in bpy.context.scene.objects if o.type == 'MESH' and o is not floor)
-    sees = {'SKY': {'object'}, 'SLICES': {'object', 'light'},
-            'VIEW_VOLUME': {'object', 'light', 'camera'}}
+    sees = {'SKY': {'object', 'sun'}, 'SLICES': {'object', 'light', 'sun'},
+            'VIEW_VOLUME': {'object', 'light', 'camera', 'sun'}}
     for method, seen in sees.items():
         bpy.context.scene.volume_gi.method = method
         assert bpy.ops.volume_gi.preview() == {'FINISHED'}
-        for what, thing in (('light', light), ('camera', camera), ('object', box)):
+        for what, thing in (('light', light), ('camera', camera), ('object', box), ('sun', sun)):
             before = len(bakes)
-            thing.location.x += 0.05
+            thing.rotation_euler.x += 0.05
             bpy.context.view_layer.update()
             assert (len(bakes) > before) == (what in seen), (method, what)
         bpy.ops.volume_gi.preview()  # stop

@@ -118,6 +118,26 @@ def test_world_map_is_averaged_over_a_cone_and_lights_an_open_floor():
     assert np.allclose(exact, 2.0 * (a + 2 * b / 3), rtol=2e-3)  # the integral itself
 
 
+def test_world_map_directions_are_blenders():
+    """Walls facing the four compass points over an open floor, under a world bright only
+    toward +X (east) and a little toward +Y, black below the horizon: each bakes the
+    cosine-weighted integral of the map over its hemisphere (64 cones: within 5 % of the
+    brightest), so a map read mirrored or turned would go red."""
+    dirs, area = equirect_directions(32, 64)
+    above = dirs[:, 2] > 0
+    world = np.where(above[:, None], 0.05 + 1.0 * (dirs[:, :1] > 0.3) + 0.4 * (dirs[:, 1:2] > 0.3),
+                     0.0) * np.ones(3)
+    tris = primitives.plane((0, 0, 0), (6, 6), (6, 6))
+    normals = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]])
+    pts = np.array([[0.0, 0, 0.5]] * 4)
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, normals,
+                      world_map=world.reshape(32, 64, 3))
+    got = ref.engine().bake(scene, BakeSettings(resolution=32, cones=64)).colors[:, 0]
+    expected = [(world[:, 0] * np.clip(dirs @ n, 0, None) * area).sum() / np.pi for n in normals]
+    ref.compare('world_map_compass', got, np.array(expected), max_abs=0.05 * max(expected))
+    assert expected[0] > 3 * expected[1] and expected[2] > 1.5 * expected[3]
+
+
 def test_open_plane_bakes_to_the_world_colour():
     tris = primitives.plane((0, 0, 0), (3, 2), (6, 4))
     pts = np.random.default_rng(0).uniform([-1.5, -1, 0], [1.5, 1, 0], (500, 3))

@@ -67,7 +67,8 @@ def _room(half, thickness):
 
 
 def thin_walled_room(engine):
-    """Sky inside a closed room whose walls are thinner than a voxel: no light should leak."""
+    """Sky and slices inside a closed room whose walls are thinner than a voxel (or a
+    slice's texel): no light should leak in."""
     rows = []
     for model in ('CONES', 'TRACED'):
         tris = _room(1.0, 0.005)  # 5 mm walls; voxels at resolution 64 are about 3.5 cm
@@ -78,6 +79,13 @@ def thin_walled_room(engine):
         leak = lit[:441].mean() / max(lit[441:].mean(), 1e-12)
         rows.append(Row('wall thinner than a voxel', f'sky ({model.lower()})', leak, 0.02,
                         "mean sky inside a closed room / outside"))
+    tris = _room(1.0, 0.005)
+    inside = _grid_points(0.8, -0.9)
+    roof = _grid_points(0.8, 1.0)
+    lit = _bake(engine, tris, np.concatenate([inside, roof]), np.tile(UP, (882, 1)),
+                [_area((0.0, 0.0, 2.0), 1.0, 100.0)], method='SLICES')
+    rows.append(Row('wall thinner than a voxel', 'slices', lit[:441].mean() / lit[441:].mean(),
+                    0.02, "mean light inside a closed room / on its roof, the light above it"))
     return rows
 
 

@@ -168,10 +168,11 @@ class SceneData:
     triangle_albedo:  (T, 3) float32, linear diffuse albedo of each triangle
     receiver_points:  (N, 3) float32, world-space points to bake (mesh vertices)
     receiver_normals: (N, 3) float32, unit world-space normals of those points
-    world_color:      (3,) linear RGB of a uniform world (of a mapped one: its mean);
-                      world_strength scales it
+    world_color:      (3,) linear RGB of a uniform world (of a mapped one: its mean, which
+                      validated() sets); world_strength scales it
     world_map:        None, or the world's radiance per unit strength as an (H, W, 3)
-                      float32 equirectangular map (equirect_directions' layout)
+                      float32 equirectangular map (equirect_directions' layout; validated()
+                      shrinks it to at most MAP_COLUMNS wide)
     camera:           the ViewCamera a view-aligned volume follows, or None
     extra:            notes of the capture (e.g. 'camera_note': why there is no camera)
     """
@@ -220,15 +221,16 @@ class SceneData:
             raise VolumeGIError("The scene has no mesh faces with area to occlude light")
         length = np.linalg.norm(normals, axis=1, keepdims=True)
         normals = np.where(length > 0, normals / np.maximum(length, 1e-30), [0.0, 0.0, 1.0])
-        world_map = self.world_map
+        world_map, world_color = self.world_map, tuple(float(c) for c in self.world_color)
         if world_map is not None:
-            world_map = np.ascontiguousarray(world_map, dtype=np.float32)
+            world_map = np.asarray(world_map, dtype=np.float32)
             if world_map.ndim != 3 or world_map.shape[2] != 3 or min(world_map.shape[:2]) < 1:
                 raise VolumeGIError(f"The world map must be (rows, columns, 3), not "
                                     f"{world_map.shape}")
             if not np.isfinite(world_map).all() or world_map.min() < 0:
                 raise VolumeGIError("The world map has negative, NaN or infinite values")
+            world_map = shrink_equirect(world_map)
+            world_color = tuple(float(c) for c in equirect_mean(world_map))
         return SceneData(tris, np.clip(albedo, 0.0, 1.0), points, normals.astype(np.float32),
-                         tuple(self.lights), tuple(float(c) for c in self.world_color),
-                         float(self.world_strength), self.camera, world_map,
-                         dict(self.extra, dropped_faces=int((~keep).sum())))
+                         tuple(self.lights), world_color, float(self.world_strength),
+                         self.camera, world_map, dict(self.extra, dropped_faces=int((~keep).sum())))

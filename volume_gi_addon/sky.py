@@ -106,6 +106,7 @@ def bake(scene, settings, engine, progress=silent):
         (settings.k, settings.d0, settings.steps, settings.sky_skew, settings.cone_angle)
         if talk_reads else ())
     if kept.state.get('visibility', (None,))[0] != trace_key:  # a new world or k alone: kept
+        kept.state.pop('visibility', None)  # first: a failed trace leaves nothing stale
         if 'cones' in kept.items:
             kept.items.pop('cones').release()
         trace, talk = _trace(engine, kept.items['pyramid'], scene, settings, inward, talk_reads)
@@ -158,6 +159,7 @@ def bake(scene, settings, engine, progress=silent):
 def _triangle_grid(engine, kept, scene, receivers):
     """The TriangleGrid over the scene's triangles and receivers, kept with the pyramid."""
     if kept.state.get('triangle_grid') != receivers:
+        kept.state.pop('triangle_grid', None)  # first: a failed build leaves nothing stale
         if 'triangle_grid' in kept.items:
             kept.items.pop('triangle_grid').release()
         kept.items['triangle_grid'] = triangle_grid(
@@ -271,10 +273,10 @@ def triangle_grid(queue, program, triangles, points, h, pad):
     length = np.linalg.norm(normal, axis=1, keepdims=True)
     normal = np.where(length > 0, normal / np.maximum(length, 1e-30), 0.0)
     ctx, mf = queue.context, cl.mem_flags
-    frames = upload(ctx, np.stack([xyz0(v) for v in (a, e1, e2, normal)], axis=1))
+    kept = [upload(ctx, np.stack([xyz0(v) for v in (a, e1, e2, normal)], axis=1))]
     counts = cl.Buffer(ctx, mf.READ_WRITE, 4 * buckets)
     cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * buckets)
-    args = (frames, np.int32(count), origin, dims,
+    args = (kept[0], np.int32(count), origin, dims,
             np.float32(TOUCH * h + 0.25 * float(origin[3])))
     try:
         program.cover_cells(queue, padded(count), (LOCAL_SIZE,), *args, np.int32(0), counts,
@@ -286,18 +288,19 @@ def triangle_grid(queue, program, triangles, points, h, pad):
         if start[-1] >= 2 ** 31:
             raise VolumeGIError(f"The triangle grid needs {start[-1]:,} cell entries; "
                                 "lower the resolution")
-        start_buf = upload(ctx, start.astype(np.int32))
-        entries_buf = cl.Buffer(ctx, mf.READ_WRITE, 8 * max(int(start[-1]), 1))
+        kept.append(upload(ctx, start.astype(np.int32)))
+        kept.append(cl.Buffer(ctx, mf.READ_WRITE, 8 * max(int(start[-1]), 1)))
         cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * buckets)
         program.cover_cells(queue, padded(count), (LOCAL_SIZE,), *args, np.int32(1), counts,
-                            start_buf, entries_buf)
+                            kept[1], kept[2])
         queue.finish()
     except BaseException:
-        frames.release()
+        for buf in kept:
+            buf.release()
         raise
     finally:
         counts.release()
-    return TriangleGrid(frames, start_buf, entries_buf, origin, dims)
+    return TriangleGrid(*kept, origin, dims)
 
 
 def covered(queue, program, pyramid, tgrid, points, normals, reach, touch):
@@ -334,6 +337,12 @@ def sky_visibility(queue, program, pyramid, points, normals, settings):
                          np.float32(settings.normal_offset))
 
 
+def cone_cos_half(cones):
+    """The cosine of the traced model's cone half-angle: 2 pi (1 - cos) = 2 pi / cones, the
+    cones tiling the hemisphere (one cone gets 84 degrees, not 90)."""
+    return max(1.0 - 1.0 / cones, 0.1)
+
+
 @dataclass
 class ConeTrace:
     """The traced model's trace: per receiver and cone its visibility (``visibility``, a
@@ -358,7 +367,9 @@ def trace_cones(queue, program, pyramid, points, normals, settings):
     try:
         contact = _per_receiver(queue, program.sky_traced, pyramid, points, normals,
                                 float4(*grid.origin, grid.h), float4(*grid.upper),
-                                np.int32(settings.cones), np.float32(settings.normal_offset),
+                                np.int32(settings.cones),
+                                np.float32(cone_cos_half(settings.cones)),
+                                np.float32(settings.normal_offset),
                                 np.float32(TRACE_HIT), np.int32(4 * max(grid.dims)), visibility)
     except BaseException:
         visibility.release()
@@ -403,7 +414,7 @@ def world_env(scene, cones):
     src = np.asarray(scene.world_map, np.float64)
     dirs, area = equirect_directions(*src.shape[:2])
     out_dirs, _ = equirect_directions(ENV_ROWS, ENV_COLUMNS)
-    cap = 0.5 * math.acos(max(1.0 - 1.0 / cones, 0.1))
+    cap = 0.5 * math.acos(cone_cos_half(cones))
     near = out_dirs @ dirs.T
     weight = (near >= math.cos(cap)) * area
     nearest = np.argmax(near, axis=1)  # where no texel's centre lies inside the cone

@@ -257,11 +257,6 @@ __kernel void reach_share(__global const int *label, int4 dims, float4 origin_h,
     out[i] = share;
 }
 
-/* Sign and colour channels. Unknown voxels the flood never reached are inside. A blocked
- * voxel (within the clearance of a surface) is inside when it lies behind its closest face and touches
- * (26-neighbourhood) an enclosed voxel: so open sheets and slabs thinner than a voxel, which
- * enclose nothing, stay unsigned (negative on both sides) instead of growing a false interior.
- * out = (SDF - bleed*albedo.rgb, SDF), in metres. */
 /* Does segment p -> q cross the plane of triangle t, through point o of it, where it passes
  * within `reach` (metres) of o? Ends within eps of the plane are not across it, so a voxel
  * centre lying on a surface joins its neighbours on either side. */
@@ -312,6 +307,11 @@ inline bool joins_enclosed(int3 v, __global const float4 *seed, __global const i
     return false;
 }
 
+/* Sign and colour channels. Unknown voxels the flood never reached are inside. A blocked
+ * voxel (within the clearance of a surface) is inside when it joins an enclosed neighbour
+ * (joins_enclosed): so open sheets and slabs thinner than a voxel, which enclose nothing,
+ * stay unsigned (negative on both sides) instead of growing a false interior.
+ * out = (SDF - bleed*albedo.rgb, SDF), in metres. */
 __kernel void finalize_sdf(__global const float4 *seed, __global const int *seed_tri,
                            __global const uchar *label, __global const float *tris,
                            __global const float *albedo, int4 dims, float4 origin_h,

@@ -143,11 +143,13 @@ inline float3 cone_direction(float3 N, float3 T, float3 B, int c, int cones)
     return r * cos(phi) * T + r * sin(phi) * B + sqrt(1.0f - u) * N;
 }
 
-/* cone_vis[r * cones + c]: cone c's visibility; out[r].x: the contact darkening. */
+/* cone_vis[r * cones + c]: cone c's visibility; out[r].x: the contact darkening. Each cone
+ * has the half-angle of cosine cos_half (sky.cone_cos_half). */
 __kernel void sky_traced(__global const float4 *points, __global const float4 *normals, int n,
                          __global const float4 *pyramid, __global const int4 *levels,
-                         float4 origin_h, float4 grid_hi, int cones, float start, float hit,
-                         int max_steps, __global float *cone_vis, __global float4 *out)
+                         float4 origin_h, float4 grid_hi, int cones, float cos_half,
+                         float start, float hit, int max_steps, __global float *cone_vis,
+                         __global float4 *out)
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
@@ -156,8 +158,6 @@ __kernel void sky_traced(__global const float4 *points, __global const float4 *n
     float3 P = points[gid].xyz + (start * h) * N;
     float3 T, B;
     frame_of(N, &T, &B);
-    /* 2 pi (1 - cos) = 2 pi / cones; one cone is given a half-angle of 84 degrees, not 90 */
-    float cos_half = fmax(1.0f - 1.0f / (float)cones, 0.1f);
     float tan_half = sqrt(1.0f - cos_half * cos_half) / cos_half;
     for (int c = 0; c < cones; ++c)
         cone_vis[gid * cones + c] = cone_visibility(pyramid, levels, origin_h, grid_hi.xyz, P,
@@ -210,7 +210,8 @@ __kernel void sky_weigh(__global const float4 *normals, int n, __global const fl
 }
 
 /* Receivers a surface covers (docs/design.md, Covered receivers). The triangles are put in a
- * hashed grid of cells over the receivers' box: each triangle in every cell its box, grown by
+ * hashed grid of cells over the box of them and the receivers: each triangle in every cell its
+ * box, grown by
  * `pad`, overlaps and that overlaps its plane, grown by pad (cover_cells counts the cells per
  * bucket, then fills them at the offsets the host summed). Each entry keeps the cell's full
  * hash beside the triangle, so a receiver reads only the triangles of its own cell, once.
@@ -224,7 +225,7 @@ inline uint cell_hash(int3 c)
     return u.x ^ u.y ^ u.z;
 }
 
-/* The cell of the receivers' box (origin xyz, cell size w; dims cells) holding p, clamped. */
+/* The cell of the grid's box (origin xyz, cell size w; dims cells) holding p, clamped. */
 inline int3 cell_of(float3 p, float4 origin_size, int4 dims)
 {
     return clamp(convert_int3(floor((p - origin_size.xyz) / origin_size.w)), 0, dims.xyz - 1);
@@ -258,11 +259,12 @@ __kernel void cover_cells(__global const float4 *frames, int n_tris, float4 orig
 
 /* A receiver is covered when the segment P .. P + reach N meets a triangle beyond `touch`,
  * or touches one lying along its surface (|t| <= touch, P in the triangle, |N . n| >
- * -CONTACT_FACING), not one of its own, while a solid lies before P (the SDF a voxel along
- * N is inside) or, for one facing it, behind P: a solid's face pressed onto another surface,
- * or a surface under a solid, whichever way the solid is wound. Own faces have P as a corner
- * and face its way; one P lies inside (a texel's) faces its way with its solid behind; a
- * sheet's reversed twin faces it with no solid on either side. The segment is walked in steps of half a cell; the triangles were padded by
+ * -CONTACT_FACING), not one of its own, while a solid lies on either side of P (the SDF a
+ * voxel along N or -N is inside) for one facing it, or within `reach` ahead of P for one
+ * facing its way: a solid's face pressed onto another surface, or a surface under a solid,
+ * whichever way the solid is wound. Own faces have P as a corner and face its way; one P
+ * lies inside (a texel's) faces its way with its solid behind; a sheet's reversed twin
+ * faces it with no solid on either side. The segment is walked in steps of half a cell; the triangles were padded by
  * a quarter cell, so every triangle it meets is in the cell of a step. out[r].w = -1 when
  * covered;
  * else out[r].xyz = the sum, over the faces P is a corner of that face its way (its own), of
@@ -340,9 +342,14 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
         /* inward / spread: the unit direction into its surface times how one-sided it is */
         float3 q = spread > 0.0f ? p + (origin_h.w / spread) * inward : p;
         float3 side = origin_h.w * d;
-        hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q + side).w > 0.0f ||
-              (contact && sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz,
-                                       q - side).w > 0.0f);
+        /* One lying along it may be its own face (a texel's): only a solid within `reach`
+         * ahead, as a segment would meet, covers it. */
+        if (contact)
+            hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q + side).w > 0.0f ||
+                  sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q - side).w > 0.0f;
+        else
+            hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz,
+                               q + reach * d).w > 0.0f;
     }
     out[r] = (float4)(inward, hit ? -1.0f : spread);
 }
