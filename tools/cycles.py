@@ -11,7 +11,7 @@ import numpy as np
 REFERENCE_ATTRIBUTE = 'CyclesReference'
 
 
-def _set_up(bpy, samples, seed, target):
+def _set_up(bpy, samples, seed, target, indirect=False):
     scene = bpy.context.scene
     scene.render.engine = 'CYCLES'
     scene.cycles.device = 'CPU'
@@ -21,13 +21,15 @@ def _set_up(bpy, samples, seed, target):
     scene.cycles.use_denoising = False
     bake = scene.render.bake
     bake.target = target
-    bake.use_pass_direct, bake.use_pass_indirect, bake.use_pass_color = True, False, False
+    bake.use_pass_direct, bake.use_pass_indirect, bake.use_pass_color = True, indirect, False
     return bake
 
 
-def bake_diffuse_direct(bpy, objects, samples=256, attribute=REFERENCE_ATTRIBUTE, seed=0):
-    """Bake every mesh in ``objects``; return ({object name: (V, 3) float32}, seconds)."""
-    _set_up(bpy, samples, seed, 'VERTEX_COLORS')
+def bake_diffuse_direct(bpy, objects, samples=256, attribute=REFERENCE_ATTRIBUTE, seed=0,
+                        indirect=False):
+    """Bake every mesh in ``objects``; return ({object name: (V, 3) float32}, seconds).
+    ``indirect``: the light bounced off other surfaces too (Cycles' indirect pass)."""
+    _set_up(bpy, samples, seed, 'VERTEX_COLORS', indirect)
     for obj in bpy.context.view_layer.objects:
         obj.select_set(False)
     for obj in objects:
@@ -39,7 +41,8 @@ def bake_diffuse_direct(bpy, objects, samples=256, attribute=REFERENCE_ATTRIBUTE
         obj.select_set(True)
     bpy.context.view_layer.objects.active = objects[0]
     start = time.perf_counter()
-    bpy.ops.object.bake(type='DIFFUSE', pass_filter={'DIRECT'}, target='VERTEX_COLORS')
+    bpy.ops.object.bake(type='DIFFUSE', pass_filter={'DIRECT', 'INDIRECT'} if indirect
+                        else {'DIRECT'}, target='VERTEX_COLORS')
     seconds = time.perf_counter() - start
     out = {}
     for obj in objects:
