@@ -90,6 +90,8 @@ def test_traced_kernel_matches_numpy(bleed):
     # distance, so rounding could move later steps: measured max 3.2e-6, mean 6e-7.
     ref.compare(f'sky_traced_{bleed}', got, expected, max_abs=1e-4, mean_abs=1e-5)
     ref.compare(f'sky_contact_{bleed}', trace.contact[:, 0], contact, max_abs=1e-5)
+    ref.compare(f'sky_seen_{bleed}', trace.contact[:, 1], contact * expected.mean(axis=1),
+                max_abs=1e-4)
     assert expected.min() < 0.1 and expected.max() > 0.99  # shade and open sky both
     # The weighing against a world brighter toward +Z and +X, 5 x 7 texels (wrapping in u).
     rows, columns = np.meshgrid(np.arange(5), np.arange(7), indexing='ij')

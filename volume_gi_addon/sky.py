@@ -346,8 +346,8 @@ def cone_cos_half(cones):
 @dataclass
 class ConeTrace:
     """The traced model's trace: per receiver and cone its visibility (``visibility``, a
-    device buffer of N x ``cones`` float32) and per receiver its contact darkening
-    (``contact``, (N, 4) float32, in x)."""
+    device buffer of N x ``cones`` float32) and per receiver its contact darkening and that
+    times the mean visibility (``contact``, (N, 4) float32, in x and y)."""
 
     visibility: object
     contact: np.ndarray
@@ -381,9 +381,12 @@ def weigh(queue, program, trace, normals, env):
     """(N, 4) float32: per receiver the sky from a ConeTrace of ``normals`` and ``env``, the
     world's radiance as an equirectangular (H, W, 3) map averaged over a cone (world_env),
     in xyz, and the mean visibility in w (both times the contact darkening; kernel
-    'sky_weigh')."""
-    ctx = queue.context
+    'sky_weigh'). A uniform world (1 x 1) needs only the trace's mean visibility."""
     n = len(normals)
+    if env.shape[:2] == (1, 1):
+        seen = trace.contact[:, 1:2]
+        return np.concatenate([seen * env.reshape(1, 3), seen], axis=1).astype(np.float32)
+    ctx = queue.context
     env4 = np.zeros(env.shape[:2] + (4,), np.float32)
     env4[..., :3] = env
     bufs = [upload(ctx, xyz0(normals)), upload(ctx, trace.contact), upload(ctx, env4),

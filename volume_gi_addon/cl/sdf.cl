@@ -257,17 +257,11 @@ __kernel void reach_share(__global const int *label, int4 dims, float4 origin_h,
     out[i] = share;
 }
 
-/* Does segment p -> q cross the plane of triangle t, through point o of it, where it passes
- * within `reach` (metres) of o? Ends within eps of the plane are not across it, so a voxel
- * centre lying on a surface joins its neighbours on either side. */
-inline bool crosses_near(float3 p, float3 q, __global const float *tris, int t, float3 o,
-                         float reach, float eps)
+/* Does segment p -> q cross the plane through o of unit normal n where it passes within
+ * `reach` (metres) of o? Ends within eps of the plane are not across it, so a voxel centre
+ * lying on a surface joins its neighbours on either side. */
+inline bool crosses_near(float3 p, float3 q, float3 n, float3 o, float reach, float eps)
 {
-    float3 a = triangle_corner(tris, t, 0);
-    float3 n = cross(triangle_corner(tris, t, 1) - a, triangle_corner(tris, t, 2) - a);
-    float len = length(n);
-    if (len == 0.0f) return false;
-    n /= len;
     float dp = dot(p - o, n), dq = dot(q - o, n);
     if (!((dp > eps && dq < -eps) || (dp < -eps && dq > eps))) return false;
     return distance(p + (dp / (dp - dq)) * (q - p), o) <= reach;
@@ -283,25 +277,41 @@ inline bool joins_enclosed(int3 v, __global const float4 *seed, __global const i
                            float4 origin_h)
 {
     int3 lo = max(v - 1, (int3)(0)), hi = min(v + 1, dims.xyz - 1);
+    bool enclosed = false;
+    for (int z = lo.z; z <= hi.z; ++z)
+        for (int y = lo.y; y <= hi.y; ++y)
+            for (int x = lo.x; x <= hi.x; ++x)
+                enclosed |= label[voxel_index((int3)(x, y, z), dims)] == UNKNOWN;
+    if (!enclosed) return false;
+    /* The planes: each neighbour's closest point and its triangle's unit normal, once; its
+     * own first, the one that most often lies between. */
+    float3 plane_n[27], plane_o[27];
+    float plane_reach[27];
+    int planes = 0, own = voxel_index(v, dims);
+    float eps = 1e-3f * origin_h.w;
+    for (int k = -1; k < 27; ++k) {
+        int3 c = k < 0 ? v : v + (int3)(k % 3 - 1, (k / 3) % 3 - 1, k / 9 - 1);
+        if (any(c < lo) || any(c > hi)) continue;
+        int w = voxel_index(c, dims), t = seed_tri[w];
+        if (t < 0 || (k >= 0 && w == own)) continue;
+        float3 a = triangle_corner(tris, t, 0);
+        float3 n = cross(triangle_corner(tris, t, 1) - a, triangle_corner(tris, t, 2) - a);
+        float len = length(n);
+        if (len == 0.0f) continue;
+        plane_n[planes] = n / len;
+        plane_o[planes] = seed[w].xyz;
+        plane_reach[planes++] = k < 0 ? FAR_AWAY : 1.75f * origin_h.w;
+    }
     float3 p = voxel_centre(v, origin_h);
-    int own = voxel_index(v, dims);
-    float eps = 1e-3f * origin_h.w, reach = 1.75f * origin_h.w;
     for (int z = lo.z; z <= hi.z; ++z)
         for (int y = lo.y; y <= hi.y; ++y)
             for (int x = lo.x; x <= hi.x; ++x) {
                 int3 u = (int3)(x, y, z);
                 if (label[voxel_index(u, dims)] != UNKNOWN) continue;
                 float3 q = voxel_centre(u, origin_h);
-                bool crossed = crosses_near(p, q, tris, seed_tri[own], seed[own].xyz,
-                                            FAR_AWAY, eps);
-                for (int k = lo.z; k <= hi.z && !crossed; ++k)
-                    for (int j = lo.y; j <= hi.y && !crossed; ++j)
-                        for (int i = lo.x; i <= hi.x && !crossed; ++i) {
-                            int w = voxel_index((int3)(i, j, k), dims);
-                            crossed = w != own && seed_tri[w] >= 0 &&
-                                      crosses_near(p, q, tris, seed_tri[w], seed[w].xyz,
-                                                   reach, eps);
-                        }
+                bool crossed = false;
+                for (int k = 0; k < planes && !crossed; ++k)
+                    crossed = crosses_near(p, q, plane_n[k], plane_o[k], plane_reach[k], eps);
                 if (!crossed) return true;
             }
     return false;

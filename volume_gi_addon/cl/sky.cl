@@ -143,8 +143,9 @@ inline float3 cone_direction(float3 N, float3 T, float3 B, int c, int cones)
     return r * cos(phi) * T + r * sin(phi) * B + sqrt(1.0f - u) * N;
 }
 
-/* cone_vis[r * cones + c]: cone c's visibility; out[r].x: the contact darkening. Each cone
- * has the half-angle of cosine cos_half (sky.cone_cos_half). */
+/* cone_vis[r * cones + c]: cone c's visibility; out[r].x: the contact darkening, .y: it times
+ * the mean visibility (a uniform world's sky). Each cone has the half-angle of cosine
+ * cos_half (sky.cone_cos_half). */
 __kernel void sky_traced(__global const float4 *points, __global const float4 *normals, int n,
                          __global const float4 *pyramid, __global const int4 *levels,
                          float4 origin_h, float4 grid_hi, int cones, float cos_half,
@@ -159,12 +160,17 @@ __kernel void sky_traced(__global const float4 *points, __global const float4 *n
     float3 T, B;
     frame_of(N, &T, &B);
     float tan_half = sqrt(1.0f - cos_half * cos_half) / cos_half;
-    for (int c = 0; c < cones; ++c)
-        cone_vis[gid * cones + c] = cone_visibility(pyramid, levels, origin_h, grid_hi.xyz, P,
-                                                    N, cone_direction(N, T, B, c, cones),
-                                                    tan_half, start, hit, max_steps);
+    float seen = 0.0f;
+    for (int c = 0; c < cones; ++c) {
+        float v = cone_visibility(pyramid, levels, origin_h, grid_hi.xyz, P, N,
+                                  cone_direction(N, T, B, c, cones), tan_half, start, hit,
+                                  max_steps);
+        cone_vis[gid * cones + c] = v;
+        seen += v;
+    }
     float at = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, P).w;
-    out[gid] = (float4)(exp(-CONTACT_K * fmax(at / h + start, 0.0f)), 0.0f, 0.0f, 0.0f);
+    float contact = exp(-CONTACT_K * fmax(at / h + start, 0.0f));
+    out[gid] = (float4)(contact, contact * seen / (float)cones, 0.0f, 0.0f);
 }
 
 /* The world's radiance toward unit d from an equirectangular map (Blender's: u = 1/2 -
