@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from blender_scenes import CUBE_VERTS, mesh_object, plane, read_color, uniform_world
+from blender_scenes import CUBE_VERTS, grid_plane, mesh_object, plane, read_color, uniform_world
 
 NAME = 'VolumeGI'
 
@@ -69,6 +69,30 @@ def test_bake_writes_plausible_sky_light(bpy, volume_gi):
     top = CUBE_VERTS[:, 2] > 0
     assert box_rgb[top, 0].min() > box_rgb[~top, 0].max()
     assert floor.data.color_attributes.active_color_name == NAME
+
+
+def test_a_sun_in_sky_mode_casts_its_shadow_through_the_operator(bpy):
+    """A 1 m box on a 4 m floor under a black world and a 3 W/m^2 sun 45 degrees up toward
+    -X: the floor bakes 3 cos 45 / pi where the sun reaches it and 0 in the box's shadow."""
+    floor = grid_plane(bpy, 'Floor', 4.0, 40)
+    mesh_object(bpy, 'Box', location=(0, 0, 0.5))
+    uniform_world(bpy, (1.0, 1.0, 1.0), 0.0)
+    sun = bpy.data.lights.new('Sun', 'SUN')
+    sun.energy = 3.0
+    sun_obj = bpy.data.objects.new('Sun', sun)
+    bpy.context.scene.collection.objects.link(sun_obj)
+    sun_obj.rotation_euler = (0.0, np.radians(-45.0), 0.0)  # shines toward +X, from -X up
+    bpy.context.scene.volume_gi.method = 'SKY'
+    bpy.context.view_layer.update()
+    assert bpy.ops.volume_gi.bake() == {'FINISHED'}
+    lit = read_color(floor.data, NAME)[:, 0]
+    co = np.array([v.co[:] for v in floor.data.vertices])
+    # The shadow of the box's top edge falls 1 m beyond its +X face: x in (0.5, 1.5).
+    shadow = (co[:, 0] > 0.55) & (co[:, 0] < 1.45) & (np.abs(co[:, 1]) < 0.45)
+    open_floor = (co[:, 0] < -0.6) | (np.abs(co[:, 1]) > 0.6) | (co[:, 0] > 1.6)
+    assert shadow.sum() > 50 and open_floor.sum() > 500
+    assert lit[shadow].max() < 1e-6
+    assert np.allclose(lit[open_floor], 3.0 * np.cos(np.radians(45)) / np.pi, rtol=1e-4)
 
 
 def test_bake_scales_with_world_strength(bpy):
