@@ -212,7 +212,7 @@ def sky_traced(level0, grid, points, normals, cones, start, hit, max_steps):
         origin = p0 + start * h * n
         for c, d in enumerate(cone_directions(n, cones)):
             vis, t, before = 1.0, 0.0, np.inf
-            for _ in range(max_steps):
+            for step in range(max_steps):
                 p = origin + t * d
                 if np.any(p < lo) or np.any(p > hi):
                     break
@@ -220,7 +220,7 @@ def sky_traced(level0, grid, points, normals, cones, start, hit, max_steps):
                 occ = 0.0 if dist < hit * h else np.clip(0.5 + 0.5 * dist / (tan_half * max(t, h)),
                                                          0, 1)
                 plane = start * h + t * (d @ n) - 0.25 * h
-                if dist <= before and dist < plane:
+                if (step > 0 or dist < 0) and dist <= before and dist < plane:
                     vis = min(vis, occ)
                 before = dist
                 if vis < 1e-3:

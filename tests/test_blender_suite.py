@@ -11,10 +11,10 @@ from suite.harness import Harness, load_reference
 # (scene, method, settings changed from the defaults, bound on relative RMSE, bound on p95):
 # measured on this machine by the same harness at these settings, plus 3 %.
 CASES = [
-    ('open_box', 'SKY', dict(resolution=64), 0.3823 * 1.03, 0.8503 * 1.03),
+    ('open_box', 'SKY', dict(resolution=64), 0.3819 * 1.03, 0.8451 * 1.03),
     ('window_room', 'SKY', dict(resolution=64), 0.0321 * 1.03, 0.0651 * 1.03),
     # (an environment image for a world: its colour per direction)
-    ('gradient_sky', 'SKY', dict(resolution=64), 0.1599 * 1.03, 0.3768 * 1.03),
+    ('gradient_sky', 'SKY', dict(resolution=64), 0.1509 * 1.03, 0.3651 * 1.03),
     ('resting_objects', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.1120 * 1.03,
      0.1235 * 1.03),
     ('ceiling_light_box', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.0617 * 1.03,

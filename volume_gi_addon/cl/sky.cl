@@ -125,7 +125,9 @@ inline float cone_visibility(__global const float4 *pyramid, __global const int4
         float plane = start * h + t * dot(dir, N) - 0.25f * h;
         float occ = d < hit * h ? 0.0f : clamp(0.5f + 0.5f * d / (tan_half * fmax(t, h)),
                                                0.0f, 1.0f);
-        if (d <= before && d < plane)
+        /* The start occludes only from inside a solid: a cone leaving a surface the
+         * receiver sits beside (a floor at a wall's foot) is not shaded by it. */
+        if ((i > 0 || d < 0.0f) && d <= before && d < plane)
             vis = fmin(vis, occ);
         before = d;
         if (vis < 1e-3f) break;
