@@ -604,6 +604,17 @@ def rasterise_slabs(light_tris, depths, origin, texel, dims):
     return zrange.astype(np.float32), inside
 
 
+def box_blocks(origins, dirs, lo, hi, reach=np.inf):
+    """Whether each ray origins + t dirs, 1e-6 < t < reach - 1e-6, passes through the
+    axis-aligned box [lo, hi] (slab test); origins and dirs broadcast, xyz last."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t0, t1 = (lo - origins) / dirs, (hi - origins) / dirs
+    near = np.nanmax(np.minimum(t0, t1), axis=-1)
+    far = np.nanmin(np.maximum(t0, t1), axis=-1)
+    return (near < far) & (far > 1e-6) & (near < reach - 1e-6)
+
+
 def box_visibility(points, light_centre, size, box, n=48):
     """Cosine-weighted share of a downward size x size light each point sees past an
     axis-aligned box, by n x n rays (slab test): the shadow the slices approximate."""
@@ -611,12 +622,7 @@ def box_visibility(points, light_centre, size, box, n=48):
     lx, ly = np.meshgrid(u * size, u * size, indexing='ij')
     light = np.stack([lx.ravel(), ly.ravel(), np.zeros(n * n)], axis=1) + light_centre
     d = light[None, :, :] - points[:, None, :]  # (P, L, 3) from point to light
-    lo, hi = (np.array(b, float) for b in box)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        t0, t1 = (lo - points[:, None, :]) / d, (hi - points[:, None, :]) / d
-    near = np.nanmax(np.minimum(t0, t1), axis=2)
-    far = np.nanmin(np.maximum(t0, t1), axis=2)
-    blocked = (near < far) & (far > 1e-6) & (near < 1 - 1e-6)
+    blocked = box_blocks(points[:, None, :], d, *box, reach=1.0)
     r2 = np.einsum('plk,plk->pl', d, d)
     weight = d[..., 2] ** 2 / r2 ** 2  # cos at the floor times cos at the light over r^2
     return (weight * ~blocked).sum(axis=1) / weight.sum(axis=1)
@@ -638,11 +644,7 @@ def hemisphere_visibility(points, normals, boxes, n=4096, seed=0):
         d = local[:, :1] * t1 + local[:, 1:2] * np.cross(nz, t1) + local[:, 2:] * nz
         blocked = np.zeros(n, bool)
         for lo, hi in boxes:
-            with np.errstate(divide='ignore', invalid='ignore'):
-                ta, tb = (np.asarray(lo) - p) / d, (np.asarray(hi) - p) / d
-            near = np.nanmax(np.minimum(ta, tb), axis=1)
-            far = np.nanmin(np.maximum(ta, tb), axis=1)
-            blocked |= (near < far) & (far > 1e-6)
+            blocked |= box_blocks(p, d, lo, hi)
         out.append(1 - blocked.mean())
     return np.array(out)
 

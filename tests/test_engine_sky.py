@@ -441,15 +441,6 @@ def sun(elevation, azimuth, strength, angle=0.0, color=(1.0, 1.0, 1.0)):
     return Light('SUN', m, color, strength, angle=angle)
 
 
-def box_shadowed(points, toward, lo, hi):
-    """Does the ray from each point toward ``toward`` meet the box [lo, hi] (slab test)?"""
-    with np.errstate(divide='ignore', invalid='ignore'):
-        t0, t1 = (np.asarray(lo) - points) / toward, (np.asarray(hi) - points) / toward
-    near = np.nanmax(np.minimum(t0, t1), axis=1)
-    far = np.nanmin(np.maximum(t0, t1), axis=1)
-    return (far >= np.maximum(near, 0.0))
-
-
 def test_a_sun_casts_the_shadow_of_a_box_and_lights_the_rest():
     """A box on a floor under a sun 40 degrees up and no sky: the floor is lit by S cos/pi
     but where the box hides the sun, exactly but within 1 mm of the shadow's edge."""
@@ -463,12 +454,12 @@ def test_a_sun_casts_the_shadow_of_a_box_and_lights_the_rest():
     result = ref.engine().bake(scene, BakeSettings(resolution=64))
     lit = result.colors[:, 0]
     full = 3.0 * np.sin(np.radians(40)) / np.pi
-    shadowed = box_shadowed(pts, light.toward, (-0.5, -0.5, 0.0), (0.5, 0.5, 1.0))
+    shadowed = ref.box_blocks(pts, light.toward, (-0.5, -0.5, 0.0), (0.5, 0.5, 1.0))
     under = np.all(np.abs(pts[:, :2]) < 0.5, axis=1)
     edge = np.zeros(len(pts), bool)
     for dx in (-1e-3, 0.0, 1e-3):
         for dy in (-1e-3, 0.0, 1e-3):
-            edge |= box_shadowed(pts + [dx, dy, 0.0], light.toward, (-0.5, -0.5, 0.0),
+            edge |= ref.box_blocks(pts + [dx, dy, 0.0], light.toward, (-0.5, -0.5, 0.0),
                                  (0.5, 0.5, 1.0)) != shadowed
     clear = ~edge & ~under
     assert clear.sum() > 2500 and (shadowed & clear).sum() > 200
@@ -500,7 +491,7 @@ def test_a_wide_sun_casts_a_penumbra_as_its_disc_is_hidden():
     for uu, pp in zip(u, phi):
         d = toward + tan * np.sqrt(uu) * (np.cos(pp) * side + np.sin(pp) * up_disc)
         d /= np.linalg.norm(d)
-        share += ~box_shadowed(pts, d, (-0.5, -0.5, 0.0), (0.5, 0.5, 1.0))
+        share += ~ref.box_blocks(pts, d, (-0.5, -0.5, 0.0), (0.5, 0.5, 1.0))
     expected = share / len(u) * 3.0 * toward[2] / np.pi
     penumbra = (share > 0) & (share < len(u))
     assert penumbra.sum() > 40

@@ -130,7 +130,6 @@ def bake(scene, settings, engine, progress=silent):
             # with the tinted visibility at most 1
             tint = np.minimum(talk[:, :3] / np.maximum(talk[:, 3:], 1e-6), MAX_TINT)
             colors = colors * np.minimum(tint, 1.0 / np.maximum(weighed[:, 3:], 1e-6))
-    colors[hidden] = 0.0
     result.info['covered'] = int(hidden.sum())
     outside = ~np.all((scene.receiver_points >= grid.origin) &
                       (scene.receiver_points <= grid.upper), axis=1)
@@ -146,13 +145,12 @@ def bake(scene, settings, engine, progress=silent):
     if not sky_rgb.any() and not suns:
         result.warnings.append("The world is black (or there is none), so the sky light bakes "
                                "black: give the scene a World with a Background colour")
-    result.colors = colors.astype(np.float32)
     if suns:
         shadows = _sun_shadows(engine, kept, scene, receivers, suns, result.timings)
         for sun, shadow in zip(suns, shadows):
-            lit = sun_irradiance(scene.receiver_normals, [sun]) * shadow[:, None]
-            lit[hidden] = 0.0
-            result.colors += lit
+            colors = colors + sun_irradiance(scene.receiver_normals, [sun]) * shadow[:, None]
+    colors[hidden] = 0.0  # neither sky nor sun reaches a covered receiver
+    result.colors = colors.astype(np.float32)
     return result
 
 

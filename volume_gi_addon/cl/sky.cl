@@ -218,11 +218,11 @@ __kernel void sky_weigh(__global const float4 *normals, int n, __global const fl
 }
 
 /* Receivers a surface covers (docs/design.md, Covered receivers). The triangles are put in a
- * hashed grid of cells over the box of them and the receivers: each triangle in every cell its
- * box, grown by
- * `pad`, overlaps and that overlaps its plane, grown by pad (cover_cells counts the cells per
- * bucket, then fills them at the offsets the host summed). Each entry keeps the cell's full
- * hash beside the triangle, so a receiver reads only the triangles of its own cell, once.
+ * hashed grid of cells over the box of them and the receivers: each triangle in every cell
+ * its box, grown by `pad`, overlaps and that overlaps its plane, grown by pad (cover_cells
+ * counts the cells per bucket, then fills them at the offsets the host summed). Each entry
+ * keeps the cell's full hash beside the triangle, so a receiver reads only the triangles of
+ * its own cell, once.
  * frames: per triangle its corner a, edges b - a and c - a and unit normal (0 for a
  * degenerate one), float4s. fill = 0: count[bucket] += 1 per (triangle, cell); fill = 1:
  * entries[start[bucket] + cursor[bucket]++] = (triangle, cell hash). */
@@ -272,9 +272,9 @@ __kernel void cover_cells(__global const float4 *frames, int n_tris, float4 orig
  * facing its way: a solid's face pressed onto another surface, or a surface under a solid,
  * whichever way the solid is wound. Own faces have P as a corner and face its way; one P
  * lies inside (a texel's) faces its way with its solid behind; a sheet's reversed twin
- * faces it with no solid on either side. The segment is walked in steps of half a cell; the triangles were padded by
- * a quarter cell, so every triangle it meets is in the cell of a step. out[r].w = -1 when
- * covered;
+ * faces it with no solid on either side. The segment is walked in steps of half a cell;
+ * the triangles were padded by a quarter cell, so every triangle it meets is in the cell of
+ * a step. out[r].w = -1 when covered;
  * else out[r].xyz = the sum, over the faces P is a corner of that face its way (its own), of
  * their centroids - P along its tangent plane, and .w the sum of those vectors' lengths:
  * the ratio is 0 inside a surface and 1 where all its faces lie to one side (an edge or
@@ -292,6 +292,13 @@ inline float line_hits(float3 tv, float3 d, float3 e1, float3 e2)
     float u = dot(tv, pv) / det, v = dot(d, qv) / det;
     if (u < -BARY_EPS || v < -BARY_EPS || u + v > 1.0f + BARY_EPS) return NAN;
     return dot(e2, qv) / det;
+}
+
+/* The squared distance from a + tv to the nearest corner of the triangle a, a + e1, a + e2
+ * (a receiver whose point is a corner of a face owns that face). */
+inline float corner_distance2(float3 tv, float3 e1, float3 e2)
+{
+    return fmin(fmin(dot(tv, tv), dot(tv - e1, tv - e1)), dot(tv - e2, tv - e2));
 }
 
 __kernel void covered(__global const float4 *points, __global const float4 *normals, int n,
@@ -327,7 +334,7 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
             float s = line_hits(tv, d, e1, e2);
             if (isnan(s)) continue;
             bool touching = fabs(s) <= touch;
-            float corner = fmin(fmin(dot(tv, tv), dot(tv - e1, tv - e1)), dot(tv - e2, tv - e2));
+            float corner = corner_distance2(tv, e1, e2);
             if (s > touch && s <= reach) hit = 1;
             else if (touching && dn > -CONTACT_FACING && corner <= touch * touch) {
                 /* One of its own faces (read once, from P's own cell): they say which way
@@ -404,9 +411,7 @@ inline bool ray_blocked(float3 p, float3 dir, __global const float4 *pyramid,
                 float3 tv = p - f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz;
                 float s = line_hits(tv, dir, e1, e2);
                 if (isnan(s) || s <= touch) continue;
-                float corner = fmin(fmin(dot(tv, tv), dot(tv - e1, tv - e1)),
-                                    dot(tv - e2, tv - e2));
-                if (corner > touch * touch) return true;
+                if (corner_distance2(tv, e1, e2) > touch * touch) return true;
             }
         }
         t += 0.5f * cell;
