@@ -226,8 +226,14 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     depths, _, texel, _ = fit_stack(frame, tris_l, probe, settings.slice_count,
                                     settings.slice_resolution)
     delta = float(depths[1] - depths[0])
+    shares = region_shares(queue, program, frame, points[lit], normals[lit],
+                           settings.light_regions)
+    toward = None
+    if shares is not None:
+        centres = frame.to_light(region_polygons(frame, settings.light_regions).mean(axis=1))
+        toward = shares.astype(np.float64) @ centres
     look = lookup_points(frame, points[lit], normals[lit], texel, delta, tuning.normal_bias,
-                         tuning.depth_bias)
+                         tuning.depth_bias, toward)
     old = kept.items.get(index)
     stack = build_stack(queue, program, pool, frame, tris_l, np.concatenate([probe, look]),
                            settings.slice_count, settings.slice_resolution, old, stride, phase)
@@ -244,7 +250,7 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     # Recompute the lookups against the final stack (its texel/delta may differ slightly
     # from the probe fit because the lookup points widened it).
     look = lookup_points(frame, points[lit], normals[lit], stack.texel, stack.delta,
-                         tuning.normal_bias, tuning.depth_bias)
+                         tuning.normal_bias, tuning.depth_bias, toward)
     coords = stack.texel_coords(look)
     nx, ny = stack.dims
     outside = ((coords[:, 0] < -0.5) | (coords[:, 0] > nx - 0.5) | (coords[:, 1] < -0.5) |
@@ -253,9 +259,7 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
         warnings.append(f"{int(outside.sum())} receivers lie outside area light {name}'s "
                         "slices; they read its nearest edge")
     shaded = stack_visibility(queue, program, stack, coords, irradiance[lit],
-                              settings.shadow_filter,
-                              region_shares(queue, program, frame, points[lit], normals[lit],
-                                            stack.regions))
+                              settings.shadow_filter, shares)
     result.colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
     if SLICE_REFRESH[settings.slice_refresh] == 1:  # no later partial refresh reads it:
         kept.items.pop(index).release()             # the next light takes its buffers

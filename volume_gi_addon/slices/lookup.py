@@ -7,19 +7,24 @@ import pyopencl as cl
 from ..clctx import padded, upload, LOCAL_SIZE
 
 
-def lookup_points(frame, points, normals, texel, delta, normal_bias, depth_bias):
+def lookup_points(frame, points, normals, texel, delta, normal_bias, depth_bias, toward=None):
     """Where each receiver reads the stack, in light space (N, 3) float64.
 
     A receiver's own surface lies in the slab it sits in, so the slice just behind it is dark;
     read ``normal_bias`` texels out along the normal (clear of the conservatively rasterised
-    texel of its own surface) and then ``depth_bias`` slice spacings back along the line to the
-    light's centre (clear of its own slab). This ignores occluders nearer than about that to the
-    receiver: contact shadows start a slice or two from the contact.
+    texel of its own surface) and then ``depth_bias`` slice spacings back along the line to
+    ``toward`` (N, 3), the light-space point its light comes from (the regions' centres
+    weighted by its shares of them; default the light's centre), clear of its own slab. Toward
+    the centre, a receiver beside an occluder that reaches the light (a wall's face under a
+    light it splits) would step into the occluder. This ignores occluders nearer than about
+    that to the receiver: contact shadows start a slice or two from the contact.
     """
     q = frame.to_light(np.asarray(points, np.float64) +
                        normal_bias * texel * np.asarray(normals, np.float64))
-    alpha = np.clip(depth_bias * delta / np.maximum(q[:, 2], 1e-12), 0.0, 1.0)
-    return q * (1.0 - alpha)[:, None]
+    alpha = np.clip(depth_bias * delta / np.maximum(q[:, 2], 1e-12), 0.0, 1.0)[:, None]
+    if toward is None:
+        return q * (1.0 - alpha)
+    return q + alpha * (np.asarray(toward, np.float64) - q)
 
 
 def stack_visibility(queue, program, stack, coords, scale=None, blur=0.0, weights=None):
