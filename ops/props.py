@@ -120,23 +120,23 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
     )
     rays: IntProperty(
         name="Rays",
-        description="Rays per texel toward the light, per slice: more give smoother penumbrae",
-        default=DEFAULT.rays, min=1, max=256, soft_max=64,
+        description="Points on the light, each seen or not from every texel of every slice: "
+                    "more give smoother penumbrae, at more memory and time",
+        **_sized('rays'), soft_max=64,
     )
     light_regions: IntProperty(
         name="Light Regions",
-        description="Split each area light into n x n parts with their own visibility: more "
-                    "give truer wide penumbrae, at more memory and time",
+        description="Split each area light into n x n parts, each receiver weighing the "
+                    "points of each by the light that part gives it: more follow shadow edges "
+                    "near the light more closely",
         **_sized('light_regions'),
     )
     ray_pattern: EnumProperty(
         name="Ray Pattern",
         description="Where each texel's rays meet the light; both patterns are fixed, so "
                     "bakes never flicker",
-        items=[('HAMMERSLEY', "Stratified", "Hammersley points, shifted from slice to slice so "
-                "the slices' errors do not line up"),
-               ('GRID', "Grid", "One regular grid for every slice, as the talk's block of "
-                "rays: can band in wide penumbrae")],
+        items=[('HAMMERSLEY', "Stratified", "Hammersley points in each region"),
+               ('GRID', "Grid", "A regular grid in each region, as the talk's block of rays")],
         default=DEFAULT.ray_pattern,
     )
     shadow_filter: FloatProperty(

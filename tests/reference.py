@@ -350,64 +350,76 @@ def segment_blocked(zrange, a, b, w_s, delta, tol=1e-3):
     return blocked
 
 
-def fast_blocks(occupied, bounds, w_s, delta, block=16, pad=16):
-    """The kernel's block_is_fast for every 16-texel row block: (ny, nv) bool. occupied:
-    (ny, nx) bool occupancy of the slab; bounds: (min x, min y, max x, max y) of the slice's
-    light samples in texel units."""
-    ny, nx = occupied.shape
-    nv = -(-nx // block)
-    stride = pad + block * nv + pad
-    f = delta / w_s
-    if f * (block - 1) >= 0.999:
-        return np.zeros((ny, nv), bool)
-    i0 = block * np.arange(nv)
-    a0, a1 = i0 + 0.5, i0 + block - 0.5
-    b0, b1 = a0 + (bounds[0] - a0) * f, a1 + (bounds[2] - a1) * f
-    bl = a0 + (bounds[2] - a0) * f
-    inside = (np.floor(b0 - 0.5) - 1 >= -pad) & (np.floor(bl - 0.5) + block <= stride - pad - 1)
-    ay = np.arange(ny) + 0.5
-    y_lo = np.minimum(ay, ay + (bounds[1] - ay) * f)
-    y_hi = np.maximum(ay, ay + (bounds[3] - ay) * f)
-    x0 = np.maximum(np.floor(np.minimum(a0, b0) - 1e-3), 0).astype(int)
-    x1 = np.minimum(np.floor(np.maximum(a1, b1) + 1e-3), nx - 1).astype(int)
-    y0 = np.maximum(np.floor(y_lo - 1e-3), 0).astype(int)
-    y1 = np.minimum(np.floor(y_hi + 1e-3), ny - 1).astype(int)
-    sat = np.zeros((ny + 1, nx + 1), int)
-    sat[1:, 1:] = occupied.cumsum(0).cumsum(1)
-    count = (sat[y1[:, None] + 1, x1[None] + 1] - sat[y0[:, None], x1[None] + 1] -
-             sat[y1[:, None] + 1, x0[None]] + sat[y0[:, None], x0[None]])
-    return inside[None] & (count == 0)
+def mix_bits(x):
+    """The kernels' 32-bit hash (cl/slices.cl mix_bits) on uint32 arrays."""
+    x = np.asarray(x, np.uint32).copy()
+    with np.errstate(over='ignore'):
+        x ^= x >> np.uint32(16)
+        x *= np.uint32(0x7feb352d)
+        x ^= x >> np.uint32(15)
+        x *= np.uint32(0x846ca68b)
+        x ^= x >> np.uint32(16)
+    return x
 
 
-def propagate_slice(prev, zrange, samples, w_s, delta, merge=True):
-    """One slice of the propagate kernel in numpy. prev: (C, ny, nx) visibility of slice s-1;
-    zrange: (ny, nx, 2) slab s; samples: (C, R, 2) light points in texel units (region-major).
+def propagate_slice(prev, zrange, samples, s, w_s, delta):
+    """One slice of the propagate kernel in numpy. prev: (K, ny, nx) bool visibility of slice
+    s-1, a plane per light point; zrange: (ny, nx, 2) slab s; samples: (K, 2) the points in
+    texel units.
 
-    Every ray: blocked (segment_blocked) -> 0, else the bilinear read where it lands; a
-    channel is the mean of its rays. With ``merge`` (what the kernel does), texels of 16-texel
-    blocks that no ray of the slice can reach an occluder from (fast_blocks) instead read once,
-    where the mean of their region's samples lands: the rays there are all unblocked and land
-    within delta / w_s times the region's size of each other."""
-    channels, ny, nx = prev.shape
+    Every ray toward point k: blocked (segment_blocked) -> False, else point k's bit of slice
+    s-1 at the texel below or above its landing point in each axis, chosen by the kernel's
+    hash of (32-texel word, row, point, slice) in proportion to the linear weights; a texel
+    whose slice point lies inside an occluder is False for every point."""
+    points, ny, nx = prev.shape
+    words = -(-nx // 32)
     j, i = np.mgrid[0:ny, 0:nx]
-    a = np.stack([i.ravel() + 0.5, j.ravel() + 0.5], axis=1)
+    i, j = i.ravel(), j.ravel()
+    a = np.stack([i + 0.5, j + 0.5], axis=1)
     f = delta / w_s
-    out = np.zeros((channels, ny * nx))
-    for c in range(channels):
-        for y in samples[c]:
-            b = a + (y - a) * f
-            blocked = segment_blocked(zrange, a, b, w_s, delta)
-            out[c] += np.where(blocked, 0.0, slice_bilinear(prev[c], b - 0.5))
-    out /= samples.shape[1]
-    if merge:
-        flat = samples.reshape(-1, 2)
-        bounds = np.concatenate([flat.min(axis=0), flat.max(axis=0)])
-        fast = fast_blocks(zrange[..., 0] <= zrange[..., 1], bounds, w_s, delta)
-        fast = np.repeat(fast, 16, axis=1)[:, :nx].ravel()
-        for c in range(channels):
-            b = a + (samples[c].mean(axis=0) - a) * f
-            out[c] = np.where(fast, slice_bilinear(prev[c], b - 0.5), out[c])
-    return out.reshape(channels, ny, nx)
+    tol = 1e-3 * delta
+    closed = (zrange[j, i, 0] <= w_s + tol) & (zrange[j, i, 1] >= w_s - tol)
+    out = np.zeros((points, ny * nx), bool)
+    for k, y in enumerate(samples):
+        b = a + (y - a) * f
+        with np.errstate(over='ignore'):
+            seed = ((i // 32 + words * (j + ny * (k + points * s))).astype(np.uint32) *
+                    np.uint32(747796405) + np.uint32(2891336453))
+        h = mix_bits(seed)
+        xi_x, xi_y = (h & 0xffff) / 65536.0, (h >> 16) / 65536.0
+        tx = np.clip(np.floor(b[:, 0] - 0.5 + 1.0 - xi_x), 0, nx - 1).astype(int)
+        gy = np.clip(b[:, 1] - 0.5, 0, ny - 1)
+        ty = np.minimum(np.floor(gy) + (xi_y < gy - np.floor(gy)), ny - 1).astype(int)
+        seen = prev[k, ty, tx] & ~segment_blocked(zrange, a, b, w_s, delta)
+        out[k] = seen & ~closed
+    return out.reshape(points, ny, nx)
+
+
+def region_shares_seen(vis, starts, above=None):
+    """(S, K, ny, nx) bool bits -> (S, C, ny, nx) float: the share of each region's points
+    seen (region r: points starts[r] .. starts[r+1]-1), among those marked ``above`` (K,)
+    bool (a receiver's horizon) where the region has any, else among all of its points."""
+    out = []
+    for a, b in zip(starts[:-1], starts[1:]):
+        keep = np.arange(a, b)
+        if above is not None and above[a:b].any():
+            keep = keep[above[a:b]]
+        out.append(vis[:, keep].mean(axis=1))
+    return np.stack(out, axis=1)
+
+
+def receivers_lookup(vis, coords, starts, samples, at, up, blur=0.0, weights=None):
+    """The lookup kernel in numpy, receiver by receiver: each one's regions read among the
+    light points above its horizon (at, up: (P, 3) receivers and normals in light space,
+    texel units; samples: (K, 2) the points at depth 0)."""
+    out = np.empty(len(coords))
+    for i in range(len(coords)):
+        points = np.column_stack([samples, np.zeros(len(samples))])
+        above = (points - at[i]) @ up[i] > 0
+        shares = region_shares_seen(vis, starts, above)
+        out[i] = stack_lookup(shares, coords[i:i + 1], blur,
+                              None if weights is None else weights[i:i + 1])[0]
+    return out
 
 
 def stack_lookup(vis, coords, blur=0.0, weights=None):

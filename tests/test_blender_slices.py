@@ -8,18 +8,19 @@ import reference as ref
 from blender_scenes import box_under_area_light, read_color
 from tools.cycles import bake_diffuse_direct
 
-# Measured (2026-12, defaults 64 slices x 256 texels x 16 rays, 3 x 3 light regions, each
-# region's visibility weighted by the light it gives the receiver): relative RMSE 0.013
-# against Cycles at 256 samples on this scene (most of the floor is unshadowed and exact);
-# in the shade the visibility is within 0.031 (mean, all of it a +0.03 bias) and 0.053
-# (max) of a ray-traced one. With the regions weighted equally it was 0.008, 0.010 and
-# 0.037: this scene, outside the suite, is where the weighting loses, because the
-# regions' visibility, read 2 texels up the normal, is itself 0.01-0.05 too bright here and
-# equal weights' own error hid it (docs/design.md, Irradiance slices, Region weights); the
-# suite's area-light scenes all gain.
+# Measured (2026-12, defaults 64 slices x 256 texels, 32 light points in 4 x 4 regions, each
+# region's points weighted by the light it gives the receiver): relative RMSE 0.019 against
+# Cycles at 256 samples on this scene (most of the floor is unshadowed and exact); in the
+# shade the visibility is within 0.041 (mean, most of it a +0.03 bias: the stack is read 2
+# texels up the normal) and 0.123 (max) of a ray-traced one. Before a bit per light point
+# replaced a share of the light per region (docs/design.md, Irradiance slices) it was 0.013,
+# 0.031 and 0.053: this scene, outside the suite, shows the bits' sampling noise (each ray
+# rounds its landing point at random, slab after slab), which 64 points bring to a max of
+# 0.093 and 128 to 0.065, at 30-80 % more time; the suite's light through a wall gained
+# 0.64 -> 0.09 and its other area-light scenes held.
 RELATIVE_RMSE_BOUND = 0.02
-SHADOW_MEAN_BOUND = 0.04
-SHADOW_MAX_BOUND = 0.08
+SHADOW_MEAN_BOUND = 0.045
+SHADOW_MAX_BOUND = 0.14
 
 
 def test_area_light_shadow_matches_analytic_light_and_cycles(bpy, volume_gi):

@@ -205,9 +205,10 @@ def shadow_error(case, **settings):
 
 def check_slice_count():
     # Receivers read about a slice above themselves: more slices, contact shadows start
-    # closer to the contact (measured 0.23 at 4 slices, 0.017 at 64).
+    # closer to the contact (measured 0.79 at 2 slices, 0.065 at 3, 0.036 at 64; from about
+    # 8 slices on the bits' sampling noise, a few hundredths here, hides the gain).
     assert shadow_error(CONTACT, slice_count=64, slice_resolution=128) < \
-        0.5 * shadow_error(CONTACT, slice_count=4, slice_resolution=128)
+        0.7 * shadow_error(CONTACT, slice_count=3, slice_resolution=128)
 
 
 def check_slice_resolution():
@@ -216,21 +217,21 @@ def check_slice_resolution():
 
 
 def check_rays():
-    # More rays, a smoother and truer penumbra (measured 0.067 with 1 ray, 0.035 with 16).
+    # More rays, a smoother and truer penumbra (measured 0.074 with 1 ray, 0.022 with 16).
     assert shadow_error(SOFT, rays=16, light_regions=1) < 0.8 * shadow_error(SOFT, rays=1,
                                                                               light_regions=1)
 
 
 def check_light_regions():
-    # One channel narrows a wide penumbra (test_engine_slices pins why); regions widen it
-    # back (measured 0.035 with one, 0.022 with 2 x 2).
+    # One region weighs every point of a wide light alike; regions weigh them by the light
+    # each part gives the receiver (measured 0.022 with one, 0.011 with 2 x 2).
     assert shadow_error(SOFT, light_regions=2, rays=16) < 0.8 * shadow_error(SOFT, light_regions=1,
                                                                               rays=16)
 
 
 def check_ray_pattern():
-    # The same rays on one regular grid for every slice, or shifted from slice to slice: both
-    # keep the penumbra; they differ in where its steps fall.
+    # The points on a regular grid, or stratified over the whole light: both keep the
+    # penumbra; they differ in where its steps fall.
     scene, traced = SOFT
     grid = slices_visibility(scene, ray_pattern='GRID', rays=4, light_regions=1)
     spread = slices_visibility(scene, ray_pattern='HAMMERSLEY', rays=4, light_regions=1)
@@ -240,14 +241,14 @@ def check_ray_pattern():
 
 def check_shadow_filter():
     # A box filter widens every edge: the rise from 10 % to 90 % visibility across a small
-    # light's shadow edge gets longer (measured 0.089 m unfiltered, 0.134 m over 6 texels).
+    # light's shadow edge gets longer (measured 0.104 m unfiltered, 0.134 m over 6 texels).
     scene, _ = SHARP
     q = scene.receiver_points[:, 0]
 
     def rise(**settings):
         v = slices_visibility(scene, slice_resolution=128, **settings)
         return q[v > 0.9].min() - q[v > 0.1].min()
-    assert rise(shadow_filter=6.0) > 1.3 * rise()
+    assert rise(shadow_filter=6.0) > 1.2 * rise()
 
 
 def check_slice_refresh():

@@ -127,10 +127,10 @@ def test_slices_inside_a_solid_block_and_open_planes_do_not():
     assert np.all(zrange[3:, 2, 2, 0] > zrange[3:, 2, 2, 1])
 
 
-# Cases: slabs close to the light (delta / w up to 0.3: every block takes the per-texel
-# reads of propagate_slow), and far from it with sparse occupancy (most blocks take
-# propagate_fast's vector reads, the rest propagate_slow's), grids not a multiple of the
-# 16-texel blocks, light samples off the grid (clamped reads through the padded rows).
+# Cases: slabs close to the light (delta / w up to 0.3: long rays, several landing offsets
+# per 32-texel word), and far from it with sparse occupancy (most words have no lane near an
+# occluder); grids not a multiple of the 32-texel words, light samples off the grid (reads
+# clamped to its edge).
 @pytest.mark.parametrize('w_range,occupancy,nx,ny', [((0.3, 0.9), 0.15, 20, 14),
                                                      ((2.0, 2.5), 0.02, 45, 30)])
 def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
@@ -150,36 +150,42 @@ def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
                               pool=e.memory.pool)
     slices.propagate(e.queue, program(), stack, rays=8, regions=2, pattern='HAMMERSLEY')
     got = slices.stack_array(e.queue, stack)
-    expected = np.ones_like(got, np.float64)
+    assert got.shape == (s_count, 8, ny, nx) and got[0].all()
+    samples = slices.light_samples(frame, stack, 8, 2, 'HAMMERSLEY')[0]
     for s in range(1, s_count):
-        samples = slices.light_samples(frame, stack, 2, 2, s, 'HAMMERSLEY').reshape(4, 2, 2)
-        expected[s] = ref.propagate_slice(got[s - 1].astype(np.float64), zr[s], samples,
-                                          depths[s], depths[1] - depths[0])
-    # Fed the kernel's own previous slice, so only one slice's float32 rounding shows: 1e-6.
-    ref.compare('slices_propagate', got, expected, max_abs=1e-4, mean_abs=1e-6)
-    # Reading once at the mean landing point where no ray can meet an occluder is close to
-    # averaging every ray's read; measured here (random slabs: sharp structure, the worst
-    # case for it) max 0.035, mean 1.6e-4 over all slices.
-    every_ray = np.ones_like(got, np.float64)
-    for s in range(1, s_count):
-        samples = slices.light_samples(frame, stack, 2, 2, s, 'HAMMERSLEY').reshape(4, 2, 2)
-        every_ray[s] = ref.propagate_slice(got[s - 1].astype(np.float64), zr[s], samples,
-                                           depths[s], depths[1] - depths[0], merge=False)
-    ref.compare('slices_propagate_every_ray', got, every_ray, max_abs=0.05, mean_abs=5e-4)
-    # The random slabs do block some rays (measured 0.39 and 0.88).
+        expected = ref.propagate_slice(got[s - 1], zr[s], samples, s, depths[s],
+                                       depths[1] - depths[0])
+        # Fed the kernel's own previous slice, so only one slice's rounding shows: a landing
+        # point within float32 rounding of a texel edge, or of the hash's threshold, may take
+        # the other texel (measured: none of these 2 x 5 x 8 planes).
+        assert np.mean(got[s] != expected) <= 1e-3, f"slice {s}"
+    # The random slabs do block some rays (measured 0.39 and 0.88 of the bits seen).
     assert 0.2 < got[-1].mean() < 0.95 if occupancy > 0.1 else 0.8 < got[-1].mean() < 0.97
     coords = np.column_stack([rng.uniform(-1, nx, 50), rng.uniform(-1, ny, 50),
                               rng.uniform(-0.5, s_count, 50)]).astype(np.float32)
-    blurred = slices.stack_visibility(e.queue, program(), stack, coords, blur=1.5)
-    ref.compare('slices_lookup_blur', blurred,
-                ref.stack_lookup(got.astype(np.float64), coords, blur=1.5), max_abs=1e-5)
-    looked = slices.stack_visibility(e.queue, program(), stack, coords)
-    ref.compare('slices_lookup', looked, ref.stack_lookup(got.astype(np.float64), coords),
-                max_abs=1e-5)
+    # Receivers near the light (texel units, within 2 texels of its plane), facing every
+    # way: many have only part of the light above their horizon.
+    at_t = np.column_stack([rng.uniform(4, 16, 50), rng.uniform(3, 11, 50),
+                            rng.uniform(0, 2, 50)])
+    up = rng.normal(size=(50, 3))
+    up /= np.linalg.norm(up, axis=1, keepdims=True)
+    receivers = (np.column_stack([stack.origin + stack.texel * at_t[:, :2],
+                                  stack.texel * at_t[:, 2]]), up)
+    on_light = np.column_stack([samples, np.zeros(len(samples))])
+    above = np.einsum('pkd,pd->pk', on_light[None] - at_t[:, None], up) > 0
+    partial = (above.sum(axis=1) > 0) & (above.sum(axis=1) < len(samples))
+    assert partial.mean() > 0.3  # measured 0.62 and 0.54: the horizon test matters for many
+    for blur in (0.0, 1.5):
+        looked = slices.stack_visibility(e.queue, program(), stack, coords, receivers, blur=blur)
+        ref.compare(f'slices_lookup_{blur}', looked,
+                    ref.receivers_lookup(got, coords, stack.starts, samples, at_t, up, blur),
+                    max_abs=1e-5)
     weights = rng.dirichlet(np.ones(4), 50).astype(np.float32)
-    weighted = slices.stack_visibility(e.queue, program(), stack, coords, weights=weights)
+    weighted = slices.stack_visibility(e.queue, program(), stack, coords, receivers,
+                                       weights=weights)
     ref.compare('slices_lookup_weighted', weighted,
-                ref.stack_lookup(got.astype(np.float64), coords, weights=weights), max_abs=1e-5)
+                ref.receivers_lookup(got, coords, stack.starts, samples, at_t, up,
+                                     weights=weights), max_abs=1e-5)
     stack.release()
 
 
@@ -258,7 +264,7 @@ def box_profile(size, regions, slice_count=32, slice_res=128):
     pts = np.column_stack([BOX / 2 + q, np.zeros_like(q), np.zeros_like(q)])
     nrm = np.tile([0.0, 0.0, 1.0], (len(q), 1))
     colors, warnings = bake(tris, pts, nrm, [light], slice_count=slice_count,
-                            light_regions=regions, rays=16, slice_resolution=slice_res)
+                            light_regions=regions, rays=32, slice_resolution=slice_res)
     assert warnings == []
     vis = colors[:, 0] / slices.rect_irradiance(pts, nrm, light)
     k = (LIGHT_Z - HEIGHT) / HEIGHT
@@ -302,19 +308,21 @@ def test_large_light_gives_a_soft_shadow_of_geometric_width(regions, lit_bound, 
     assert umbra == 0 and lit == pytest.approx(1 / 3)
     assert dark <= 0.01 and abs(bright - lit) <= lit_bound
     assert 0.2 < vis[np.searchsorted(q, 0.1)] < 0.8  # soft: half-lit 10 cm from the wall
-    # Measured (32 slices of 128^2, 16 rays): mean |V - geometric| 0.0115 with 4x4 regions,
-    # 0.032 with 2x2 (0.0315 and 0.0365 with the regions weighted equally instead of by the
-    # light each gives the receiver); the worst is at the wall's foot, where the receivers
-    # read one slice up.
+    # Measured (32 slices of 128^2, 32 points): mean |V - geometric| 0.0111 with 4x4 regions,
+    # 0.0091 with 2x2 (16 points: 0.025 and 0.015, 64: 0.012 and 0.011); the worst is at the
+    # wall's foot, where the receivers read one slice up.
     ref.compare(f'slices_soft_profile_{regions}', vis, geometric, max_abs=0.4, mean_abs=mean_bound)
 
 
-def test_one_channel_narrows_the_penumbra():
-    # The talk's single channel averages each ray's continuation over the whole light: the
-    # penumbra comes out too narrow. Regions fix that; this pins the reason they exist.
+def test_regions_weigh_the_points_by_the_light_they_give():
+    # One region counts every point of the light alike, but the nearer parts of a wide light
+    # give a receiver more: the penumbra's profile errs (measured mean 0.031 against 0.011
+    # with 4 x 4 regions weighed by each receiver's share of them). Its width is right: a
+    # bit per point carries no average over the light from slice to slice (where the talk's
+    # single channel narrowed it to under 0.6 of the geometric width).
     q, one, geometric, _, lit = box_profile(1.5, regions=1)
     _, split, _, _, _ = box_profile(1.5, regions=4)
-    assert edges(q, one)[1] < 0.6 * lit
+    assert abs(edges(q, one)[1] - lit) < 0.1 * lit
     assert np.abs(split - geometric).mean() < 0.5 * np.abs(one - geometric).mean()
 
 
@@ -333,7 +341,7 @@ def test_partial_update_refreshes_only_its_slices():
     before = slices.stack_array(e.queue, kept[0])
     bake(tris, pts, nrm, [moved], **quarter)  # phase 1
     after = slices.stack_array(e.queue, kept[0])
-    changed = np.abs(after - before).reshape(len(before), -1).max(axis=1) > 0
+    changed = (after != before).reshape(len(before), -1).any(axis=1)
     assert changed[1::4].all() and not changed[0::4].any() and not changed[2::4].any()
     # Only the refreshed slabs were rasterised again, and they are the moved light's.
     fresh = Engine()  # its first QUARTER bake is a full update, and keeps the stack
@@ -436,10 +444,14 @@ def test_ray_patterns_and_shadow_filter_keep_the_light_and_the_shadow(pattern):
     near = ~far & (np.abs(pts[:, :2]).max(axis=1) > 0.35)
     # Same shadow up to sampling and filtering (measured mean 0.0004 / 0.0015 of the peak).
     assert np.abs(other[near, 0] - base[near, 0]).mean() < 0.005 * exact.max()
-    grid = slices.light_samples(slices.light_frame(light), type('S', (), {
-        'origin': np.zeros(2), 'texel': 1.0})(), 16, 1, np.array([0, 5]), 'GRID')
-    if pattern == 'GRID':
-        assert np.array_equal(grid[0], grid[1]), "the grid is the same for every slice"
+    points, starts = slices.light_samples(slices.light_frame(light), type('S', (), {
+        'origin': np.zeros(2), 'texel': 1.0})(), 32, 4, pattern)
+    # Two points in each of the 4 x 4 regions, and for the stratified set a column and a row
+    # of the light of each point's own (the grid repeats its 2 columns in every region).
+    assert np.array_equal(starts, 2 * np.arange(17))
+    for axis in (0, 1):
+        distinct = len(np.unique(np.round(points[:, axis], 6)))
+        assert distinct == (32 if pattern == 'HAMMERSLEY' else (8, 4)[axis])
 
 
 def test_a_full_bake_keeps_one_stack_whatever_the_lights():
@@ -451,8 +463,10 @@ def test_a_full_bake_keeps_one_stack_whatever_the_lights():
     scene = SceneData(tris, np.zeros((len(tris), 3)), pts, nrm, tuple(lights))
     one, many = (slices.estimate_bytes(replace(scene, lights=scene.lights[:n]),
                                        BakeSettings(method='SLICES')) for n in (1, 3))
-    kept = slices.estimate_bytes(scene, BakeSettings(method='SLICES', slice_refresh='QUARTER'))
-    assert many == one and kept > 2.5 * one
+    kept = [slices.estimate_bytes(replace(scene, lights=scene.lights[:n]),
+                                  BakeSettings(method='SLICES', slice_refresh='QUARTER'))
+            for n in (1, 2, 3)]
+    assert many == one == kept[0] and kept[2] - kept[1] == kept[1] - kept[0] > 0
     e = Engine()
     colors, _ = bake(tris, pts, nrm, lights, engine=e)
     assert [k for k in e.memory.kept('SLICES').items if k != 'reach'] == []

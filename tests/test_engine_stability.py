@@ -12,6 +12,6 @@ def test_every_failure_mode_is_within_its_bound_or_a_known_failure():
     assert over == []
     known = {(r.mode, r.method): r.measured > r.bound for r in rows if r.known_failure}
     # All still fail as measured (README, Known limits); when one passes, drop its flag.
-    assert known == {('light crossing a wall', 'slices'): True,
-                     ('mirrored scene', 'sky'): True,
+    assert known == {('mirrored scene', 'sky'): True,
+                     ('mirrored scene', 'slices'): True,
                      ('inside an open box', 'sky'): True}

@@ -14,7 +14,7 @@ VIEW_OUTSIDE = ('EXACT', 'CLAMP')
 # search for a size that fits, and the Blender properties all read them here.
 LIMITS = {'resolution': (8, 1024), 'steps': (1, 10), 'slice_count': (2, 512),
           'slice_resolution': (8, 2048), 'light_regions': (1, 4), 'view_slice_count': (2, 256),
-          'view_resolution': (8, 4096)}
+          'view_resolution': (8, 4096), 'rays': (1, 256)}
 
 
 @dataclass(frozen=True)
@@ -40,11 +40,12 @@ class BakeSettings:
     bleed_strength: SDF offset per unit albedo, voxels
     slice_count:    SLICES: slices per area light, parallel to it
     slice_resolution: SLICES: texels along the longer side of each slice
-    rays:           SLICES: rays per texel toward the light, per slice
-    light_regions:  SLICES: the light is split into n x n parts, each with its own visibility
-                    channel (1 is the talk's single channel, which narrows wide penumbrae)
-    ray_pattern:    SLICES: 'HAMMERSLEY' (stratified, shifted from slice to slice) or 'GRID'
-                    (one regular grid, like the talk's block of rays); both deterministic
+    rays:           SLICES: points on the light, one ray per texel and slice toward each and
+                    one visibility bit per texel (rounded up to a multiple of the regions)
+    light_regions:  SLICES: the light is split into n x n parts, each receiver weighing its
+                    points by the share of the light each part gives it
+    ray_pattern:    SLICES: 'HAMMERSLEY' (stratified within each region) or 'GRID' (a
+                    regular grid, like the talk's block of rays); the same for every slice
     shadow_filter:  SLICES: box filter on the visibility lookup, texels (0: bilinear only)
     slice_refresh:  SLICES: 'ALL', or 'HALF' / 'QUARTER' of the slices per bake, the rest kept
                     from the previous bakes (the talk's demo updated a quarter per frame; for
@@ -73,8 +74,8 @@ class BakeSettings:
     bleed_strength: float = 2.0
     slice_count: int = 64
     slice_resolution: int = 256
-    rays: int = 16
-    light_regions: int = 3
+    rays: int = 32
+    light_regions: int = 4
     ray_pattern: str = 'HAMMERSLEY'
     shadow_filter: float = 1.0
     slice_refresh: str = 'ALL'
@@ -99,8 +100,6 @@ class BakeSettings:
                                 "shadow filter not negative")
         if self.slice_refresh not in SLICE_REFRESH:
             raise VolumeGIError(f"Slice refresh must be one of {', '.join(SLICE_REFRESH)}")
-        if self.rays < 1:
-            raise VolumeGIError("At least one ray per texel is needed")
         if self.view_filter not in VIEW_FILTERS or self.view_outside not in VIEW_OUTSIDE:
             raise VolumeGIError(f"View filter must be one of {VIEW_FILTERS} and the outside "
                                 f"policy one of {VIEW_OUTSIDE}")

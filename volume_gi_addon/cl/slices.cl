@@ -6,46 +6,28 @@
  * (min, max) light-space depth of the occluders in it, (1e30, -1e30) when empty (slab 0 always
  * is), index i + nx*(j + ny*s).
  *
- * Visibility planes are stored padded: plane p (p = c + C*s for channel c of slice s) has ny
- * rows of `stride` floats; texel (i, j) is at p*ny*stride + j*stride + PADX + i. Each row is
- * padded by PADX columns on the left and by (stride - PADX - nx) on the right that repeat its
- * edge value, so a bilinear read past the edge equals a clamped one, and rows can be read
- * with unaligned vector loads without bounds tests. stride = PADX + W*ceil(nx/W) + PADX. */
+ * Visibility is one bit per texel and light point: slice s has K bit planes (K points on the
+ * light, region-major), each ny rows of words = ceil(nx / 32) uints; texel (i, j) of point k
+ * is bit i % 32 of word vis[((s*K + k)*ny + j)*words + i/32]. A bit says whether that point
+ * of the light is seen from the texel's centre on the slice. */
 #include "common.h"
 
-/* Built with -D from slices/stack.py (DEFINES): W texels of a row per propagate work-item,
- * PADX replicated edge columns on each side of a stored row, EMPTY_Z the zmin of an empty
- * texel, MAX_CROSSINGS surfaces kept per texel column for inside/outside. */
-#if W != 16
-#error "propagate reads a row block as one float16: W must be 16"
-#endif
+/* Built with -D from slices/stack.py (DEFINES): EMPTY_Z the zmin of an empty texel,
+ * MAX_CROSSINGS surfaces kept per texel column for inside/outside, BAND rows of texels per
+ * band bit of the occupancy. */
 #define DEPTH_TOL 1e-3f /* of a slab: a ray ending on a slice plane meets what lies on it */
-
-typedef float16 vecw;
-typedef int16 ivecw;
-
-/* Bilinear read of one stored plane at centre-based texel coordinates g, clamped to the
- * edge. `plane` points at texel (0, 0). */
-inline float slice_bilinear(__global const float *plane, int stride, int nx, int ny, float2 g)
-{
-    g = clamp(g, (float2)(0.0f), (float2)((float)(nx - 1), (float)(ny - 1)));
-    int2 i0 = min(convert_int2(g), (int2)(nx - 1, ny - 1));  /* g >= 0: truncation = floor */
-    int2 i1 = min(i0 + 1, (int2)(nx - 1, ny - 1));
-    float2 f = g - convert_float2(i0);
-    float a = plane[i0.x + stride * i0.y], b = plane[i1.x + stride * i0.y];
-    float c = plane[i0.x + stride * i1.y], d = plane[i1.x + stride * i1.y];
-    return mix(mix(a, b, f.x), mix(c, d, f.x), f.y);
-}
 
 /* The part [t0, t1] of segment a + t d, t in [0, 1], inside texel column (or row) [k, k+1]
  * along one axis; t0 > t1 when it misses. */
-inline float2 axis_span(float a, float d, float k)
+inline float2 rows_span(float a, float d, float lo, float hi)
 {
     if (d == 0.0f)
-        return (a >= k && a <= k + 1.0f) ? (float2)(0.0f, 1.0f) : (float2)(1.0f, 0.0f);
-    float u = (k - a) / d, v = (k + 1.0f - a) / d;
+        return (a >= lo && a <= hi) ? (float2)(0.0f, 1.0f) : (float2)(1.0f, 0.0f);
+    float u = (lo - a) / d, v = (hi - a) / d;
     return (float2)(fmax(fmin(u, v), 0.0f), fmin(fmax(u, v), 1.0f));
 }
+
+inline float2 axis_span(float a, float d, float k) { return rows_span(a, d, k, k + 1.0f); }
 
 /* Does the part of segment a + t d inside texel (c, r) (ty: its t-span in row r) meet the
  * texel's occluders, at the depths w_s - delta t it has there? */
@@ -57,36 +39,6 @@ inline bool texel_blocks(__global const float2 *zr, int nx, float2 a, float2 d, 
     if (t0 > t1) return false;
     float2 z = zr[c + nx * r];
     return z.x <= w_s - delta * t0 + tol && z.y >= w_s - delta * t1 - tol;
-}
-
-/* Does segment a -> b (texel units; depth w_s at a, w_s - delta at b) pass through an
- * occluder of the slab? Every texel the segment touches is tested once, with the depth
- * interval the segment has inside it against the texel's [zmin, zmax]: exact for the
- * rasterised slabs, however long the segment (rows are walked, then the columns the segment
- * spans within each row). Texels outside the grid hold nothing. */
-inline bool segment_blocked(__global const float2 *zr, int nx, int ny, float2 a, float2 b,
-                            float w_s, float delta)
-{
-    float2 d = b - a;
-    float tol = DEPTH_TOL * delta;
-    int ca = (int)floor(a.x), ra = (int)floor(a.y);
-    /* The texel the ray starts in first: in a slab full of surface (a floor on the slice
-     * plane, the inside of a solid) that settles it at once. */
-    if (ca >= 0 && ra >= 0 && ca < nx && ra < ny &&
-        texel_blocks(zr, nx, a, d, ca, ra, axis_span(a.y, d.y, (float)ra), w_s, delta, tol))
-        return true;
-    int r0 = max((int)floor(fmin(a.y, b.y) - 1e-4f), 0);
-    int r1 = min((int)floor(fmax(a.y, b.y) + 1e-4f), ny - 1);
-    for (int r = r0; r <= r1; ++r) {
-        float2 ty = axis_span(a.y, d.y, (float)r);
-        if (ty.x > ty.y) continue;
-        float xa = a.x + d.x * ty.x, xb = a.x + d.x * ty.y;
-        int c0 = max((int)floor(fmin(xa, xb) - 1e-4f), 0);
-        int c1 = min((int)floor(fmax(xa, xb) + 1e-4f), nx - 1);
-        for (int c = c0; c <= c1; ++c)
-            if (texel_blocks(zr, nx, a, d, c, r, ty, w_s, delta, tol)) return true;
-    }
-    return false;
 }
 
 /* Occupancy of a slab as bits, one per texel: row j's texels i in word i / 32 of
@@ -105,231 +57,49 @@ inline bool box_any(__global const uint *occ, int words, int x0, int y0, int x1,
     return false;
 }
 
-/* The vector read of one ray for a W-block: slice s-1 (plane `prev`, at texel (0, 0)) at the
- * centre-based coordinates (bx - 0.5, gy) of the W lanes, gy already clamped to the rows. For
- * one ray b is an affine map of a with slope 1 - f (f = delta / w_s), so along a row the reads
- * walk the previous slice's rows almost one texel per texel: the integer offset k steps back
- * by one at most once within W texels while (W - 1) f < 1, and the W reads are three
- * unaligned vector loads per row, not W gathers. The two rows are blended first (fy is the
- * same for all lanes), then each lane between its two columns. Needs the loads inside the
- * padded rows (block_is_fast checks). */
-inline vecw zoom_read(__global const float *prev, int stride, int i0, vecw bx, int jy, float fy)
+/* Does segment a -> b (texel units; depth w_s at a, w_s - delta at b) pass through an
+ * occluder of the slab? Every texel the segment touches that is occupied (occ_s, the slab's
+ * occupancy bits; band_s its band bits) is tested once, with the depth interval the segment
+ * has inside it against the texel's [zmin, zmax]: exact for the rasterised slabs, however
+ * long the segment. Bands of BAND rows are walked first, then the rows of a band whose span
+ * holds an occupied texel, then the columns such a row spans, so a long ray (the slices next
+ * to the light) crosses empty space a band at a time. Texels outside the grid hold nothing. */
+inline bool segment_blocked(__global const float2 *zr, __global const uint *occ_s,
+                            __global const uint *band_s, int nx, int ny, float2 a, float2 b,
+                            float w_s, float delta)
 {
-    const vecw lane = (vecw)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    vecw gx = bx - 0.5f;
-    int k = (int)floor(gx.s0) - i0;
-    vecw fr = gx - ((float)(i0 + k) + lane);  /* in (-1, 1): < 0 where the offset stepped back */
-    __global const float *q0 = prev + jy * stride + i0 + k;
-    __global const float *q1 = q0 + stride;
-    vecw m = mix(vload16(0, q0), vload16(0, q1), fy);
-    vecw p = mix(vload16(0, q0 + 1), vload16(0, q1 + 1), fy);
-    vecw n = mix(vload16(0, q0 - 1), vload16(0, q1 - 1), fy);
-    return m + fr * select(p - m, m - n, fr < 0.0f);
-}
-
-/* Row and weight of a ray's vertical read: centre-based gy = by - 0.5 clamped to the rows. */
-inline int zoom_row(float by, int ny, float *fy)
-{
-    float gy = clamp(by - 0.5f, 0.0f, (float)(ny - 1));
-    int jy = min((int)gy, ny - 2);
-    *fy = gy - (float)jy;
-    return jy;
-}
-
-/* Whether W-block (v, j) of slice s can take the fast kernel: the bounding box of all its
- * rays' segments (from the slice's sample bounds `sb` = (min x, min y, max x, max y)) holds
- * no occupied texel of slab s (occupancy bits `occ_s`), and every ray's vector read stays
- * inside the padded rows. */
-inline bool block_is_fast(__global const uint *occ_s, float4 sb, int i0, int j, int nx, int ny,
-                          int stride, float f)
-{
-    if (f * (float)(W - 1) >= 0.999f) return false;
-    float a0 = (float)i0 + 0.5f, a1 = (float)(i0 + W) - 0.5f, ay = (float)j + 0.5f;
-    float b0 = a0 + (sb.x - a0) * f, b1 = a1 + (sb.z - a1) * f;  /* extreme landing x */
-    float bl = a0 + (sb.z - a0) * f;                            /* lane 0's largest */
-    if ((int)floor(b0 - 0.5f) - 1 < -PADX || (int)floor(bl - 0.5f) + W > stride - PADX - 1)
-        return false;
-    float y_lo = fmin(ay, ay + (sb.y - ay) * f), y_hi = fmax(ay, ay + (sb.w - ay) * f);
-    int x0 = max((int)floor(fmin(a0, b0) - 1e-3f), 0), x1 = min((int)floor(fmax(a1, b1) + 1e-3f), nx - 1);
-    int y0 = max((int)floor(y_lo - 1e-3f), 0), y1 = min((int)floor(y_hi + 1e-3f), ny - 1);
-    return x0 > x1 || y0 > y1 || !box_any(occ_s, (nx + 31) / 32, x0, y0, x1, y1);
-}
-
-/* Store a W-block's result: lanes past the grid and the row's pads repeat its edge. */
-inline void store_block(__global float *row, vecw out, int i0, int v, int nv, int last,
-                        int stride)
-{
-    if (v == nv - 1) {
-        float tmp[W];
-        vstore16(out, 0, tmp);
-        float edge = tmp[last];
-        for (int l = last + 1; l < W; ++l) tmp[l] = edge;
-        out = vload16(0, tmp);
-        for (int x = i0 + W; x < stride - PADX; ++x) row[x] = edge;
-    }
-    if (v == 0) {
-        float edge = out.s0;
-        for (int x = -PADX; x < 0; ++x) row[x] = edge;
-    }
-    vstore16(out, 0, row + i0);
-}
-
-/* One slice s >= 1, W texels of a row per work-item (gid = v + nv*j, v the W-block), in two
- * halves over the same blocks: propagate_fast takes the blocks block_is_fast allows (most:
- * a slab is mostly empty), two per work-item, propagate_slow the others; each returns at once
- * on the rest. Keeping the per-lane code out of the fast half's ray loop lets PoCL compile
- * that loop to straight vector code (measured 2x faster than one loop with both paths).
- *
- * The light is split into `channels` equal parts, each with its own visibility channel;
- * texel centre a at depth w_s shoots `per_region` rays at points of each part,
- * samples[sample_offset ..] in texel units on the light's plane (depth 0), region-major.
- * A ray reaches slice s-1 at b = a + (sample - a) * delta / w_s; if it passes through an
- * occluder of slab s (segment_blocked) it carries 0, else slice s-1's visibility of the same
- * region at b (bilinear). Each channel: mean over its rays.
- *
- * In a fast block no ray can be blocked, and the rays of one region land within f times the
- * region's size of each other (0.2 texel for a 1 m light split in two at 256^2): there the
- * mean of their reads is taken as one read where the mean of their samples lands, `means`
- * (exact where slice s-1 is linear; that spread is well inside the bilinear read's own
- * blur). This is "rays through empty space only zoom and blur", a quarter of the reads at
- * 4 rays per region; measured against Cycles it changes nothing (bench/bench_slices.py). */
-inline int propagate_fast(int gid, __global float *vis, __global const uint *occ,
-                           __global const float2 *samples, __global const float2 *means,
-                           __global const float4 *bounds,
-                           int channels, int per_region, int sample_offset, int n, int s,
-                           int nx, int ny, int stride, float w_s, float delta)
-{
-    /* Two W-blocks per work-item (v, v + 1), sharing each ray's setup and row reads. */
-    int nv = (nx + W - 1) / W, np2 = (nv + 1) / 2;
-    int v = 2 * (gid % np2), j = gid / np2;
-    int i0 = v * W;
-    float f = delta / w_s;
-    __global const uint *occ_s = occ + (size_t)s * ny * ((nx + 31) / 32);
-    float4 sb = bounds[n];
-    bool fast_a = block_is_fast(occ_s, sb, i0, j, nx, ny, stride, f);
-    bool fast_b = v + 1 < nv && block_is_fast(occ_s, sb, i0 + W, j, nx, ny, stride, f);
-    int slow = (fast_a ? 0 : 1) | ((fast_b || v + 1 >= nv) ? 0 : 2);
-    if (!fast_a && !fast_b) return slow;
-    int plane = stride * ny;
-    const vecw lane = (vecw)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    vecw ax = (vecw)((float)i0 + 0.5f) + lane, bx = ax + (float)W;
-    float ay = (float)j + 0.5f;
-    /* Only a fast block's reads are known to stay inside the padded rows: a block that is
-     * not fast reads the other's range instead (discarded). */
-    int i1 = fast_b ? i0 + W : i0;
-    vecw ax1 = fast_b ? bx : ax;
-    int ia = fast_a ? i0 : i1;
-    vecw ax0 = fast_a ? ax : ax1;
-    for (int c = 0; c < channels; ++c) {
-        __global const float *prev = vis + (size_t)((s - 1) * channels + c) * plane + PADX;
-        float2 y = means[n * channels + c];
-        float fy;
-        int jy = zoom_row(ay + (y.y - ay) * f, ny, &fy);
-        vecw sa = zoom_read(prev, stride, ia, ax0 + ((vecw)(y.x) - ax0) * f, jy, fy);
-        vecw sbv = zoom_read(prev, stride, i1, ax1 + ((vecw)(y.x) - ax1) * f, jy, fy);
-        __global float *row = vis + (size_t)(s * channels + c) * plane + PADX + j * stride;
-        if (fast_a)
-            store_block(row, sa, i0, v, nv, min(nx - i0, W) - 1, stride);
-        if (fast_b)
-            store_block(row, sbv, i0 + W, v + 1, nv, min(nx - i0 - W, W) - 1, stride);
-    }
-    return slow;
-}
-
-inline void propagate_slow(int v, int j, __global float *vis, __global const float2 *zrange,
-                           __global const uint *occ, __global const float2 *samples,
-                           __global const float4 *bounds, int channels, int per_region,
-                           int sample_offset, int n, int s, int nx, int ny, int stride,
-                           float w_s, float delta)
-{
-    int nv = (nx + W - 1) / W;
-    int i0 = v * W;
-    float f = delta / w_s;
-    __global const uint *occ_s = occ + (size_t)s * ny * ((nx + 31) / 32);
-    int plane = stride * ny;
-    int last = min(nx - i0, W) - 1;  /* last lane inside the grid */
-    __global const float2 *zr = zrange + (size_t)s * nx * ny;
+    float2 d = b - a;
     float tol = DEPTH_TOL * delta;
-    const vecw lane = (vecw)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    vecw ax = (vecw)((float)i0 + 0.5f) + lane;
-    float ay = (float)j + 0.5f;
-    /* A lane whose own texel holds surface at depth w_s (a floor on the slice plane, the
-     * inside of a solid) has every ray blocked at its start; a lane with no occupied texel
-     * in the box of all its rays (the slice's sample bounds) has none blocked. */
-    float4 sb = bounds[n];
     int words = (nx + 31) / 32;
-    float open[W];
-    int any_open = 0, near = 0;
-    for (int l = 0; l < W; ++l) {
-        float2 z = (l <= last) ? zr[i0 + l + nx * j] : (float2)(EMPTY_Z, -EMPTY_Z);
-        open[l] = (z.x <= w_s + tol && z.y >= w_s - tol) ? 0.0f : 1.0f;
-        any_open |= open[l] > 0.0f;
-        float a = (float)(i0 + l) + 0.5f;
-        float u_lo = fmin(a, a + (sb.x - a) * f), u_hi = fmax(a, a + (sb.z - a) * f);
-        float v_lo = fmin(ay, ay + (sb.y - ay) * f), v_hi = fmax(ay, ay + (sb.w - ay) * f);
-        int u0 = max((int)floor(u_lo - 1e-3f), 0), u1 = min((int)floor(u_hi + 1e-3f), nx - 1);
-        int v0 = max((int)floor(v_lo - 1e-3f), 0), v1 = min((int)floor(v_hi + 1e-3f), ny - 1);
-        if (l <= last && open[l] > 0.0f && u0 <= u1 && v0 <= v1 &&
-            box_any(occ_s, words, u0, v0, u1, v1))
-            near |= 1 << l;
-    }
-    vecw open_v = vload16(0, open);
-    bool vector_ok = f * (float)(W - 1) < 0.999f;
-    for (int c = 0; c < channels; ++c) {
-        __global const float *prev = vis + (size_t)((s - 1) * channels + c) * plane + PADX;
-        vecw sum = (vecw)(0.0f);
-        for (int r = 0; r < per_region && any_open; ++r) {
-            float2 y = samples[sample_offset + c * per_region + r];
-            float by = ay + (y.y - ay) * f;
-            vecw bx = ax + ((vecw)(y.x) - ax) * f;
-            int k = (int)floor(bx.s0 - 0.5f) - i0;
-            vecw value;
-            if (vector_ok && i0 + k - 1 >= -PADX && i0 + k + W <= stride - PADX - 1) {
-                float fy;
-                int jy = zoom_row(by, ny, &fy);
-                value = zoom_read(prev, stride, i0, bx, jy, fy);
-            } else {  /* long rays (slices next to the light) or far off the grid: per texel */
-                float tmp[W];
-                for (int l = 0; l < W; ++l) {
-                    float a = (float)(i0 + l) + 0.5f;
-                    tmp[l] = slice_bilinear(prev, stride, nx, ny,
-                                            (float2)(a + (y.x - a) * f, by) - 0.5f);
-                }
-                value = vload16(0, tmp);
-            }
-            float keep[W];
-            for (int l = 0; l < W; ++l) {
-                keep[l] = 1.0f;
-                if (!((near >> l) & 1)) continue;
-                float2 a = (float2)((float)(i0 + l) + 0.5f, ay);
-                if (segment_blocked(zr, nx, ny, a, a + (y - a) * f, w_s, delta)) keep[l] = 0.0f;
-            }
-            sum += value * vload16(0, keep);
+    int ca = (int)floor(a.x), ra = (int)floor(a.y);
+    /* The texel the ray starts in first: in a slab full of surface (a floor on the slice
+     * plane, the inside of a solid) that settles it at once. */
+    if (ca >= 0 && ra >= 0 && ca < nx && ra < ny &&
+        texel_blocks(zr, nx, a, d, ca, ra, axis_span(a.y, d.y, (float)ra), w_s, delta, tol))
+        return true;
+    int r0 = max((int)floor(fmin(a.y, b.y) - 1e-4f), 0);
+    int r1 = min((int)floor(fmax(a.y, b.y) + 1e-4f), ny - 1);
+    for (int rb = r0 / BAND; rb <= r1 / BAND; ++rb) {
+        int lo = max(r0, rb * BAND), hi = min(r1, rb * BAND + BAND - 1);
+        float2 tb = rows_span(a.y, d.y, (float)lo, (float)(hi + 1));
+        if (tb.x > tb.y) continue;
+        float xa = a.x + d.x * tb.x, xb = a.x + d.x * tb.y;
+        int c0 = max((int)floor(fmin(xa, xb) - 1e-4f), 0);
+        int c1 = min((int)floor(fmax(xa, xb) + 1e-4f), nx - 1);
+        if (c0 > c1 || !box_any(band_s, words, c0, rb, c1, rb)) continue;
+        for (int r = lo; r <= hi; ++r) {
+            float2 ty = axis_span(a.y, d.y, (float)r);
+            if (ty.x > ty.y) continue;
+            xa = a.x + d.x * ty.x;
+            xb = a.x + d.x * ty.y;
+            c0 = max((int)floor(fmin(xa, xb) - 1e-4f), 0);
+            c1 = min((int)floor(fmax(xa, xb) + 1e-4f), nx - 1);
+            if (c0 > c1 || !box_any(occ_s, words, c0, r, c1, r)) continue;
+            for (int c = c0; c <= c1; ++c)
+                if (texel_blocks(zr, nx, a, d, c, r, ty, w_s, delta, tol)) return true;
         }
-        store_block(vis + (size_t)(s * channels + c) * plane + PADX + j * stride,
-                    sum * open_v * (1.0f / (float)per_region), i0, v, nv, last, stride);
     }
-}
-
-/* One launch per slice, a work-item per pair of W-blocks: propagate_fast does the fast ones,
- * then propagate_slow each of the others. */
-__kernel void propagate(__global float *vis, __global const float2 *zrange,
-                        __global const uint *occ, __global const float2 *samples,
-                        __global const float2 *means,
-                        __global const float4 *bounds, int channels, int per_region,
-                        int sample_offset, int n, int s, int nx, int ny, int stride,
-                        float w_s, float delta)
-{
-    int gid = get_global_id(0);
-    int nv = (nx + W - 1) / W, np2 = (nv + 1) / 2;
-    if (gid >= np2 * ny) return;
-    int slow = propagate_fast(gid, vis, occ, samples, means, bounds, channels, per_region,
-                              sample_offset, n, s, nx, ny, stride, w_s, delta);
-    int v = 2 * (gid % np2), j = gid / np2;
-    for (int h = 0; h < 2; ++h)
-        if ((slow >> h) & 1)
-            propagate_slow(v + h, j, vis, zrange, occ, samples, bounds, channels, per_region,
-                           sample_offset, n, s, nx, ny, stride, w_s, delta);
+    return false;
 }
 
 /* Occupancy bits of every slab (see box_any): one work-item per (slab, row, word); only
@@ -360,6 +130,21 @@ __kernel void occupancy(__global const float2 *zrange, int nx, int ny, int s_cou
     occ[gid] = bits;
 }
 
+/* Band bits of every slab: bit i of band b is set when texel column i holds an occupied
+ * texel in rows b*BAND .. b*BAND + BAND-1; stored after the texel bits, (S, nb, words). */
+__kernel void occupancy_bands(__global uint *occ, int nx, int ny, int s_count, int slab_stride,
+                              int slab_phase)
+{
+    int gid = get_global_id(0);
+    int words = (nx + 31) / 32, nb = (ny + BAND - 1) / BAND;
+    if (gid >= s_count * nb * words) return;
+    int w = gid % words, b = (gid / words) % nb, s = gid / (words * nb);
+    if (s % slab_stride != slab_phase) return;
+    __global const uint *rows = occ + ((size_t)s * ny + b * BAND) * words + w;
+    uint bits = 0u;
+    for (int r = 0; r < BAND && b * BAND + r < ny; ++r) bits |= rows[r * words];
+    occ[(size_t)s_count * ny * words + gid] = bits;
+}
 /* A float's bits as an unsigned key that orders like the float (negative ones included). */
 inline uint ordered_bits(float x)
 {
@@ -553,32 +338,223 @@ __kernel void raster_finish(__global float2 *zr, __global const int *cross_count
     if (slab_phase == 0) zr[col] = (float2)(EMPTY_Z, -EMPTY_Z);  /* slab 0 stays empty */
 }
 
+/* A well-mixed 32-bit hash (two multiply-xorshift rounds). */
+inline uint mix_bits(uint x)
+{
+    x ^= x >> 16; x *= 0x7feb352du; x ^= x >> 15; x *= 0x846ca68bu; x ^= x >> 16;
+    return x;
+}
+
+/* Lanes lo..hi (inclusive, clipped to 0..31) set. */
+inline uint lane_range(int lo, int hi)
+{
+    lo = max(lo, 0); hi = min(hi, 31);
+    if (lo > hi) return 0u;
+    uint upto = hi >= 31 ? ~0u : ((1u << (hi + 1)) - 1u);
+    return upto & (~0u << lo);
+}
+
+/* Bits base .. base + 31 of a plane row of `words` words as one word (bit l: texel base + l);
+ * 0 <= base < 32 * words, texels past the row read 0. */
+inline uint row_bits(__global const uint *row, int base, int words)
+{
+    int q = base >> 5, r = base & 31;
+    uint lo = row[q];
+    if (r == 0) return lo;
+    uint hi = q + 1 < words ? row[q + 1] : 0u;
+    return (lo >> r) | (hi << (32 - r));
+}
+
+/* Last lane whose landing offset is at least o (see propagate): floor((A - o) / f). */
+inline int last_lane(float A, float f, int o)
+{
+    return (int)clamp(floor((A - (float)o) / f), -1.0f, 32.0f);
+}
+
+/* The box (x0, y0, x1, y1) of every ray of the word's lanes from their texel centres a0 ..
+ * a1 (row centre ay) to fraction g of the way to the light's points (bounds sb). */
+inline int4 rays_box(float a0, float a1, float ay, float4 sb, float g, int nx, int ny)
+{
+    float bx0 = fmin(fmin(a0, a0 + (sb.x - a0) * g), fmin(a1, a1 + (sb.x - a1) * g));
+    float bx1 = fmax(fmax(a0, a0 + (sb.z - a0) * g), fmax(a1, a1 + (sb.z - a1) * g));
+    float by0 = fmin(ay, ay + (sb.y - ay) * g), by1 = fmax(ay, ay + (sb.w - ay) * g);
+    return (int4)(max((int)floor(bx0 - 1e-3f), 0), max((int)floor(by0 - 1e-3f), 0),
+                  min((int)floor(bx1 + 1e-3f), nx - 1), min((int)floor(by1 + 1e-3f), ny - 1));
+}
+
+/* Does box b (of rays_box) hold an occupied column of a band (band_s: a slab's band bits)? */
+inline bool box_in_bands(__global const uint *band_s, int words, int4 b)
+{
+    return b.x <= b.z && b.y <= b.w && box_any(band_s, words, b.x, b.y / BAND, b.z, b.w / BAND);
+}
+
+/* One slice s >= 1: a work-item per 32-texel word of a row (gid = w + words * j), for every
+ * light point k (samples[k], texel units on the light's plane, depth 0).
+ *
+ * The ray from texel centre a at depth w_s toward point k reaches slice s-1 at
+ * b = a + (y_k - a) f, f = delta / w_s. If it passes through an occluder of slab s
+ * (segment_blocked) its bit is 0, else the bit of point k at b on slice s-1: a texel next to
+ * b, the one below or above it in each axis at random in proportion to its linear weight
+ * (floor(b - 0.5 + 1 - xi), xi from a hash of word, point and slice: fixed, so no flicker,
+ * and unbiased: a texel's bit is visibility sampled along the ray). Rounding to the nearest
+ * texel would hold every ray that moves less than half a texel per slab in its own column,
+ * as if the light were straight above; bilinear weights would need a number per point.
+ * A texel whose slice point lies inside an occluder (its slab's depth interval holds w_s) is
+ * 0 for every point.
+ *
+ * Along a word lane l reads texel floor(A + l (1 - f)) for point k, A = a_0 + (y_k - a_0) f
+ * - 0.5 + 1 - xi (one xi for the word), that is l + o_l with o_l = floor(A - l f) falling
+ * from floor(A): each offset
+ * holds for a run of lanes, read as one shifted word (row_bits): a word costs a few
+ * operations per point, not 32 reads. Only lanes whose rays' box holds an occupied texel of
+ * the slab (the band bits, then the texel bits) walk their segments. The slices' depths are
+ * evenly spaced (depths[s], delta = depths[1] - depths[0]). */
+__kernel void propagate(__global uint *vis, __global const float2 *zrange,
+                        __global const uint *occ, __global const float2 *samples, float4 sb,
+                        int points, int s, __global const float *depths, int s_count, int nx,
+                        int ny)
+{
+    int gid = get_global_id(0);
+    int words = (nx + 31) / 32;
+    if (gid >= words * ny) return;
+    int w = gid % words, j = gid / words;
+    float w_s = depths[s], delta = depths[1] - depths[0];
+    float f = delta / w_s;
+    size_t plane = (size_t)words * ny;
+    __global const float2 *zr = zrange + (size_t)s * nx * ny;
+    __global const uint *occ_s = occ + (size_t)s * ny * words;
+    int bands = (ny + BAND - 1) / BAND;
+    __global const uint *band_s = occ + (size_t)s_count * ny * words + (size_t)s * bands * words;
+    float tol = DEPTH_TOL * delta;
+    int lanes = min(nx - 32 * w, 32);
+    float ay = (float)j + 0.5f;
+    /* Open lanes (slice point outside every occluder), and near ones: an occupied texel in
+     * the box of all their rays' segments (sb: the points' bounds). */
+    uint open = 0u, near = 0u;
+    float a0 = (float)(32 * w) + 0.5f, a1 = a0 + (float)(lanes - 1);
+    int4 box = rays_box(a0, a1, ay, sb, f, nx, ny);
+    int y0 = box.y, y1 = box.w;
+    bool any_near = box_in_bands(band_s, words, box);
+    for (int l = 0; l < lanes; ++l) {
+        float2 z = zr[32 * w + l + nx * j];
+        if (z.x <= w_s + tol && z.y >= w_s - tol) continue;
+        open |= 1u << l;
+        if (!any_near) continue;
+        float a = (float)(32 * w + l) + 0.5f;
+        float u_lo = fmin(a, a + (sb.x - a) * f), u_hi = fmax(a, a + (sb.z - a) * f);
+        int u0 = max((int)floor(u_lo - 1e-3f), 0), u1 = min((int)floor(u_hi + 1e-3f), nx - 1);
+        if (u0 <= u1 && box_any(band_s, words, u0, y0 / BAND, u1, y1 / BAND) &&
+            box_any(occ_s, words, u0, y0, u1, y1))
+            near |= 1u << l;
+    }
+    __global uint *out = vis + (size_t)s * points * plane + j * words + w;
+    __global const uint *prev = vis + (size_t)(s - 1) * points * plane;
+    for (int k = 0; k < points; ++k) {
+        uint bits = 0u;
+        if (open) {
+            float2 y = samples[k];
+            uint h = mix_bits((uint)(w + words * (j + ny * (k + points * s))) * 747796405u +
+                              2891336453u);
+            float xi_x = (float)(h & 0xffffu) * (1.0f / 65536.0f);
+            float xi_y = (float)(h >> 16) * (1.0f / 65536.0f);
+            float A = a0 + (y.x - a0) * f - 0.5f + (1.0f - xi_x);
+            float gy = clamp(ay + (y.y - ay) * f - 0.5f, 0.0f, (float)(ny - 1));
+            int jy = min((int)gy + (xi_y < gy - floor(gy) ? 1 : 0), ny - 1);
+            __global const uint *row = prev + (size_t)k * plane + jy * words;
+            int o0 = (int)floor(A), o1 = (int)floor(A - (float)(lanes - 1) * f);
+            for (int o = o0; o >= o1; --o) {
+                int lo = o == o0 ? 0 : last_lane(A, f, o + 1) + 1;
+                int hi = o == o1 ? lanes - 1 : last_lane(A, f, o);
+                uint m = lane_range(lo, hi);
+                if (!m) continue;
+                if (o + lo >= 0 && o + hi <= nx - 1) {
+                    bits |= row_bits(row, o + lo, words) << lo & m;
+                } else {  /* past the grid's edge: its edge texel */
+                    for (int l = max(lo, 0); l <= min(hi, 31); ++l) {
+                        int t = clamp(o + l, 0, nx - 1);
+                        bits |= ((row[t >> 5] >> (t & 31)) & 1u) << l;
+                    }
+                }
+            }
+            for (uint todo = near & bits; todo; todo &= todo - 1) {
+                int l = 31 - clz(todo & -todo);
+                float2 a = (float2)((float)(32 * w + l) + 0.5f, ay);
+                if (segment_blocked(zr, occ_s, band_s, nx, ny, a, a + (y - a) * f, w_s, delta))
+                    bits &= ~(1u << l);
+            }
+        }
+        out[(size_t)k * plane] = bits & open;
+    }
+}
+
 /* Trilinear read of the stack at coords[gid] = (centre-based texel x, y, slice index),
- * clamped to the stack (receivers are fitted inside it), summed over the light's regions
- * with the receiver's weights (weights[gid * regions + r]: the region's share of the light
- * the receiver gets; weighted = 0: equal shares); times coords[gid].w (its irradiance). */
-/* blur > 0: average four lookups at (+-blur/2, +-blur/2) texels, a box filter of that width
- * on top of the bilinear one, which hides the texel steps of hard shadow edges. */
-__kernel void lookup(__global const float *vis, __global const float4 *coords, int n, int nx,
-                     int ny, int stride, int ns, int regions, float blur,
-                     __global const float *weights, int weighted, __global float *out)
+ * clamped to the stack (receivers are fitted inside it): at each of the 8 texels around it
+ * the share of each region's points seen among those above the receiver's horizon (region
+ * r: points starts[r] .. starts[r+1]-1; one with none above reads all its points, one with
+ * none at all all the light's), summed over the regions with the receiver's weights
+ * (weights[gid * regions + r]: the region's share of the light the receiver gets, itself
+ * clipped to its horizon; weighted = 0: equal shares); times coords[gid].w (its
+ * irradiance). A point below the horizon gives the receiver nothing whether seen or not:
+ * counted, it read a wall's face under a light the wall splits half dark where the light
+ * inside the wall is hidden. at[gid], up[gid]: the receiver and its normal in light space,
+ * texel units (light points at depth 0). blur > 0: average four lookups at
+ * (+-blur/2, +-blur/2) texels, a box filter of that width on top of the bilinear one, which
+ * hides the texel steps of hard shadow edges. */
+#define MAX_POINTS 256 /* settings.LIMITS['rays'] */
+__kernel void lookup(__global const uint *vis, __global const float4 *coords, int n, int nx,
+                     int ny, int ns, __global const int *starts, __global const float2 *samples,
+                     __global const float4 *at, __global const float4 *up, int regions,
+                     float blur, __global const float *weights, int weighted,
+                     __global float *out)
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
     float4 c = coords[gid];
     float z = clamp(c.z, 0.0f, (float)(ns - 1));
     int s0 = min((int)z, ns - 1), s1 = min(s0 + 1, ns - 1);
-    int plane = stride * ny;
+    float fz = z - (float)s0;
+    int words = (nx + 31) / 32, points = starts[regions];
+    size_t plane = (size_t)words * ny;
+    float3 x = at[gid].xyz, N = up[gid].xyz;
+    uint above[MAX_POINTS / 32];
+    for (int k = 0; k < points; k += 32) above[k >> 5] = 0u;
+    for (int k = 0; k < points; ++k)
+        if (dot((float3)(samples[k], 0.0f) - x, N) > 0.0f) above[k >> 5] |= 1u << (k & 31);
     int taps = blur > 0.0f ? 4 : 1;
     float total = 0.0f;
     for (int t = 0; t < taps; ++t) {
-        float2 xy = c.xy;
-        if (taps > 1) xy += (float2)((t & 1) ? 0.5f : -0.5f, (t & 2) ? 0.5f : -0.5f) * blur;
-        for (int r = 0; r < regions; ++r) {
-            float a = slice_bilinear(vis + (size_t)(s0 * regions + r) * plane + PADX, stride, nx, ny, xy);
-            float b = slice_bilinear(vis + (size_t)(s1 * regions + r) * plane + PADX, stride, nx, ny, xy);
-            float w = weighted ? weights[(size_t)gid * regions + r] : 1.0f / (float)regions;
-            total += w * mix(a, b, z - (float)s0);
+        float2 g = c.xy;
+        if (taps > 1) g += (float2)((t & 1) ? 0.5f : -0.5f, (t & 2) ? 0.5f : -0.5f) * blur;
+        g = clamp(g, (float2)(0.0f), (float2)((float)(nx - 1), (float)(ny - 1)));
+        int2 i0 = min(convert_int2(g), (int2)(nx - 1, ny - 1));
+        int2 i1 = min(i0 + 1, (int2)(nx - 1, ny - 1));
+        float2 f = g - convert_float2(i0);
+        for (int q = 0; q < 8; ++q) {
+            int2 ij = (int2)((q & 1) ? i1.x : i0.x, (q & 2) ? i1.y : i0.y);
+            float wq = ((q & 1) ? f.x : 1.0f - f.x) * ((q & 2) ? f.y : 1.0f - f.y) *
+                       ((q & 4) ? fz : 1.0f - fz);
+            if (wq <= 0.0f) continue;
+            __global const uint *p = vis + (size_t)((q & 4) ? s1 : s0) * points * plane +
+                                     ij.y * words + (ij.x >> 5);
+            int b = ij.x & 31;
+            float sum = 0.0f;
+            for (int r = 0; r < regions; ++r) {
+                int k0 = starts[r], k1 = starts[r + 1];
+                if (k0 == k1) { k0 = 0; k1 = points; }
+                int seen = 0, seen_above = 0, count_above = 0;
+                for (int k = k0; k < k1; ++k) {
+                    int bit = (p[(size_t)k * plane] >> b) & 1u;
+                    int a = (above[k >> 5] >> (k & 31)) & 1u;
+                    seen += bit;
+                    seen_above += bit & a;
+                    count_above += a;
+                }
+                float share = count_above ? (float)seen_above / (float)count_above
+                                          : (float)seen / (float)(k1 - k0);
+                sum += (weighted ? weights[(size_t)gid * regions + r] : 1.0f / (float)regions) *
+                       share;
+            }
+            total += wq * sum;
         }
     }
     out[gid] = total / (float)taps * c.w;
@@ -652,3 +628,4 @@ __kernel void region_shares(__global const float4 *points, __global const float4
         out[i] = total > 0.0f ? out[i] / total : 1.0f / (float)regions;
     }
 }
+

@@ -25,13 +25,12 @@ from .lookup import lookup_points, stack_visibility
 from .propagate import propagate
 from .raster import build_stack, rasterise_slabs
 from .sampling import light_samples, mirrored, region_corners, region_polygons
-from .stack import DEFINES, EMPTY, MAX_CROSSINGS, PADX, W, SliceStack, fit_stack, row_stride, slab_array, \
-    stack_array
+from .stack import BAND, DEFINES, EMPTY, MAX_CROSSINGS, SliceStack, fit_stack, slab_array, stack_array
 
-__all__ = ['DEFINES', 'EMPTY', 'PADX', 'W', 'LightFrame', 'SliceStack', 'Tuning', 'bake',
+__all__ = ['BAND', 'DEFINES', 'EMPTY', 'LightFrame', 'SliceStack', 'Tuning', 'bake',
            'build_stack', 'estimate_bytes', 'fit_stack', 'light_frame', 'light_samples',
            'lookup_points', 'polygon_form_factor', 'propagate', 'rasterise_slabs',
-           'rect_irradiance', 'region_polygons', 'region_shares', 'row_stride', 'slab_array',
+           'rect_irradiance', 'region_polygons', 'region_shares', 'slab_array',
            'stack_array', 'stack_visibility']
 
 SIZE_SETTING, SIZE_LABEL = 'slice_resolution', 'Slice Resolution'
@@ -53,9 +52,9 @@ TUNING = Tuning()
 
 
 def estimate_bytes(scene, settings, tuning=TUNING):
-    """Device bytes at most: a stack of square slices (visibility planes, one channel per
-    light region; slab intervals; occupancy bits) per area light when a partial refresh keeps
-    them between bakes, else one that the lights take in turn; plus the rasteriser's per-texel
+    """Device bytes at most: a stack of square slices (a visibility bit per texel and light
+    point; slab intervals; occupancy bits) per area light when a partial refresh keeps them
+    between bakes, else one that the lights take in turn; plus the rasteriser's per-texel
     scratch and its per-triangle records, or the free-space grid's while it is labelled,
     whichever is more."""
     areas = sum(light.kind == 'AREA' for light in scene.lights)
@@ -64,9 +63,9 @@ def estimate_bytes(scene, settings, tuning=TUNING):
     if SLICE_REFRESH[settings.slice_refresh] == 1:
         areas = 1
     res, count = settings.slice_resolution, settings.slice_count
-    plane = res * res
-    stack = count * (4 * settings.light_regions ** 2 * res * row_stride(res) + 8 * plane +
-                     4 * res * -(-res // 32))
+    plane, words = res * res, -(-res // 32)
+    points = max(settings.rays, settings.light_regions ** 2)  # GRID: a point a region at least
+    stack = count * (4 * points * res * words + 8 * plane + 4 * (res + -(-res // BAND)) * words)
     scratch = max(4 * plane * (1 + MAX_CROSSINGS) + 64 * len(scene.triangles),
                   reach.estimate_bytes(tuning.reach_voxels) + 36 * len(scene.triangles))
     receivers = 32 * len(scene.receiver_points)  # the lookup's coordinates and output
@@ -258,8 +257,9 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     if outside.any():
         warnings.append(f"{int(outside.sum())} receivers lie outside area light {name}'s "
                         "slices; they read its nearest edge")
-    shaded = stack_visibility(queue, program, stack, coords, irradiance[lit],
-                              settings.shadow_filter, shares)
+    shaded = stack_visibility(queue, program, stack, coords,
+                              (probe, normals[lit] @ np.stack([frame.u, frame.v, frame.n]).T),
+                              irradiance[lit], settings.shadow_filter, shares)
     result.colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
     if SLICE_REFRESH[settings.slice_refresh] == 1:  # no later partial refresh reads it:
         kept.items.pop(index).release()             # the next light takes its buffers

@@ -5,7 +5,7 @@ import numpy as np
 import pyopencl as cl
 
 from ..clctx import padded, upload, LOCAL_SIZE
-from .stack import EMPTY, MAX_CROSSINGS, SliceStack, fit_stack
+from .stack import BAND, EMPTY, MAX_CROSSINGS, SliceStack, fit_stack
 
 
 def _slab_buffers(queue, program, pool, light_tris, depths, origin, texel, dims, slab_stride=1,
@@ -139,7 +139,9 @@ def build_stack(queue, program, pool, frame, light_tris, lit_points, slice_count
     partial = reuse and stride > 1 and old.vis is not None
     zr = None
     if reuse:  # the buffers are the right size: keep them (no allocation, no page faults)
-        stack.vis, stack.regions, stack.occupancy, zr = old.vis, old.regions, old.occupancy, old.zrange
+        stack.vis, stack.regions, stack.starts = old.vis, old.regions, old.starts
+        stack.samples = old.samples
+        stack.occupancy, zr = old.occupancy, old.zrange
         old.vis = old.occupancy = old.zrange = None
     if not partial:
         stride, phase = 1, 0
@@ -158,11 +160,15 @@ def occupancy_bits(queue, program, stack, stride=1, phase=0, always=False):
     if isinstance(stack.zrange, np.ndarray):
         stack.zrange = upload(ctx, np.asarray(stack.zrange, np.float32))
     words = s_count * ny * (-(-nx // 32))
+    bands = s_count * -(-ny // BAND) * (-(-nx // 32))
     if stack.occupancy is None:
-        stack.occupancy = pool.buffer(ctx, 4 * words)
+        stack.occupancy = pool.buffer(ctx, 4 * (words + bands))
         stride, phase = 1, 0
     elif not always:
         return
     program.occupancy(queue, padded(words), (LOCAL_SIZE,), stack.zrange, np.int32(nx),
                       np.int32(ny), np.int32(s_count), np.int32(stride),
                       np.int32(phase % stride), stack.occupancy)
+    program.occupancy_bands(queue, padded(bands), (LOCAL_SIZE,), stack.occupancy, np.int32(nx),
+                            np.int32(ny), np.int32(s_count), np.int32(stride),
+                            np.int32(phase % stride))

@@ -4,46 +4,54 @@ the regions' polygons (for each receiver's share of the light from each)."""
 import numpy as np
 
 
-def light_samples(frame, stack, per_region, grid, slice_index, pattern):
-    """(grid*grid*per_region, 2) float32 stratified points on the light, in the stack's texel
-    units, region-major: region (gx, gy) of a grid x grid split of the light's parameter
-    square gets per_region points. An array of slice indices gives one such set per index
-    (shape index.shape + (grid*grid*per_region, 2)).
+def light_samples(frame, stack, count, grid, pattern):
+    """The points every texel's rays aim at, the same for every slice (each is a bit plane
+    of the stack: propagate): ((K, 2) float32 in the stack's texel units, (grid^2 + 1,) int
+    start of each region's points), region-major over a grid x grid split of the light's
+    parameter square.
 
-    Within a region: Hammersley points ((k + 1/2)/R, radical inverse of k), shifted per slice
-    by a fixed irrational step (toroidally within the region), so successive slices use
-    different but fixed points: deterministic (no flicker), and the slices' blurs do not stack
-    up aligned. The square maps to the parallelogram of the light's axes; disks go through
-    Shirley's concentric map, which keeps areas, so regions stay equal in area.
-    ``pattern='GRID'`` instead puts the points on a regular grid of ceil(sqrt(R)) columns,
-    the same for every slice (the talk's block of rays).
+    'HAMMERSLEY': the K = ``count`` points of the 2-D Hammersley set ((k + 1/2)/K, radical
+    inverse of k + 1/(2K)) over the whole light, each then sorted into its region: a (0, m, 2)
+    net in base 2, so every point has a column and a row of the light of its own (a shadow
+    edge along either axis steps K times across its penumbra, not grid x points-per-region
+    times) and, for a K and a grid of powers of two, every region holds the same number.
+    'GRID' instead puts ceil(K / grid^2) points on a regular grid in each region (the talk's
+    block of rays). The square maps to the parallelogram of the light's axes; disks go
+    through Shirley's concentric map, which keeps areas.
     """
-    k = np.arange(per_region)
-    index = np.asarray(slice_index, np.float64)
     if pattern == 'GRID':
+        per_region = max(1, -(-int(count) // (grid * grid)))
         cols = int(np.ceil(np.sqrt(per_region)))
         rows = -(-per_region // cols)
+        k = np.arange(per_region)
         xi = np.stack([(k % cols + 0.5) / cols, (k // cols + 0.5) / rows], axis=1)
-        xi = np.broadcast_to(xi, index.shape + xi.shape)
+        gy, gx = np.divmod(np.arange(grid * grid), grid)
+        cell = np.stack([gx, gy], axis=1)[:, None, :]
+        unit = ((cell + xi[None]) / grid).reshape(-1, 2)
+        starts = per_region * np.arange(grid * grid + 1)
     else:
+        count = max(1, int(count))
+        k = np.arange(count)
         bits = k.astype(np.uint32)
-        rad = np.zeros(per_region)
+        rad = np.zeros(count)
         scale = 0.5
         while bits.any():
             rad += scale * (bits & 1)
             bits >>= 1
             scale *= 0.5
-        xi = np.stack([(k + 0.5) / per_region, rad + 0.5 / per_region], axis=1)
-        xi = (xi + index[..., None, None] * np.array([0.7548776662466927, 0.5698402909980532])) % 1.0
-    gy, gx = np.divmod(np.arange(grid * grid), grid)
-    cell = np.stack([gx, gy], axis=1)[:, None, :]
-    p = 2 * ((cell + xi[..., None, :, :]) / grid).reshape(index.shape + (-1, 2)) - 1
+        unit = np.stack([(k + 0.5) / count, rad + 0.5 / count], axis=1)
+        cell = np.minimum((unit * grid).astype(int), grid - 1)
+        region = cell[:, 0] + grid * cell[:, 1]
+        order = np.argsort(region, kind='stable')
+        unit = unit[order]
+        starts = np.concatenate([[0], np.cumsum(np.bincount(region, minlength=grid * grid))])
+    p = 2 * unit - 1
     if frame.disk:
         p = concentric(p)
     # Light space of centre + p0 * axis0 + p1 * axis1: the axes' (u, v) components.
     axes_uv = np.stack([frame.axes @ frame.u, frame.axes @ frame.v], axis=1)  # (2, 2)
     uv = p @ axes_uv  # the centre is the light-space origin
-    return ((uv - stack.origin) / stack.texel).astype(np.float32)
+    return ((uv - stack.origin) / stack.texel).astype(np.float32), starts.astype(np.int32)
 
 
 def concentric(p):

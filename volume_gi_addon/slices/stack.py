@@ -11,9 +11,8 @@ from .area_light import LightFrame
 
 EMPTY = 1e30  # zmin of a texel with nothing in its slab (zmax is -EMPTY)
 MAX_CROSSINGS = 16  # surfaces kept per texel column for inside/outside (more: ignored)
-W = 16  # texels of a row per propagate work-item: one float16 (cl/slices.cl checks it)
-PADX = 16  # replicated edge columns on each side of a stored visibility row
-DEFINES = {'EMPTY_Z': f'{EMPTY:g}f', 'MAX_CROSSINGS': MAX_CROSSINGS, 'W': W, 'PADX': PADX}
+BAND = 8  # rows of texels per band bit of the occupancy (segment_blocked's coarse walk)
+DEFINES = {'EMPTY_Z': f'{EMPTY:g}f', 'MAX_CROSSINGS': MAX_CROSSINGS, 'BAND': BAND}
 
 
 @dataclass
@@ -27,9 +26,10 @@ class SliceStack:
     zrange:  the (zmin, zmax) of the occluders in each slab per texel, (EMPTY, -EMPTY) where
              there are none (slab 0 always): an (S, ny, nx, 2) float32 host array, or the device
              buffer of one (what ``build_stack`` makes; ``slab_array`` reads it back)
-    vis:     device buffer of S*C planes of visibility in [0, 1] (C = regions^2 channels, one
-             per part of the light), each ny rows of ``row_stride`` float32 with the texels at
-             PADX.. (see cl/slices.cl), or None before propagate; ``stack_array`` reads it
+    vis:     device buffer of S*K bit planes (K points on the light, region-major, ``starts``):
+             each ny rows of ceil(nx / 32) uint32, bit i % 32 of word i // 32 the visibility
+             of that point from texel i (see cl/slices.cl), or None before propagate;
+             ``stack_array`` reads it
     """
 
     frame: LightFrame
@@ -40,17 +40,16 @@ class SliceStack:
     zrange: object
     vis: object = None
     crosses_light: bool = False  # some occluder pierces the light's plane inside its footprint
-    regions: int = 1  # the light is split into regions x regions parts, a channel each
-    occupancy: object = None  # device bits, one per texel per slab: occupied (propagate makes it)
+    regions: int = 1  # the light is split into regions x regions parts, weighed at the lookup
+    starts: object = None  # (regions^2 + 1,) first light point of each region (propagate)
+    samples: object = None  # (K, 2) the light points, texel units (propagate)
+    occupancy: object = None  # device bits, per slab one per texel (occupied), then one per
+    #                           column of BAND rows (propagate makes them)
     pool: object = None  # the BufferPool its device buffers come from and go back to
 
     @property
     def delta(self):
         return float(self.depths[1] - self.depths[0])
-
-    @property
-    def row_stride(self):
-        return row_stride(self.dims[0])
 
     def texel_coords(self, light_points):
         """(N, 3) light-space points -> (N, 3) float32 (x, y, slice) as the lookup kernel reads
@@ -68,12 +67,6 @@ class SliceStack:
             if isinstance(buf, cl.MemoryObjectHolder):
                 self.pool.recycle(buf)
                 setattr(self, name, None)
-
-
-def row_stride(nx):
-    """Floats per stored row of a visibility plane: the texels rounded up to whole W-blocks,
-    and PADX replicated edge columns on each side (cl/slices.cl)."""
-    return PADX + W * (-(-int(nx) // W)) + PADX
 
 
 def fit_stack(frame, light_tris, lit_points, slice_count, slice_res):
@@ -116,10 +109,11 @@ def slab_array(queue, stack):
 
 
 def stack_array(queue, stack):
-    """The stack's visibility as an (S, C, ny, nx) float32 host array, C = regions^2
-    channels (tests, debugging)."""
+    """The stack's visibility as an (S, K, ny, nx) bool host array, K = its light points,
+    region-major (``stack.starts``; tests, debugging)."""
     nx, ny = stack.dims
-    c = stack.regions ** 2
-    out = np.empty((len(stack.depths), c, ny, stack.row_stride), np.float32)
+    words = -(-nx // 32)
+    out = np.empty((len(stack.depths), stack.starts[-1], ny, words), np.uint32)
     cl.enqueue_copy(queue, out, stack.vis)
-    return np.ascontiguousarray(out[..., PADX:PADX + nx])
+    bits = (out[..., None] >> np.arange(32, dtype=np.uint32)) & 1
+    return bits.reshape(out.shape[:3] + (32 * words,))[..., :nx].astype(bool)
