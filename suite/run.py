@@ -37,7 +37,8 @@ SWEEPS = {
     'SKY': [dict(resolution=r) for r in (64, 96, 128, 192)] + [dict(resolution=128, cones=32)] +
            [dict(sky_model='CONES', cones=9, resolution=r) for r in (64, 128, 192)],
     'SLICES': [dict(slice_count=c, slice_resolution=r)
-               for c, r in ((16, 128), (32, 256), (64, 256), (64, 512))],
+               for c, r in ((16, 128), (32, 256), (64, 256), (64, 512))] +
+              [dict(rays=n) for n in (16, 64)],
     'VIEW_VOLUME': [dict(view_resolution=r, view_slice_count=s)
                     for r, s in ((80, 8), (160, 16), (320, 32))],
 }
