@@ -5,7 +5,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ..volume_gi_addon import BakeSettings
-from ..volume_gi_addon.settings import LIMITS
+from ..volume_gi_addon.settings import LIMITS, MAX_SHADOW_FILTER
 
 # The engine's defaults are the one source: a property here only adds UI limits and text.
 DEFAULT = BakeSettings()
@@ -143,7 +143,7 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         name="Shadow Filter",
         description="Box filter over this many texels when reading the slices: hides texel "
                     "steps along hard shadow edges, softens contact shadows",
-        default=DEFAULT.shadow_filter, min=0.0, soft_max=4.0,
+        default=DEFAULT.shadow_filter, min=0.0, max=MAX_SHADOW_FILTER, soft_max=4.0,
     )
     slice_refresh: EnumProperty(
         name="Preview Refresh",

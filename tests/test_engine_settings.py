@@ -388,3 +388,14 @@ def test_every_setting_has_a_check():
 def test_setting_changes_the_bake_as_it_promises(name):
     assert name in CHECKS, f"BakeSettings.{name} has no check in this file"
     CHECKS[name]()
+
+
+@pytest.mark.parametrize('change,message', [
+    (dict(rays=0), 'Rays 0 is outside 1..256'), (dict(rays=257), 'Rays 257 is outside 1..256'),
+    (dict(shadow_filter=-1.0), 'shadow filter 0 to 14'),
+    (dict(shadow_filter=14.5), 'shadow filter 0 to 14'),
+    (dict(light_regions=5), 'Light regions 5 is outside 1..4')])
+def test_out_of_range_slice_settings_are_refused_with_their_range(change, message):
+    with pytest.raises(VolumeGIError, match=message):
+        BakeSettings(method='SLICES', **change)
+    BakeSettings(method='SLICES', rays=256, shadow_filter=14.0)  # the ends are allowed

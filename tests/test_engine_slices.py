@@ -175,7 +175,7 @@ def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
     above = np.einsum('pkd,pd->pk', on_light[None] - at_t[:, None], up) > 0
     partial = (above.sum(axis=1) > 0) & (above.sum(axis=1) < len(samples))
     assert partial.mean() > 0.3  # measured 0.62 and 0.54: the horizon test matters for many
-    for blur in (0.0, 1.5):
+    for blur in (0.0, 1.5, 6.0):
         looked = slices.stack_visibility(e.queue, program(), stack, coords, receivers, blur=blur)
         ref.compare(f'slices_lookup_{blur}', looked,
                     ref.receivers_lookup(got, coords, stack.starts, samples, at_t, up, blur),

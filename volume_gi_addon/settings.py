@@ -10,6 +10,7 @@ RAY_PATTERNS = ('HAMMERSLEY', 'GRID')
 SLICE_REFRESH = {'ALL': 1, 'HALF': 2, 'QUARTER': 4}  # share of the slices each bake redoes
 VIEW_FILTERS = ('NONE', 'SPLAT')
 VIEW_OUTSIDE = ('EXACT', 'CLAMP')
+MAX_SHADOW_FILTER = 14.0  # texels (cl/slices.cl SPAN: the texels a lookup's filter may touch)
 # Inclusive bounds of the integer settings that size a bake: validation, the memory check's
 # search for a size that fits, and the Blender properties all read them here.
 LIMITS = {'resolution': (8, 1024), 'steps': (1, 10), 'slice_count': (2, 512),
@@ -95,9 +96,9 @@ class BakeSettings:
                                     f"{getattr(self, name)} is outside {low}..{high}")
         if self.sky_model not in SKY_MODELS:
             raise VolumeGIError(f"Sky model must be one of {', '.join(SKY_MODELS)}")
-        if self.ray_pattern not in RAY_PATTERNS or self.shadow_filter < 0:
+        if self.ray_pattern not in RAY_PATTERNS or not 0 <= self.shadow_filter <= MAX_SHADOW_FILTER:
             raise VolumeGIError(f"Ray pattern must be one of {', '.join(RAY_PATTERNS)} and the "
-                                "shadow filter not negative")
+                                f"shadow filter 0 to {MAX_SHADOW_FILTER} texels")
         if self.slice_refresh not in SLICE_REFRESH:
             raise VolumeGIError(f"Slice refresh must be one of {', '.join(SLICE_REFRESH)}")
         if self.view_filter not in VIEW_FILTERS or self.view_outside not in VIEW_OUTSIDE:

@@ -487,19 +487,42 @@ __kernel void propagate(__global uint *vis, __global const float2 *zrange,
     }
 }
 
-/* Trilinear read of the stack at coords[gid] = (centre-based texel x, y, slice index),
- * clamped to the stack (receivers are fitted inside it): at each of the 8 texels around it
- * the share of each region's points seen among those above the receiver's horizon (region
- * r: points starts[r] .. starts[r+1]-1; one with none above reads all its points, one with
- * none at all all the light's), summed over the regions with the receiver's weights
+/* The weights one axis of a lookup gives the texels base .. base + span - 1 (span <= SPAN):
+ * the mean of the linear weights of taps at g - blur/2 and g + blur/2 (one tap at g when
+ * blur is 0), each clamped to the n texels. */
+#define SPAN 16 /* texels an axis can touch: settings.MAX_SHADOW_FILTER + 2 */
+inline int axis_weights(float g, float blur, int n, float *wt, int *span)
+{
+    int taps = blur > 0.0f ? 2 : 1;
+    float lo_g = clamp(g - 0.5f * blur * (float)(taps - 1), 0.0f, (float)(n - 1));
+    int base = min((int)lo_g, n - 1);
+    *span = 0;
+    for (int k = 0; k < SPAN; ++k) wt[k] = 0.0f;
+    for (int t = 0; t < taps; ++t) {
+        float x = clamp(g + (t ? 0.5f : -0.5f) * blur * (float)(taps - 1), 0.0f, (float)(n - 1));
+        int i0 = min((int)x, n - 1), i1 = min(i0 + 1, n - 1);
+        float fr = x - (float)i0;
+        wt[i0 - base] += (1.0f - fr) / (float)taps;
+        wt[i1 - base] += fr / (float)taps;
+        *span = max(*span, i1 - base + 1);
+    }
+    return base;
+}
+
+/* Visibility of the stack at coords[gid] = (centre-based texel x, y, slice index), clamped to
+ * the stack (receivers are fitted inside it): trilinear, and with blur > 0 the mean of four
+ * such reads at (+-blur/2, +-blur/2) texels, a box filter of that width on top of the
+ * bilinear one, which hides the texel steps of hard shadow edges; each texel the reads touch
+ * is read once, with the sum of its weights (the filter is separable). At a texel: the share
+ * of each region's points seen among those above the receiver's horizon (region r: points
+ * starts[r] .. starts[r+1]-1; one with none above reads all its points, one with none at
+ * all all the light's), summed over the regions with the receiver's weights
  * (weights[gid * regions + r]: the region's share of the light the receiver gets, itself
  * clipped to its horizon; weighted = 0: equal shares); times coords[gid].w (its
  * irradiance). A point below the horizon gives the receiver nothing whether seen or not:
- * counted, it read a wall's face under a light the wall splits half dark where the light
+ * counted, it read a wall's face under a light the wall splits 40 % dark where the light
  * inside the wall is hidden. at[gid], up[gid]: the receiver and its normal in light space,
- * texel units (light points at depth 0). blur > 0: average four lookups at
- * (+-blur/2, +-blur/2) texels, a box filter of that width on top of the bilinear one, which
- * hides the texel steps of hard shadow edges. */
+ * texel units (light points at depth 0). */
 #define MAX_POINTS 256 /* settings.LIMITS['rays'] */
 __kernel void lookup(__global const uint *vis, __global const float4 *coords, int n, int nx,
                      int ny, int ns, __global const int *starts, __global const float2 *samples,
@@ -520,44 +543,44 @@ __kernel void lookup(__global const uint *vis, __global const float4 *coords, in
     for (int k = 0; k < points; k += 32) above[k >> 5] = 0u;
     for (int k = 0; k < points; ++k)
         if (dot((float3)(samples[k], 0.0f) - x, N) > 0.0f) above[k >> 5] |= 1u << (k & 31);
-    int taps = blur > 0.0f ? 4 : 1;
+    float wx[SPAN], wy[SPAN];
+    int span_x, span_y;
+    int bx = axis_weights(c.x, blur, nx, wx, &span_x);
+    int by = axis_weights(c.y, blur, ny, wy, &span_y);
     float total = 0.0f;
-    for (int t = 0; t < taps; ++t) {
-        float2 g = c.xy;
-        if (taps > 1) g += (float2)((t & 1) ? 0.5f : -0.5f, (t & 2) ? 0.5f : -0.5f) * blur;
-        g = clamp(g, (float2)(0.0f), (float2)((float)(nx - 1), (float)(ny - 1)));
-        int2 i0 = min(convert_int2(g), (int2)(nx - 1, ny - 1));
-        int2 i1 = min(i0 + 1, (int2)(nx - 1, ny - 1));
-        float2 f = g - convert_float2(i0);
-        for (int q = 0; q < 8; ++q) {
-            int2 ij = (int2)((q & 1) ? i1.x : i0.x, (q & 2) ? i1.y : i0.y);
-            float wq = ((q & 1) ? f.x : 1.0f - f.x) * ((q & 2) ? f.y : 1.0f - f.y) *
-                       ((q & 4) ? fz : 1.0f - fz);
-            if (wq <= 0.0f) continue;
-            __global const uint *p = vis + (size_t)((q & 4) ? s1 : s0) * points * plane +
-                                     ij.y * words + (ij.x >> 5);
-            int b = ij.x & 31;
-            float sum = 0.0f;
-            for (int r = 0; r < regions; ++r) {
-                int k0 = starts[r], k1 = starts[r + 1];
-                if (k0 == k1) { k0 = 0; k1 = points; }
-                int seen = 0, seen_above = 0, count_above = 0;
-                for (int k = k0; k < k1; ++k) {
-                    int bit = (p[(size_t)k * plane] >> b) & 1u;
-                    int a = (above[k >> 5] >> (k & 31)) & 1u;
-                    seen += bit;
-                    seen_above += bit & a;
-                    count_above += a;
+    for (int q = 0; q < 2; ++q) {
+        float wz = q ? fz : 1.0f - fz;
+        if (wz <= 0.0f) continue;
+        __global const uint *slice = vis + (size_t)(q ? s1 : s0) * points * plane;
+        for (int iy = 0; iy < span_y; ++iy) {
+            for (int ix = 0; ix < span_x; ++ix) {
+                float wq = wz * wy[iy] * wx[ix];
+                if (wq <= 0.0f) continue;
+                int tx = bx + ix;
+                __global const uint *p = slice + (by + iy) * words + (tx >> 5);
+                int b = tx & 31;
+                float sum = 0.0f;
+                for (int r = 0; r < regions; ++r) {
+                    int k0 = starts[r], k1 = starts[r + 1];
+                    if (k0 == k1) { k0 = 0; k1 = points; }
+                    int seen = 0, seen_above = 0, count_above = 0;
+                    for (int k = k0; k < k1; ++k) {
+                        int bit = (p[(size_t)k * plane] >> b) & 1u;
+                        int a = (above[k >> 5] >> (k & 31)) & 1u;
+                        seen += bit;
+                        seen_above += bit & a;
+                        count_above += a;
+                    }
+                    float share = count_above ? (float)seen_above / (float)count_above
+                                              : (float)seen / (float)(k1 - k0);
+                    sum += (weighted ? weights[(size_t)gid * regions + r]
+                                     : 1.0f / (float)regions) * share;
                 }
-                float share = count_above ? (float)seen_above / (float)count_above
-                                          : (float)seen / (float)(k1 - k0);
-                sum += (weighted ? weights[(size_t)gid * regions + r] : 1.0f / (float)regions) *
-                       share;
+                total += wq * sum;
             }
-            total += wq * sum;
         }
     }
-    out[gid] = total / (float)taps * c.w;
+    out[gid] = total * c.w;
 }
 
 /* Each receiver's share of the light from each region: Lambert's form factor of each region
