@@ -369,7 +369,8 @@ def propagate_slice(prev, zrange, samples, s, w_s, delta):
 
     Every ray toward point k: blocked (segment_blocked) -> False, else point k's bit of slice
     s-1 at the texel below or above its landing point in each axis, chosen by the kernel's
-    hash of (32-texel word, row, point, slice) in proportion to the linear weights; a texel
+    hash of (32-texel word, row or its mirror image, point, slice) in proportion to the linear
+    weights (the mirrored row's draw flipped); a texel
     whose slice point lies inside an occluder is False for every point."""
     points, ny, nx = prev.shape
     words = -(-nx // 32)
@@ -383,10 +384,12 @@ def propagate_slice(prev, zrange, samples, s, w_s, delta):
     for k, y in enumerate(samples):
         b = a + (y - a) * f
         with np.errstate(over='ignore'):
-            seed = ((i // 32 + words * (j + ny * (k + points * s))).astype(np.uint32) *
+            row = np.minimum(j, ny - 1 - j)
+            seed = ((i // 32 + words * (row + ny * (k + points * s))).astype(np.uint32) *
                     np.uint32(747796405) + np.uint32(2891336453))
         h = mix_bits(seed)
         xi_x, xi_y = (h & 0xffff) / 65536.0, (h >> 16) / 65536.0
+        xi_y = np.where(j > ny - 1 - j, 1.0 - xi_y, xi_y)
         tx = np.clip(np.floor(b[:, 0] - 0.5 + 1.0 - xi_x), 0, nx - 1).astype(int)
         gy = np.clip(b[:, 1] - 0.5, 0, ny - 1)
         ty = np.minimum(np.floor(gy) + (xi_y < gy - np.floor(gy)), ny - 1).astype(int)

@@ -9,10 +9,11 @@ from blender_scenes import box_under_area_light, read_color
 from tools.cycles import bake_diffuse_direct
 
 # Measured (2026-12, defaults 64 slices x 256 texels, 32 light points in 4 x 4 regions, each
-# region's points weighted by the light it gives the receiver): relative RMSE 0.019 against
+# region's points weighted by the light it gives the receiver): relative RMSE 0.017 against
 # Cycles at 256 samples on this scene (most of the floor is unshadowed and exact); in the
-# shade the visibility is within 0.041 (mean, most of it a +0.03 bias: the stack is read 2
-# texels up the normal) and 0.123 (max) of a ray-traced one. Before a bit per light point
+# shade the visibility is within 0.036 (mean, most of it a +0.02-0.03 bias: the stack is read
+# 2 texels up the normal) and 0.113 (max) of a ray-traced one (0.041 and 0.123 with another
+# draw of the rounding hash). Before a bit per light point
 # replaced a share of the light per region (docs/design.md, Irradiance slices) it was 0.013,
 # 0.031 and 0.053: this scene, outside the suite, shows the bits' sampling noise (each ray
 # rounds its landing point at random, slab after slab), which 64 points bring to a max of

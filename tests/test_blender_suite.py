@@ -15,14 +15,14 @@ CASES = [
     ('window_room', 'SKY', dict(resolution=64), 0.0321 * 1.03, 0.0651 * 1.03),
     # (an environment image for a world: its colour per direction)
     ('gradient_sky', 'SKY', dict(resolution=64), 0.1509 * 1.03, 0.3651 * 1.03),
-    ('resting_objects', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.1129 * 1.03,
-     0.1345 * 1.03),
-    ('ceiling_light_box', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.0592 * 1.03,
-     0.0884 * 1.03),
+    ('resting_objects', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.1119 * 1.03,
+     0.1287 * 1.03),
+    ('ceiling_light_box', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.0588 * 1.03,
+     0.0897 * 1.03),
     # (a wall through the light: 0.82 at the default settings while each texel kept a share
     # of the light per region, which the wall cut again at every slab)
     ('light_crossing_wall', 'SLICES', dict(slice_count=16, slice_resolution=128),
-     0.0830 * 1.03, 0.0426 * 1.03),
+     0.0827 * 1.03, 0.0406 * 1.03),
     # (1,000 lights: past where the exact sum is cheaper, so the volume is what is measured)
     ('points_1000', 'VIEW_VOLUME', dict(view_resolution=80, view_slice_count=8), 0.0997 * 1.03,
      0.2022 * 1.03),

@@ -205,7 +205,7 @@ def shadow_error(case, **settings):
 
 def check_slice_count():
     # Receivers read about a slice above themselves: more slices, contact shadows start
-    # closer to the contact (measured 0.79 at 2 slices, 0.065 at 3, 0.036 at 64; from about
+    # closer to the contact (measured 0.79 at 2 slices, 0.065 at 3, 0.022 at 64; from about
     # 8 slices on the bits' sampling noise, a few hundredths here, hides the gain).
     assert shadow_error(CONTACT, slice_count=64, slice_resolution=128) < \
         0.7 * shadow_error(CONTACT, slice_count=3, slice_resolution=128)
@@ -217,16 +217,17 @@ def check_slice_resolution():
 
 
 def check_rays():
-    # More rays, a smoother and truer penumbra (measured 0.074 with 1 ray, 0.022 with 16).
+    # More rays, a smoother and truer penumbra (measured 0.11 with 1 ray, 0.019 with 16).
     assert shadow_error(SOFT, rays=16, light_regions=1) < 0.8 * shadow_error(SOFT, rays=1,
                                                                               light_regions=1)
 
 
 def check_light_regions():
     # One region weighs every point of a wide light alike; regions weigh them by the light
-    # each part gives the receiver (measured 0.022 with one, 0.011 with 2 x 2).
-    assert shadow_error(SOFT, light_regions=2, rays=16) < 0.8 * shadow_error(SOFT, light_regions=1,
-                                                                              rays=16)
+    # each part gives the receiver (measured at 32 points 0.026 with one, 0.0095 with 2 x 2;
+    # at 16 points the bits' sampling noise nearly hides it: 0.019 and 0.015).
+    assert shadow_error(SOFT, light_regions=2, rays=32) < 0.6 * shadow_error(SOFT, light_regions=1,
+                                                                              rays=32)
 
 
 def check_ray_pattern():

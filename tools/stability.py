@@ -195,17 +195,16 @@ def scale_invariance(engine):
 def mirrored(engine):
     """Every method: the scene mirrored in x (its triangles' winding reversed with it, as
     the engine gets it before the capture rewinds it) bakes the same at the mirrored
-    receivers. Two known failures, each a sampling error that a mirror draws anew. The
-    sky's cones are a fixed spiral in each receiver's frame, which a mirror turns the other
-    way round (0.115 at 16 cones, 0.037 at 64, 0.009 at 256). The slices' light space turns
-    over with the light, so their rows run the other way and each ray rounds its landing
-    point by another draw of the hash (cl/slices.cl propagate): 0.12 of the peak at the
-    worst of 225 floor receivers, the bits' own noise (it was 1e-6 while each texel kept a
-    share of the light per region, read bilinearly)."""
+    receivers. The sky's cones are a fixed spiral in each receiver's frame, which a mirror
+    turns the other way round, so the sky differs by its cones' sampling error (a known
+    failure: 0.115 at 16 cones, 0.037 at 64, 0.009 at 256). The slices' light space turns
+    over with the light (its rows run the other way); their rounding draws are the same for
+    a row and its mirror image, flipped (cl/slices.cl propagate), so what is left is float
+    rounding of where the rays land (8e-4 of the peak at the worst receiver; 0.12 with a
+    draw per row)."""
     worst = _unchanged_under(engine, [(np.diag([-1.0, 1.0, 1.0]), 1.0)])
     return [Row('mirrored scene', _method_name(method), value, 1e-3,
-                "largest difference from the unmirrored bake, of its peak",
-                method in ('SKY', 'SLICES'))
+                "largest difference from the unmirrored bake, of its peak", method == 'SKY')
             for method, value in worst.items()]
 
 

@@ -453,10 +453,14 @@ __kernel void propagate(__global uint *vis, __global const float2 *zrange,
         uint bits = 0u;
         if (open) {
             float2 y = samples[k];
-            uint h = mix_bits((uint)(w + words * (j + ny * (k + points * s))) * 747796405u +
-                              2891336453u);
+            /* One draw for rows j and ny-1-j, the row's flipped: a light mirrored with the
+             * scene keeps its u and turns its v over (rows run the other way), and the bake
+             * stays the same to rounding. */
+            uint h = mix_bits((uint)(w + words * (min(j, ny - 1 - j) + ny * (k + points * s))) *
+                              747796405u + 2891336453u);
             float xi_x = (float)(h & 0xffffu) * (1.0f / 65536.0f);
             float xi_y = (float)(h >> 16) * (1.0f / 65536.0f);
+            if (j > ny - 1 - j) xi_y = 1.0f - xi_y;
             float A = a0 + (y.x - a0) * f - 0.5f + (1.0f - xi_x);
             float gy = clamp(ay + (y.y - ay) * f - 0.5f, 0.0f, (float)(ny - 1));
             int jy = min((int)gy + (xi_y < gy - floor(gy) ? 1 : 0), ny - 1);
