@@ -65,12 +65,21 @@ inline bool box_any(__global const uint *occ, int words, int x0, int y0, int x1,
  * holds an occupied texel, then the columns such a row spans, so a long ray (the slices next
  * to the light) crosses empty space a band at a time. Texels outside the grid hold nothing. */
 inline bool segment_blocked(__global const float2 *zr, __global const uint *occ_s,
-                            __global const uint *band_s, int nx, int ny, float2 a, float2 b,
-                            float w_s, float delta)
+                            __global const uint *band_s, __global const uint *proj_s, int nx,
+                            int ny, float2 a, float2 b, float w_s, float delta)
 {
     float2 d = b - a;
     float tol = DEPTH_TOL * delta;
     int words = (nx + 31) / 32;
+    /* No occupied texel in the segment's columns, or in its rows, anywhere in the slab: it
+     * meets nothing (a long ray beside a wall that runs along the rows or the columns). */
+    int cx0 = max((int)floor(fmin(a.x, b.x) - 1e-4f), 0);
+    int cx1 = min((int)floor(fmax(a.x, b.x) + 1e-4f), nx - 1);
+    int cy0 = max((int)floor(fmin(a.y, b.y) - 1e-4f), 0);
+    int cy1 = min((int)floor(fmax(a.y, b.y) + 1e-4f), ny - 1);
+    if (cx0 > cx1 || cy0 > cy1 || !box_any(proj_s, words, cx0, 0, cx1, 0) ||
+        !box_any(proj_s + words, (ny + 31) / 32, cy0, 0, cy1, 0))
+        return false;
     int ca = (int)floor(a.x), ra = (int)floor(a.y);
     /* The texel the ray starts in first: in a slab full of surface (a floor on the slice
      * plane, the inside of a solid) that settles it at once. */
@@ -128,6 +137,35 @@ __kernel void occupancy(__global const float2 *zrange, int nx, int ny, int s_cou
             bits |= (z[2 * b] <= z[2 * b + 1] ? 1u : 0u) << b;
     }
     occ[gid] = bits;
+}
+
+/* Per slab, its column bits (bit i: texel column i holds an occupied texel; words) and row
+ * bits (bit j: row j does; ceil(ny / 32) words), stored after the band bits, (S, words +
+ * ceil(ny / 32)); one work-item per slab. */
+__kernel void occupancy_projections(__global uint *occ, int nx, int ny, int s_count,
+                                    int slab_stride, int slab_phase)
+{
+    int s = get_global_id(0);
+    if (s >= s_count || s % slab_stride != slab_phase) return;
+    int words = (nx + 31) / 32, nb = (ny + BAND - 1) / BAND, rwords = (ny + 31) / 32;
+    __global const uint *bands = occ + (size_t)s_count * ny * words + (size_t)s * nb * words;
+    __global const uint *rows = occ + (size_t)s * ny * words;
+    __global uint *proj = occ + (size_t)s_count * (ny + nb) * words +
+                          (size_t)s * (words + rwords);
+    for (int w = 0; w < words; ++w) {
+        uint bits = 0u;
+        for (int b = 0; b < nb; ++b) bits |= bands[b * words + w];
+        proj[w] = bits;
+    }
+    for (int q = 0; q < rwords; ++q) {
+        uint bits = 0u;
+        for (int r = 32 * q; r < min(32 * q + 32, ny); ++r) {
+            uint any = 0u;
+            for (int w = 0; w < words; ++w) any |= rows[r * words + w];
+            bits |= (any ? 1u : 0u) << (r - 32 * q);
+        }
+        proj[words + q] = bits;
+    }
 }
 
 /* Band bits of every slab: bit i of band b is set when texel column i holds an occupied
@@ -425,6 +463,8 @@ __kernel void propagate(__global uint *vis, __global const float2 *zrange,
     __global const uint *occ_s = occ + (size_t)s * ny * words;
     int bands = (ny + BAND - 1) / BAND;
     __global const uint *band_s = occ + (size_t)s_count * ny * words + (size_t)s * bands * words;
+    __global const uint *proj_s = occ + (size_t)s_count * (ny + bands) * words +
+                                  (size_t)s * (words + (ny + 31) / 32);
     float tol = DEPTH_TOL * delta;
     int lanes = min(nx - 32 * w, 32);
     float ay = (float)j + 0.5f;
@@ -483,7 +523,8 @@ __kernel void propagate(__global uint *vis, __global const float2 *zrange,
             for (uint todo = near & bits; todo; todo &= todo - 1) {
                 int l = 31 - clz(todo & -todo);
                 float2 a = (float2)((float)(32 * w + l) + 0.5f, ay);
-                if (segment_blocked(zr, occ_s, band_s, nx, ny, a, a + (y - a) * f, w_s, delta))
+                if (segment_blocked(zr, occ_s, band_s, proj_s, nx, ny, a, a + (y - a) * f, w_s,
+                                    delta))
                     bits &= ~(1u << l);
             }
         }

@@ -152,8 +152,10 @@ def build_stack(queue, program, pool, frame, light_tris, lit_points, slice_count
 
 
 def occupancy_bits(queue, program, stack, stride=1, phase=0, always=False):
-    """Upload a host zrange if need be, and make the slabs' occupancy bits (one per texel)
-    if there are none (or ``always``): slabs s % stride == phase only, when there were."""
+    """Upload a host zrange if need be, and make the slabs' occupancy bits (one per texel,
+    then one per column of BAND rows, then one per column and per row of the slab: the
+    coarser ones let a segment skip empty space) if there are none (or ``always``): slabs
+    s % stride == phase only, when there were."""
     ctx, pool = queue.context, stack.pool
     nx, ny = stack.dims
     s_count = len(stack.depths)
@@ -161,8 +163,9 @@ def occupancy_bits(queue, program, stack, stride=1, phase=0, always=False):
         stack.zrange = upload(ctx, np.asarray(stack.zrange, np.float32))
     words = s_count * ny * (-(-nx // 32))
     bands = s_count * -(-ny // BAND) * (-(-nx // 32))
+    projections = s_count * (-(-nx // 32) + -(-ny // 32))
     if stack.occupancy is None:
-        stack.occupancy = pool.buffer(ctx, 4 * (words + bands))
+        stack.occupancy = pool.buffer(ctx, 4 * (words + bands + projections))
         stride, phase = 1, 0
     elif not always:
         return
@@ -172,3 +175,6 @@ def occupancy_bits(queue, program, stack, stride=1, phase=0, always=False):
     program.occupancy_bands(queue, padded(bands), (LOCAL_SIZE,), stack.occupancy, np.int32(nx),
                             np.int32(ny), np.int32(s_count), np.int32(stride),
                             np.int32(phase % stride))
+    program.occupancy_projections(queue, padded(s_count), (LOCAL_SIZE,), stack.occupancy,
+                                  np.int32(nx), np.int32(ny), np.int32(s_count),
+                                  np.int32(stride), np.int32(phase % stride))
