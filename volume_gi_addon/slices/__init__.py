@@ -80,8 +80,9 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     """Direct light of every area light in ``scene.lights`` with irradiance-slice shadows.
 
     Each light gets ``settings.slice_count`` slices of at most ``slice_resolution`` squared
-    texels, ``rays`` rays per texel spread over ``light_regions`` squared parts of the light
-    (each with its own visibility channel), placed by ``ray_pattern``; the lookup is
+    texels, a visibility bit per texel for each of ``rays`` points on the light (placed by
+    ``ray_pattern``, sorted into ``light_regions`` squared parts that each receiver weighs by
+    the light they give it); the lookup is
     box-filtered over ``shadow_filter`` texels. The stacks are kept in
     ``engine.memory.kept('SLICES')``: with ``slice_refresh`` HALF or QUARTER a bake redoes
     only that share of each stack's slices (the next share next time), while the stack
