@@ -131,9 +131,15 @@ def test_slices_inside_a_solid_block_and_open_planes_do_not():
 # per 32-texel word), and far from it with sparse occupancy (most words have no lane near an
 # occluder); grids not a multiple of the 32-texel words, light samples off the grid (reads
 # clamped to its edge).
-@pytest.mark.parametrize('w_range,occupancy,nx,ny', [((0.3, 0.9), 0.15, 20, 14),
-                                                     ((2.0, 2.5), 0.02, 45, 30)])
-def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
+# The third: more than 32 points in uneven regions (3 x 3 of a 40-point net) and more than
+# 32 rows (two words of row bits).
+# The random slabs block some rays: the last slice sees within `seen` (measured 0.37, 0.89
+# and 0.67 of its bits set).
+@pytest.mark.parametrize('w_range,occupancy,nx,ny,rays,regions,seen',
+                         [((0.3, 0.9), 0.15, 20, 14, 8, 2, (0.2, 0.6)),
+                          ((2.0, 2.5), 0.02, 45, 30, 8, 2, (0.8, 0.97)),
+                          ((0.6, 1.4), 0.05, 37, 41, 40, 3, (0.5, 0.85))])
+def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny, rays, regions, seen):
     e = ref.engine()
     rng = np.random.default_rng(7)
     light = area_light((0.8, 0.5), (0, 0, 1.0), 10.0)
@@ -148,19 +154,18 @@ def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
     zr[1:, ..., 1] = np.where(occupied[1:], hi, -slices.EMPTY)
     stack = slices.SliceStack(frame, depths, np.array([-1.0, -0.7]), 0.1, (nx, ny), zr,
                               pool=e.memory.pool)
-    slices.propagate(e.queue, program(), stack, rays=8, regions=2, pattern='HAMMERSLEY')
+    slices.propagate(e.queue, program(), stack, rays=rays, regions=regions, pattern='HAMMERSLEY')
     got = slices.stack_array(e.queue, stack)
-    assert got.shape == (s_count, 8, ny, nx) and got[0].all()
-    samples = slices.light_samples(frame, stack, 8, 2, 'HAMMERSLEY')[0]
+    assert got.shape == (s_count, rays, ny, nx) and got[0].all()
+    samples = slices.light_samples(frame, stack, rays, regions, 'HAMMERSLEY')[0]
     for s in range(1, s_count):
         expected = ref.propagate_slice(got[s - 1], zr[s], samples, s, depths[s],
                                        depths[1] - depths[0])
         # Fed the kernel's own previous slice, so only one slice's rounding shows: a landing
         # point within float32 rounding of a texel edge, or of the hash's threshold, may take
-        # the other texel (measured: none of these 2 x 5 x 8 planes).
+        # the other texel (measured: 1 bit of 368,600 over these 15 slices).
         assert np.mean(got[s] != expected) <= 1e-3, f"slice {s}"
-    # The random slabs do block some rays (measured 0.39 and 0.88 of the bits seen).
-    assert 0.2 < got[-1].mean() < 0.95 if occupancy > 0.1 else 0.8 < got[-1].mean() < 0.97
+    assert seen[0] < got[-1].mean() < seen[1]
     coords = np.column_stack([rng.uniform(-1, nx, 50), rng.uniform(-1, ny, 50),
                               rng.uniform(-0.5, s_count, 50)]).astype(np.float32)
     # Receivers near the light (texel units, within 2 texels of its plane), facing every
@@ -174,13 +179,13 @@ def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny):
     on_light = np.column_stack([samples, np.zeros(len(samples))])
     above = np.einsum('pkd,pd->pk', on_light[None] - at_t[:, None], up) > 0
     partial = (above.sum(axis=1) > 0) & (above.sum(axis=1) < len(samples))
-    assert partial.mean() > 0.3  # measured 0.62 and 0.54: the horizon test matters for many
-    for blur in (0.0, 1.5, 6.0):
+    assert partial.mean() > 0.3  # measured 0.62, 0.54, 0.68: the horizon test matters for many
+    for blur in (0.0, 1.5, 6.0, 14.0):  # up to settings.MAX_SHADOW_FILTER
         looked = slices.stack_visibility(e.queue, program(), stack, coords, receivers, blur=blur)
         ref.compare(f'slices_lookup_{blur}', looked,
                     ref.receivers_lookup(got, coords, stack.starts, samples, at_t, up, blur),
                     max_abs=1e-5)
-    weights = rng.dirichlet(np.ones(4), 50).astype(np.float32)
+    weights = rng.dirichlet(np.ones(regions ** 2), 50).astype(np.float32)
     weighted = slices.stack_visibility(e.queue, program(), stack, coords, receivers,
                                        weights=weights)
     ref.compare('slices_lookup_weighted', weighted,
@@ -450,6 +455,12 @@ def test_ray_patterns_and_shadow_filter_keep_the_light_and_the_shadow(pattern):
     # Two points in each of the 4 x 4 regions, and for the stratified set a column and a row
     # of the light of each point's own (the grid repeats its 2 columns in every region).
     assert np.array_equal(starts, 2 * np.arange(17))
+    # However the regions divide the points, never more than the settings allow (the lookup
+    # holds a bit per point for at most 256).
+    for regions in (1, 2, 3, 4):
+        many, _ = slices.light_samples(slices.light_frame(light), type('S', (), {
+            'origin': np.zeros(2), 'texel': 1.0})(), 256, regions, pattern)
+        assert len(many) <= 256
     for axis in (0, 1):
         distinct = len(np.unique(np.round(points[:, axis], 6)))
         assert distinct == (32 if pattern == 'HAMMERSLEY' else (8, 4)[axis])

@@ -393,7 +393,8 @@ inline uint lane_range(int lo, int hi)
 }
 
 /* Bits base .. base + 31 of a plane row of `words` words as one word (bit l: texel base + l);
- * 0 <= base < 32 * words, texels past the row read 0. */
+ * 0 <= base < 32 * words. Bits past the row's last word read 0, those past nx in its last
+ * word whatever they hold: callers mask them off. */
 inline uint row_bits(__global const uint *row, int base, int words)
 {
     int q = base >> 5, r = base & 31;
@@ -496,8 +497,9 @@ __kernel void propagate(__global uint *vis, __global const float2 *zrange,
             /* One draw for rows j and ny-1-j, the row's flipped: a light mirrored with the
              * scene keeps its u and turns its v over (rows run the other way), and the bake
              * stays the same to rounding. */
-            uint h = mix_bits((uint)(w + words * (min(j, ny - 1 - j) + ny * (k + points * s))) *
-                              747796405u + 2891336453u);
+            uint cell = (uint)w + (uint)words * ((uint)min(j, ny - 1 - j) +
+                                                 (uint)ny * ((uint)k + (uint)points * (uint)s));
+            uint h = mix_bits(cell * 747796405u + 2891336453u);
             float xi_x = (float)(h & 0xffffu) * (1.0f / 65536.0f);
             float xi_y = (float)(h >> 16) * (1.0f / 65536.0f);
             if (j > ny - 1 - j) xi_y = 1.0f - xi_y;
@@ -535,7 +537,8 @@ __kernel void propagate(__global uint *vis, __global const float2 *zrange,
 /* The weights one axis of a lookup gives the texels base .. base + span - 1 (span <= SPAN):
  * the mean of the linear weights of taps at g - blur/2 and g + blur/2 (one tap at g when
  * blur is 0), each clamped to the n texels. */
-#define SPAN 16 /* texels an axis can touch: settings.MAX_SHADOW_FILTER + 2 */
+#define SPAN 17 /* texels an axis can touch: settings.MAX_SHADOW_FILTER + 2, and one for
+                 * g + blur/2 rounding up across a power of two */
 inline int axis_weights(float g, float blur, int n, float *wt, int *span)
 {
     int taps = blur > 0.0f ? 2 : 1;
@@ -547,9 +550,9 @@ inline int axis_weights(float g, float blur, int n, float *wt, int *span)
         float x = clamp(g + (t ? 0.5f : -0.5f) * blur * (float)(taps - 1), 0.0f, (float)(n - 1));
         int i0 = min((int)x, n - 1), i1 = min(i0 + 1, n - 1);
         float fr = x - (float)i0;
-        wt[i0 - base] += (1.0f - fr) / (float)taps;
-        wt[i1 - base] += fr / (float)taps;
-        *span = max(*span, i1 - base + 1);
+        wt[min(i0 - base, SPAN - 1)] += (1.0f - fr) / (float)taps;
+        wt[min(i1 - base, SPAN - 1)] += fr / (float)taps;
+        *span = min(max(*span, i1 - base + 1), SPAN);
     }
     return base;
 }

@@ -25,7 +25,8 @@ from .lookup import lookup_points, stack_visibility
 from .propagate import propagate
 from .raster import build_stack, rasterise_slabs
 from .sampling import light_samples, mirrored, region_corners, region_polygons
-from .stack import BAND, DEFINES, EMPTY, MAX_CROSSINGS, SliceStack, fit_stack, slab_array, stack_array
+from .stack import BAND, DEFINES, EMPTY, MAX_CROSSINGS, SliceStack, fit_stack, slab_array, \
+    stack_array
 
 __all__ = ['BAND', 'DEFINES', 'EMPTY', 'LightFrame', 'SliceStack', 'Tuning', 'bake',
            'build_stack', 'estimate_bytes', 'fit_stack', 'light_frame', 'light_samples',
@@ -65,7 +66,9 @@ def estimate_bytes(scene, settings, tuning=TUNING):
     res, count = settings.slice_resolution, settings.slice_count
     plane, words = res * res, -(-res // 32)
     points = max(settings.rays, settings.light_regions ** 2)  # GRID: a point a region at least
-    stack = count * (4 * points * res * words + 8 * plane + 4 * (res + -(-res // BAND)) * words)
+    # occupancy: texel bits, band bits, column and row bits
+    occupancy = 4 * ((res + -(-res // BAND) + 1) * words + -(-res // 32))
+    stack = count * (4 * points * res * words + 8 * plane + occupancy)
     scratch = max(4 * plane * (1 + MAX_CROSSINGS) + 64 * len(scene.triangles),
                   reach.estimate_bytes(tuning.reach_voxels) + 36 * len(scene.triangles))
     receivers = 32 * len(scene.receiver_points)  # the lookup's coordinates and output

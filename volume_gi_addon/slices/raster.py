@@ -159,8 +159,9 @@ def occupancy_bits(queue, program, stack, stride=1, phase=0, always=False):
     ctx, pool = queue.context, stack.pool
     nx, ny = stack.dims
     s_count = len(stack.depths)
-    if isinstance(stack.zrange, np.ndarray):
+    if isinstance(stack.zrange, np.ndarray):  # new slabs: their bits are made anew
         stack.zrange = upload(ctx, np.asarray(stack.zrange, np.float32))
+        always = True
     words = s_count * ny * (-(-nx // 32))
     bands = s_count * -(-ny // BAND) * (-(-nx // 32))
     projections = s_count * (-(-nx // 32) + -(-ny // 32))

@@ -15,12 +15,13 @@ def light_samples(frame, stack, count, grid, pattern):
     net in base 2, so every point has a column and a row of the light of its own (a shadow
     edge along either axis steps K times across its penumbra, not grid x points-per-region
     times) and, for a K and a grid of powers of two, every region holds the same number.
-    'GRID' instead puts ceil(K / grid^2) points on a regular grid in each region (the talk's
-    block of rays). The square maps to the parallelogram of the light's axes; disks go
-    through Shirley's concentric map, which keeps areas.
+    'GRID' instead puts K // grid^2 points (at least one) on a regular grid in each region
+    (the talk's block of rays), so never more than max(K, grid^2) in all. The square maps to
+    the parallelogram of the light's axes; disks go through Shirley's concentric map, which
+    keeps areas.
     """
     if pattern == 'GRID':
-        per_region = max(1, -(-int(count) // (grid * grid)))
+        per_region = max(1, int(count) // (grid * grid))
         cols = int(np.ceil(np.sqrt(per_region)))
         rows = -(-per_region // cols)
         k = np.arange(per_region)
