@@ -17,8 +17,8 @@
  * band bit of the occupancy. */
 #define DEPTH_TOL 1e-3f /* of a slab: a ray ending on a slice plane meets what lies on it */
 
-/* The part [t0, t1] of segment a + t d, t in [0, 1], inside texel column (or row) [k, k+1]
- * along one axis; t0 > t1 when it misses. */
+/* The part [t0, t1] of segment a + t d, t in [0, 1], between lo and hi along one axis
+ * (texel columns or rows lo .. hi - 1); t0 > t1 when it misses. axis_span: one texel k. */
 inline float2 rows_span(float a, float d, float lo, float hi)
 {
     if (d == 0.0f)
@@ -58,12 +58,14 @@ inline bool box_any(__global const uint *occ, int words, int x0, int y0, int x1,
 }
 
 /* Does segment a -> b (texel units; depth w_s at a, w_s - delta at b) pass through an
- * occluder of the slab? Every texel the segment touches that is occupied (occ_s, the slab's
- * occupancy bits; band_s its band bits) is tested once, with the depth interval the segment
- * has inside it against the texel's [zmin, zmax]: exact for the rasterised slabs, however
- * long the segment. Bands of BAND rows are walked first, then the rows of a band whose span
- * holds an occupied texel, then the columns such a row spans, so a long ray (the slices next
- * to the light) crosses empty space a band at a time. Texels outside the grid hold nothing. */
+ * occluder of the slab? Every texel the segment touches that is occupied (occ_s, band_s,
+ * proj_s: the slab's texel, band and column-and-row bits) is tested once, with the depth
+ * interval the segment has inside it against the texel's [zmin, zmax]: exact for the
+ * rasterised slabs, however long the segment. A segment whose columns or rows hold nothing
+ * in the slab misses it at once; else bands of BAND rows are walked first, then the rows of
+ * a band whose span holds an occupied texel, then the columns such a row spans, so a long
+ * ray (the slices next to the light) crosses empty space a band at a time. Texels outside
+ * the grid hold nothing. */
 inline bool segment_blocked(__global const float2 *zr, __global const uint *occ_s,
                             __global const uint *band_s, __global const uint *proj_s, int nx,
                             int ny, float2 a, float2 b, float w_s, float delta)
@@ -71,14 +73,14 @@ inline bool segment_blocked(__global const float2 *zr, __global const uint *occ_
     float2 d = b - a;
     float tol = DEPTH_TOL * delta;
     int words = (nx + 31) / 32;
+    int r0 = max((int)floor(fmin(a.y, b.y) - 1e-4f), 0);
+    int r1 = min((int)floor(fmax(a.y, b.y) + 1e-4f), ny - 1);
     /* No occupied texel in the segment's columns, or in its rows, anywhere in the slab: it
      * meets nothing (a long ray beside a wall that runs along the rows or the columns). */
     int cx0 = max((int)floor(fmin(a.x, b.x) - 1e-4f), 0);
     int cx1 = min((int)floor(fmax(a.x, b.x) + 1e-4f), nx - 1);
-    int cy0 = max((int)floor(fmin(a.y, b.y) - 1e-4f), 0);
-    int cy1 = min((int)floor(fmax(a.y, b.y) + 1e-4f), ny - 1);
-    if (cx0 > cx1 || cy0 > cy1 || !box_any(proj_s, words, cx0, 0, cx1, 0) ||
-        !box_any(proj_s + words, (ny + 31) / 32, cy0, 0, cy1, 0))
+    if (cx0 > cx1 || r0 > r1 || !box_any(proj_s, words, cx0, 0, cx1, 0) ||
+        !box_any(proj_s + words, (ny + 31) / 32, r0, 0, r1, 0))
         return false;
     int ca = (int)floor(a.x), ra = (int)floor(a.y);
     /* The texel the ray starts in first: in a slab full of surface (a floor on the slice
@@ -86,8 +88,6 @@ inline bool segment_blocked(__global const float2 *zr, __global const uint *occ_
     if (ca >= 0 && ra >= 0 && ca < nx && ra < ny &&
         texel_blocks(zr, nx, a, d, ca, ra, axis_span(a.y, d.y, (float)ra), w_s, delta, tol))
         return true;
-    int r0 = max((int)floor(fmin(a.y, b.y) - 1e-4f), 0);
-    int r1 = min((int)floor(fmax(a.y, b.y) + 1e-4f), ny - 1);
     for (int rb = r0 / BAND; rb <= r1 / BAND; ++rb) {
         int lo = max(r0, rb * BAND), hi = min(r1, rb * BAND + BAND - 1);
         float2 tb = rows_span(a.y, d.y, (float)lo, (float)(hi + 1));
@@ -109,6 +109,20 @@ inline bool segment_blocked(__global const float2 *zr, __global const uint *occ_
         }
     }
     return false;
+}
+
+/* The occupancy buffer (slices/raster.py occupancy_bits): S slabs of texel bits (ny rows of
+ * words), then S of band bits (one row of words per BAND rows), then S of column and row
+ * bits (words, then ceil(ny / 32)). Where slab s's band bits and its column-and-row bits
+ * start. */
+inline size_t band_bits_at(int s, int s_count, int ny, int words)
+{
+    return ((size_t)s_count * ny + (size_t)s * ((ny + BAND - 1) / BAND)) * words;
+}
+
+inline size_t projection_bits_at(int s, int s_count, int ny, int words)
+{
+    return band_bits_at(s_count, s_count, ny, words) + (size_t)s * (words + (ny + 31) / 32);
 }
 
 /* Occupancy bits of every slab (see box_any): one work-item per (slab, row, word); only
@@ -148,10 +162,9 @@ __kernel void occupancy_projections(__global uint *occ, int nx, int ny, int s_co
     int s = get_global_id(0);
     if (s >= s_count || s % slab_stride != slab_phase) return;
     int words = (nx + 31) / 32, nb = (ny + BAND - 1) / BAND, rwords = (ny + 31) / 32;
-    __global const uint *bands = occ + (size_t)s_count * ny * words + (size_t)s * nb * words;
+    __global const uint *bands = occ + band_bits_at(s, s_count, ny, words);
     __global const uint *rows = occ + (size_t)s * ny * words;
-    __global uint *proj = occ + (size_t)s_count * (ny + nb) * words +
-                          (size_t)s * (words + rwords);
+    __global uint *proj = occ + projection_bits_at(s, s_count, ny, words);
     for (int w = 0; w < words; ++w) {
         uint bits = 0u;
         for (int b = 0; b < nb; ++b) bits |= bands[b * words + w];
@@ -181,7 +194,7 @@ __kernel void occupancy_bands(__global uint *occ, int nx, int ny, int s_count, i
     __global const uint *rows = occ + ((size_t)s * ny + b * BAND) * words + w;
     uint bits = 0u;
     for (int r = 0; r < BAND && b * BAND + r < ny; ++r) bits |= rows[r * words];
-    occ[(size_t)s_count * ny * words + gid] = bits;
+    occ[band_bits_at(s, s_count, ny, words) + b * words + w] = bits;
 }
 /* A float's bits as an unsigned key that orders like the float (negative ones included). */
 inline uint ordered_bits(float x)
@@ -443,9 +456,8 @@ inline bool box_in_bands(__global const uint *band_s, int words, int4 b)
  *
  * Along a word lane l reads texel floor(A + l (1 - f)) for point k, A = a_0 + (y_k - a_0) f
  * - 0.5 + 1 - xi (one xi for the word), that is l + o_l with o_l = floor(A - l f) falling
- * from floor(A): each offset
- * holds for a run of lanes, read as one shifted word (row_bits): a word costs a few
- * operations per point, not 32 reads. Only lanes whose rays' box holds an occupied texel of
+ * from floor(A): each offset holds for a run of lanes, read as one shifted word (row_bits):
+ * a word costs a few operations per point, not 32 reads. Only lanes whose rays' box holds an occupied texel of
  * the slab (the band bits, then the texel bits) walk their segments. The slices' depths are
  * evenly spaced (depths[s], delta = depths[1] - depths[0]). */
 __kernel void propagate(__global uint *vis, __global const float2 *zrange,
@@ -462,10 +474,8 @@ __kernel void propagate(__global uint *vis, __global const float2 *zrange,
     size_t plane = (size_t)words * ny;
     __global const float2 *zr = zrange + (size_t)s * nx * ny;
     __global const uint *occ_s = occ + (size_t)s * ny * words;
-    int bands = (ny + BAND - 1) / BAND;
-    __global const uint *band_s = occ + (size_t)s_count * ny * words + (size_t)s * bands * words;
-    __global const uint *proj_s = occ + (size_t)s_count * (ny + bands) * words +
-                                  (size_t)s * (words + (ny + 31) / 32);
+    __global const uint *band_s = occ + band_bits_at(s, s_count, ny, words);
+    __global const uint *proj_s = occ + projection_bits_at(s, s_count, ny, words);
     float tol = DEPTH_TOL * delta;
     int lanes = min(nx - 32 * w, 32);
     float ay = (float)j + 0.5f;
@@ -473,19 +483,16 @@ __kernel void propagate(__global uint *vis, __global const float2 *zrange,
      * the box of all their rays' segments (sb: the points' bounds). */
     uint open = 0u, near = 0u;
     float a0 = (float)(32 * w) + 0.5f, a1 = a0 + (float)(lanes - 1);
-    int4 box = rays_box(a0, a1, ay, sb, f, nx, ny);
-    int y0 = box.y, y1 = box.w;
-    bool any_near = box_in_bands(band_s, words, box);
+    bool any_near = box_in_bands(band_s, words, rays_box(a0, a1, ay, sb, f, nx, ny));
     for (int l = 0; l < lanes; ++l) {
         float2 z = zr[32 * w + l + nx * j];
         if (z.x <= w_s + tol && z.y >= w_s - tol) continue;
         open |= 1u << l;
         if (!any_near) continue;
         float a = (float)(32 * w + l) + 0.5f;
-        float u_lo = fmin(a, a + (sb.x - a) * f), u_hi = fmax(a, a + (sb.z - a) * f);
-        int u0 = max((int)floor(u_lo - 1e-3f), 0), u1 = min((int)floor(u_hi + 1e-3f), nx - 1);
-        if (u0 <= u1 && box_any(band_s, words, u0, y0 / BAND, u1, y1 / BAND) &&
-            box_any(occ_s, words, u0, y0, u1, y1))
+        int4 mine = rays_box(a, a, ay, sb, f, nx, ny);
+        if (box_in_bands(band_s, words, mine) &&
+            box_any(occ_s, words, mine.x, mine.y, mine.z, mine.w))
             near |= 1u << l;
     }
     __global uint *out = vis + (size_t)s * points * plane + j * words + w;

@@ -67,7 +67,7 @@ def estimate_bytes(scene, settings, tuning=TUNING):
     plane, words = res * res, -(-res // 32)
     points = max(settings.rays, settings.light_regions ** 2)  # GRID: a point a region at least
     # occupancy: texel bits, band bits, column and row bits
-    occupancy = 4 * ((res + -(-res // BAND) + 1) * words + -(-res // 32))
+    occupancy = 4 * (res + -(-res // BAND) + 2) * words
     stack = count * (4 * points * res * words + 8 * plane + occupancy)
     scratch = max(4 * plane * (1 + MAX_CROSSINGS) + 64 * len(scene.triangles),
                   reach.estimate_bytes(tuning.reach_voxels) + 36 * len(scene.triangles))

@@ -43,8 +43,8 @@ class SliceStack:
     regions: int = 1  # the light is split into regions x regions parts, weighed at the lookup
     starts: object = None  # (regions^2 + 1,) first light point of each region (propagate)
     samples: object = None  # (K, 2) the light points, texel units (propagate)
-    occupancy: object = None  # device bits, per slab one per texel (occupied), then one per
-    #                           column of BAND rows (propagate makes them)
+    occupancy: object = None  # device bits per slab: per texel (occupied), per column of BAND
+    #                           rows, per column and per row (raster.occupancy_bits)
     pool: object = None  # the BufferPool its device buffers come from and go back to
 
     @property
