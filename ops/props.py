@@ -48,8 +48,9 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
     sky_model: EnumProperty(
         name="Sky Model",
         description="How the sky's visibility is traced through the distance volume",
-        items=[('TRACED', "Traced", "Cones sphere-traced through the volume to the scene's "
-                "bounds: closed rooms are dark and openings let the sky in"),
+        items=[('TRACED', "Traced", "Rays traced against the triangles to the scene's bounds, "
+                "one per cone over the hemisphere: closed rooms are dark and openings let the "
+                "sky in"),
                ('CONES', "Cones (talk)", "The talk's sum of distance samples along a few "
                 "cones near the surface: fast, an ambient-occlusion look; enclosed spaces "
                 "come out too bright")],
@@ -93,8 +94,8 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
     )
     normal_offset: FloatProperty(
         name="Normal Offset",
-        description="Start each trace this far along the normal, in voxels, so that a "
-                    "surface does not shadow itself",
+        description="The talk's model: start each trace this far along the normal, in "
+                    "voxels, so that a surface does not shadow itself",
         default=DEFAULT.normal_offset, min=0.0, soft_max=4.0,
     )
     bleeding: BoolProperty(

@@ -34,7 +34,7 @@ CYCLES_BUDGET = 90.0  # seconds: a sample count projected past this is not baked
 CYCLES_REPEAT, CYCLES_REPEAT_UNDER = 3, 5.0  # bakes shorter than this (s) are timed 3 times
 # Quality settings swept per method; the BakeSettings defaults are among them.
 SWEEPS = {
-    'SKY': [dict(resolution=r) for r in (64, 96, 128, 192)] + [dict(resolution=128, cones=32)] +
+    'SKY': [dict(cones=c) for c in (8, 16, 32, 64)] + [dict(resolution=r) for r in (64, 128)] +
            [dict(sky_model='CONES', cones=9, resolution=r) for r in (64, 128, 192)],
     'SLICES': [dict(slice_count=c, slice_resolution=r)
                for c, r in ((16, 128), (32, 256), (64, 256), (64, 512))] +

@@ -201,35 +201,65 @@ def cone_directions(n, cones):
             + np.sqrt(1 - u)[:, None] * n)
 
 
-def sky_traced(level0, grid, points, normals, cones, start, hit, max_steps):
-    """The sky_traced kernel in numpy, one receiver at a time: level0 (nz, ny, nx, 4).
-    Returns ((N, cones) visibility per cone, (N,) contact darkening)."""
-    h, lo, hi = grid.h, np.array(grid.origin), np.array(grid.upper)
-    cos_half = 1 - 1 / cones
-    tan_half = np.sqrt(1 - cos_half ** 2) / cos_half
-    out, contact = np.zeros((len(points), cones)), np.zeros(len(points))
-    for k, (p0, n) in enumerate(zip(points, normals)):
-        origin = p0 + start * h * n
-        for c, d in enumerate(cone_directions(n, cones)):
-            vis, t, before = 1.0, 0.0, np.inf
-            for step in range(max_steps):
-                p = origin + t * d
-                if np.any(p < lo) or np.any(p > hi):
-                    break
-                dist = -sample_level(level0, grid, 0, p[None])[0, 3]
-                occ = 0.0 if dist < hit * h else np.clip(0.5 + 0.5 * dist / (tan_half * max(t, h)),
-                                                         0, 1)
-                plane = start * h + t * (d @ n) - 0.25 * h
-                if (step > 0 or dist < 0) and dist <= before and dist < plane:
-                    vis = min(vis, occ)
-                before = dist
-                if vis < 1e-3:
-                    break
-                t += max(dist - 0.5 * h, 0.5 * h)
-            out[k, c] = vis
-        at = sample_level(level0, grid, 0, origin[None])[0, 3]
-        contact[k] = np.exp(-4.0 * max(at / h + start, 0))
-    return out, contact
+def ray_hits(origin, d, tris, touch, bary_eps=1e-5):
+    """Does the ray origin + s d, s > touch, meet a triangle of ``tris`` ((T, 3, 3)) origin
+    is not a corner of (Moller-Trumbore against every one; bvh_ray_blocked of cl/bvh.h)?"""
+    t = np.asarray(tris, np.float64)
+    a, e1, e2 = t[:, 0], t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    pv = np.cross(d, e2)
+    det = np.einsum('ij,ij->i', e1, pv)
+    ok = det != 0
+    det = np.where(ok, det, 1.0)
+    tv = origin - a
+    qv = np.cross(tv, e1)
+    u, v = np.einsum('ij,ij->i', tv, pv) / det, (qv @ d) / det
+    s = np.einsum('ij,ij->i', e2, qv) / det
+    inside = ok & (u >= -bary_eps) & (v >= -bary_eps) & (u + v <= 1 + bary_eps)
+    corner = (np.linalg.norm(t - origin, axis=2) ** 2).min(axis=1) <= touch * touch
+    return bool(np.any(inside & (s > touch) & ~corner))
+
+
+def sky_traced(tris, points, normals, cones, touch):
+    """The sky_traced kernel in numpy: (N, cones), 1 where the ray from each point along
+    its cone's axis meets no triangle."""
+    return np.array([[0.0 if ray_hits(p, d, tris, touch) else 1.0
+                      for d in cone_directions(n, cones)] for p, n in zip(points, normals)])
+
+
+def bvh_splits(keys):
+    """Karras' linear BVH over sorted distinct uint64 ``keys``, node by node in Python (the
+    bvh_splits kernel): (n - 1, 4) per internal node its left and right child (< 0: the
+    leaf ~k) and its first and last leaf."""
+    n = len(keys)
+
+    def prefix(i, j):
+        return -1 if j < 0 or j >= n else 64 - int(keys[i] ^ keys[j]).bit_length()
+    out = np.zeros((n - 1, 4), np.int64)
+    for i in range(n - 1):
+        d = 1 if prefix(i, i + 1) - prefix(i, i - 1) >= 0 else -1
+        floor = prefix(i, i - d)
+        bound = 2
+        while prefix(i, i + bound * d) > floor:
+            bound *= 2
+        length, t = 0, bound // 2
+        while t > 0:
+            if prefix(i, i + (length + t) * d) > floor:
+                length += t
+            t //= 2
+        j = i + length * d
+        node, split, div = prefix(i, j), 0, 2
+        while True:
+            t = -(-length // div)
+            if prefix(i, i + (split + t) * d) > node:
+                split += t
+            if t <= 1:
+                break
+            div *= 2
+        gamma = i + split * d + min(d, 0)
+        first, last = min(i, j), max(i, j)
+        out[i] = (~gamma if first == gamma else gamma,
+                  ~(gamma + 1) if last == gamma + 1 else gamma + 1, first, last)
+    return out
 
 
 def world_radiance(env, d):
@@ -247,15 +277,15 @@ def world_radiance(env, d):
     return bottom * (1 - fy) + top * fy
 
 
-def sky_weigh(normals, visibility, contact, env):
-    """The sky_weigh kernel in numpy: (N, 4), per receiver contact x the mean over its cones
-    of visibility x the radiance toward them (xyz) and of visibility (w)."""
+def sky_weigh(normals, visibility, env):
+    """The sky_weigh kernel in numpy: (N, 4), per receiver the mean over its cones of
+    visibility x the radiance toward them (xyz) and of visibility (w)."""
     cones = visibility.shape[1]
     out = np.zeros((len(normals), 4))
     for k, n in enumerate(normals):
         radiance = np.array([world_radiance(env, d) for d in cone_directions(n, cones)])
-        out[k, :3] = contact[k] * (visibility[k, :, None] * radiance).mean(axis=0)
-        out[k, 3] = contact[k] * visibility[k].mean()
+        out[k, :3] = (visibility[k, :, None] * radiance).mean(axis=0)
+        out[k, 3] = visibility[k].mean()
     return out
 
 

@@ -11,10 +11,12 @@ from suite.harness import Harness, load_reference
 # (scene, method, settings changed from the defaults, bound on relative RMSE, bound on p95):
 # measured on this machine by the same harness at these settings, plus 3 %.
 CASES = [
-    ('open_box', 'SKY', dict(resolution=64), 0.3819 * 1.03, 0.8451 * 1.03),
-    ('window_room', 'SKY', dict(resolution=64), 0.0321 * 1.03, 0.0651 * 1.03),
+    # (sky rays traced against the triangles; with cones through the SDF these were 0.382,
+    # 0.032 and 0.151: binary rays through a window are coarser than cones)
+    ('open_box', 'SKY', dict(resolution=64), 0.2175 * 1.03, 0.4361 * 1.03),
+    ('window_room', 'SKY', dict(resolution=64), 0.0514 * 1.03, 0.1157 * 1.03),
     # (an environment image for a world: its colour per direction)
-    ('gradient_sky', 'SKY', dict(resolution=64), 0.1509 * 1.03, 0.3651 * 1.03),
+    ('gradient_sky', 'SKY', dict(resolution=64), 0.0760 * 1.03, 0.1472 * 1.03),
     ('resting_objects', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.1119 * 1.03,
      0.1287 * 1.03),
     ('ceiling_light_box', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.0588 * 1.03,

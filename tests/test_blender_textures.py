@@ -121,9 +121,11 @@ def test_texels_at_the_vertices_match_a_vertex_bake(bpy):
     gap = np.abs(ours - theirs) / theirs.mean()
     print(f"texel - corner over the mean: median {np.median(gap):.4f}, "
           f"95 % {np.percentile(gap, 95):.4f}, worst {gap.max():.4f}")
-    # Measured: median 0.0009, 95 % 0.014, worst 0.125, the worst on the sphere's lowest
-    # rings left in, where the light changes fast.
-    assert np.median(gap) < 0.01 and np.percentile(gap, 95) < 0.12 and gap.max() < 0.2
+    # Measured: median 0, 95 % 0.096, worst 0.29, the worst on the sphere's lowest rings
+    # left in, where the light changes fast: each of the sky's 16 rays is seen or not, and
+    # a texel 2 cm from its corner sees a few of them differently (with soft cones through
+    # the SDF these were 0.0009, 0.014 and 0.125).
+    assert np.median(gap) < 0.01 and np.percentile(gap, 95) < 0.12 and gap.max() < 0.35
 
 
 def _image_material(bpy, obj, size):

@@ -73,12 +73,14 @@ def window_room(size=6.0, wall=0.2, height=2.0, window=(-0.4, 0.4, 0.8, 1.4)):
 def check_sky_model():
     # The far half of a 6 m room lit only through a 0.8 x 0.6 m window (Cycles: about 0.01):
     # the talk's cones reach a few voxels and find open air, so it glows; traced to the
-    # bounds, it stays dark.
+    # bounds, it stays dark but where one of its 16 rays finds the window (1/16 of the sky;
+    # measured mean 0.0025).
     tris, pts = window_room()
     scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, np.tile([0, 0, 1.0], (25, 1)))
     talk, traced = (bake(scene, method='SKY', resolution=128, sky_model=model).colors[:, 1]
                     for model in ('CONES', 'TRACED'))
-    assert talk.mean() > 0.2 and traced.max() < 0.05, (talk.mean(), traced.max())
+    assert talk.mean() > 0.2 and traced.mean() < 0.02 and traced.max() <= 1 / 16 + 1e-6, (
+        talk.mean(), traced.mean(), traced.max())
 
 
 def check_k():
@@ -141,14 +143,15 @@ def check_normal_offset():
 def check_resolution():
     # Voxels along the longest side: the grid's longest axis has that many (margin included).
     # The talk's trace distances are in voxels, so its bake changes with the resolution; the
-    # traced cones run to the bounds and change less.
+    # traced model's rays meet the triangles themselves (only its covered test reads voxels),
+    # so it does not change here (measured 0).
     change = {}
     for model in ('CONES', 'TRACED'):
         coarse = bake(SKY, method='SKY', resolution=32, sky_model=model)
         fine = bake(SKY, method='SKY', resolution=96, sky_model=model)
         assert max(coarse.info['dims']) == 32 and max(fine.info['dims']) == 96
         change[model] = float(np.abs(fine.colors - coarse.colors).mean())
-    assert change['CONES'] > 0.05 and 0.002 < change['TRACED'] < change['CONES'], change
+    assert change['CONES'] > 0.05 and change['TRACED'] < 1e-4, change
 
 
 def check_bleeding():

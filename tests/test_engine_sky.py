@@ -6,8 +6,8 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from volume_gi_addon import (BakeSettings, Engine, Light, SceneData, VolumeGIError, primitives,
-                             sdf, sky)
+from volume_gi_addon import (BakeSettings, Engine, Light, SceneData, VolumeGIError, bvh,
+                             primitives, sdf, sky)
 from volume_gi_addon.grid import BYTES_PER_VOXEL, fit_grid
 from volume_gi_addon.scene import equirect_directions
 
@@ -68,39 +68,34 @@ def test_trace_kernel_matches_numpy(cones, bleed, skew):
     assert expected.min() < 0.7 and expected.max() > 0.99  # the points see both shade and sky
 
 
-@pytest.mark.parametrize('bleed', [False, True])
-def test_traced_kernel_matches_numpy(bleed):
-    """Per cone, from the plain SDF (a pyramid with colour bleeding traces the same)."""
-    tris, grid, pyr = box_pyramid(40, bleed)
+def test_traced_kernel_matches_numpy():
+    """Per ray, against every triangle in numpy; then the weighing of a textured world."""
+    tris = box_on_floor()
     e = ref.engine()
-    level0 = pyr.level_array(e.queue, 0).astype(np.float64)
     rng = np.random.default_rng(5)
     pts, nrm = face_points(tris)
     pick = rng.choice(len(pts), 60)
     nrm = nrm[pick] + rng.normal(0, 0.3, (60, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    s = BakeSettings(sky_model='TRACED', cones=8, bleeding=bleed)
-    trace = sky.trace_cones(e.queue, e.program('sky'), pyr, pts[pick].astype(np.float32),
-                            nrm.astype(np.float32), s)
+    starts = (pts[pick] + 1e-3 * nrm).astype(np.float32)
+    hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
+    trace = sky.trace_cones(e.queue, e.program('sky'), hierarchy, starts,
+                            nrm.astype(np.float32), 8, 1e-5)
+    hierarchy.release()
     got = np.empty((60, 8), np.float32)
     cl.enqueue_copy(e.queue, got, trace.visibility)
-    expected, contact = ref.sky_traced(level0, grid, pts[pick], nrm, 8, s.normal_offset,
-                                       sky.TRACE_HIT, 4 * max(grid.dims))
-    # float32 and relaxed maths against float64; a step's length follows the sampled
-    # distance, so rounding could move later steps: measured max 3.2e-6, mean 6e-7.
-    ref.compare(f'sky_traced_{bleed}', got, expected, max_abs=1e-4, mean_abs=1e-5)
-    ref.compare(f'sky_contact_{bleed}', trace.contact[:, 0], contact, max_abs=1e-5)
-    ref.compare(f'sky_seen_{bleed}', trace.contact[:, 1], contact * expected.mean(axis=1),
-                max_abs=1e-4)
-    assert expected.min() < 0.1 and expected.max() > 0.99  # shade and open sky both
+    expected = ref.sky_traced(tris, starts, nrm, 8, 1e-5)
+    # Binary per ray; float32 against float64 could flip a ray grazing an edge: none did.
+    ref.compare('sky_traced', got, expected, max_abs=0.0)
+    ref.compare('sky_seen', trace.seen, expected.mean(axis=1), max_abs=1e-6)
+    assert 0.1 < expected.mean() < 0.9  # shade and open sky both
     # The weighing against a world brighter toward +Z and +X, 5 x 7 texels (wrapping in u).
     rows, columns = np.meshgrid(np.arange(5), np.arange(7), indexing='ij')
     env = np.stack([1.0 + rows, 0.5 + 0.2 * columns, 0.3 + rows * columns / 10], axis=-1)
     weighed = sky.weigh(e.queue, e.program('sky'), trace, nrm.astype(np.float32),
                         env.astype(np.float32))
     trace.release()
-    ref.compare(f'sky_weigh_{bleed}', weighed,
-                ref.sky_weigh(nrm, expected, contact, env), max_abs=1e-4)
+    ref.compare('sky_weigh', weighed, ref.sky_weigh(nrm, expected, env), max_abs=1e-4)
 
 
 def test_world_map_is_averaged_over_a_cone_and_lights_an_open_floor():

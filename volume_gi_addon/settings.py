@@ -26,17 +26,19 @@ class BakeSettings:
                     area lights with soft shadows) or 'VIEW_VOLUME' (many lights, unshadowed,
                     through a volume that follows the camera)
     resolution:     voxels along the longest axis of the occluders' bounds
-    sky_model:      SKY: 'TRACED' (the default: cones sphere-traced through the SDF to the
-                    scene's bounds, so enclosed spaces are dark; chosen on the scene suite,
-                    docs/design.md) or 'CONES', the talk's sum of SDF samples along a few
-                    cones (k, d0, steps, skew and cone angle shape only it)
+    sky_model:      SKY: 'TRACED' (the default: one ray per cone traced against the
+                    triangles through a BVH to the scene's bounds, so enclosed spaces are
+                    dark; chosen on the scene suite, docs/design.md) or 'CONES', the talk's
+                    sum of SDF samples along a few cones (k, d0, steps, skew, cone angle and
+                    the normal offset shape only it)
     k:              extinction per voxel of summed (SDF + d), the talk's k
     d0:             first sample distance along the skewed normal, voxels; then doubles
     steps:          samples per cone; sample i reads pyramid level i
     sky_skew:       bends traces toward +Z: N' = normalize(N + skew Z) (1 tilts a wall's 45 deg)
-    cones:          cones over the hemisphere (CONES: 1 traces N' only, the rest on a ring)
+    cones:          cones over the hemisphere (TRACED: a ray along each cone's axis;
+                    CONES: 1 traces N' only, the rest on a ring)
     cone_angle:     CONES: angle between N' and the outer cones, degrees
-    normal_offset:  start each trace this far along N, voxels, against self-occlusion
+    normal_offset:  CONES: start each trace this far along N, voxels, against self-occlusion
     bleeding:       per-channel SDFs offset by albedo (fake bounce light)
     bleed_strength: SDF offset per unit albedo, voxels
     slice_count:    SLICES: slices per area light, parallel to it

@@ -1,5 +1,6 @@
-"""SDF sky light: cone traces through the blurred SDF pyramid (technique 2 of the talk;
-docs/design.md, Sky light (SDF))."""
+"""Sky light: rays traced against the triangles through a BVH (the default), or the talk's
+cone traces through the blurred SDF pyramid (technique 2 of the talk); docs/design.md, Sky
+light (SDF) and Traced sky."""
 
 import hashlib
 import math
@@ -9,15 +10,15 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
-from . import grid as gridmod, sdf
+from . import bvh, grid as gridmod, sdf
 from .clctx import float4, int4, padded, upload, xyz0, LOCAL_SIZE
 from .errors import VolumeGIError
 from .result import BakeResult, silent
 from .scene import equirect_directions, sun_irradiance
 
 SIZE_SETTING, SIZE_LABEL = 'resolution', 'Resolution'
-TRACE_HIT = 0.6  # TRACED: a cone whose axis comes this near a surface (voxels) is blocked
-TRACE_INWARD = 1.0  # TRACED: a corner or edge starts this far into its own surface, voxels
+TRACE_OFFSET = 0.05  # TRACED: rays start this far (voxels) off the surface and, at a
+# sheet's edge or corner, into its own faces (where another surface meets it edge to edge)
 MAX_TINT = 4.0  # TRACED with bleeding: the talk's tint, bled over plain visibility, at most
 # covered(): a surface this many voxels from a receiver touches it; one crossing its normal
 # within COVER_REACH voxels covers it. The triangles are hashed by cells COVER_CELL times their
@@ -25,7 +26,8 @@ MAX_TINT = 4.0  # TRACED with bleeding: the talk's tint, bled over plain visibil
 # visit more than COVER_VISITS cells or fill more than COVER_ENTRIES (8 bytes each).
 TOUCH, COVER_REACH, COVER_CELL, COVER_MIN_CELL = 1e-3, 0.25, 1.0, 0.05
 COVER_VISITS, COVER_ENTRIES = 64e6, 8e6
-TRIANGLE_BYTES = 64  # device bytes per triangle: voxelising (60), covered()'s frames (64)
+TRIANGLE_BYTES = 192  # device bytes per triangle: voxelising (60), covered()'s frames (64),
+# the BVH's node and frame (128)
 RECEIVER_BYTES = 48  # point, normal and output float4s of the trace
 CONE_BYTES = 4  # the traced model's kept visibility, per receiver and cone
 ENV_ROWS, ENV_COLUMNS = 16, 32  # the world map the traced model reads, averaged per cone
@@ -66,12 +68,12 @@ def _volume_key(scene, grid, bleed):
 
 
 def bake(scene, settings, engine, progress=silent):
-    """Sky light of ``scene``'s world at its receivers. The pyramid is kept in
-    ``engine.memory.kept('SKY')`` and reused while the triangles, grid and bleeding match,
-    so changing only the cones or the talk's knobs re-traces without voxelising (steps, d0
-    and the normal offset set the grid's margin); with it the covered receivers and the
-    last trace are kept, so a new world colour, or a knob the model does not read (k in
-    the traced model), re-bakes without tracing."""
+    """Sky light of ``scene``'s world at its receivers. The pyramid (and the traced model's
+    BVH) is kept in ``engine.memory.kept('SKY')`` and reused while the triangles, grid and
+    bleeding match, so changing only the cones or the talk's knobs re-traces without
+    voxelising (steps, d0 and the normal offset set the grid's margin); with it the covered
+    receivers and the last trace are kept, so a new world colour, or a knob the model does
+    not read (the talk's in the traced model), re-bakes without tracing."""
     result = BakeResult(None)
     t0 = time.perf_counter()
     progress(0.05, 'Fitting the volume')
@@ -102,14 +104,18 @@ def bake(scene, settings, engine, progress=silent):
     _, hidden, inward = kept.state['covered']
     t1 = time.perf_counter()
     talk_reads = settings.sky_model == 'CONES' or bool(bleed)
-    trace_key = (receivers, settings.sky_model, settings.cones, settings.normal_offset) + (
-        (settings.k, settings.d0, settings.steps, settings.sky_skew, settings.cone_angle)
-        if talk_reads else ())
+    trace_key = (receivers, settings.sky_model, settings.cones) + (
+        (settings.k, settings.d0, settings.steps, settings.sky_skew, settings.cone_angle,
+         settings.normal_offset) if talk_reads else ())
     if kept.state.get('visibility', (None,))[0] != trace_key:  # a new world or k alone: kept
         kept.state.pop('visibility', None)  # first: a failed trace leaves nothing stale
         if 'cones' in kept.items:
             kept.items.pop('cones').release()
-        trace, talk = _trace(engine, kept.items['pyramid'], scene, settings, inward, talk_reads)
+        if settings.sky_model == 'TRACED' and 'bvh' not in kept.items:
+            t2 = time.perf_counter()
+            kept.items['bvh'] = bvh.build(engine.queue, engine.program('bvh'), scene.triangles)
+            result.timings['bvh'] = time.perf_counter() - t2
+        trace, talk = _trace(engine, kept, scene, settings, inward, talk_reads)
         if trace is not None:
             kept.items['cones'] = trace
         kept.state['visibility'] = trace_key, talk
@@ -193,17 +199,20 @@ def _sun_shadows(engine, kept, scene, receivers, suns, timings):
     return kept.state['suns'][1]
 
 
-def _trace(engine, pyramid, scene, settings, inward, talk_reads):
+def _trace(engine, kept, scene, settings, inward, talk_reads):
     """The trace ``settings.sky_model`` reads, before covering: (the traced model's
-    ConeTrace or None, the talk's (N, 4) visibility when ``talk_reads`` or None)."""
+    ConeTrace or None, the talk's (N, 4) visibility when ``talk_reads`` or None), from the
+    pyramid and BVH ``kept``."""
     queue, program = engine.queue, engine.program('sky')
-    talk = (sky_visibility(queue, program, pyramid, scene.receiver_points,
+    h = kept.items['pyramid'].grid.h
+    talk = (sky_visibility(queue, program, kept.items['pyramid'], scene.receiver_points,
                            scene.receiver_normals, settings) if talk_reads else None)
     if settings.sky_model == 'CONES':
         return None, talk
-    starts = scene.receiver_points + np.float32(TRACE_INWARD * pyramid.grid.h) * inward
-    return trace_cones(queue, program, pyramid, starts.astype(np.float32),
-                       scene.receiver_normals, settings), talk
+    starts = scene.receiver_points + np.float32(TRACE_OFFSET * h) * (scene.receiver_normals +
+                                                                     inward)
+    return trace_cones(queue, program, kept.items['bvh'], starts.astype(np.float32),
+                       scene.receiver_normals, settings.cones, TOUCH * h), talk
 
 
 def _per_receiver(queue, kernel, pyramid, points, normals, *args):
@@ -267,11 +276,8 @@ def triangle_grid(queue, program, triangles, points, h, pad):
     lo, cell, box = gridmod.cell_box(np.concatenate([points, triangles.reshape(-1, 3)]), cell,
                                      1 << 62, pad=pad)
     origin, dims = float4(*lo, cell), int4(*box, buckets - 1)
-    normal = np.cross(e1, e2)
-    length = np.linalg.norm(normal, axis=1, keepdims=True)
-    normal = np.where(length > 0, normal / np.maximum(length, 1e-30), 0.0)
     ctx, mf = queue.context, cl.mem_flags
-    kept = [upload(ctx, np.stack([xyz0(v) for v in (a, e1, e2, normal)], axis=1))]
+    kept = [upload(ctx, bvh.triangle_frames(triangles))]
     counts = cl.Buffer(ctx, mf.READ_WRITE, 4 * buckets)
     cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * buckets)
     args = (kept[0], np.int32(count), origin, dims,
@@ -344,57 +350,60 @@ def cone_cos_half(cones):
 @dataclass
 class ConeTrace:
     """The traced model's trace: per receiver and cone its visibility (``visibility``, a
-    device buffer of N x ``cones`` float32) and per receiver its contact darkening and that
-    times the mean visibility (``contact``, (N, 4) float32, in x and y)."""
+    device buffer of N x ``cones`` float32, 0 or 1) and per receiver their mean (``seen``,
+    (N,) float32)."""
 
     visibility: object
-    contact: np.ndarray
+    seen: np.ndarray
     cones: int
 
     def release(self):
         self.visibility.release()
 
 
-def trace_cones(queue, program, pyramid, points, normals, settings):
-    """``settings.cones`` cones per receiver sphere-traced through the SDF to the grid's
-    bounds (kernel 'sky_traced'), starting normal_offset voxels off the surface: a
-    ConeTrace."""
-    grid = pyramid.grid
-    n = len(points)
-    visibility = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, 4 * max(n * settings.cones, 1))
+def trace_cones(queue, program, hierarchy, points, normals, cones, touch):
+    """``cones`` rays per receiver, from ``points`` about ``normals`` ((N, 3) float32), each
+    blocked by any triangle of ``hierarchy`` (a bvh.Hierarchy) it meets beyond ``touch``
+    metres (kernel 'sky_traced'): a ConeTrace."""
+    ctx, n = queue.context, len(points)
+    visibility = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * max(n * cones, 1))
+    bufs = [upload(ctx, xyz0(points)), upload(ctx, xyz0(normals)),
+            cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))]
     try:
-        contact = _per_receiver(queue, program.sky_traced, pyramid, points, normals,
-                                float4(*grid.origin, grid.h), float4(*grid.upper),
-                                np.int32(settings.cones),
-                                np.float32(cone_cos_half(settings.cones)),
-                                np.float32(settings.normal_offset),
-                                np.float32(TRACE_HIT), np.int32(4 * max(grid.dims)), visibility)
+        program.sky_traced(queue, padded(n), (LOCAL_SIZE,), bufs[0], bufs[1], np.int32(n),
+                           hierarchy.nodes, hierarchy.frames, np.int32(cones),
+                           np.float32(touch), visibility, bufs[2])
+        out = np.empty((n, 4), np.float32)
+        cl.enqueue_copy(queue, out, bufs[2])
     except BaseException:
         visibility.release()
         raise
-    return ConeTrace(visibility, contact, settings.cones)
+    finally:
+        for buf in bufs:
+            buf.release()
+    return ConeTrace(visibility, out[:, 0].copy(), cones)
 
 
 def weigh(queue, program, trace, normals, env):
     """(N, 4) float32: per receiver the sky from a ConeTrace of ``normals`` and ``env``, the
     world's radiance as an equirectangular (H, W, 3) map averaged over a cone (world_env),
-    in xyz, and the mean visibility in w (both times the contact darkening; kernel
-    'sky_weigh'). A uniform world (1 x 1) needs only the trace's mean visibility."""
+    in xyz, and the mean visibility in w (kernel 'sky_weigh'). A uniform world (1 x 1)
+    needs only the trace's mean visibility."""
     n = len(normals)
     if env.shape[:2] == (1, 1):
-        seen = trace.contact[:, 1:2]
+        seen = trace.seen[:, None]
         return np.concatenate([seen * env.reshape(1, 3), seen], axis=1).astype(np.float32)
     ctx = queue.context
     env4 = np.zeros(env.shape[:2] + (4,), np.float32)
     env4[..., :3] = env
-    bufs = [upload(ctx, xyz0(normals)), upload(ctx, trace.contact), upload(ctx, env4),
+    bufs = [upload(ctx, xyz0(normals)), upload(ctx, env4),
             cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))]
     try:
         program.sky_weigh(queue, padded(n), (LOCAL_SIZE,), bufs[0], np.int32(n),
-                          trace.visibility, bufs[1], bufs[2], int4(env.shape[1], env.shape[0]),
-                          np.int32(trace.cones), bufs[3])
+                          trace.visibility, bufs[1], int4(env.shape[1], env.shape[0]),
+                          np.int32(trace.cones), bufs[2])
         out = np.empty((n, 4), np.float32)
-        cl.enqueue_copy(queue, out, bufs[3])
+        cl.enqueue_copy(queue, out, bufs[2])
     finally:
         for buf in bufs:
             buf.release()

@@ -1,5 +1,6 @@
 /* SDF sky light (technique 2 of the talk): cone traces through a blurred SDF pyramid. */
 #include "common.h"
+#include "bvh.h"
 
 #define CONTACT_K 4.0f
 
@@ -93,130 +94,6 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
     out[gid] = weight > 0.0f ? contact * total / weight : (float4)(0.0f);
 }
 
-/* Long-range sky visibility (docs/design.md, Traced cones). `cones` cones about
- * the receiver's normal, cosine-distributed (a fixed spiral: cone c at u = (c + 1/2)/cones,
- * phi = c * golden angle), each of the half-angle that tiles the hemisphere, are sphere
- * traced through the finest SDF level until they leave the grid, where the sky is. A cone's
- * visibility is the least over its steps of the share of its disc (radius t tan) beyond the
- * nearest surface, 1/2 + 1/2 d / (t tan), and 0 where its axis comes within `hit` voxels of
- * one (so distances, good to about half a voxel beside a sheet, do not let it slip through):
- * the cone occlusion of distance-field AO, but run to the scene's bounds, so a closed room
- * is dark however large. Steps occlude only while the cone closes on the nearest surface
- * (the distance does not grow): a cone leaving a surface it starts beside is not shaded by
- * it. A step where no surface is nearer than the receiver's own tangent plane occludes
- * nothing (grazing cones would otherwise shade a flat floor). Steps are d - h/2 long (at
- * least h/2): with distances good to about h/2, and a cone blocked within `hit` of a
- * surface, none passes one unseen. Distances are the plain SDF's (colour bleeding tints
- * the result on the host). */
-inline float cone_visibility(__global const float4 *pyramid, __global const int4 *levels,
-                             float4 origin_h, float3 hi3, float3 P, float3 N, float3 dir,
-                             float tan_half, float start, float hit, int max_steps)
-{
-    float h = origin_h.w;
-    float3 lo = origin_h.xyz;
-    float vis = 1.0f;
-    float t = 0.0f, before = FAR_AWAY;
-    for (int i = 0; i < max_steps; ++i) {
-        float3 p = P + t * dir;
-        if (any(p < lo) || any(p > hi3)) break;
-        float d = -sample_level(pyramid, levels, 0, origin_h, hi3, p).w;  /* + outside */
-        /* No nearer than the receiver's own tangent plane: nothing but its own surface
-         * (or one curving away) is there, which must not shade it. */
-        float plane = start * h + t * dot(dir, N) - 0.25f * h;
-        float occ = d < hit * h ? 0.0f : clamp(0.5f + 0.5f * d / (tan_half * fmax(t, h)),
-                                               0.0f, 1.0f);
-        /* The start occludes only from inside a solid: a cone leaving a surface the
-         * receiver sits beside (a floor at a wall's foot) is not shaded by it. */
-        if ((i > 0 || d < 0.0f) && d <= before && d < plane)
-            vis = fmin(vis, occ);
-        before = d;
-        if (vis < 1e-3f) break;
-        t += fmax(d - 0.5f * h, 0.5f * h);
-    }
-    return vis;
-}
-
-/* Cone c of `cones` about N (frame T, B): the cosine-distributed spiral of sky_traced. */
-inline float3 cone_direction(float3 N, float3 T, float3 B, int c, int cones)
-{
-    float u = ((float)c + 0.5f) / (float)cones;
-    float phi = 2.39996322973f * (float)c;
-    float r = sqrt(u);
-    return r * cos(phi) * T + r * sin(phi) * B + sqrt(1.0f - u) * N;
-}
-
-/* cone_vis[r * cones + c]: cone c's visibility; out[r].x: the contact darkening, .y: it times
- * the mean visibility (a uniform world's sky). Each cone has the half-angle of cosine
- * cos_half (sky.cone_cos_half). */
-__kernel void sky_traced(__global const float4 *points, __global const float4 *normals, int n,
-                         __global const float4 *pyramid, __global const int4 *levels,
-                         float4 origin_h, float4 grid_hi, int cones, float cos_half,
-                         float start, float hit, int max_steps, __global float *cone_vis,
-                         __global float4 *out)
-{
-    int gid = get_global_id(0);
-    if (gid >= n) return;
-    float h = origin_h.w;
-    float3 N = normals[gid].xyz;
-    float3 P = points[gid].xyz + (start * h) * N;
-    float3 T, B;
-    frame_of(N, &T, &B);
-    float tan_half = sqrt(1.0f - cos_half * cos_half) / cos_half;
-    float seen = 0.0f;
-    for (int c = 0; c < cones; ++c) {
-        float v = cone_visibility(pyramid, levels, origin_h, grid_hi.xyz, P, N,
-                                  cone_direction(N, T, B, c, cones), tan_half, start, hit,
-                                  max_steps);
-        cone_vis[gid * cones + c] = v;
-        seen += v;
-    }
-    float at = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, P).w;
-    float contact = exp(-CONTACT_K * fmax(at / h + start, 0.0f));
-    out[gid] = (float4)(contact, contact * seen / (float)cones, 0.0f, 0.0f);
-}
-
-/* The world's radiance toward unit d from an equirectangular map (Blender's: u = 1/2 -
- * atan2(y, x) / 2 pi across, v = 1 - acos(z) / pi up from its bottom row), bilinear,
- * wrapping in u. */
-inline float3 world_radiance(__global const float4 *env, int4 dims, float3 d)
-{
-    float u = 0.5f - atan2(d.y, d.x) * (0.5f / M_PI_F);
-    float v = 1.0f - acos(clamp(d.z, -1.0f, 1.0f)) / M_PI_F;
-    float x = u * (float)dims.x - 0.5f, y = clamp(v * (float)dims.y - 0.5f, 0.0f,
-                                                    (float)(dims.y - 1));
-    int x0 = (int)floor(x), y0 = (int)y;
-    float fx = x - (float)x0, fy = y - (float)y0;
-    int y1 = min(y0 + 1, dims.y - 1);
-    int xa = ((x0 % dims.x) + dims.x) % dims.x, xb = (xa + 1) % dims.x;
-    float4 c = mix(mix(env[y0 * dims.x + xa], env[y0 * dims.x + xb], fx),
-                   mix(env[y1 * dims.x + xa], env[y1 * dims.x + xb], fx), fy);
-    return c.xyz;
-}
-
-/* The sky at each receiver from its cones' visibility (sky_traced) and the world `env`
- * (an equirectangular map already averaged over a cone's width; 1 x 1 for a uniform
- * world): out.xyz = contact x the mean over the cones of visibility x radiance toward the
- * cone, out.w = contact x the mean visibility. */
-__kernel void sky_weigh(__global const float4 *normals, int n, __global const float *cone_vis,
-                        __global const float4 *contact, __global const float4 *env,
-                        int4 env_dims, int cones, __global float4 *out)
-{
-    int gid = get_global_id(0);
-    if (gid >= n) return;
-    float3 N = normals[gid].xyz;
-    float3 T, B;
-    frame_of(N, &T, &B);
-    float3 sum = (float3)(0.0f);
-    float seen = 0.0f;
-    for (int c = 0; c < cones; ++c) {
-        float v = cone_vis[gid * cones + c];
-        sum += v * world_radiance(env, env_dims, cone_direction(N, T, B, c, cones));
-        seen += v;
-    }
-    float k = contact[gid].x / (float)cones;
-    out[gid] = (float4)(k * sum, k * seen);
-}
-
 /* Receivers a surface covers (docs/design.md, Covered receivers). The triangles are put in a
  * hashed grid of cells over the box of them and the receivers: each triangle in every cell
  * its box, grown by `pad`, overlaps and that overlaps its plane, grown by pad (cover_cells
@@ -280,27 +157,6 @@ __kernel void cover_cells(__global const float4 *frames, int n_tris, float4 orig
  * the ratio is 0 inside a surface and 1 where all its faces lie to one side (an edge or
  * corner of a sheet); a point inside a face (a texel) has none. */
 #define CONTACT_FACING -0.5f
-#define BARY_EPS 1e-5f
-
-/* Where the line a + tv + s d meets the triangle of corner a and edges e1, e2
- * (Moller-Trumbore, barycentrics allowed BARY_EPS beyond its edges): s, or NAN. */
-inline float line_hits(float3 tv, float3 d, float3 e1, float3 e2)
-{
-    float3 pv = cross(d, e2), qv = cross(tv, e1);
-    float det = dot(e1, pv);  /* -(d . n) * |e1 x e2| */
-    if (det == 0.0f) return NAN;
-    float u = dot(tv, pv) / det, v = dot(d, qv) / det;
-    if (u < -BARY_EPS || v < -BARY_EPS || u + v > 1.0f + BARY_EPS) return NAN;
-    return dot(e2, qv) / det;
-}
-
-/* The squared distance from a + tv to the nearest corner of the triangle a, a + e1, a + e2
- * (a receiver whose point is a corner of a face owns that face). */
-inline float corner_distance2(float3 tv, float3 e1, float3 e2)
-{
-    return fmin(fmin(dot(tv, tv), dot(tv - e1, tv - e1)), dot(tv - e2, tv - e2));
-}
-
 __kernel void covered(__global const float4 *points, __global const float4 *normals, int n,
                       __global const float4 *pyramid, __global const int4 *levels,
                       __global const float4 *frames, __global const int *start,
@@ -447,4 +303,77 @@ __kernel void sun_shadow(__global const float4 *points, __global const float4 *n
                               entries, origin_size, dims, touch);
     }
     out[r] = (float4)((float)clear / (float)rays, 0.0f, 0.0f, 0.0f);
+}
+
+/* Cone c of `cones` about N (frame T, B): the cosine-distributed spiral of sky_traced. */
+inline float3 cone_direction(float3 N, float3 T, float3 B, int c, int cones)
+{
+    float u = ((float)c + 0.5f) / (float)cones;
+    float phi = 2.39996322973f * (float)c;
+    float r = sqrt(u);
+    return r * cos(phi) * T + r * sin(phi) * B + sqrt(1.0f - u) * N;
+}
+
+/* Sky visibility along rays (docs/design.md, Traced sky): from each receiver's start point,
+ * `cones` rays, one along the axis of each cone of the spiral above, each blocked by any
+ * triangle it meets (the BVH `nodes` over `frames`, cl/bvh.h) beyond `touch` metres, to the
+ * scene's end. cone_vis[r * cones + c]: ray c's visibility, 0 or 1; out[r].x: their mean. */
+__kernel void sky_traced(__global const float4 *points, __global const float4 *normals, int n,
+                         __global const float4 *nodes, __global const float4 *frames, int cones,
+                         float touch, __global float *cone_vis, __global float4 *out)
+{
+    int gid = get_global_id(0);
+    if (gid >= n) return;
+    float3 P = points[gid].xyz, N = normals[gid].xyz;
+    float3 T, B;
+    frame_of(N, &T, &B);
+    int seen = 0;
+    for (int c = 0; c < cones; ++c) {
+        bool open = !bvh_ray_blocked(P, cone_direction(N, T, B, c, cones), touch, nodes,
+                                     frames);
+        cone_vis[gid * cones + c] = open ? 1.0f : 0.0f;
+        seen += open;
+    }
+    out[gid] = (float4)((float)seen / (float)cones, 0.0f, 0.0f, 0.0f);
+}
+
+/* The world's radiance toward unit d from an equirectangular map (Blender's: u = 1/2 -
+ * atan2(y, x) / 2 pi across, v = 1 - acos(z) / pi up from its bottom row), bilinear,
+ * wrapping in u. */
+inline float3 world_radiance(__global const float4 *env, int4 dims, float3 d)
+{
+    float u = 0.5f - atan2(d.y, d.x) * (0.5f / M_PI_F);
+    float v = 1.0f - acos(clamp(d.z, -1.0f, 1.0f)) / M_PI_F;
+    float x = u * (float)dims.x - 0.5f, y = clamp(v * (float)dims.y - 0.5f, 0.0f,
+                                                    (float)(dims.y - 1));
+    int x0 = (int)floor(x), y0 = (int)y;
+    float fx = x - (float)x0, fy = y - (float)y0;
+    int y1 = min(y0 + 1, dims.y - 1);
+    int xa = ((x0 % dims.x) + dims.x) % dims.x, xb = (xa + 1) % dims.x;
+    float4 c = mix(mix(env[y0 * dims.x + xa], env[y0 * dims.x + xb], fx),
+                   mix(env[y1 * dims.x + xa], env[y1 * dims.x + xb], fx), fy);
+    return c.xyz;
+}
+
+/* The sky at each receiver from its cones' visibility (sky_traced) and the world `env`
+ * (an equirectangular map already averaged over a cone's width): out.xyz = the mean over
+ * the cones of visibility x radiance toward the cone, out.w = the mean visibility. */
+__kernel void sky_weigh(__global const float4 *normals, int n, __global const float *cone_vis,
+                        __global const float4 *env, int4 env_dims, int cones,
+                        __global float4 *out)
+{
+    int gid = get_global_id(0);
+    if (gid >= n) return;
+    float3 N = normals[gid].xyz;
+    float3 T, B;
+    frame_of(N, &T, &B);
+    float3 sum = (float3)(0.0f);
+    float seen = 0.0f;
+    for (int c = 0; c < cones; ++c) {
+        float v = cone_vis[gid * cones + c];
+        sum += v * world_radiance(env, env_dims, cone_direction(N, T, B, c, cones));
+        seen += v;
+    }
+    float k = 1.0f / (float)cones;
+    out[gid] = (float4)(k * sum, k * seen);
 }

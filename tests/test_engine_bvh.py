@@ -1,0 +1,88 @@
+"""The BVH of exact ray queries: its build against Karras' construction in numpy, its
+boxes, and its traversal against every triangle."""
+
+import numpy as np
+import pyopencl as cl
+import pytest
+
+from volume_gi_addon import bvh, primitives, sky
+
+import reference as ref
+
+
+def nodes_of(hierarchy, queue):
+    """The device nodes as (n - 1, 16) float32 and the child indices as (n - 1, 2) int."""
+    count = max(len(hierarchy.order) - 1, 1)
+    nodes = np.empty((count, 16), np.float32)
+    cl.enqueue_copy(queue, nodes, hierarchy.nodes)
+    return nodes, nodes.view(np.int32)[:, [3, 11]]
+
+
+def clustered(count, seed):
+    """Random small triangles, half of them packed into a corner 1 % wide."""
+    rng = np.random.default_rng(seed)
+    centres = rng.random((count, 1, 3))
+    centres[: count // 2] *= 0.01
+    return (centres + rng.normal(0, 0.002, (count, 3, 3))).astype(np.float32)
+
+
+@pytest.mark.parametrize('count', [2, 3, 17, 400])
+def test_splits_match_karras_in_numpy(count):
+    tris = clustered(count, count)
+    e = ref.engine()
+    hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
+    _, children = nodes_of(hierarchy, e.queue)
+    keys, order = bvh.morton_keys(tris.mean(axis=1))
+    assert (order == hierarchy.order).all()
+    assert (children == ref.bvh_splits(keys)[:, :2]).all()
+    hierarchy.release()
+
+
+@pytest.mark.parametrize('count', [1, 2, 5000])
+def test_every_box_holds_its_subtree_and_every_triangle_is_one_leaf(count):
+    tris = clustered(count, 1)
+    e = ref.engine()
+    hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
+    nodes, children = nodes_of(hierarchy, e.queue)
+    hierarchy.release()
+    leaves = np.zeros(max(count, 2), int)
+
+    def check(node, lo, hi):
+        """The triangles under ``node``, each inside lo..hi; counts the leaves."""
+        for side in (0, 1):
+            box_lo, box_hi = nodes[node, 8 * side:8 * side + 3], nodes[node, 8 * side + 4:8 * side + 7]
+            assert (box_lo >= lo).all() and (box_hi <= hi).all()
+            child = children[node, side]
+            if child < 0:
+                leaves[~child] += 1
+                corners = tris[hierarchy.order[~child]]
+                assert (corners >= box_lo).all() and (corners <= box_hi).all()
+            else:
+                check(child, box_lo, box_hi)
+    check(0, np.full(3, -np.inf), np.full(3, np.inf))
+    assert (leaves[:len(hierarchy.order)] == 1).all()
+
+
+def test_rays_agree_with_every_triangle():
+    """16 rays each from points on and off a box on a floor and near a clustered cloud,
+    about random normals (the sky's trace), against a brute-force test of every triangle."""
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)),
+                           primitives.box((-0.5, -0.5, 0), (0.5, 0.5, 1), 4),
+                           clustered(300, 2) + np.float32([1.0, 1.0, 0.2])]).astype(np.float32)
+    e = ref.engine()
+    hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
+    rng = np.random.default_rng(4)
+    n = 120
+    starts = np.concatenate([tris[rng.integers(0, len(tris), n // 2)].mean(axis=1),
+                             rng.uniform([-2, -2, -0.5], [2, 2, 1.5], (n - n // 2, 3))])
+    normals = rng.normal(size=(n, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    trace = sky.trace_cones(e.queue, e.program('sky'), hierarchy, starts.astype(np.float32),
+                            normals.astype(np.float32), 16, 1e-5)
+    hierarchy.release()
+    got = np.empty((n, 16), np.float32)
+    cl.enqueue_copy(e.queue, got, trace.visibility)
+    trace.release()
+    expected = ref.sky_traced(tris, starts.astype(np.float32), normals, 16, 1e-5)
+    assert 0.2 < expected.mean() < 0.8  # blocked and free rays both
+    assert (got == expected).all(), np.argwhere(got != expected)

@@ -1,0 +1,100 @@
+"""A bounding volume hierarchy over triangles for exact ray queries (docs/design.md, Near
+field): a linear BVH (Karras 2012, "Maximizing parallelism in the construction of BVHs,
+octrees and k-d trees") built in numpy, traversed by kernels (cl/sky.cl, bvh_ray_blocked).
+
+Triangles are sorted by the Morton code of their centroids (30 bits, ties broken by index);
+internal node i of the n - 1 splits the sorted run at the highest bit where its codes
+differ. Each node keeps both children's boxes, so a traversal tests the two at once and
+reads no leaf node: a child index c >= 0 is internal node c, c < 0 the triangle ~c of the
+sorted order.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyopencl as cl
+
+from .clctx import LOCAL_SIZE, padded, upload, xyz0
+
+MORTON_BITS = 10  # per axis
+
+
+@dataclass
+class Hierarchy:
+    """Device buffers ``nodes`` (per internal node its children's boxes as (lo.xyz, child
+    index as int32 bits, hi.xyz, 0) twice, left then right: 16 floats) and ``frames`` (per
+    triangle in leaf order its corner, two edges and unit normal, float4s); ``order``: the
+    triangles in leaf order (leaf ~k is triangle order[k])."""
+
+    nodes: object
+    frames: object
+    order: np.ndarray
+
+    def release(self):
+        self.nodes.release()
+        self.frames.release()
+
+
+def _spread(v):
+    """The low 10 bits of each uint64 spread to every third bit."""
+    v = v & 0x3FF
+    v = (v | (v << 16)) & 0x030000FF
+    v = (v | (v << 8)) & 0x0300F00F
+    v = (v | (v << 4)) & 0x030C30C3
+    return (v | (v << 2)) & 0x09249249
+
+
+def morton_keys(centres):
+    """Sorted-order keys: the 30-bit Morton code of each centre in their box, above its
+    index (so every key differs). Returns (keys sorted, the order that sorts them)."""
+    lo, hi = centres.min(axis=0), centres.max(axis=0)
+    cells = np.clip((centres - lo) / np.maximum(hi - lo, 1e-30) * (1 << MORTON_BITS), 0,
+                    (1 << MORTON_BITS) - 1).astype(np.uint64)
+    code = _spread(cells[:, 0]) << np.uint64(2) | _spread(cells[:, 1]) << np.uint64(1) | \
+        _spread(cells[:, 2])
+    keys = code << np.uint64(32) | np.arange(len(centres), dtype=np.uint64)
+    order = np.argsort(keys, kind='stable')
+    return keys[order], order
+
+
+def triangle_frames(triangles):
+    """Per triangle ((T, 3, 3)) its corner, two edges and unit normal (0 for a degenerate
+    one) as (T, 4, 4) float32 rows of float4s, the layout the triangle tests read."""
+    a, b, c = (np.asarray(triangles[:, k], np.float32) for k in range(3))
+    e1, e2 = b - a, c - a
+    normal = np.cross(e1, e2)
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    normal = np.where(length > 0, normal / np.maximum(length, 1e-30), 0.0)
+    return np.stack([xyz0(v) for v in (a, e1, e2, normal)], axis=1)
+
+
+def build(queue, program, triangles):
+    """The BVH of ``triangles`` ((T, 3, 3), T >= 1) on ``queue``'s device, for
+    bvh_ray_blocked (cl/bvh.h); ``program``: the built cl/bvh.cl. Kernels bvh_splits and
+    bvh_boxes. One triangle is built as two copies of it (a root needs two children)."""
+    triangles = np.asarray(triangles, np.float32)
+    count = len(triangles)
+    if count == 1:
+        triangles = np.concatenate([triangles, triangles])
+    n = len(triangles)
+    keys, order = morton_keys(triangles.mean(axis=1))
+    tris, order = triangles[order], order % count
+    ctx, mf = queue.context, cl.mem_flags
+    scratch = [upload(ctx, keys), cl.Buffer(ctx, mf.READ_WRITE, 16 * (n - 1)),
+               upload(ctx, xyz0(tris.min(axis=1))), upload(ctx, xyz0(tris.max(axis=1)))]
+    kept = [cl.Buffer(ctx, mf.READ_WRITE, 64 * (n - 1))]
+    try:
+        program.bvh_splits(queue, padded(n - 1), (LOCAL_SIZE,), scratch[0], np.int32(n),
+                           scratch[1])
+        program.bvh_boxes(queue, padded(n - 1), (LOCAL_SIZE,), scratch[1], np.int32(n),
+                          scratch[2], scratch[3], kept[0])
+        kept.append(upload(ctx, triangle_frames(tris)))
+        queue.finish()
+    except BaseException:
+        for buf in kept:
+            buf.release()
+        raise
+    finally:
+        for buf in scratch:
+            buf.release()
+    return Hierarchy(*kept, order)

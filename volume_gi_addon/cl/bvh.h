@@ -1,0 +1,78 @@
+/* Exact ray queries against triangles: the triangle tests, and the traversal of the linear
+ * BVH volume_gi_addon/bvh.py builds. */
+#ifndef VOLUME_GI_BVH_H
+#define VOLUME_GI_BVH_H
+
+#define BARY_EPS 1e-5f
+#define BVH_STACK 64  /* a node's keys share one bit more than its parent's: 64 levels */
+
+/* Where the line a + tv + s d meets the triangle of corner a and edges e1, e2
+ * (Moller-Trumbore, barycentrics allowed BARY_EPS beyond its edges): s, or NAN. */
+inline float line_hits(float3 tv, float3 d, float3 e1, float3 e2)
+{
+    float3 pv = cross(d, e2), qv = cross(tv, e1);
+    float det = dot(e1, pv);  /* -(d . n) * |e1 x e2| */
+    if (det == 0.0f) return NAN;
+    float u = dot(tv, pv) / det, v = dot(d, qv) / det;
+    if (u < -BARY_EPS || v < -BARY_EPS || u + v > 1.0f + BARY_EPS) return NAN;
+    return dot(e2, qv) / det;
+}
+
+/* The squared distance from a + tv to the nearest corner of the triangle a, a + e1, a + e2
+ * (a receiver whose point is a corner of a face owns that face). */
+inline float corner_distance2(float3 tv, float3 e1, float3 e2)
+{
+    return fmin(fmin(dot(tv, tv), dot(tv - e1, tv - e1)), dot(tv - e2, tv - e2));
+}
+
+/* Where the ray p + t dir, t >= 0 (inv = 1 / dir), enters the box lo..hi, or FAR_AWAY. */
+inline float box_entry(float3 lo, float3 hi, float3 p, float3 inv)
+{
+    float3 t0 = (lo - p) * inv, t1 = (hi - p) * inv;
+    float3 near3 = fmin(t0, t1), far3 = fmax(t0, t1);
+    float enter = fmax(fmax(near3.x, near3.y), fmax(near3.z, 0.0f));
+    float leave = fmin(fmin(far3.x, far3.y), far3.z);
+    return enter <= leave ? enter : FAR_AWAY;
+}
+
+/* Does the ray p + s dir, s > touch, meet a triangle p is not a corner of (any hit, the
+ * nearer child first)? nodes: the BVH (4 float4 per internal node: left lo, hi, right lo,
+ * hi, the child index in each lo's w); frames: per triangle in leaf order its corner,
+ * edges and normal. */
+inline bool bvh_ray_blocked(float3 p, float3 dir, float touch, __global const float4 *nodes,
+                            __global const float4 *frames)
+{
+    float3 safe = copysign(fmax(fabs(dir), 1e-12f), dir);
+    float3 inv = 1.0f / safe;
+    int stack[BVH_STACK];
+    int top = 0, node = 0;
+    while (true) {
+        __global const float4 *nd = nodes + 4 * node;
+        int child[2] = {as_int(nd[0].w), as_int(nd[2].w)};
+        float enter[2];
+        for (int side = 0; side < 2; ++side) {
+            enter[side] = box_entry(nd[2 * side].xyz, nd[2 * side + 1].xyz, p, inv);
+            if (enter[side] < FAR_AWAY && child[side] < 0) {
+                __global const float4 *f = frames + 4 * ~child[side];
+                float3 tv = p - f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz;
+                float s = line_hits(tv, dir, e1, e2);
+                if (!isnan(s) && s > touch && corner_distance2(tv, e1, e2) > touch * touch)
+                    return true;
+                enter[side] = FAR_AWAY;
+            }
+        }
+        bool a = enter[0] < FAR_AWAY, b = enter[1] < FAR_AWAY;
+        if (a && b) {
+            int first = enter[0] <= enter[1] ? 0 : 1;
+            stack[top++] = child[1 - first];
+            node = child[first];
+        } else if (a || b) {
+            node = child[a ? 0 : 1];
+        } else {
+            if (top == 0) return false;
+            node = stack[--top];
+        }
+    }
+}
+
+#endif
