@@ -18,9 +18,11 @@ from tools.cycles import bake_diffuse_direct
 
 RESULTS = ROOT / 'bench' / 'results' / 'sky.json'
 CHART = ROOT / 'docs' / 'sky_speed_accuracy.png'
-STAGES = ('prepare', 'voxelise', 'sdf', 'pyramid', 'covered', 'trace', 'total')
-SWEEP_RESOLUTIONS = (32, 48, 64, 96, 128, 192)
-SWEEP_MODELS = (('TRACED', 16), ('CONES', 9))  # (sky model, cones): the default first
+STAGES = ('prepare', 'voxelise', 'sdf', 'pyramid', 'bvh', 'covered', 'trace', 'total')
+# (sky model, what the sweep varies, its values, the rest): the traced model's rays meet the
+# triangles, so its cost and error follow the cones; the talk's follow the resolution.
+SWEEPS = (('TRACED', 'cones', (8, 16, 32, 64), dict(resolution=96)),
+          ('CONES', 'resolution', (32, 48, 64, 96, 128, 192), dict(cones=9)))
 CYCLES_SAMPLES = (4, 16, 64, 256)
 REFERENCE_SAMPLES = 1024
 
@@ -45,10 +47,9 @@ def stage_medians(engine, scene, settings, runs):
 
 
 def rebake_median(engine, scene, settings, runs):
-    """Median total of bakes that change only the cones or the offset (volume reused, the
-    trace redone)."""
+    """Median total of bakes that change only the cones (volume reused, the trace redone)."""
     engine.bake(scene, settings)
-    changes = [dict(cones=settings.cones - 2), dict(normal_offset=0.4), dict(cones=settings.cones)]
+    changes = [dict(cones=settings.cones + 4), dict(cones=settings.cones)]
     totals = []
     for i in range(runs):
         result = engine.bake(scene, settings.replace(**changes[i % len(changes)]))
@@ -120,8 +121,8 @@ def main():
 
 
 def accuracy_sweep(bpy, objects, scene, capture, engine, default, engine_mod, runs):
-    """Relative RMSE against a 1024-sample Cycles bake, for Volume GI's sky models at several
-    resolutions, and for Cycles itself at fewer samples; each with its median time."""
+    """Relative RMSE against a 1024-sample Cycles bake, for Volume GI's sky models over their
+    sweeps (SWEEPS), and for Cycles itself at fewer samples; each with its median time."""
     import numpy as np
     captured = capture(bpy.context.evaluated_depsgraph_get(), only_selected=False)
     stack = lambda per_object: np.concatenate([per_object[r.object.name]
@@ -134,15 +135,16 @@ def accuracy_sweep(bpy, objects, scene, capture, engine, default, engine_mod, ru
         baked, seconds = bake_diffuse_direct(bpy, objects, samples=samples, seed=1)
         out['cycles'].append({'samples': samples, 'seconds': seconds,
                               'relative_rmse': relative_rmse(stack(baked), reference)})
-    for model, cones in SWEEP_MODELS:
-        for res in SWEEP_RESOLUTIONS:
-            settings = default.replace(resolution=res, sky_model=model, cones=cones)
+    for model, knob, values, rest in SWEEPS:
+        for value in values:
+            settings = default.replace(sky_model=model, **rest, **{knob: value})
             times = []
             for _ in range(max(1, runs // 2)):
                 engine.release()
                 result, seconds = timed(lambda: engine.bake(scene, settings))
                 times.append(seconds)
-            out['volume_gi'].append({'resolution': res, 'model': model, 'cones': cones,
+            out['volume_gi'].append({'resolution': settings.resolution, 'model': model,
+                                     'cones': settings.cones,
                                      'seconds': median(times),
                                      'relative_rmse': relative_rmse(
                                          captured.to_domain(result.colors), reference)})
@@ -175,10 +177,11 @@ def chart(results):
     fig, axes = plt.subplots(1, len(names), figsize=(6 * len(names), 4.4), squeeze=False)
     for ax, name in zip(axes[0], names):
         acc = results['scenes'][name]['accuracy']
-        for (model, cones), marker in zip(SWEEP_MODELS, 'os'):
+        for (model, knob, _, rest), marker in zip(SWEEPS, 'os'):
+            fixed = ', '.join(f'{k} {v}' for k, v in rest.items())
             labelled_line(ax, [e for e in acc['volume_gi'] if e['model'] == model], 'seconds',
-                          'relative_rmse', lambda e: str(e['resolution']), marker=marker,
-                          label=f"Volume GI, {model.lower()}, {cones} cones")
+                          'relative_rmse', lambda e, knob=knob: str(e[knob]), marker=marker,
+                          label=f"Volume GI, {model.lower()}, {fixed} (labels: {knob})")
         cycles_line(ax, acc['cycles'])
         row = results['scenes'][name]
         ax.set_xscale('log')
@@ -187,7 +190,7 @@ def chart(results):
         ax.set_title(f"{name}: {row['receivers']} vertices, {row['triangles']} triangles")
         ax.grid(True, which='both', alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle('SDF sky light: speed against accuracy (2-core CPU, PoCL; labels = resolution)')
+    fig.suptitle('Sky light: speed against accuracy (2-core CPU, PoCL)')
     fig.tight_layout()
     CHART.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(CHART, dpi=110)
