@@ -197,15 +197,14 @@ def covering_scene(wound='outward'):
 
 
 def covered_by(tris, pts, nrm, pyr, reach, touch):
-    """sky.covered over a TriangleGrid of ``tris`` made for the call."""
+    """sky.covered over a BVH of ``tris`` made for the call."""
     e = ref.engine()
-    tris, pts = tris.astype(np.float32), pts.astype(np.float32)
-    tgrid = sky.triangle_grid(e.queue, e.program('sky'), tris, pts, pyr.grid.h, reach)
+    hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
     try:
-        return sky.covered(e.queue, e.program('sky'), pyr, tgrid, pts, nrm.astype(np.float32),
-                           reach, touch)
+        return sky.covered(e.queue, e.program('sky'), pyr, hierarchy, pts.astype(np.float32),
+                           nrm.astype(np.float32), reach, touch)
     finally:
-        tgrid.release()
+        hierarchy.release()
 
 
 @pytest.mark.parametrize('wound', ['outward', 'inward'])
@@ -239,9 +238,9 @@ def test_inward_points_from_an_edge_into_its_own_face():
     assert np.abs(inward[1]).max() < 1e-5  # faces all round it
 
 
-def test_covered_grid_widens_for_a_large_tilted_triangle():
-    """A fine floor (8 mm triangles) and one 8 m triangle tilted through the scene: cells as
-    wide as the fine triangles would have the large one visit about 10^8 of them."""
+def test_covered_finds_a_large_tilted_triangle_among_fine_ones():
+    """A fine floor (8 mm triangles) and one 8 m triangle tilted through the scene, whose box
+    holds every other one."""
     fine = primitives.plane((0, 0, 0), (2, 2), (256, 256))
     roof = np.array([[[-4.0, -4.0, 0.0], [4.0, -4.0, 4.0], [0.0, 4.0, 8.0]]])
     tris = np.concatenate([fine, roof])

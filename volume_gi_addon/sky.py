@@ -12,7 +12,6 @@ import pyopencl as cl
 
 from . import bvh, grid as gridmod, sdf
 from .clctx import float4, int4, padded, upload, xyz0, LOCAL_SIZE
-from .errors import VolumeGIError
 from .result import BakeResult, silent
 from .scene import equirect_directions, sun_irradiance
 
@@ -21,18 +20,13 @@ TRACE_OFFSET = 0.05  # TRACED: rays start this far (voxels) off the surface and,
 # sheet's edge or corner, into its own faces (where another surface meets it edge to edge)
 MAX_TINT = 4.0  # TRACED with bleeding: the talk's tint, bled over plain visibility, at most
 # covered(): a surface this many voxels from a receiver touches it; one crossing its normal
-# within COVER_REACH voxels covers it. The triangles are hashed by cells COVER_CELL times their
-# median longest edge, within [COVER_MIN_CELL, 1] voxels, wider where the triangles would
-# visit more than COVER_VISITS cells or fill more than COVER_ENTRIES (8 bytes each).
-TOUCH, COVER_REACH, COVER_CELL, COVER_MIN_CELL = 1e-3, 0.25, 1.0, 0.05
-COVER_VISITS, COVER_ENTRIES = 64e6, 8e6
-TRIANGLE_BYTES = 192  # device bytes per triangle: voxelising (60), covered()'s frames (64),
-# the BVH's node and frame (128)
+# within COVER_REACH voxels covers it.
+TOUCH, COVER_REACH = 1e-3, 0.25
+TRIANGLE_BYTES = 128  # device bytes per triangle: voxelising (60), or the BVH's node and
+# frame (128), the larger
 RECEIVER_BYTES = 48  # point, normal and output float4s of the trace
 CONE_BYTES = 4  # the traced model's kept visibility, per receiver and cone
 ENV_ROWS, ENV_COLUMNS = 16, 32  # the world map the traced model reads, averaged per cone
-COVER_BYTES = 12  # covered(): per entry (8) and per bucket (4, about half an entry each x 2)
-COVER_TYPICAL = 16  # covered(): entries per triangle the memory estimate allows for
 # A sun whose disc is wider than SUN_SOFT (radians) casts SUN_RAYS rays over it; others one.
 SUN_SOFT, SUN_RAYS = math.radians(1.0), 16
 
@@ -51,13 +45,11 @@ def fit(scene, settings):
 
 
 def estimate_bytes(scene, settings):
-    """The pyramid and the voxeliser's scratch, the triangles, the trace's receivers and the
-    covered receivers' grid."""
+    """The pyramid and the voxeliser's scratch, the triangles (the BVH's) and the trace's
+    receivers."""
     return gridmod.estimate_bytes(fit(scene, settings), TRIANGLE_BYTES * len(scene.triangles) +
                                   (RECEIVER_BYTES + CONE_BYTES * settings.cones) *
-                                  len(scene.receiver_points) + COVER_BYTES *
-                                  min(COVER_ENTRIES, COVER_TYPICAL * len(scene.triangles) +
-                                      2 * len(scene.receiver_points)))
+                                  len(scene.receiver_points))
 
 
 def _volume_key(scene, grid, bleed):
@@ -90,6 +82,9 @@ def bake(scene, settings, engine, progress=silent):
         kept.items['pyramid'] = sdf.build_pyramid(engine.queue, engine.program('sdf'),
                                                   scene.triangles, scene.triangle_albedo, grid,
                                                   bleed, result.timings)
+        t1 = time.perf_counter()
+        kept.items['bvh'] = bvh.build(engine.queue, engine.program('bvh'), scene.triangles)
+        result.timings['bvh'] = time.perf_counter() - t1
         kept.key = key
     progress(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
     t1 = time.perf_counter()
@@ -97,9 +92,8 @@ def bake(scene, settings, engine, progress=silent):
                                 scene.receiver_normals.tobytes(), digest_size=16).hexdigest()
     if kept.state.get('covered', (None,))[0] != receivers:  # kept with the pyramid
         kept.state['covered'] = receivers, *covered(
-            engine.queue, engine.program('sky'), kept.items['pyramid'],
-            _triangle_grid(engine, kept, scene, receivers), scene.receiver_points,
-            scene.receiver_normals, COVER_REACH * grid.h, TOUCH * grid.h)
+            engine.queue, engine.program('sky'), kept.items['pyramid'], kept.items['bvh'],
+            scene.receiver_points, scene.receiver_normals, COVER_REACH * grid.h, TOUCH * grid.h)
         result.timings['covered'] = time.perf_counter() - t1
     _, hidden, inward = kept.state['covered']
     t1 = time.perf_counter()
@@ -111,10 +105,6 @@ def bake(scene, settings, engine, progress=silent):
         kept.state.pop('visibility', None)  # first: a failed trace leaves nothing stale
         if 'cones' in kept.items:
             kept.items.pop('cones').release()
-        if settings.sky_model == 'TRACED' and 'bvh' not in kept.items:
-            t2 = time.perf_counter()
-            kept.items['bvh'] = bvh.build(engine.queue, engine.program('bvh'), scene.triangles)
-            result.timings['bvh'] = time.perf_counter() - t2
         trace, talk = _trace(engine, kept, scene, settings, inward, talk_reads)
         if trace is not None:
             kept.items['cones'] = trace
@@ -160,19 +150,6 @@ def bake(scene, settings, engine, progress=silent):
     return result
 
 
-def _triangle_grid(engine, kept, scene, receivers):
-    """The TriangleGrid over the scene's triangles and receivers, kept with the pyramid."""
-    if kept.state.get('triangle_grid') != receivers:
-        kept.state.pop('triangle_grid', None)  # first: a failed build leaves nothing stale
-        if 'triangle_grid' in kept.items:
-            kept.items.pop('triangle_grid').release()
-        kept.items['triangle_grid'] = triangle_grid(
-            engine.queue, engine.program('sky'), scene.triangles, scene.receiver_points,
-            kept.items['pyramid'].grid.h, COVER_REACH * kept.items['pyramid'].grid.h)
-        kept.state['triangle_grid'] = receivers
-    return kept.items['triangle_grid']
-
-
 def _sun_shadows(engine, kept, scene, receivers, suns, timings):
     """(N,) shadow of each sun at the receivers in [0, 1]: the share of rays toward its disc
     no triangle blocks (docs/design.md, Suns). The last ones are kept with the pyramid,
@@ -181,19 +158,15 @@ def _sun_shadows(engine, kept, scene, receivers, suns, timings):
     key = (receivers, tuple((tuple(sun.toward.round(9)), sun.angle) for sun in suns))
     if kept.state.get('suns', (None,))[0] != key:
         t0 = time.perf_counter()
-        pyramid = kept.items['pyramid']
-        grid = pyramid.grid
-        tgrid = _triangle_grid(engine, kept, scene, receivers)
+        hierarchy, h = kept.items['bvh'], kept.items['pyramid'].grid.h
         shadows = []
         for sun in suns:
             half = 0.5 * min(max(sun.angle, 0.0), math.radians(179))
             rays = SUN_RAYS if sun.angle > SUN_SOFT else 1
             shadows.append(_per_receiver(
-                engine.queue, engine.program('sky').sun_shadow, pyramid, scene.receiver_points,
-                scene.receiver_normals, tgrid.frames, tgrid.start, tgrid.entries, tgrid.origin,
-                tgrid.dims, float4(*grid.origin, grid.h), float4(*grid.upper),
-                float4(*sun.toward, math.tan(half)), np.int32(rays),
-                np.float32(TOUCH * grid.h))[:, 0])
+                engine.queue, engine.program('sky').sun_shadow, scene.receiver_points,
+                scene.receiver_normals, hierarchy.nodes, hierarchy.frames,
+                float4(*sun.toward, math.tan(half)), np.int32(rays), np.float32(TOUCH * h))[:, 0])
         kept.state['suns'] = key, shadows
         timings['suns'] = time.perf_counter() - t0
     return kept.state['suns'][1]
@@ -215,110 +188,36 @@ def _trace(engine, kept, scene, settings, inward, talk_reads):
                        scene.receiver_normals, settings.cones, TOUCH * h), talk
 
 
-def _per_receiver(queue, kernel, pyramid, points, normals, *args):
-    """Run a trace kernel of signature (points, normals, n, pyramid, levels, *args, out) over
-    the receivers; returns its (N, 4) float32 output."""
+def _per_receiver(queue, kernel, points, normals, *args):
+    """Run a kernel of signature (points, normals, n, *args, out) over the receivers;
+    returns its (N, 4) float32 output."""
     ctx = queue.context
     n = len(points)
     points_buf, normals_buf = upload(ctx, xyz0(points)), upload(ctx, xyz0(normals))
     out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))
-    kernel(queue, padded(n), (LOCAL_SIZE,), points_buf, normals_buf, np.int32(n),
-           pyramid.buffer, pyramid.levels_buffer, *args, out_buf)
-    out = np.empty((n, 4), np.float32)
-    cl.enqueue_copy(queue, out, out_buf)
-    for buf in (points_buf, normals_buf, out_buf):
-        buf.release()
+    try:
+        kernel(queue, padded(n), (LOCAL_SIZE,), points_buf, normals_buf, np.int32(n), *args,
+               out_buf)
+        out = np.empty((n, 4), np.float32)
+        cl.enqueue_copy(queue, out, out_buf)
+    finally:
+        for buf in (points_buf, normals_buf, out_buf):
+            buf.release()
     return out
 
 
-@dataclass
-class TriangleGrid:
-    """The triangles in a hashed grid of cubic cells over them and the receivers (kernel
-    cover_cells; read by covered and sun_shadow). ``frames``: per triangle its corner, two
-    edges and unit normal; ``start``/``entries``: per bucket its (triangle, cell hash)
-    entries; ``origin``: the box's corner and the cell size; ``dims``: its cells and the
-    bucket mask."""
-
-    frames: object
-    start: object
-    entries: object
-    origin: np.ndarray
-    dims: np.ndarray
-
-    def release(self):
-        for buf in (self.frames, self.start, self.entries):
-            buf.release()
-
-
-def triangle_grid(queue, program, triangles, points, h, pad):
-    """Bin ``triangles`` ((T, 3, 3) float32) into cells as wide as their median longest edge
-    (within [COVER_MIN_CELL, 1] voxels of ``h`` metres, wider past the COVER_VISITS and
-    COVER_ENTRIES budgets) over the box of them and ``points``, grown by ``pad`` metres."""
-    count = len(triangles)
-    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
-    e1, e2 = b - a, c - a
-    longest = np.maximum(np.maximum(np.einsum('ij,ij->i', e1, e1), np.einsum('ij,ij->i', e2, e2)),
-                         np.einsum('ij,ij->i', c - b, c - b))
-    cell = float(np.clip(COVER_CELL * math.sqrt(float(np.median(longest))),
-                         COVER_MIN_CELL * h, h))
-    # Each triangle visits its box in cells and keeps those near its plane (about its two
-    # longest sides): wider cells where that work or those entries pass their budgets (one
-    # large tilted triangle among fine ones).
-    extent = np.maximum(np.maximum(a, b), c) - np.minimum(np.minimum(a, b), c)
-    while True:
-        sides = np.sort(extent / cell + 2, axis=1)
-        visits, entries = np.prod(sides, axis=1).sum(), (sides[:, 1] * sides[:, 2]).sum()
-        if visits <= COVER_VISITS and entries <= COVER_ENTRIES or cell >= h:
-            break
-        cell = min(1.5 * cell, h)
-    # Buckets: about half the entries, so a few triangles share a cell; at least the points.
-    buckets = 1 << max(1, int(max(2 * len(points), entries) // 2 - 1).bit_length())
-    lo, cell, box = gridmod.cell_box(np.concatenate([points, triangles.reshape(-1, 3)]), cell,
-                                     1 << 62, pad=pad)
-    origin, dims = float4(*lo, cell), int4(*box, buckets - 1)
-    ctx, mf = queue.context, cl.mem_flags
-    kept = [upload(ctx, bvh.triangle_frames(triangles))]
-    counts = cl.Buffer(ctx, mf.READ_WRITE, 4 * buckets)
-    cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * buckets)
-    args = (kept[0], np.int32(count), origin, dims,
-            np.float32(TOUCH * h + 0.25 * float(origin[3])))
-    try:
-        program.cover_cells(queue, padded(count), (LOCAL_SIZE,), *args, np.int32(0), counts,
-                            counts, counts)
-        filled = np.empty(buckets, np.int32)
-        cl.enqueue_copy(queue, filled, counts)
-        start = np.zeros(buckets + 1, np.int64)
-        np.cumsum(filled, out=start[1:])
-        if start[-1] >= 2 ** 31:
-            raise VolumeGIError(f"The triangle grid needs {start[-1]:,} cell entries; "
-                                "lower the resolution")
-        kept.append(upload(ctx, start.astype(np.int32)))
-        kept.append(cl.Buffer(ctx, mf.READ_WRITE, 8 * max(int(start[-1]), 1)))
-        cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * buckets)
-        program.cover_cells(queue, padded(count), (LOCAL_SIZE,), *args, np.int32(1), counts,
-                            kept[1], kept[2])
-        queue.finish()
-    except BaseException:
-        for buf in kept:
-            buf.release()
-        raise
-    finally:
-        counts.release()
-    return TriangleGrid(*kept, origin, dims)
-
-
-def covered(queue, program, pyramid, tgrid, points, normals, reach, touch):
+def covered(queue, program, pyramid, hierarchy, points, normals, reach, touch):
     """The receivers a surface covers, which no sky reaches: one crossing the segment from
     the point ``reach`` metres along its normal, or pressed against it face to face within
     ``touch`` metres with a solid beside the point in ``pyramid`` (a box's base on a floor:
-    the two surfaces' distances cannot tell them apart); ``tgrid``: the triangles'
-    TriangleGrid, padded by at least ``reach``. Returns ((N,) bool covered, (N, 3) the
-    direction into each receiver's own faces, times how one-sided they lie). Kernel
-    'covered'."""
+    the two surfaces' distances cannot tell them apart); ``hierarchy``: the triangles'
+    bvh.Hierarchy. Returns ((N,) bool covered, (N, 3) the direction into each receiver's own
+    faces, times how one-sided they lie). Kernel 'covered'."""
     grid = pyramid.grid
-    out = _per_receiver(queue, program.covered, pyramid, points, normals, tgrid.frames,
-                        tgrid.start, tgrid.entries, tgrid.origin, tgrid.dims, np.float32(reach),
-                        np.float32(touch), float4(*grid.origin, grid.h), float4(*grid.upper))
+    out = _per_receiver(queue, program.covered, points, normals, pyramid.buffer,
+                        pyramid.levels_buffer, hierarchy.nodes, hierarchy.frames,
+                        np.float32(reach), np.float32(touch), float4(*grid.origin, grid.h),
+                        float4(*grid.upper))
     spread = out[:, 3:]
     return out[:, 3] < 0, np.where(spread > 0, out[:, :3] / np.maximum(spread, 1e-30), 0.0)
 
@@ -332,8 +231,9 @@ def sky_visibility(queue, program, pyramid, points, normals, settings):
     bleeding. Returns (N, 4) float32.
     """
     grid = pyramid.grid
-    return _per_receiver(queue, program.sky_trace, pyramid, points, normals,
-                         np.int32(len(pyramid.levels)), float4(*grid.origin, grid.h),
+    return _per_receiver(queue, program.sky_trace, points, normals, pyramid.buffer,
+                         pyramid.levels_buffer, np.int32(len(pyramid.levels)),
+                         float4(*grid.origin, grid.h),
                          float4(*grid.upper), np.float32(settings.k), np.float32(settings.d0),
                          np.int32(settings.steps), np.float32(settings.sky_skew),
                          np.int32(settings.cones),
@@ -365,22 +265,14 @@ def trace_cones(queue, program, hierarchy, points, normals, cones, touch):
     """``cones`` rays per receiver, from ``points`` about ``normals`` ((N, 3) float32), each
     blocked by any triangle of ``hierarchy`` (a bvh.Hierarchy) it meets beyond ``touch``
     metres (kernel 'sky_traced'): a ConeTrace."""
-    ctx, n = queue.context, len(points)
-    visibility = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 4 * max(n * cones, 1))
-    bufs = [upload(ctx, xyz0(points)), upload(ctx, xyz0(normals)),
-            cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))]
+    visibility = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE,
+                           4 * max(len(points) * cones, 1))
     try:
-        program.sky_traced(queue, padded(n), (LOCAL_SIZE,), bufs[0], bufs[1], np.int32(n),
-                           hierarchy.nodes, hierarchy.frames, np.int32(cones),
-                           np.float32(touch), visibility, bufs[2])
-        out = np.empty((n, 4), np.float32)
-        cl.enqueue_copy(queue, out, bufs[2])
+        out = _per_receiver(queue, program.sky_traced, points, normals, hierarchy.nodes,
+                            hierarchy.frames, np.int32(cones), np.float32(touch), visibility)
     except BaseException:
         visibility.release()
         raise
-    finally:
-        for buf in bufs:
-            buf.release()
     return ConeTrace(visibility, out[:, 0].copy(), cones)
 
 

@@ -75,4 +75,29 @@ inline bool bvh_ray_blocked(float3 p, float3 dir, float touch, __global const fl
     }
 }
 
+/* A walk over the leaves whose boxes overlap a box: nodes and leaves to visit (a leaf ~k).
+ * {{0}, 1} starts at the root; each node popped pushes at most two, so the stack holds at
+ * most one more than the tree's depth. */
+typedef struct {
+    int stack[BVH_STACK + 2];
+    int top;
+} BvhWalk;
+
+/* The next leaf (its triangle, in leaf order) of `walk` whose box overlaps lo..hi, or -1
+ * once there is none. */
+inline int bvh_next_overlap(BvhWalk *walk, float3 lo, float3 hi, __global const float4 *nodes)
+{
+    while (walk->top > 0) {
+        int item = walk->stack[--walk->top];
+        if (item < 0) return ~item;
+        __global const float4 *nd = nodes + 4 * item;
+        for (int side = 0; side < 2; ++side) {
+            float4 box_lo = nd[2 * side];
+            if (all(box_lo.xyz <= hi) && all(nd[2 * side + 1].xyz >= lo))
+                walk->stack[walk->top++] = as_int(box_lo.w);
+        }
+    }
+    return -1;
+}
+
 #endif

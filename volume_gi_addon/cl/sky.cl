@@ -94,52 +94,10 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
     out[gid] = weight > 0.0f ? contact * total / weight : (float4)(0.0f);
 }
 
-/* Receivers a surface covers (docs/design.md, Covered receivers). The triangles are put in a
- * hashed grid of cells over the box of them and the receivers: each triangle in every cell
- * its box, grown by `pad`, overlaps and that overlaps its plane, grown by pad (cover_cells
- * counts the cells per bucket, then fills them at the offsets the host summed). Each entry
- * keeps the cell's full hash beside the triangle, so a receiver reads only the triangles of
- * its own cell, once.
- * frames: per triangle its corner a, edges b - a and c - a and unit normal (0 for a
- * degenerate one), float4s. fill = 0: count[bucket] += 1 per (triangle, cell); fill = 1:
- * entries[start[bucket] + cursor[bucket]++] = (triangle, cell hash). */
-/* A 32-bit hash of cell c; its low bits pick the cell's bucket. */
-inline uint cell_hash(int3 c)
+/* A 32-bit hash of the receiver index r (a sun's rays turn by it). */
+inline uint receiver_hash(int r)
 {
-    uint3 u = convert_uint3(c) * (uint3)(73856093u, 19349663u, 83492791u);
-    return u.x ^ u.y ^ u.z;
-}
-
-/* The cell of the grid's box (origin xyz, cell size w; dims cells) holding p, clamped. */
-inline int3 cell_of(float3 p, float4 origin_size, int4 dims)
-{
-    return clamp(convert_int3(floor((p - origin_size.xyz) / origin_size.w)), 0, dims.xyz - 1);
-}
-
-__kernel void cover_cells(__global const float4 *frames, int n_tris, float4 origin_size,
-                          int4 dims, float pad, int fill, __global int *count,
-                          __global const int *start, __global int2 *entries)
-{
-    int t = get_global_id(0);
-    if (t >= n_tris) return;
-    __global const float4 *f = frames + 4 * t;
-    float3 a = f[0].xyz, b = a + f[1].xyz, c = a + f[2].xyz, n = f[3].xyz;
-    float3 lo = fmin(fmin(a, b), c) - pad, hi = fmax(fmax(a, b), c) + pad;
-    int3 c0 = cell_of(lo, origin_size, dims), c1 = cell_of(hi, origin_size, dims);
-    /* A cell overlaps the plane (grown by pad) when its centre is within pad plus the cell's
-     * half extent along n of it. */
-    float slab = pad + 0.5f * origin_size.w * (fabs(n.x) + fabs(n.y) + fabs(n.z));
-    for (int z = c0.z; z <= c1.z; ++z)
-        for (int y = c0.y; y <= c1.y; ++y)
-            for (int x = c0.x; x <= c1.x; ++x) {
-                int3 cell = (int3)(x, y, z);
-                float3 centre = origin_size.xyz + (convert_float3(cell) + 0.5f) * origin_size.w;
-                if (fabs(dot(centre - a, n)) > slab) continue;
-                uint full = cell_hash(cell);
-                int bucket = (int)(full & (uint)dims.w);
-                int k = atomic_inc(&count[bucket]);
-                if (fill) entries[start[bucket] + k] = (int2)(t, (int)full);
-            }
+    return (uint)r * 73856093u ^ ((uint)r >> 7) * 19349663u;
 }
 
 /* A receiver is covered when the segment P .. P + reach N meets a triangle beyond `touch`,
@@ -149,9 +107,9 @@ __kernel void cover_cells(__global const float4 *frames, int n_tris, float4 orig
  * facing its way: a solid's face pressed onto another surface, or a surface under a solid,
  * whichever way the solid is wound. Own faces have P as a corner and face its way; one P
  * lies inside (a texel's) faces its way with its solid behind; a sheet's reversed twin
- * faces it with no solid on either side. The segment is walked in steps of half a cell;
- * the triangles were padded by a quarter cell, so every triangle it meets is in the cell of
- * a step. out[r].w = -1 when covered;
+ * faces it with no solid on either side. The triangles read are the BVH's leaves whose
+ * boxes overlap the segment's, grown by `touch` (`nodes`, `frames` in leaf order).
+ * out[r].w = -1 when covered;
  * else out[r].xyz = the sum, over the faces P is a corner of that face its way (its own), of
  * their centroids - P along its tangent plane, and .w the sum of those vectors' lengths:
  * the ratio is 0 inside a surface and 1 where all its faces lie to one side (an edge or
@@ -159,53 +117,41 @@ __kernel void cover_cells(__global const float4 *frames, int n_tris, float4 orig
 #define CONTACT_FACING -0.5f
 __kernel void covered(__global const float4 *points, __global const float4 *normals, int n,
                       __global const float4 *pyramid, __global const int4 *levels,
-                      __global const float4 *frames, __global const int *start,
-                      __global const int2 *entries, float4 origin_size, int4 dims, float reach,
+                      __global const float4 *nodes, __global const float4 *frames, float reach,
                       float touch, float4 origin_h, float4 grid_hi, __global float4 *out)
 {
     int r = get_global_id(0);
     if (r >= n) return;
     float3 p = points[r].xyz, d = normals[r].xyz;
-    int steps = (int)ceil(reach / (0.5f * origin_size.w));
+    float3 end = p + reach * d;
+    float3 lo = fmin(p, end) - touch, hi = fmax(p, end) + touch;
+    BvhWalk walk = {{0}, 1};
     int hit = 0;
-    uint last = 0;
     float3 inward = (float3)(0.0f);
     float spread = 0.0f;
     int contact = 0, ahead = 0;
-    for (int k = 0; k <= steps && !hit; ++k) {
-        float3 q = p + (reach * (float)k / (float)max(steps, 1)) * d;
-        uint full = cell_hash(cell_of(q, origin_size, dims));
-        int b = (int)(full & (uint)dims.w);
-        if (k > 0 && full == last) continue;  /* the cell of the step before */
-        last = full;
-        for (int i = start[b]; i < start[b + 1] && !hit; ++i) {
-            int2 entry = entries[i];
-            if (entry.y != (int)full) continue;  /* another cell in the same bucket */
-            __global const float4 *f = frames + 4 * entry.x;
-            float3 a = f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz, nt = f[3].xyz;
-            /* Where the segment's line meets the triangle's plane, first. */
-            float3 tv = p - a;
-            float dn = dot(d, nt), dp = dot(tv, nt);
-            if (fabs(dn) <= 1e-4f || -dp / dn < -touch || -dp / dn > reach) continue;
-            float s = line_hits(tv, d, e1, e2);
-            if (isnan(s)) continue;
-            bool touching = fabs(s) <= touch;
-            float corner = corner_distance2(tv, e1, e2);
-            if (s > touch && s <= reach) hit = 1;
-            else if (touching && dn > -CONTACT_FACING && corner <= touch * touch) {
-                /* One of its own faces (read once, from P's own cell): they say which way
-                 * its surface lies. */
-                if (k == 0) {
-                    float3 to = a + (e1 + e2) / 3.0f - p;
-                    to -= dot(to, d) * d;  /* along its tangent plane */
-                    inward += to;
-                    spread += length(to);
-                }
-            } else if (touching && dn < CONTACT_FACING)
-                contact = 1;
-            else if (touching && dn > -CONTACT_FACING)
-                ahead = 1;
-        }
+    for (int k; !hit && (k = bvh_next_overlap(&walk, lo, hi, nodes)) >= 0;) {
+        __global const float4 *f = frames + 4 * k;
+        float3 a = f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz, nt = f[3].xyz;
+        /* Where the segment's line meets the triangle's plane, first. */
+        float3 tv = p - a;
+        float dn = dot(d, nt), dp = dot(tv, nt);
+        if (fabs(dn) <= 1e-4f || -dp / dn < -touch || -dp / dn > reach) continue;
+        float s = line_hits(tv, d, e1, e2);
+        if (isnan(s)) continue;
+        bool touching = fabs(s) <= touch;
+        float corner = corner_distance2(tv, e1, e2);
+        if (s > touch && s <= reach) hit = 1;
+        else if (touching && dn > -CONTACT_FACING && corner <= touch * touch) {
+            /* One of its own faces: they say which way its surface lies. */
+            float3 to = a + (e1 + e2) / 3.0f - p;
+            to -= dot(to, d) * d;  /* along its tangent plane */
+            inward += to;
+            spread += length(to);
+        } else if (touching && dn < CONTACT_FACING)
+            contact = 1;
+        else if (touching && dn > -CONTACT_FACING)
+            ahead = 1;
     }
     /* A solid beside the point, looked for a voxel along N and -N from a voxel into
      * its own surface (at an edge of a box's base the point itself lies on the side faces). */
@@ -225,82 +171,28 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
     out[r] = (float4)(inward, hit ? -1.0f : spread);
 }
 
-/* Does the ray p + s dir, s > touch, meet a triangle (docs/design.md, Suns)? It is walked
- * through the triangle grid (origin_size, dims: the box of cover_cells) in half-cell steps
- * wherever the SDF puts a surface within SUN_MARGIN voxels plus a cell, and jumps the rest:
- * the SDF is good to about a voxel, and a cell's triangles were padded by a quarter cell.
- * Faces p is a corner of (its own) never block it. */
-#define SUN_MARGIN 2.0f
-inline bool ray_blocked(float3 p, float3 dir, __global const float4 *pyramid,
-                        __global const int4 *levels, float4 origin_h, float3 hi3,
-                        __global const float4 *frames, __global const int *start,
-                        __global const int2 *entries, float4 origin_size, int4 dims,
-                        float touch)
-{
-    float h = origin_h.w, cell = origin_size.w;
-    float3 box_lo = origin_size.xyz, box_hi = box_lo + convert_float3(dims.xyz) * cell;
-    float t = 0.0f;
-    uint last = 0;
-    bool fresh = true;  /* no cell read since the last jump */
-    int limit = 8 * (dims.x + dims.y + dims.z) + 4096;
-    for (int i = 0; i < limit; ++i) {
-        float3 q = p + t * dir;
-        if (any(q < box_lo) || any(q > box_hi)) return false;
-        /* the free distance: the SDF inside its grid, the distance to the grid outside */
-        float3 out3 = fmax(fmax(origin_h.xyz - q, q - hi3), 0.0f);
-        float free = any(out3 > 0.0f) ? length(out3)
-                     : -sample_level(pyramid, levels, 0, origin_h, hi3, q).w;
-        if (free > SUN_MARGIN * h + cell) {
-            t += free - SUN_MARGIN * h;
-            fresh = true;
-            continue;
-        }
-        uint full = cell_hash(cell_of(q, origin_size, dims));
-        int b = (int)(full & (uint)dims.w);
-        if (fresh || full != last) {
-            last = full;
-            fresh = false;
-            for (int k = start[b]; k < start[b + 1]; ++k) {
-                int2 entry = entries[k];
-                if (entry.y != (int)full) continue;
-                __global const float4 *f = frames + 4 * entry.x;
-                float3 tv = p - f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz;
-                float s = line_hits(tv, dir, e1, e2);
-                if (isnan(s) || s <= touch) continue;
-                if (corner_distance2(tv, e1, e2) > touch * touch) return true;
-            }
-        }
-        t += 0.5f * cell;
-    }
-    return false;
-}
-
 /* A sun's shadow at each receiver: the share of `rays` rays toward its disc (`sun`.xyz the
  * unit direction to its centre, .w the tangent of its half-angle; one ray: the centre) that
  * no triangle blocks, 0 for those below the receiver's tangent plane. The rays are a spiral
  * over the disc turned by a hash of the receiver, so a soft shadow's edge is noise, not
  * bands. out.x: the share. */
 __kernel void sun_shadow(__global const float4 *points, __global const float4 *normals, int n,
-                         __global const float4 *pyramid, __global const int4 *levels,
-                         __global const float4 *frames, __global const int *start,
-                         __global const int2 *entries, float4 origin_size, int4 dims,
-                         float4 origin_h, float4 grid_hi, float4 sun, int rays, float touch,
-                         __global float4 *out)
+                         __global const float4 *nodes, __global const float4 *frames,
+                         float4 sun, int rays, float touch, __global float4 *out)
 {
     int r = get_global_id(0);
     if (r >= n) return;
     float3 p = points[r].xyz, N = normals[r].xyz, L = sun.xyz;
     float3 T, B;
     frame_of(L, &T, &B);
-    float turn = (float)(cell_hash((int3)(r, 0, 0)) >> 8) * (6.28318531f / 16777216.0f);
+    float turn = (float)(receiver_hash(r) >> 8) * (6.28318531f / 16777216.0f);
     int clear = 0;
     for (int j = 0; j < rays; ++j) {
         float u = rays > 1 ? ((float)j + 0.5f) / (float)rays : 0.0f;
         float phi = 2.39996322973f * (float)j + turn;
         float3 dir = normalize(L + (sun.w * sqrt(u)) * (cos(phi) * T + sin(phi) * B));
         if (dot(dir, N) <= 0.0f) continue;
-        clear += !ray_blocked(p, dir, pyramid, levels, origin_h, grid_hi.xyz, frames, start,
-                              entries, origin_size, dims, touch);
+        clear += !bvh_ray_blocked(p, dir, touch, nodes, frames);
     }
     out[r] = (float4)((float)clear / (float)rays, 0.0f, 0.0f, 0.0f);
 }
