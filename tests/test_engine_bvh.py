@@ -6,6 +6,7 @@ import pyopencl as cl
 import pytest
 
 from volume_gi_addon import bvh, primitives, sky
+from volume_gi_addon.clctx import float4
 
 import reference as ref
 
@@ -46,9 +47,11 @@ def test_every_box_holds_its_subtree_and_every_triangle_is_one_leaf(count):
     nodes, children = nodes_of(hierarchy, e.queue)
     hierarchy.release()
     leaves = np.zeros(max(count, 2), int)
+    pad = bvh.BOX_PAD * np.linalg.norm(tris.max(axis=(0, 1)) - tris.min(axis=(0, 1)))
 
     def check(node, lo, hi):
-        """The triangles under ``node``, each inside lo..hi; counts the leaves."""
+        """The corners of the triangles under ``node``, inside lo..hi; counts the leaves."""
+        under = []
         for side in (0, 1):
             box_lo, box_hi = nodes[node, 8 * side:8 * side + 3], nodes[node, 8 * side + 4:8 * side + 7]
             assert (box_lo >= lo).all() and (box_hi <= hi).all()
@@ -56,9 +59,13 @@ def test_every_box_holds_its_subtree_and_every_triangle_is_one_leaf(count):
             if child < 0:
                 leaves[~child] += 1
                 corners = tris[hierarchy.order[~child]]
-                assert (corners >= box_lo).all() and (corners <= box_hi).all()
             else:
-                check(child, box_lo, box_hi)
+                corners = check(child, box_lo, box_hi)
+            # each box the bounds of its triangles, grown by the pad
+            assert np.allclose(box_lo, corners.min(axis=0) - pad, rtol=0, atol=1e-6)
+            assert np.allclose(box_hi, corners.max(axis=0) + pad, rtol=0, atol=1e-6)
+            under.append(corners)
+        return np.concatenate(under).reshape(-1, 3)
     check(0, np.full(3, -np.inf), np.full(3, np.inf))
     assert (leaves[:len(hierarchy.order)] == 1).all()
 
@@ -86,3 +93,29 @@ def test_rays_agree_with_every_triangle():
     expected = ref.sky_traced(tris, starts.astype(np.float32), normals, 16, 1e-5)
     assert 0.2 < expected.mean() < 0.8  # blocked and free rays both
     assert (got == expected).all(), np.argwhere(got != expected)
+
+
+def test_axis_aligned_rays_from_box_faces_agree_with_every_triangle():
+    """Rays along the axes (direction components exactly 0, a sun straight down) from a
+    lattice of points on the floor's and the boxes' planes: a ray starting on a node box's
+    face must not leave the box as it enters (the boxes are padded for it)."""
+    tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)),
+                           primitives.box((-0.5, -0.5, 0), (0.5, 0.5, 1), 4),
+                           primitives.box((1.0, 1.0, 0.5), (1.5, 1.5, 1.5), 2)]).astype(np.float32)
+    e = ref.engine()
+    hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
+    g = np.arange(-2, 2.01, 0.25)
+    pts = np.array([[x, y, z] for x in g for y in g for z in (0.0, 0.5, 1.0, 1.5)], np.float32)
+    wrong, blocked = 0, 0
+    for axis in np.vstack([np.eye(3), -np.eye(3)]).astype(np.float32):
+        normals = np.tile(axis, (len(pts), 1))
+        got = sky._per_receiver(e.queue, e.program('sky').sun_shadow, pts, normals,
+                                hierarchy.nodes, hierarchy.frames, float4(*axis, 0.0),
+                                np.int32(1), np.float32(1e-5))[:, 0]
+        expected = np.array([0.0 if ref.ray_hits(p, axis.astype(np.float64), tris, 1e-5)
+                             else 1.0 for p in pts.astype(np.float64)])
+        wrong += int((got != expected).sum())
+        blocked += int((expected == 0).sum())
+    hierarchy.release()
+    assert blocked > 1000  # (measured 582 of 6,936 rays wrong with unpadded boxes)
+    assert wrong == 0

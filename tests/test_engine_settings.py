@@ -79,7 +79,7 @@ def check_sky_model():
     scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, np.tile([0, 0, 1.0], (25, 1)))
     talk, traced = (bake(scene, method='SKY', resolution=128, sky_model=model).colors[:, 1]
                     for model in ('CONES', 'TRACED'))
-    assert talk.mean() > 0.2 and traced.mean() < 0.02 and traced.max() <= 1 / 16 + 1e-6, (
+    assert talk.mean() > 0.2 and 0 < traced.mean() < 0.02 and traced.max() <= 1 / 16 + 1e-6, (
         talk.mean(), traced.mean(), traced.max())
 
 

@@ -1,6 +1,7 @@
-"""A bounding volume hierarchy over triangles for exact ray queries (docs/design.md, Near
-field): a linear BVH (Karras 2012, "Maximizing parallelism in the construction of BVHs,
-octrees and k-d trees") built in numpy, traversed by kernels (cl/sky.cl, bvh_ray_blocked).
+"""A bounding volume hierarchy over triangles for exact ray queries (docs/design.md, Traced
+sky): a linear BVH (Karras 2012, "Maximizing parallelism in the construction of BVHs,
+octrees and k-d trees"), its keys sorted on the host and its nodes built by the kernels of
+cl/bvh.cl, traversed by those of cl/bvh.h (bvh_ray_blocked, bvh_next_overlap).
 
 Triangles are sorted by the Morton code of their centroids (30 bits, ties broken by index);
 internal node i of the n - 1 splits the sorted run at the highest bit where its codes
@@ -17,6 +18,7 @@ import pyopencl as cl
 from .clctx import LOCAL_SIZE, padded, upload, xyz0
 
 MORTON_BITS = 10  # per axis
+BOX_PAD = 1e-6  # node boxes grow by this times the scene's diagonal (cl/bvh.cl, bvh_boxes)
 
 
 @dataclass
@@ -79,22 +81,24 @@ def build(queue, program, triangles):
     n = len(triangles)
     keys, order = morton_keys(triangles.mean(axis=1))
     tris, order = triangles[order], order % count
+    lo, hi = tris.min(axis=1), tris.max(axis=1)
+    pad = BOX_PAD * float(np.linalg.norm(hi.max(axis=0) - lo.min(axis=0)))
     ctx, mf = queue.context, cl.mem_flags
-    scratch = [upload(ctx, keys), cl.Buffer(ctx, mf.READ_WRITE, 16 * (n - 1)),
-               upload(ctx, xyz0(tris.min(axis=1))), upload(ctx, xyz0(tris.max(axis=1)))]
     kept = [cl.Buffer(ctx, mf.READ_WRITE, 64 * (n - 1))]
+    scratch = [upload(ctx, keys), cl.Buffer(ctx, mf.READ_WRITE, 16 * (n - 1)),
+               upload(ctx, xyz0(lo)), upload(ctx, xyz0(hi))]
     try:
         program.bvh_splits(queue, padded(n - 1), (LOCAL_SIZE,), scratch[0], np.int32(n),
                            scratch[1])
         program.bvh_boxes(queue, padded(n - 1), (LOCAL_SIZE,), scratch[1], np.int32(n),
-                          scratch[2], scratch[3], kept[0])
-        kept.append(upload(ctx, triangle_frames(tris)))
+                          scratch[2], scratch[3], np.float32(pad), kept[0])
         queue.finish()
+        for buf in scratch:  # before the frames: the peak stays 128 bytes a triangle
+            buf.release()
+        scratch = []
+        kept.append(upload(ctx, triangle_frames(tris)))
     except BaseException:
-        for buf in kept:
+        for buf in kept + scratch:
             buf.release()
         raise
-    finally:
-        for buf in scratch:
-            buf.release()
     return Hierarchy(*kept, order)

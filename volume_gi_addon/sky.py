@@ -19,8 +19,8 @@ SIZE_SETTING, SIZE_LABEL = 'resolution', 'Resolution'
 TRACE_OFFSET = 0.05  # TRACED: rays start this far (voxels) off the surface and, at a
 # sheet's edge or corner, into its own faces (where another surface meets it edge to edge)
 MAX_TINT = 4.0  # TRACED with bleeding: the talk's tint, bled over plain visibility, at most
-# covered(): a surface this many voxels from a receiver touches it; one crossing its normal
-# within COVER_REACH voxels covers it.
+# A surface this many voxels from a ray's start touches it, and never blocks it (the rays,
+# the suns, covered()); one crossing a receiver's normal within COVER_REACH voxels covers it.
 TOUCH, COVER_REACH = 1e-3, 0.25
 TRIANGLE_BYTES = 128  # device bytes per triangle: voxelising (60), or the BVH's node and
 # frame (128), the larger
@@ -60,8 +60,8 @@ def _volume_key(scene, grid, bleed):
 
 
 def bake(scene, settings, engine, progress=silent):
-    """Sky light of ``scene``'s world at its receivers. The pyramid (and the traced model's
-    BVH) is kept in ``engine.memory.kept('SKY')`` and reused while the triangles, grid and
+    """Sky light of ``scene``'s world at its receivers. The pyramid and the BVH (the rays',
+    the covered test's and the suns') are kept in ``engine.memory.kept('SKY')`` and reused while the triangles, grid and
     bleeding match, so changing only the cones or the talk's knobs re-traces without
     voxelising (steps, d0 and the normal offset set the grid's margin); with it the covered
     receivers and the last trace are kept, so a new world colour, or a knob the model does
@@ -242,8 +242,9 @@ def sky_visibility(queue, program, pyramid, points, normals, settings):
 
 
 def cone_cos_half(cones):
-    """The cosine of the traced model's cone half-angle: 2 pi (1 - cos) = 2 pi / cones, the
-    cones tiling the hemisphere (one cone gets 84 degrees, not 90)."""
+    """The cosine of the half-angle of ``cones`` cones tiling the hemisphere, 2 pi (1 - cos) =
+    2 pi / cones (one cone gets 84 degrees, not 90): the traced model's rays each stand for
+    one, and world_env averages the world over half of it."""
     return max(1.0 - 1.0 / cones, 0.1)
 
 

@@ -37,9 +37,11 @@ __kernel void bvh_splits(__global const ulong *keys, int n, __global int4 *out)
 
 /* nodes[4 i ..]: internal node i's children's boxes (lo, hi, lo, hi; each lo's w the child's
  * index as int bits), each the bounds of the triangle boxes (tri_lo, tri_hi, leaf order)
- * of its leaves; splits: bvh_splits' output. */
+ * of its leaves grown by `pad` metres: a ray with a zero direction component starting on a
+ * box's face would otherwise leave it as it enters, and miss the triangles in that face
+ * (the triangle test allows BARY_EPS past their edges); splits: bvh_splits' output. */
 __kernel void bvh_boxes(__global const int4 *splits, int n, __global const float4 *tri_lo,
-                        __global const float4 *tri_hi, __global float4 *nodes)
+                        __global const float4 *tri_hi, float pad, __global float4 *nodes)
 {
     int i = get_global_id(0);
     if (i >= n - 1) return;
@@ -53,7 +55,7 @@ __kernel void bvh_boxes(__global const int4 *splits, int n, __global const float
             lo = fmin(lo, tri_lo[k].xyz);
             hi = fmax(hi, tri_hi[k].xyz);
         }
-        nodes[4 * i + 2 * side] = (float4)(lo, as_float(c));
-        nodes[4 * i + 2 * side + 1] = (float4)(hi, 0.0f);
+        nodes[4 * i + 2 * side] = (float4)(lo - pad, as_float(c));
+        nodes[4 * i + 2 * side + 1] = (float4)(hi + pad, 0.0f);
     }
 }

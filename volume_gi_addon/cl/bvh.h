@@ -1,20 +1,21 @@
 /* Exact ray queries against triangles: the triangle tests, and the traversal of the linear
- * BVH volume_gi_addon/bvh.py builds. */
+ * BVH volume_gi_addon/bvh.py builds. Include common.h first (FAR_AWAY). */
 #ifndef VOLUME_GI_BVH_H
 #define VOLUME_GI_BVH_H
 
 #define BARY_EPS 1e-5f
+#define NO_HIT (-FAR_AWAY)  /* line_hits' miss: finite, as -cl-fast-relaxed-math assumes */
 #define BVH_STACK 64  /* a node's keys share one bit more than its parent's: 64 levels */
 
 /* Where the line a + tv + s d meets the triangle of corner a and edges e1, e2
- * (Moller-Trumbore, barycentrics allowed BARY_EPS beyond its edges): s, or NAN. */
+ * (Moller-Trumbore, barycentrics allowed BARY_EPS beyond its edges): s, or NO_HIT. */
 inline float line_hits(float3 tv, float3 d, float3 e1, float3 e2)
 {
     float3 pv = cross(d, e2), qv = cross(tv, e1);
     float det = dot(e1, pv);  /* -(d . n) * |e1 x e2| */
-    if (det == 0.0f) return NAN;
+    if (det == 0.0f) return NO_HIT;
     float u = dot(tv, pv) / det, v = dot(d, qv) / det;
-    if (u < -BARY_EPS || v < -BARY_EPS || u + v > 1.0f + BARY_EPS) return NAN;
+    if (u < -BARY_EPS || v < -BARY_EPS || u + v > 1.0f + BARY_EPS) return NO_HIT;
     return dot(e2, qv) / det;
 }
 
@@ -56,7 +57,7 @@ inline bool bvh_ray_blocked(float3 p, float3 dir, float touch, __global const fl
                 __global const float4 *f = frames + 4 * ~child[side];
                 float3 tv = p - f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz;
                 float s = line_hits(tv, dir, e1, e2);
-                if (!isnan(s) && s > touch && corner_distance2(tv, e1, e2) > touch * touch)
+                if (s > touch && corner_distance2(tv, e1, e2) > touch * touch)
                     return true;
                 enter[side] = FAR_AWAY;
             }

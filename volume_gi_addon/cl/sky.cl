@@ -1,4 +1,5 @@
-/* SDF sky light (technique 2 of the talk): cone traces through a blurred SDF pyramid. */
+/* Sky light: the talk's cone traces through a blurred SDF pyramid (technique 2), the traced
+ * model's rays through the BVH (cl/bvh.h), the covered receivers and the suns' shadows. */
 #include "common.h"
 #include "bvh.h"
 
@@ -97,7 +98,7 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
 /* A 32-bit hash of the receiver index r (a sun's rays turn by it). */
 inline uint receiver_hash(int r)
 {
-    return (uint)r * 73856093u ^ ((uint)r >> 7) * 19349663u;
+    return (uint)r * 73856093u;
 }
 
 /* A receiver is covered when the segment P .. P + reach N meets a triangle beyond `touch`,
@@ -138,7 +139,7 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
         float dn = dot(d, nt), dp = dot(tv, nt);
         if (fabs(dn) <= 1e-4f || -dp / dn < -touch || -dp / dn > reach) continue;
         float s = line_hits(tv, d, e1, e2);
-        if (isnan(s)) continue;
+        if (s == NO_HIT) continue;
         bool touching = fabs(s) <= touch;
         float corner = corner_distance2(tv, e1, e2);
         if (s > touch && s <= reach) hit = 1;
