@@ -201,11 +201,11 @@ def cone_directions(n, cones):
             + np.sqrt(1 - u)[:, None] * n)
 
 
-def ray_hits(origin, d, tris, touch, bary_eps=1e-5):
-    """Does the ray origin + s d, s > touch, meet a triangle of ``tris`` ((T, 3, 3)) origin
-    is not a corner of (Moller-Trumbore against every one; bvh_ray_blocked of cl/bvh.h)?"""
-    t = np.asarray(tris, np.float64)
-    a, e1, e2 = t[:, 0], t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+def line_hits(origin, d, tris, bary_eps=1e-5):
+    """Where the line origin + s d meets each triangle of ``tris`` ((T, 3, 3) float64):
+    (s, inside), inside where it meets it within ``bary_eps`` of its edges (the kernels'
+    line_hits, cl/bvh.h, against every triangle)."""
+    a, e1, e2 = tris[:, 0], tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
     pv = np.cross(d, e2)
     det = np.einsum('ij,ij->i', e1, pv)
     ok = det != 0
@@ -214,7 +214,14 @@ def ray_hits(origin, d, tris, touch, bary_eps=1e-5):
     qv = np.cross(tv, e1)
     u, v = np.einsum('ij,ij->i', tv, pv) / det, (qv @ d) / det
     s = np.einsum('ij,ij->i', e2, qv) / det
-    inside = ok & (u >= -bary_eps) & (v >= -bary_eps) & (u + v <= 1 + bary_eps)
+    return s, ok & (u >= -bary_eps) & (v >= -bary_eps) & (u + v <= 1 + bary_eps)
+
+
+def ray_hits(origin, d, tris, touch):
+    """Does the ray origin + s d, s > touch, meet a triangle of ``tris`` ((T, 3, 3)) origin
+    is not a corner of (bvh_ray_blocked of cl/bvh.h)?"""
+    t = np.asarray(tris, np.float64)
+    s, inside = line_hits(origin, d, t)
     corner = (np.linalg.norm(t - origin, axis=2) ** 2).min(axis=1) <= touch * touch
     return bool(np.any(inside & (s > touch) & ~corner))
 
@@ -299,22 +306,14 @@ def covered(points, normals, tris, reach, touch, level0, grid, facing=-0.5, bary
     tangent plane, over the sum of their lengths."""
     p, d = np.asarray(points, np.float64), np.asarray(normals, np.float64)
     t = np.asarray(tris, np.float64)
-    a, e1, e2 = t[:, 0], t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
-    n = np.cross(e1, e2)
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
     n /= np.linalg.norm(n, axis=1)[:, None]
     centroid = t.mean(axis=1)
     hidden, inward = np.zeros(len(p), bool), np.zeros((len(p), 3))
     for i in range(len(p)):
-        pv = np.cross(d[i], e2)
-        det = np.einsum('ij,ij->i', e1, pv)
         dn = n @ d[i]
-        ok = np.abs(dn) > 1e-4
-        det = np.where(ok, det, 1.0)
-        tv = p[i] - a
-        qv = np.cross(tv, e1)
-        u, v = np.einsum('ij,ij->i', tv, pv) / det, (qv @ d[i]) / det
-        s = np.einsum('ij,ij->i', e2, qv) / det
-        inside = ok & (u >= -bary_eps) & (v >= -bary_eps) & (u + v <= 1 + bary_eps)
+        s, inside = line_hits(p[i], d[i], t, bary_eps)
+        inside &= np.abs(dn) > 1e-4
         touching = inside & (np.abs(s) <= touch)
         corner = np.linalg.norm(t - p[i], axis=2).min(axis=1) <= touch
         own = touching & (dn > -facing) & corner

@@ -61,11 +61,12 @@ def _volume_key(scene, grid, bleed):
 
 def bake(scene, settings, engine, progress=silent):
     """Sky light of ``scene``'s world at its receivers. The pyramid and the BVH (the rays',
-    the covered test's and the suns') are kept in ``engine.memory.kept('SKY')`` and reused while the triangles, grid and
-    bleeding match, so changing only the cones or the talk's knobs re-traces without
-    voxelising (steps, d0 and the normal offset set the grid's margin); with it the covered
-    receivers and the last trace are kept, so a new world colour, or a knob the model does
-    not read (the talk's in the traced model), re-bakes without tracing."""
+    the covered test's and the suns') are kept in ``engine.memory.kept('SKY')`` and reused
+    while the triangles, grid and bleeding match, so changing only the cones or the talk's
+    knobs re-traces without voxelising (steps, d0 and the normal offset set the grid's
+    margin); with them the covered receivers and the last trace are kept, so a new world
+    colour, or a knob the model does not read (the talk's in the traced model), re-bakes
+    without tracing."""
     result = BakeResult(None)
     t0 = time.perf_counter()
     progress(0.05, 'Fitting the volume')
