@@ -15,7 +15,7 @@ Every technique is a module with the same shape (docs/design.md, "Techniques"):
 import importlib
 import time
 
-from . import clctx
+from . import clctx, pocl_library
 from .memory import DeviceMemory, enforce_budget
 from .result import silent
 from .settings import LIMITS
@@ -35,12 +35,14 @@ class Engine:
         self.device = ''
         self._queue = None
         self._programs = {}
+        self._library = ({}, None)  # pocl_library.repair's (defines, warning) for the device
         self.memory = DeviceMemory()
 
     @property
     def queue(self):
         if self._queue is None:
             context = clctx.create_context(self.device)  # raises VolumeGIError without OpenCL
+            self._library = pocl_library.repair(context.devices[0])
             import pyopencl as cl
             self._queue = cl.CommandQueue(context)
         return self._queue
@@ -50,7 +52,9 @@ class Engine:
         share with Python), memoised for this engine's context."""
         key = (name, tuple(sorted((defines or {}).items())))
         if key not in self._programs:
-            self._programs[key] = clctx.build_program(self.queue.context, name, defines)
+            context = self.queue.context  # first: it repairs PoCL's library before any build
+            self._programs[key] = clctx.build_program(context, name,
+                                                      {**(defines or {}), **self._library[0]})
         return self._programs[key]
 
     @staticmethod
@@ -75,6 +79,8 @@ class Engine:
         result = technique.bake(scene, settings, self, report)
         self.memory.kept(settings.method).bytes = need
         result.info['device_memory_mb'] = round(need / 2**20, 1)
+        if self._library[1]:
+            result.warnings.insert(0, self._library[1])
         if scene.extra['dropped_faces']:
             result.warnings.insert(0, f"{scene.extra['dropped_faces']} zero-area faces were ignored")
         result.timings['total'] = time.perf_counter() - t0
