@@ -112,8 +112,8 @@ def time_config(engine, scene, slice_count, res, runs, regions=2):
     from volume_gi_addon import BakeSettings, slices
 
     data = _scene_data(scene)
-    settings = BakeSettings(method='SLICES', slice_count=slice_count, slice_resolution=res,
-                            light_regions=regions)
+    settings = BakeSettings(method='SLICES', slices_model='SLICES', slice_count=slice_count,
+                            slice_resolution=res, light_regions=regions)
     slices.bake(data, settings, engine)  # warm up
     stages, walls, colors = [], [], None
     for _ in range(runs):
@@ -134,8 +134,8 @@ def partial_update(engine, scene, runs, slice_count=64, res=256):
     from volume_gi_addon import BakeSettings, slices
 
     data = _scene_data(scene)
-    settings = BakeSettings(method='SLICES', slice_count=slice_count, slice_resolution=res,
-                            slice_refresh='QUARTER')
+    settings = BakeSettings(method='SLICES', slices_model='SLICES', slice_count=slice_count,
+                            slice_resolution=res, slice_refresh='QUARTER')
     slices.bake(data, settings, engine)  # the full update that the quarters then refresh
     times = []
     for _ in range(runs):
@@ -207,8 +207,8 @@ def main():
     # faults on first touch.
     engine.release()
     start = time.perf_counter()
-    slices.bake(_scene_data(scene), BakeSettings(method='SLICES', slice_count=64,
-                                                 slice_resolution=256), engine)
+    slices.bake(_scene_data(scene), BakeSettings(method='SLICES', slices_model='SLICES',
+                                                 slice_count=64, slice_resolution=256), engine)
     results['bake_64x256_fresh_buffers'] = time.perf_counter() - start
     results['machine']['load_average_at_end'] = os.getloadavg()
     RESULTS.parent.mkdir(parents=True, exist_ok=True)

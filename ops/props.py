@@ -108,6 +108,18 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         description="Distance offset per unit albedo, in voxels",
         default=DEFAULT.bleed_strength, min=0.0, soft_max=4.0,
     )
+    slices_model: EnumProperty(
+        name="Slices Model",
+        description="How each receiver's view of an area light's points is found",
+        items=[('TRACED', "Traced", "Each receiver's way to each point of the light traced "
+                "against the triangles: exact shadows of the light's points, contact and "
+                "self-shadowing included"),
+               ('SLICES', "Slices (talk)", "The talk's stack of slices parallel to the light, "
+                "visibility carried from slice to slice: a fixed cost per light whatever the "
+                "receivers, and a partial refresh for the live preview; shadows within a few "
+                "texels of their casters are approximate")],
+        default=DEFAULT.slices_model,
+    )
     slice_count: IntProperty(
         name="Slices",
         description="Slices per area light, parallel to it: more resolve thinner occluders "

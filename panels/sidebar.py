@@ -105,8 +105,16 @@ class VIEW3D_PT_volume_gi_sky(_MethodPanel, bpy.types.Panel):
 class VIEW3D_PT_volume_gi_slices(_MethodPanel, bpy.types.Panel):
     bl_label = "Slices"
     methods = ('SLICES',)
-    settings = ('slice_count', 'slice_resolution', 'rays', 'light_regions', 'ray_pattern',
-                'shadow_filter', 'slice_refresh')
+
+    def draw(self, context):
+        props, layout = self.split_layout(context)
+        layout.prop(props, "slices_model")
+        for name in ('rays', 'light_regions', 'ray_pattern'):
+            layout.prop(props, name)
+        col = layout.column()
+        col.active = props.slices_model == 'SLICES'  # the talk's stack
+        for name in ('slice_count', 'slice_resolution', 'shadow_filter', 'slice_refresh'):
+            col.prop(props, name)
 
 
 class VIEW3D_PT_volume_gi_view(_MethodPanel, bpy.types.Panel):

@@ -36,9 +36,9 @@ CYCLES_REPEAT, CYCLES_REPEAT_UNDER = 3, 5.0  # bakes shorter than this (s) are t
 SWEEPS = {
     'SKY': [dict(cones=c) for c in (8, 16, 32, 64)] + [dict(resolution=r) for r in (64, 128)] +
            [dict(sky_model='CONES', cones=9, resolution=r) for r in (64, 128, 192)],
-    'SLICES': [dict(slice_count=c, slice_resolution=r)
-               for c, r in ((16, 128), (32, 256), (64, 256), (64, 512))] +
-              [dict(rays=n) for n in (16, 64)],
+    'SLICES': [dict(rays=n) for n in (16, 32, 64)] +
+              [dict(slices_model='SLICES', slice_count=c, slice_resolution=r)
+               for c, r in ((16, 128), (32, 256), (64, 256), (64, 512))],
     'VIEW_VOLUME': [dict(view_resolution=r, view_slice_count=s)
                     for r, s in ((80, 8), (160, 16), (320, 32))],
 }
@@ -159,7 +159,9 @@ def chart(row):
     ax.plot([r['seconds'] for r in front], [r['relative_rmse'] for r in front], '-',
             color='tab:blue', alpha=0.5)
     for r in row['ours']:
-        marker = 's' if r['settings'].get('sky_model') == 'TRACED' else 'o'
+        talks = (r['settings'].get('sky_model') == 'CONES' or
+                 r['settings'].get('slices_model') == 'SLICES')
+        marker = 's' if talks else 'o'  # the talk's models: squares
         ax.plot(r['seconds'], r['relative_rmse'], marker, color='tab:red' if r['default'] else
                 'tab:blue', ms=6 if r['default'] else 4)
         ax.annotate(' '.join(str(v) for v in r['settings'].values()),
@@ -170,6 +172,7 @@ def chart(row):
                    label='reference noise')
     ax.plot([], [], 'o', color='tab:red', label='Volume GI default')
     ax.plot([], [], 'o', color='tab:blue', label='Volume GI sweep')
+    ax.plot([], [], 's', color='tab:blue', label="the talk's model")
     ax.set(xscale='log', yscale='log', xlabel='bake time, s (2-core CPU)',
            ylabel='relative RMSE', title=f"{row['scene']} — {row['method'].lower()}")
     ax.title.set_fontsize(9)

@@ -217,13 +217,13 @@ def line_hits(origin, d, tris, bary_eps=1e-5):
     return s, ok & (u >= -bary_eps) & (v >= -bary_eps) & (u + v <= 1 + bary_eps)
 
 
-def ray_hits(origin, d, tris, touch):
-    """Does the ray origin + s d, s > touch, meet a triangle of ``tris`` ((T, 3, 3)) origin
-    is not a corner of (bvh_ray_blocked of cl/bvh.h)?"""
+def ray_hits(origin, d, tris, touch, reach=np.inf):
+    """Does the ray origin + s d, touch < s < reach, meet a triangle of ``tris`` ((T, 3, 3))
+    origin is not a corner of (bvh_ray_blocked of cl/bvh.h)?"""
     t = np.asarray(tris, np.float64)
     s, inside = line_hits(origin, d, t)
     corner = (np.linalg.norm(t - origin, axis=2) ** 2).min(axis=1) <= touch * touch
-    return bool(np.any(inside & (s > touch) & ~corner))
+    return bool(np.any(inside & (s > touch) & (s < reach) & ~corner))
 
 
 def sky_traced(tris, points, normals, cones, touch):
@@ -427,52 +427,51 @@ def propagate_slice(prev, zrange, samples, s, w_s, delta):
     return out.reshape(points, ny, nx)
 
 
-def region_shares_seen(vis, starts, above=None):
-    """(S, K, ny, nx) bool bits -> (S, C, ny, nx) float: the share of each region's points
-    seen (region r: points starts[r] .. starts[r+1]-1), among those marked ``above`` (K,)
-    bool (a receiver's horizon) where the region has any, else among all of its points."""
-    out = []
-    for a, b in zip(starts[:-1], starts[1:]):
-        keep = np.arange(a, b)
-        if above is not None and above[a:b].any():
-            keep = keep[above[a:b]]
-        out.append(vis[:, keep].mean(axis=1))
-    return np.stack(out, axis=1)
-
-
-def receivers_lookup(vis, coords, starts, samples, at, up, blur=0.0, weights=None):
-    """The lookup kernel in numpy, receiver by receiver: each one's regions read among the
-    light points above its horizon (at, up: (P, 3) receivers and normals in light space,
-    texel units; samples: (K, 2) the points at depth 0)."""
-    out = np.empty(len(coords))
-    for i in range(len(coords)):
-        points = np.column_stack([samples, np.zeros(len(samples))])
-        above = (points - at[i]) @ up[i] > 0
-        shares = region_shares_seen(vis, starts, above)
-        out[i] = stack_lookup(shares, coords[i:i + 1], blur,
-                              None if weights is None else weights[i:i + 1])[0]
-    return out
-
-
-def stack_lookup(vis, coords, blur=0.0, weights=None):
-    """The lookup kernel in numpy: vis (S, C, ny, nx), coords (P, 3) (x, y, slice); the
-    channels summed with ``weights`` (P, C) (default equal); blur > 0 averages four lookups
-    at (+-blur/2, +-blur/2) texels."""
-    s_count = vis.shape[0]
-    z = np.clip(coords[:, 2], 0, s_count - 1)
-    s0 = np.minimum(z.astype(int), s_count - 1)
-    s1 = np.minimum(s0 + 1, s_count - 1)
+def traced_lookup(vis, stack, tris, points, normals, hop, near, touch, blur=0.0,
+                  weights=None):
+    """The lookup kernel in numpy (float64), receiver by receiver and light point by point:
+    vis (S, K, ny, nx) bits of ``stack`` (its frame, grid, depths, starts and samples); tris
+    (T, 3, 3) the occluders the near field is traced through; points, normals (P, 3) world.
+    Returns (P,) visibility (the kernel's output with scale 1)."""
+    frame, origin, texel, depths = stack.frame, stack.origin, stack.texel, stack.depths
+    delta, s_count = depths[1] - depths[0], len(depths)
+    axes = np.stack([frame.u, frame.v, frame.n])
+    y = np.column_stack([np.asarray(stack.samples, np.float64) * texel + origin,
+                         np.zeros(len(stack.samples))])  # light space, metres
     offsets = [(0.0, 0.0)] if blur <= 0 else [(dx * blur, dy * blur) for dy in (-0.5, 0.5)
                                              for dx in (-0.5, 0.5)]
-    total = np.zeros(len(coords))
-    for off in offsets:
-        xy = coords[:, :2] + off
-        for c in range(vis.shape[1]):
-            a = np.array([slice_bilinear(vis[s, c], xy[k:k + 1])[0] for k, s in enumerate(s0)])
-            b = np.array([slice_bilinear(vis[s, c], xy[k:k + 1])[0] for k, s in enumerate(s1)])
-            w = 1.0 / vis.shape[1] if weights is None else weights[:, c]
-            total += w * (a + (b - a) * (z - s0))
-    return total / len(offsets)
+    regions = len(stack.starts) - 1
+    out = np.zeros(len(points))
+    for i, (P, N) in enumerate(zip(np.asarray(points, np.float64),
+                                   np.asarray(normals, np.float64))):
+        q = (P + hop * N - frame.centre) @ axes.T  # the read point, light space
+        p, nl = (P - frame.centre) @ axes.T, axes @ N
+        s_r = min(int(np.floor((q[2] - depths[0]) / delta - near)), s_count - 1)
+        w_r = depths[0] + s_r * delta if s_r >= 0 else 0.0
+        f = float(np.clip((q[2] - w_r) / q[2], 0, 1)) if s_r >= 0 and q[2] > 0 else 1.0
+        above = (y - p) @ nl > 0
+        for r, (k0, k1) in enumerate(zip(stack.starts[:-1], stack.starts[1:])):
+            if k0 == k1:
+                k0, k1 = 0, len(y)
+            keep = np.arange(k0, k1)
+            if above[keep].any():
+                keep = keep[above[keep]]
+            seen = 0.0
+            for k in keep:
+                b = q + (y[k] - q) * f
+                seg = frame.centre + b @ axes - P
+                length = np.linalg.norm(seg)
+                if length > touch and ray_hits(P, seg / length, tris, touch, length):
+                    continue
+                if s_r < 0:
+                    seen += 1.0
+                    continue
+                g = (b[:2] - origin) / texel - 0.5
+                seen += np.mean([slice_bilinear(vis[s_r, k].astype(np.float64),
+                                                (g + off)[None])[0] for off in offsets])
+            w = 1.0 / regions if weights is None else weights[i, r]
+            out[i] += w * seen / len(keep)
+    return out
 
 
 # The irradiance slices' slab rasteriser in numpy (it ran on the host before the OpenCL

@@ -119,6 +119,7 @@ def test_preview_refreshes_part_of_the_slices_and_bake_all_of_them(preview, volu
     floor, light = box_under_area_light(bpy)
     props = bpy.context.scene.volume_gi
     props.method, props.slice_refresh, props.slice_count = 'SLICES', 'QUARTER', 8
+    props.slices_model = 'SLICES'  # the talk's stack: what a partial refresh refreshes
     bpy.ops.volume_gi.preview()
     light.location.x += 0.8
     bpy.context.view_layer.update()  # a preview update: a quarter of the slices

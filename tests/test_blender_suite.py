@@ -17,14 +17,20 @@ CASES = [
     ('window_room', 'SKY', dict(resolution=64), 0.0514 * 1.03, 0.1157 * 1.03),
     # (an environment image for a world: its colour per direction)
     ('gradient_sky', 'SKY', dict(resolution=64), 0.0760 * 1.03, 0.1472 * 1.03),
-    ('resting_objects', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.1119 * 1.03,
-     0.1287 * 1.03),
-    ('ceiling_light_box', 'SLICES', dict(slice_count=16, slice_resolution=128), 0.0588 * 1.03,
-     0.0897 * 1.03),
-    # (a wall through the light: 0.82 at the default settings while each texel kept a share
-    # of the light per region, which the wall cut again at every slab)
-    ('light_crossing_wall', 'SLICES', dict(slice_count=16, slice_resolution=128),
-     0.0827 * 1.03, 0.0406 * 1.03),
+    # (area lights, rays traced to each light point; read through coarse slices these were
+    # 0.112, 0.059 and 0.083)
+    ('resting_objects', 'SLICES', {}, 0.0555 * 1.03, 0.0297 * 1.03),
+    ('ceiling_light_box', 'SLICES', {}, 0.0142 * 1.03, 0.0296 * 1.03),
+    # (a wall through the light: its foot's vertices, on the contact line, see their side's
+    # half of the light, where Cycles' corners on either side of the line disagree)
+    ('light_crossing_wall', 'SLICES', {}, 0.1138 * 1.03, 0.0371 * 1.03),
+    # (the talk's stack, coarse; a wall through the light was at 0.82 at the default settings
+    # while each texel kept a share of the light per region, which the wall cut again at
+    # every slab)
+    ('resting_objects', 'SLICES', dict(slices_model='SLICES', slice_count=16,
+                                       slice_resolution=128), 0.0989 * 1.03, 0.1136 * 1.03),
+    ('light_crossing_wall', 'SLICES', dict(slices_model='SLICES', slice_count=16,
+                                           slice_resolution=128), 0.0830 * 1.03, 0.0443 * 1.03),
     # (1,000 lights: past where the exact sum is cheaper, so the volume is what is measured)
     ('points_1000', 'VIEW_VOLUME', dict(view_resolution=80, view_slice_count=8), 0.0997 * 1.03,
      0.2022 * 1.03),
@@ -38,7 +44,8 @@ def harness(volume_gi):
 
 
 @pytest.mark.parametrize('name,method,change,rmse_bound,p95_bound', CASES,
-                         ids=[f'{c[0]}-{c[1].lower()}' for c in CASES])
+                         ids=[f"{c[0]}-{c[2].get('slices_model', c[1]).lower()}"
+                              for c in CASES])
 def test_suite_scene_within_its_measured_error(harness, name, method, change, rmse_bound,
                                                p95_bound):
     harness.build(SCENES[name], method)

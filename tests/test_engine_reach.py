@@ -71,9 +71,12 @@ def test_receiver_share_matches_numpy():
     assert 0.05 < np.mean(got < 0.5) < 0.5  # some receivers are covered, most are not
 
 
-def slices_bake(tris, points, normals, lights, reach_voxels=slices.TUNING.reach_voxels):
-    """Coarse slices (4 of 16^2 texels, 19 cm over this scene), which leak under objects."""
-    settings = BakeSettings(method='SLICES', slice_count=4, slice_resolution=16)
+def slices_bake(tris, points, normals, lights, reach_voxels=slices.TUNING.reach_voxels,
+                model='SLICES'):
+    """Coarse slices (4 of 16^2 texels, 19 cm over this scene): read a slice above the
+    receivers, they leaked under objects; their exact near field no longer does."""
+    settings = BakeSettings(method='SLICES', slice_count=4, slice_resolution=16,
+                            slices_model=model)
     scene = SceneData(tris, np.zeros((len(tris), 3)), points, normals, tuple(lights))
     tuning = dataclasses.replace(slices.TUNING, reach_voxels=reach_voxels)
     return slices.bake(scene, settings, ref.engine(), tuning=tuning).colors[:, 0]
@@ -92,12 +95,13 @@ def test_covered_and_enclosed_receivers_are_dark_open_sheets_are_not():
     normals = np.tile(up, (len(points), 1))
     lit = slices_bake(tris, points, normals, [light()])
     plain = slices_bake(tris, points, normals, [light()], reach_voxels=0)
-    assert plain[:3].min() > 0.1 * plain[3]  # the slices alone leak onto all three
-    assert np.all(lit[:3] == 0)
+    traced = slices_bake(tris, points, normals, [light()], model='TRACED')
+    assert np.all(lit[:3] == 0) and np.all(traced[:3] == 0)
+    assert np.all(plain[:3] == 0)  # the receivers' exact near field sees the cover too
+    assert traced[3] > 0 and traced[4] > 0 and 0 < traced[5] < 0.6 * traced[3]
     # Receivers in the open keep their light (the unshadowed ones exactly; the stack, fitted
     # to the lit receivers only, moves the sheet's shadow a little).
     np.testing.assert_allclose(lit[[3, 4, 6]], plain[[3, 4, 6]], rtol=1e-6)
-    assert lit[3] > 0 and lit[4] > 0 and 0 < lit[5] < 0.6 * lit[3]
     # Winding plays no part: every face turned round gives the same bake.
     np.testing.assert_array_equal(slices_bake(tris[:, ::-1], points, normals, [light()]), lit)
 

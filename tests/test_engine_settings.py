@@ -206,29 +206,38 @@ def shadow_error(case, **settings):
     return float(np.abs(slices_visibility(scene, **settings) - traced).mean())
 
 
+SLICES = dict(slices_model='SLICES')  # the talk's stack: the knobs below shape only it
+
+
+def check_slices_model():
+    # Traced, the ways to the light's points are exact; through the stack, only the first
+    # slice spacing of them is (measured along the box's foot 0.0061 against 0.037).
+    assert shadow_error(CONTACT) < 0.3 * shadow_error(CONTACT, **SLICES)
+
+
 def check_slice_count():
-    # Receivers read about a slice above themselves: more slices, contact shadows start
-    # closer to the contact (measured 0.79 at 2 slices, 0.065 at 3, 0.022 at 64; from about
-    # 8 slices on the bits' sampling noise, a few hundredths here, hides the gain).
-    assert shadow_error(CONTACT, slice_count=64, slice_resolution=128) < \
-        0.7 * shadow_error(CONTACT, slice_count=3, slice_resolution=128)
+    # A receiver's way to the light is exact for one slice spacing, the stack's bits after
+    # that: fewer slices, a longer exact part and a truer contact shadow (measured 0.0061 at
+    # 2 slices, 0.012 at 8, 0.023 at 64), for more rays' work per receiver.
+    assert shadow_error(CONTACT, slice_count=2, slice_resolution=128, **SLICES) < \
+        0.5 * shadow_error(CONTACT, slice_count=64, slice_resolution=128, **SLICES)
 
 
 def check_slice_resolution():
-    # Finer texels, sharper shadows of a small light (measured 0.070 at 12, 0.006 at 256).
-    assert shadow_error(SHARP, slice_resolution=256) < 0.3 * shadow_error(SHARP, slice_resolution=12)
+    # Finer texels, sharper shadows of a small light (measured 0.090 at 12, 0.0031 at 256).
+    assert shadow_error(SHARP, slice_resolution=256, **SLICES) < \
+        0.3 * shadow_error(SHARP, slice_resolution=12, **SLICES)
 
 
 def check_rays():
-    # More rays, a smoother and truer penumbra (measured 0.11 with 1 ray, 0.019 with 16).
+    # More rays, a smoother and truer penumbra (measured 0.078 with 1 ray, 0.013 with 16).
     assert shadow_error(SOFT, rays=16, light_regions=1) < 0.8 * shadow_error(SOFT, rays=1,
                                                                               light_regions=1)
 
 
 def check_light_regions():
     # One region weighs every point of a wide light alike; regions weigh them by the light
-    # each part gives the receiver (measured at 32 points 0.026 with one, 0.0095 with 2 x 2;
-    # at 16 points the bits' sampling noise nearly hides it: 0.019 and 0.015).
+    # each part gives the receiver (measured at 32 points 0.012 with one, 0.0035 with 2 x 2).
     assert shadow_error(SOFT, light_regions=2, rays=32) < 0.6 * shadow_error(SOFT, light_regions=1,
                                                                               rays=32)
 
@@ -245,12 +254,12 @@ def check_ray_pattern():
 
 def check_shadow_filter():
     # A box filter widens every edge: the rise from 10 % to 90 % visibility across a small
-    # light's shadow edge gets longer (measured 0.104 m unfiltered, 0.134 m over 6 texels).
+    # light's shadow edge gets longer (measured 0.104 m unfiltered, 0.149 m over 6 texels).
     scene, _ = SHARP
     q = scene.receiver_points[:, 0]
 
     def rise(**settings):
-        v = slices_visibility(scene, slice_resolution=128, **settings)
+        v = slices_visibility(scene, slice_resolution=128, **SLICES, **settings)
         return q[v > 0.9].min() - q[v > 0.1].min()
     assert rise(shadow_filter=6.0) > 1.2 * rise()
 
@@ -260,11 +269,11 @@ def check_slice_refresh():
     # behind a full update; ALL is the full update.
     here, _ = SOFT
     there, _ = slices_case(1.0, 0.4, 1.2, light_at=(0.0, 0.0, 2.3))  # same grid, new depths
-    full = slices_visibility(there, Engine())
+    full = slices_visibility(there, Engine(), **SLICES)
     for refresh, lags in (('ALL', False), ('QUARTER', True)):
         e = Engine()
-        slices_visibility(here, e, slice_refresh=refresh)
-        got = slices_visibility(there, e, slice_refresh=refresh)
+        slices_visibility(here, e, slice_refresh=refresh, **SLICES)
+        got = slices_visibility(there, e, slice_refresh=refresh, **SLICES)
         assert (np.abs(got - full).max() > 1e-3) == lags, refresh
 
 
@@ -367,7 +376,8 @@ def check_method():
 
 
 def check_memory_mb():
-    big = BakeSettings(method='SLICES', slice_resolution=512, slice_count=64)
+    big = BakeSettings(method='SLICES', slices_model='SLICES', slice_resolution=512,
+                       slice_count=64)
     with pytest.raises(VolumeGIError, match='Slice Resolution'):
         ref.engine().bake(SOFT[0], big.replace(memory_mb=64))
     assert len(ref.engine().bake(SOFT[0], big.replace(slice_resolution=64, memory_mb=64)).colors)

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from volume_gi_addon import BakeSettings, Engine, SceneData, primitives, slices
+from volume_gi_addon import BakeSettings, Engine, SceneData, bvh, primitives, slices
 from volume_gi_addon.scene import Light
 
 import reference as ref
@@ -166,31 +166,50 @@ def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny, rays, region
         # the other texel (measured: 1 bit of 368,600 over these 15 slices).
         assert np.mean(got[s] != expected) <= 1e-3, f"slice {s}"
     assert seen[0] < got[-1].mean() < seen[1]
-    coords = np.column_stack([rng.uniform(-1, nx, 50), rng.uniform(-1, ny, 50),
-                              rng.uniform(-0.5, s_count, 50)]).astype(np.float32)
-    # Receivers near the light (texel units, within 2 texels of its plane), facing every
-    # way: many have only part of the light above their horizon.
-    at_t = np.column_stack([rng.uniform(4, 16, 50), rng.uniform(3, 11, 50),
-                            rng.uniform(0, 2, 50)])
-    up = rng.normal(size=(50, 3))
-    up /= np.linalg.norm(up, axis=1, keepdims=True)
-    receivers = (np.column_stack([stack.origin + stack.texel * at_t[:, :2],
-                                  stack.texel * at_t[:, 2]]), up)
-    on_light = np.column_stack([samples, np.zeros(len(samples))])
-    above = np.einsum('pkd,pd->pk', on_light[None] - at_t[:, None], up) > 0
+    stack.samples = samples  # as propagate leaves it (the lookup reads both)
+    # Receivers in front of the light and up to past the last slice (some read no slice:
+    # they trace all the way), under and beside the grid, facing every way (many see only
+    # part of the light above their horizon), and 40 triangles their near field is traced
+    # through.
+    lo_uv, hi_uv = stack.origin, stack.origin + stack.texel * np.array([nx, ny])
+    light_space = np.column_stack([rng.uniform(lo_uv[0] - 0.1, hi_uv[0] + 0.1, 60),
+                                   rng.uniform(lo_uv[1] - 0.1, hi_uv[1] + 0.1, 60),
+                                   np.where(np.arange(60) % 2, rng.uniform(0.0, 0.05, 60),
+                                            rng.uniform(0.05, depths[-1] * 1.1, 60))])
+    axes = np.stack([frame.u, frame.v, frame.n])
+    points = frame.centre + light_space @ axes
+    normals = rng.normal(size=(60, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    above = np.einsum('pkd,pd->pk', np.column_stack(
+        [samples * stack.texel + stack.origin, np.zeros(len(samples))])[None] -
+        light_space[:, None], normals @ axes.T) > 0
     partial = (above.sum(axis=1) > 0) & (above.sum(axis=1) < len(samples))
-    assert partial.mean() > 0.3  # measured 0.62, 0.54, 0.68: the horizon test matters for many
-    for blur in (0.0, 1.5, 6.0, 14.0):  # up to settings.MAX_SHADOW_FILTER
-        looked = slices.stack_visibility(e.queue, program(), stack, coords, receivers, blur=blur)
-        ref.compare(f'slices_lookup_{blur}', looked,
-                    ref.receivers_lookup(got, coords, stack.starts, samples, at_t, up, blur),
-                    max_abs=1e-5)
-    weights = rng.dirichlet(np.ones(regions ** 2), 50).astype(np.float32)
-    weighted = slices.stack_visibility(e.queue, program(), stack, coords, receivers,
-                                       weights=weights)
+    assert partial.mean() > 0.1  # the horizon test matters for many (measured 0.13-0.32)
+    centres = frame.centre + np.column_stack([rng.uniform(lo_uv[0], hi_uv[0], 40),
+                                              rng.uniform(lo_uv[1], hi_uv[1], 40),
+                                              rng.uniform(0.1, depths[-1], 40)]) @ axes
+    tris = centres[:, None] + rng.normal(scale=0.15, size=(40, 3, 3))
+    hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
+    for near, blur in ((1.0, 0.0), (3.0, 1.5), (1.0, 6.0), (2.0, 14.0)):  # filters up to
+        looked = slices.stack_visibility(e.queue, program(), stack, (points, normals),  # the max
+                                         hierarchy, 0.02, near, 1e-4, blur=blur)
+        expected = ref.traced_lookup(got, stack, tris, points, normals, 0.02, near, 1e-4, blur)
+        # float32 against float64: a segment within rounding of a triangle's edge, or a
+        # landing point of a texel's, may go the other way (one point of 8-40: 1/40 to 1/8).
+        ref.compare(f'slices_lookup_{near}_{blur}', looked, expected, max_abs=0.13,
+                    mean_abs=2e-3)
+        assert np.mean(np.abs(looked - expected) < 1e-5) > 0.95
+    darker = np.mean(ref.traced_lookup(got, stack, tris, points, normals, 0.02, 3.0, 1e-4) <
+                     ref.traced_lookup(got, stack, np.zeros((0, 3, 3)), points, normals, 0.02,
+                                       3.0, 1e-4) - 1e-9)
+    assert 0.05 < darker < 0.9  # the triangles darken some receivers (measured 0.12-0.2)
+    weights = rng.dirichlet(np.ones(regions ** 2), 60).astype(np.float32)
+    weighted = slices.stack_visibility(e.queue, program(), stack, (points, normals), hierarchy,
+                                       0.02, 1.0, 1e-4, weights=weights)
     ref.compare('slices_lookup_weighted', weighted,
-                ref.receivers_lookup(got, coords, stack.starts, samples, at_t, up,
-                                     weights=weights), max_abs=1e-5)
+                ref.traced_lookup(got, stack, tris, points, normals, 0.02, 1.0, 1e-4,
+                                  weights=weights), max_abs=0.13, mean_abs=2e-3)
+    hierarchy.release()
     stack.release()
 
 
@@ -228,9 +247,10 @@ def test_rasteriser_kernels_match_numpy():
 
 def bake(tris, pts, nrm, lights, engine=None, **settings):
     """(colors, warnings) of one slices bake through the technique's entry point, which (unlike
-    Engine.bake) takes a scene with no occluders."""
-    settings = BakeSettings(method='SLICES', **dict(dict(slice_count=32, slice_resolution=128),
-                                                    **settings))
+    Engine.bake) takes a scene with no occluders; the talk's stack unless ``slices_model``
+    says otherwise."""
+    settings = BakeSettings(method='SLICES', **dict(dict(slices_model='SLICES', slice_count=32,
+                                                         slice_resolution=128), **settings))
     scene = SceneData(tris, np.zeros((len(tris), 3)), pts, nrm, tuple(lights))
     result = slices.bake(scene, settings, engine or ref.engine())
     return result.colors, result.warnings
@@ -242,15 +262,16 @@ def floor_points(n=400, half=1.5):
     return pts, np.tile([0.0, 0.0, 1.0], (n, 1))
 
 
-def test_without_occluders_the_bake_is_the_analytic_irradiance():
+@pytest.mark.parametrize('model', ['TRACED', 'SLICES'])
+def test_without_occluders_the_bake_is_the_analytic_irradiance(model):
     pts, nrm = floor_points()
     light = area_light((1.0, 0.5), (0.3, 0, 1.5), 80.0, rotation=rot_x(0.3), color=(1, 0.5, 0.25))
     expected = slices.rect_irradiance(pts, nrm, light)[:, None] * [1, 0.5, 0.25]
-    colors, warnings = bake(np.zeros((0, 3, 3)), pts, nrm, [light])
+    colors, warnings = bake(np.zeros((0, 3, 3)), pts, nrm, [light], slices_model=model)
     ref.compare('slices_unoccluded', colors, expected, max_abs=1e-6 * expected.max())
     # The floor itself is an occluder: receivers on it must not shadow themselves.
     floor = primitives.plane((0, 0, 0), (3.2, 3.2), (4, 4))
-    colors, warnings = bake(floor, pts, nrm, [light])
+    colors, warnings = bake(floor, pts, nrm, [light], slices_model=model)
     ref.compare('slices_floor_only', colors, expected, max_abs=1e-6 * expected.max())
     assert warnings == []
 
@@ -258,7 +279,7 @@ def test_without_occluders_the_bake_is_the_analytic_irradiance():
 BOX, HEIGHT, LIGHT_Z = 0.5, 0.5, 2.0
 
 
-def box_profile(size, regions, slice_count=32, slice_res=128):
+def box_profile(size, regions, slice_count=32, slice_res=128, model='SLICES'):
     """Visibility along the floor away from a box's wall under a square light centred above,
     and the geometric profile: a floor point q from the wall sees the light points x_l beyond
     s/2 - q K, K = (H - h) / h (similar triangles through the box's top edge)."""
@@ -269,7 +290,8 @@ def box_profile(size, regions, slice_count=32, slice_res=128):
     pts = np.column_stack([BOX / 2 + q, np.zeros_like(q), np.zeros_like(q)])
     nrm = np.tile([0.0, 0.0, 1.0], (len(q), 1))
     colors, warnings = bake(tris, pts, nrm, [light], slice_count=slice_count,
-                            light_regions=regions, rays=32, slice_resolution=slice_res)
+                            light_regions=regions, rays=32, slice_resolution=slice_res,
+                            slices_model=model)
     assert warnings == []
     vis = colors[:, 0] / slices.rect_irradiance(pts, nrm, light)
     k = (LIGHT_Z - HEIGHT) / HEIGHT
@@ -418,7 +440,8 @@ def test_engine_refreshes_a_quarter_of_the_slices_per_bake_and_catches_up():
     scene = lambda light: SceneData(tris, albedo, pts, nrm, lights=(light,))
     here = area_light((0.6, 0.6), (0, 0, 2.0), 100.0)
     there = area_light((0.6, 0.6), (0.5, 0, 2.0), 100.0)
-    settings = BakeSettings(method='SLICES', slice_count=8, slice_refresh='QUARTER')
+    settings = BakeSettings(method='SLICES', slices_model='SLICES', slice_count=8,
+                            slice_refresh='QUARTER')
     e = Engine()
     first = e.bake(scene(here), settings)
     assert first.info['slice_stride'] == 1, "nothing kept yet: a full update"
@@ -473,15 +496,19 @@ def test_a_full_bake_keeps_one_stack_whatever_the_lights():
     pts, nrm = floor_points(50)
     lights = [area_light((0.5, 0.5), (x, 0, 2.0), 50.0) for x in (-1.0, 0.0, 1.0)]
     scene = SceneData(tris, np.zeros((len(tris), 3)), pts, nrm, tuple(lights))
-    one, many = (slices.estimate_bytes(replace(scene, lights=scene.lights[:n]),
-                                       BakeSettings(method='SLICES')) for n in (1, 3))
+    stack = BakeSettings(method='SLICES', slices_model='SLICES')
+    one, many = (slices.estimate_bytes(replace(scene, lights=scene.lights[:n]), stack)
+                 for n in (1, 3))
     kept = [slices.estimate_bytes(replace(scene, lights=scene.lights[:n]),
-                                  BakeSettings(method='SLICES', slice_refresh='QUARTER'))
+                                  stack.replace(slice_refresh='QUARTER'))
             for n in (1, 2, 3)]
     assert many == one == kept[0] and kept[2] - kept[1] == kept[1] - kept[0] > 0
+    traced = [slices.estimate_bytes(replace(scene, lights=scene.lights[:n]),
+                                    BakeSettings(method='SLICES')) for n in (1, 3)]
+    assert traced[0] == traced[1] < one  # rays keep nothing per light
     e = Engine()
     colors, _ = bake(tris, pts, nrm, lights, engine=e)
-    assert [k for k in e.memory.kept('SLICES').items if k != 'reach'] == []
+    assert [k for k in e.memory.kept('SLICES').items if k not in ('reach', 'bvh')] == []
     alone = sum(bake(tris, pts, nrm, [light])[0] for light in lights)
     ref.compare('slices_three_lights', colors, alone, max_abs=1e-5 * alone.max())
     e.release()

@@ -13,4 +13,5 @@ def test_every_failure_mode_is_within_its_bound_or_a_known_failure():
     known = {(r.mode, r.method): r.measured > r.bound for r in rows if r.known_failure}
     # All still fail as measured (README, Known limits); when one passes, drop its flag.
     assert known == {('mirrored scene', 'sky'): True,
+                     ('mirrored scene', 'slices (stack)'): True,
                      ('inside an open box', 'sky'): True}

@@ -27,7 +27,7 @@ MODULE = 'bl_ext.user_default.volume_gi'
 # flag -> (scene.volume_gi property, type)
 SETTINGS = {'method': ('method', str), 'resolution': ('resolution', int), 'k': ('k', float),
             'sky_model': ('sky_model', str), 'bleeding': ('bleeding', bool),
-            'slice_count': ('slice_count', int), 'slice_resolution': ('slice_resolution', int),
+            'slices_model': ('slices_model', str), 'slice_count': ('slice_count', int), 'slice_resolution': ('slice_resolution', int),
             'light_regions': ('light_regions', int),
             'view_resolution': ('view_resolution', int),
             'view_slice_count': ('view_slice_count', int),
@@ -35,7 +35,8 @@ SETTINGS = {'method': ('method', str), 'resolution': ('resolution', int), 'k': (
             'target': ('target', str), 'image_size': ('image_size', int),
             'margin': ('margin', int), 'uv_map': ('uv_map', str),
             'save_images': ('save_images', str), 'only_selected': ('only_selected', bool)}
-ENUMS = ('method', 'sky_model', 'domain', 'target', 'save_images')  # given in any case
+# given in any case
+ENUMS = ('method', 'sky_model', 'slices_model', 'domain', 'target', 'save_images')
 
 
 def on_off(text):

@@ -114,6 +114,7 @@ def random_settings(rng):
     return BakeSettings(
         method=method, resolution=int(rng.integers(8, 48)),
         sky_model=('CONES', 'TRACED')[rng.integers(2)], k=float(rng.uniform(0, 0.3)),
+        slices_model=('TRACED', 'SLICES')[rng.integers(2)],
         steps=int(rng.integers(1, 8)), cones=int(rng.integers(1, 10)),
         bleeding=bool(rng.random() < 0.3), slice_count=int(rng.integers(2, 24)),
         slice_resolution=int(rng.integers(8, 96)), rays=int(rng.integers(1, 20)),

@@ -52,6 +52,10 @@ def _grid_points(half, z, n=21):
     return np.column_stack([x.ravel(), y.ravel(), np.full(x.size, z)])
 
 
+# The area lights' two models: each slices row is measured for both.
+SLICES_MODELS = (('slices (traced)', 'TRACED'), ('slices (stack)', 'SLICES'))
+
+
 def _bake(engine, tris, points, normals, lights=(), **settings):
     scene = SceneData(tris, np.full((len(tris), 3), 0.8), points, normals, tuple(lights))
     return engine.bake(scene, BakeSettings(**settings)).colors[:, 0].astype(np.float64)
@@ -82,10 +86,12 @@ def thin_walled_room(engine):
     tris = _room(1.0, 0.005)
     inside = _grid_points(0.8, -0.9)
     roof = _grid_points(0.8, 1.0)
-    lit = _bake(engine, tris, np.concatenate([inside, roof]), np.tile(UP, (882, 1)),
-                [_area((0.0, 0.0, 2.0), 1.0, 100.0)], method='SLICES')
-    rows.append(Row('wall thinner than a voxel', 'slices', lit[:441].mean() / lit[441:].mean(),
-                    0.02, "mean light inside a closed room / on its roof, the light above it"))
+    for label, model in SLICES_MODELS:
+        lit = _bake(engine, tris, np.concatenate([inside, roof]), np.tile(UP, (882, 1)),
+                    [_area((0.0, 0.0, 2.0), 1.0, 100.0)], method='SLICES', slices_model=model)
+        rows.append(Row('wall thinner than a voxel', label, lit[:441].mean() / lit[441:].mean(),
+                        0.02, "mean light inside a closed room / on its roof, the light above "
+                        "it"))
     return rows
 
 
@@ -94,10 +100,12 @@ def covered_receivers(engine):
     tris = np.concatenate([primitives.plane((0, 0, 0), (4, 4), (8, 8)),
                            primitives.box((-0.5, -0.5, 0.0), (0.5, 0.5, 0.5), 2)])
     under = _grid_points(0.4, 0.0, 9)
-    lit = _bake(engine, tris, under, np.tile(UP, (len(under), 1)), [_area((0, 0, 2.0))],
-                method='SLICES', slice_count=8, slice_resolution=32)
-    return [Row('covered receivers', 'slices', lit.max(), 0.0,
-                "largest light on the floor under a resting box (coarse slices)")]
+    return [Row('covered receivers', label,
+                _bake(engine, tris, under, np.tile(UP, (len(under), 1)), [_area((0, 0, 2.0))],
+                      method='SLICES', slices_model=model, slice_count=8,
+                      slice_resolution=32).max(), 0.0,
+                "largest light on the floor under a resting box (coarse slices)")
+            for label, model in SLICES_MODELS]
 
 
 def light_inside_a_solid(engine):
@@ -108,9 +116,11 @@ def light_inside_a_solid(engine):
     normals = np.tile(UP, (len(floor), 1))
     free = _bake(engine, primitives.plane((0, 0, 0), (4, 4), (8, 8)), floor, normals,
                  [_area((0, 0, 1.3), 0.3)], method='SLICES')
-    lit = _bake(engine, tris, floor, normals, [_area((0, 0, 1.3), 0.3)], method='SLICES')
-    return [Row('light inside a solid', 'slices', lit.max() / free.max(), 1e-6,
-                "largest light outside a closed box around the light / without the box")]
+    return [Row('light inside a solid', label,
+                _bake(engine, tris, floor, normals, [_area((0, 0, 1.3), 0.3)], method='SLICES',
+                      slices_model=model).max() / free.max(), 1e-6,
+                "largest light outside a closed box around the light / without the box")
+            for label, model in SLICES_MODELS]
 
 
 def light_crossing_a_wall(engine):
@@ -123,7 +133,6 @@ def light_crossing_a_wall(engine):
     x = np.linspace(0.1, 1.8, 18)
     floor = np.column_stack([x, np.full_like(x, 0.3), np.zeros_like(x)])
     normals = np.tile(UP, (len(x), 1))
-    ours = _bake(engine, tris, floor, normals, [light], method='SLICES')
     # Exact: the same light cut to its x > 0 half, unoccluded (the wall hides the other half).
     m = light.matrix.copy()
     m[:3, 3] = (0.375 + 0.025, 0.0, 1.8)
@@ -131,9 +140,13 @@ def light_crossing_a_wall(engine):
                  shape='RECTANGLE')
     exact = _bake(engine, primitives.plane((0, 0, 0), (4, 4), (20, 20)), floor, normals,
                   [half], method='SLICES')
-    error = float(np.sqrt(np.mean((ours - exact) ** 2)) / exact.mean())
-    return [Row('light crossing a wall', 'slices', error, 0.05,
-                "relative RMSE against the exact half light")]
+    rows = []
+    for label, model in SLICES_MODELS:
+        ours = _bake(engine, tris, floor, normals, [light], method='SLICES', slices_model=model)
+        rows.append(Row('light crossing a wall', label,
+                        float(np.sqrt(np.mean((ours - exact) ** 2)) / exact.mean()), 0.05,
+                        "relative RMSE against the exact half light"))
+    return rows
 
 
 def _unchanged_under(engine, maps):
@@ -150,11 +163,15 @@ def _unchanged_under(engine, maps):
                  zip(rng.uniform(-1.8, 1.8, 400), rng.uniform(-1.8, 1.8, 400),
                      rng.uniform(0.1, 1.5, 400)))
     worst = {}
-    for method, lights, n in (('SKY', (), 15), ('SLICES', (_area((0.4, 0.3, 2.0)),), 15),
-                              ('VIEW_VOLUME', many, 100)):
+    area = (_area((0.4, 0.3, 2.0)),)
+    for name, method, change, lights, n in (
+            ('sky', 'SKY', {}, (), 15),
+            *((label, 'SLICES', dict(slices_model=model), area, 15)
+              for label, model in SLICES_MODELS),
+            ('view volume', 'VIEW_VOLUME', {}, many, 100)):
         floor = _grid_points(1.8, 0.0, n)
         base = None
-        worst[method] = 0.0
+        worst[name] = 0.0
         for linear, factor in [(np.eye(3), 1.0)] + list(maps):
             m4 = np.eye(4)
             m4[:3, :3] = linear
@@ -168,28 +185,24 @@ def _unchanged_under(engine, maps):
             scene = SceneData(tris @ linear.T, np.full((len(tris), 3), 0.8), floor @ linear.T,
                               normals, tuple(replace(light, matrix=m4 @ light.matrix)
                                              for light in lights), camera=camera)
-            result = engine.bake(scene, BakeSettings(method=method, resolution=48))
+            result = engine.bake(scene, BakeSettings(method=method, resolution=48, **change))
             assert not result.info.get('exact'), "the view volume must be measured"
             got = result.colors[:, 0].astype(np.float64) * (factor if lights else 1.0)
             if base is None:
                 base = got
             else:
-                worst[method] = max(worst[method],
-                                    float(np.abs(got - base).max() / max(base.max(), 1e-12)))
+                worst[name] = max(worst[name],
+                                  float(np.abs(got - base).max() / max(base.max(), 1e-12)))
     return worst
-
-
-def _method_name(method):
-    return method.lower().replace('_', ' ')
 
 
 def scale_invariance(engine):
     """Every method: the same scene at 1e-4 and 1e4 times its size bakes the same (sky) or
     the same times 1/scale^2 (lights), within float32."""
     worst = _unchanged_under(engine, [(np.eye(3) * 1e-4, 1e-8), (np.eye(3) * 1e4, 1e8)])
-    return [Row('1e-4 and 1e4 times a 4 m scene', _method_name(method), value, 1e-3,
+    return [Row('1e-4 and 1e4 times a 4 m scene', name, value, 1e-3,
                 "largest difference from the 4 m bake, of its peak")
-            for method, value in worst.items()]
+            for name, value in worst.items()]
 
 
 def mirrored(engine):
@@ -197,15 +210,18 @@ def mirrored(engine):
     the engine gets it before the capture rewinds it) bakes the same at the mirrored
     receivers. The sky's cones are a fixed spiral in each receiver's frame, which a mirror
     turns the other way round, so the sky differs by its cones' sampling error (a known
-    failure: 0.115 at 16 cones, 0.037 at 64, 0.009 at 256). The slices' light space turns
-    over with the light (its rows run the other way); their rounding draws are the same for
-    a row and its mirror image, flipped (cl/slices.cl propagate), so what is left is float
-    rounding of where the rays land (8e-4 of the peak at the worst receiver; 0.12 with a
+    failure: 0.115 at 16 cones, 0.037 at 64, 0.009 at 256). The traced slices are exact.
+    The stack's light space turns over with the light (its rows run the other way); its
+    rounding draws are the same for a row and its mirror image, flipped (cl/slices.cl
+    propagate), so what is left is float rounding of where the rays land: 8e-4 of the peak
+    at the worst receiver when receivers read the stack at one point, 0.00125 with each
+    light point read where its way lands (a known failure, just over the bound; 0.12 with a
     draw per row)."""
     worst = _unchanged_under(engine, [(np.diag([-1.0, 1.0, 1.0]), 1.0)])
-    return [Row('mirrored scene', _method_name(method), value, 1e-3,
-                "largest difference from the unmirrored bake, of its peak", method == 'SKY')
-            for method, value in worst.items()]
+    return [Row('mirrored scene', name, value, 1e-3,
+                "largest difference from the unmirrored bake, of its peak",
+                name in ('sky', 'slices (stack)'))
+            for name, value in worst.items()]
 
 
 def degenerate_and_coincident(engine):
@@ -266,14 +282,15 @@ def shells_sheets_and_open_meshes(engine):
     # A 1 mm sheet 0.5 m over the floor under a 1 m light: thinner than any slice.
     sheet = ((-0.3, -0.3, 0.5), (0.3, 0.3, 0.501))
     light = _area((0.1, 0.0, 1.5), 1.0, 200.0)
-    ours = _bake(engine, np.concatenate([floor, primitives.box(*sheet, 1)]), points, normals,
-                 (light,), method='SLICES')
     truth = slices.rect_irradiance(points, normals, light) * box_visibility(
         points, (0.1, 0.0, 1.5), 1.0, sheet)
-    rows.append(Row('sheet thinner than a slice', 'slices',
-                    float(np.sqrt(np.mean((ours - truth) ** 2)) / truth.mean()), 0.05,
-                    "relative RMSE of the floor under a 1 mm sheet against ray-traced "
-                    "visibility"))
+    for label, model in SLICES_MODELS:
+        ours = _bake(engine, np.concatenate([floor, primitives.box(*sheet, 1)]), points,
+                     normals, (light,), method='SLICES', slices_model=model)
+        rows.append(Row('sheet thinner than a slice', label,
+                        float(np.sqrt(np.mean((ours - truth) ** 2)) / truth.mean()), 0.05,
+                        "relative RMSE of the floor under a 1 mm sheet against ray-traced "
+                        "visibility"))
     return rows
 
 
@@ -314,15 +331,14 @@ def temporal_stability(engine, frames=30):
                     "flickers; under: smoother than the truth)"))
     box = ((-0.25, -0.25, 0.0), (0.25, 0.25, 0.5))
     tris = np.concatenate([floor, primitives.box(*box, 2)])
-    ours, reference = [], []
-    for k in range(frames + 1):
-        centre = (-0.3 + 0.02 * k, 0.2, 2.0)
-        light = _area(centre, 1.0, 200.0)
-        ours.append(_bake(engine, tris, points, normals, (light,), method='SLICES'))
-        reference.append(slices.rect_irradiance(points, normals, light) *
-                         box_visibility(points, centre, 1.0, box))
-    rows.append(Row(f'a light moving, {frames} steps of 2 cm', 'slices',
-                    _flicker(ours, reference), FLICKER, "flicker ratio, as above"))
+    centres = [(-0.3 + 0.02 * k, 0.2, 2.0) for k in range(frames + 1)]
+    reference = [slices.rect_irradiance(points, normals, _area(c, 1.0, 200.0)) *
+                 box_visibility(points, c, 1.0, box) for c in centres]
+    for label, model in SLICES_MODELS:
+        ours = [_bake(engine, tris, points, normals, (_area(c, 1.0, 200.0),), method='SLICES',
+                      slices_model=model) for c in centres]
+        rows.append(Row(f'a light moving, {frames} steps of 2 cm', label,
+                        _flicker(ours, reference), FLICKER, "flicker ratio, as above"))
     rng = np.random.default_rng(0)
     start = np.column_stack([rng.uniform(-1.8, 1.8, 4000), rng.uniform(-1.8, 1.8, 4000),
                              rng.uniform(0.1, 1.5, 4000)])

@@ -19,6 +19,7 @@ from .clctx import LOCAL_SIZE, padded, upload, xyz0
 
 MORTON_BITS = 10  # per axis
 BOX_PAD = 1e-6  # node boxes grow by this times the scene's diagonal (cl/bvh.cl, bvh_boxes)
+BYTES_PER_TRIANGLE = 128  # device bytes a triangle costs: its node (64) and frame (64)
 
 
 @dataclass
@@ -31,6 +32,7 @@ class Hierarchy:
     nodes: object
     frames: object
     order: np.ndarray
+    key: str = ''  # what it was built from, for those who keep it (slices)
 
     def release(self):
         self.nodes.release()

@@ -6,6 +6,7 @@ from .errors import VolumeGIError
 
 METHODS = ('SKY', 'SLICES', 'VIEW_VOLUME')
 SKY_MODELS = ('CONES', 'TRACED')
+SLICES_MODELS = ('TRACED', 'SLICES')
 RAY_PATTERNS = ('HAMMERSLEY', 'GRID')
 SLICE_REFRESH = {'ALL': 1, 'HALF': 2, 'QUARTER': 4}  # share of the slices each bake redoes
 VIEW_FILTERS = ('NONE', 'SPLAT')
@@ -41,6 +42,11 @@ class BakeSettings:
     normal_offset:  CONES: start each trace this far along N, voxels, against self-occlusion
     bleeding:       per-channel SDFs offset by albedo (fake bounce light)
     bleed_strength: SDF offset per unit albedo, voxels
+    slices_model:   SLICES: 'TRACED' (the default: each receiver's way to each light point
+                    traced against the triangles through a BVH; chosen on the scene suite,
+                    docs/design.md) or 'SLICES', the talk's stack of slices carrying each
+                    point's visibility from the light outward (slice count and resolution,
+                    the shadow filter and the refresh shape only it)
     slice_count:    SLICES: slices per area light, parallel to it
     slice_resolution: SLICES: texels along the longer side of each slice
     rays:           SLICES: points on the light, one ray per texel and slice toward each and
@@ -75,6 +81,7 @@ class BakeSettings:
     normal_offset: float = 0.5
     bleeding: bool = False
     bleed_strength: float = 2.0
+    slices_model: str = 'TRACED'
     slice_count: int = 64
     slice_resolution: int = 256
     rays: int = 32
@@ -98,6 +105,8 @@ class BakeSettings:
                                     f"{getattr(self, name)} is outside {low}..{high}")
         if self.sky_model not in SKY_MODELS:
             raise VolumeGIError(f"Sky model must be one of {', '.join(SKY_MODELS)}")
+        if self.slices_model not in SLICES_MODELS:
+            raise VolumeGIError(f"Slices model must be one of {', '.join(SLICES_MODELS)}")
         if self.ray_pattern not in RAY_PATTERNS or not 0 <= self.shadow_filter <= MAX_SHADOW_FILTER:
             raise VolumeGIError(f"Ray pattern must be one of {', '.join(RAY_PATTERNS)} and the "
                                 f"shadow filter 0 to {MAX_SHADOW_FILTER} texels")

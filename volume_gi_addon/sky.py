@@ -22,8 +22,7 @@ MAX_TINT = 4.0  # TRACED with bleeding: the talk's tint, bled over plain visibil
 # A surface this many voxels from a ray's start touches it, and never blocks it (the rays,
 # the suns, covered()); one crossing a receiver's normal within COVER_REACH voxels covers it.
 TOUCH, COVER_REACH = 1e-3, 0.25
-TRIANGLE_BYTES = 128  # device bytes per triangle: voxelising (60), or the BVH's node and
-# frame (128), the larger
+VOXELISE_BYTES = 60  # device bytes per triangle while voxelising
 RECEIVER_BYTES = 48  # point, normal and output float4s of the trace
 CONE_BYTES = 4  # the traced model's kept visibility, per receiver and cone
 ENV_ROWS, ENV_COLUMNS = 16, 32  # the world map the traced model reads, averaged per cone
@@ -47,7 +46,8 @@ def fit(scene, settings):
 def estimate_bytes(scene, settings):
     """The pyramid and the voxeliser's scratch, the triangles (the BVH's) and the trace's
     receivers."""
-    return gridmod.estimate_bytes(fit(scene, settings), TRIANGLE_BYTES * len(scene.triangles) +
+    triangles = max(VOXELISE_BYTES, bvh.BYTES_PER_TRIANGLE) * len(scene.triangles)
+    return gridmod.estimate_bytes(fit(scene, settings), triangles +
                                   (RECEIVER_BYTES + CONE_BYTES * settings.cones) *
                                   len(scene.receiver_points))
 

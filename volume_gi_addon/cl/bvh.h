@@ -36,12 +36,12 @@ inline float box_entry(float3 lo, float3 hi, float3 p, float3 inv)
     return enter <= leave ? enter : FAR_AWAY;
 }
 
-/* Does the ray p + s dir, s > touch, meet a triangle p is not a corner of (any hit, the
- * nearer child first)? nodes: the BVH (4 float4 per internal node: left lo, hi, right lo,
- * hi, the child index in each lo's w); frames: per triangle in leaf order its corner,
- * edges and normal. */
-inline bool bvh_ray_blocked(float3 p, float3 dir, float touch, __global const float4 *nodes,
-                            __global const float4 *frames)
+/* Does the ray p + s dir, touch < s < reach, meet a triangle p is not a corner of (any hit,
+ * the nearer child first; reach FAR_AWAY: to the scene's end)? nodes: the BVH (4 float4 per
+ * internal node: left lo, hi, right lo, hi, the child index in each lo's w); frames: per
+ * triangle in leaf order its corner, edges and normal. */
+inline bool bvh_ray_blocked(float3 p, float3 dir, float touch, float reach,
+                            __global const float4 *nodes, __global const float4 *frames)
 {
     float3 safe = copysign(fmax(fabs(dir), 1e-12f), dir);
     float3 inv = 1.0f / safe;
@@ -53,11 +53,12 @@ inline bool bvh_ray_blocked(float3 p, float3 dir, float touch, __global const fl
         float enter[2];
         for (int side = 0; side < 2; ++side) {
             enter[side] = box_entry(nd[2 * side].xyz, nd[2 * side + 1].xyz, p, inv);
+            if (enter[side] >= reach) enter[side] = FAR_AWAY;
             if (enter[side] < FAR_AWAY && child[side] < 0) {
                 __global const float4 *f = frames + 4 * ~child[side];
                 float3 tv = p - f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz;
                 float s = line_hits(tv, dir, e1, e2);
-                if (s > touch && corner_distance2(tv, e1, e2) > touch * touch)
+                if (s > touch && s < reach && corner_distance2(tv, e1, e2) > touch * touch)
                     return true;
                 enter[side] = FAR_AWAY;
             }

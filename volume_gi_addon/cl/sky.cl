@@ -193,7 +193,7 @@ __kernel void sun_shadow(__global const float4 *points, __global const float4 *n
         float phi = 2.39996322973f * (float)j + turn;
         float3 dir = normalize(L + (sun.w * sqrt(u)) * (cos(phi) * T + sin(phi) * B));
         if (dot(dir, N) <= 0.0f) continue;
-        clear += !bvh_ray_blocked(p, dir, touch, nodes, frames);
+        clear += !bvh_ray_blocked(p, dir, touch, FAR_AWAY, nodes, frames);
     }
     out[r] = (float4)((float)clear / (float)rays, 0.0f, 0.0f, 0.0f);
 }
@@ -222,8 +222,8 @@ __kernel void sky_traced(__global const float4 *points, __global const float4 *n
     frame_of(N, &T, &B);
     int seen = 0;
     for (int c = 0; c < cones; ++c) {
-        bool open = !bvh_ray_blocked(P, cone_direction(N, T, B, c, cones), touch, nodes,
-                                     frames);
+        bool open = !bvh_ray_blocked(P, cone_direction(N, T, B, c, cones), touch, FAR_AWAY,
+                                     nodes, frames);
         cone_vis[gid * cones + c] = open ? 1.0f : 0.0f;
         seen += open;
     }

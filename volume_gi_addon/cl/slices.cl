@@ -11,6 +11,7 @@
  * is bit i % 32 of word vis[((s*K + k)*ny + j)*words + i/32]. A bit says whether that point
  * of the light is seen from the texel's centre on the slice. */
 #include "common.h"
+#include "bvh.h"
 
 /* Built with -D from slices/stack.py (DEFINES): EMPTY_Z the zmin of an empty texel,
  * MAX_CROSSINGS surfaces kept per texel column for inside/outside, BAND rows of texels per
@@ -564,78 +565,98 @@ inline int axis_weights(float g, float blur, int n, float *wt, int *span)
     return base;
 }
 
-/* Visibility of the stack at coords[gid] = (centre-based texel x, y, slice index), clamped to
- * the stack (receivers are fitted inside it): trilinear, and with blur > 0 the mean of four
- * such reads at (+-blur/2, +-blur/2) texels, a box filter of that width on top of the
- * bilinear one, which hides the texel steps of hard shadow edges; each texel the reads touch
- * is read once, with the sum of its weights (the filter is separable). At a texel: the share
- * of each region's points seen among those above the receiver's horizon (region r: points
- * starts[r] .. starts[r+1]-1; one with none above reads all its points, one with none at
- * all all the light's), summed over the regions with the receiver's weights
- * (weights[gid * regions + r]: the region's share of the light the receiver gets, itself
- * clipped to its horizon; weighted = 0: equal shares); times coords[gid].w (its
- * irradiance). A point below the horizon gives the receiver nothing whether seen or not:
- * counted, it read a wall's face under a light the wall splits 40 % dark where the light
- * inside the wall is hidden. at[gid], up[gid]: the receiver and its normal in light space,
- * texel units (light points at depth 0). */
+/* Each receiver's visibility of the light (docs/design.md, Irradiance slices: the near
+ * field): per light point k, the straight way from the receiver toward k is traced exactly
+ * through the triangles (the BVH nodes/frames, cl/bvh.h) as far as the read slice, and the
+ * stack's bit of point k is read where it gets there; the slices carry the rest of the way.
+ *
+ * The receiver P (world, at[gid].xyz; its normal up[gid].xyz) reads from Q = P + hop N, clear
+ * of its own surface's texels; the read slice s_r is the last one at least `near` slice
+ * spacings nearer the light than Q (none, or ns = 0, no stack at all: the way is traced
+ * exactly all the way to the light; the traced model).
+ * Point k's way leaves Q toward k, y_k = samples[k] on the light's plane, and meets slice
+ * s_r at B_k; the segment P .. B_k is traced (hits within `touch` metres of P, or on faces
+ * P is a corner of, are its own surface), and if clear the bit of k is read at B_k:
+ * bilinear, or with blur > 0 box-filtered over that many texels on top (each texel the
+ * filter touches read once, with the sum of its weights). A point below P's horizon gives
+ * nothing whether seen or not (counted, it read a wall's face under a light the wall splits
+ * 40 % dark where the light inside the wall is hidden): a region's share is the mean over
+ * its points above the horizon (one with none above: over all its points; region r is
+ * points starts[r] .. starts[r+1]-1), summed over the regions with the receiver's weights
+ * (weights[gid * regions + r], its share of the light from each region; weighted = 0:
+ * equal), times scale[gid] (its unoccluded irradiance).
+ *
+ * frame: the light's centre and axes u, v, n (world; light space (u, v, w) metres, w along
+ * n); grid: (origin u, origin v, texel, depth of slice 0), all metres; delta: the slices'
+ * spacing, metres. */
 #define MAX_POINTS 256 /* settings.LIMITS['rays'] */
-__kernel void lookup(__global const uint *vis, __global const float4 *coords, int n, int nx,
-                     int ny, int ns, __global const int *starts, __global const float2 *samples,
-                     __global const float4 *at, __global const float4 *up, int regions,
-                     float blur, __global const float *weights, int weighted,
-                     __global float *out)
+__kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
+                     __global const float4 *at, __global const float4 *up, int n,
+                     __global const float *scale, __global const int *starts,
+                     __global const float2 *samples, int regions, float4 centre, float4 axis_u,
+                     float4 axis_v, float4 axis_n, float4 grid, float delta, float hop,
+                     float near, float blur, __global const float4 *nodes,
+                     __global const float4 *frames, float touch,
+                     __global const float *weights, int weighted, __global float *out)
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
-    float4 c = coords[gid];
-    float z = clamp(c.z, 0.0f, (float)(ns - 1));
-    int s0 = min((int)z, ns - 1), s1 = min(s0 + 1, ns - 1);
-    float fz = z - (float)s0;
+    float irradiance = scale[gid];
+    if (!(irradiance > 0.0f)) { out[gid] = 0.0f; return; }
+    float3 P = at[gid].xyz, N = up[gid].xyz, C = centre.xyz;
+    float3 U = axis_u.xyz, V = axis_v.xyz, W = axis_n.xyz;
+    float3 Q = P + hop * N;
+    float3 q = (float3)(dot(Q - C, U), dot(Q - C, V), dot(Q - C, W));
+    float3 p = (float3)(dot(P - C, U), dot(P - C, V), dot(P - C, W));
+    float3 nl = (float3)(dot(N, U), dot(N, V), dot(N, W));
+    float texel = grid.z;
+    int s_r = ns > 0 ? min((int)floor((q.z - grid.w) / delta - near), ns - 1) : -1;
+    float w_r = s_r >= 0 ? grid.w + (float)s_r * delta : 0.0f;
+    float f = s_r >= 0 && q.z > 0.0f ? clamp((q.z - w_r) / q.z, 0.0f, 1.0f) : 1.0f;
     int words = (nx + 31) / 32, points = starts[regions];
     size_t plane = (size_t)words * ny;
-    float3 x = at[gid].xyz, N = up[gid].xyz;
-    uint above[MAX_POINTS / 32];
-    for (int k = 0; k < points; k += 32) above[k >> 5] = 0u;
-    for (int k = 0; k < points; ++k)
-        if (dot((float3)(samples[k], 0.0f) - x, N) > 0.0f) above[k >> 5] |= 1u << (k & 31);
-    float wx[SPAN], wy[SPAN];
-    int span_x, span_y;
-    int bx = axis_weights(c.x, blur, nx, wx, &span_x);
-    int by = axis_weights(c.y, blur, ny, wy, &span_y);
+    __global const uint *slice = vis + (size_t)max(s_r, 0) * points * plane;
     float total = 0.0f;
-    for (int q = 0; q < 2; ++q) {
-        float wz = q ? fz : 1.0f - fz;
-        if (wz <= 0.0f) continue;
-        __global const uint *slice = vis + (size_t)(q ? s1 : s0) * points * plane;
-        for (int iy = 0; iy < span_y; ++iy) {
-            for (int ix = 0; ix < span_x; ++ix) {
-                float wq = wz * wy[iy] * wx[ix];
-                if (wq <= 0.0f) continue;
-                int tx = bx + ix;
-                __global const uint *p = slice + (by + iy) * words + (tx >> 5);
-                int b = tx & 31;
-                float sum = 0.0f;
-                for (int r = 0; r < regions; ++r) {
-                    int k0 = starts[r], k1 = starts[r + 1];
-                    if (k0 == k1) { k0 = 0; k1 = points; }
-                    int seen = 0, seen_above = 0, count_above = 0;
-                    for (int k = k0; k < k1; ++k) {
-                        int bit = (p[(size_t)k * plane] >> b) & 1u;
-                        int a = (above[k >> 5] >> (k & 31)) & 1u;
-                        seen += bit;
-                        seen_above += bit & a;
-                        count_above += a;
-                    }
-                    float share = count_above ? (float)seen_above / (float)count_above
-                                              : (float)seen / (float)(k1 - k0);
-                    sum += (weighted ? weights[(size_t)gid * regions + r]
-                                     : 1.0f / (float)regions) * share;
-                }
-                total += wq * sum;
-            }
+    for (int r = 0; r < regions; ++r) {
+        int k0 = starts[r], k1 = starts[r + 1];
+        if (k0 == k1) { k0 = 0; k1 = points; }
+        int above = 0;
+        for (int k = k0; k < k1; ++k) {
+            float2 y = samples[k] * texel + grid.xy;
+            above += dot((float3)(y, 0.0f) - p, nl) > 0.0f;
         }
+        float seen = 0.0f;
+        for (int k = k0; k < k1; ++k) {
+            float2 y = samples[k] * texel + grid.xy;
+            if (above && !(dot((float3)(y, 0.0f) - p, nl) > 0.0f)) continue;
+            float3 b = q + ((float3)(y, 0.0f) - q) * f;  /* light space, on slice s_r */
+            float3 Bw = C + b.x * U + b.y * V + b.z * W;
+            float3 seg = Bw - P;
+            float len = length(seg);
+            if (len > touch && bvh_ray_blocked(P, seg / len, touch, len, nodes, frames))
+                continue;
+            if (s_r < 0) { seen += 1.0f; continue; }  /* traced all the way to the light */
+            float wx[SPAN], wy[SPAN];
+            int span_x, span_y;
+            int bx = axis_weights((b.x - grid.x) / texel - 0.5f, blur, nx, wx, &span_x);
+            int by = axis_weights((b.y - grid.y) / texel - 0.5f, blur, ny, wy, &span_y);
+            __global const uint *pk = slice + (size_t)k * plane;
+            float v = 0.0f;
+            for (int iy = 0; iy < span_y; ++iy) {
+                __global const uint *row = pk + (by + iy) * words;
+                float sx = 0.0f;
+                for (int ix = 0; ix < span_x; ++ix) {
+                    int tx = bx + ix;
+                    sx += wx[ix] * (float)((row[tx >> 5] >> (tx & 31)) & 1u);
+                }
+                v += wy[iy] * sx;
+            }
+            seen += v;
+        }
+        float share = seen / (float)(above ? above : k1 - k0);
+        total += (weighted ? weights[(size_t)gid * regions + r] : 1.0f / (float)regions) * share;
     }
-    out[gid] = total * c.w;
+    out[gid] = total * irradiance;
 }
 
 /* Each receiver's share of the light from each region: Lambert's form factor of each region

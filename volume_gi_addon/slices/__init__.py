@@ -15,16 +15,16 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
-from .. import reach
+from .. import bvh, reach
 from ..clctx import LOCAL_SIZE, padded, upload, xyz0
 from ..errors import VolumeGIError
 from ..result import BakeResult, silent
 from ..settings import SLICE_REFRESH
 from .area_light import LightFrame, light_frame, polygon_form_factor, rect_irradiance
-from .lookup import lookup_points, stack_visibility
+from .lookup import lookup_points, stack_visibility, traced_visibility
 from .propagate import propagate
 from .raster import build_stack, rasterise_slabs
-from .sampling import light_samples, mirrored, region_corners, region_polygons
+from .sampling import light_points, light_samples, mirrored, region_corners, region_polygons
 from .stack import BAND, DEFINES, EMPTY, MAX_CROSSINGS, SliceStack, fit_stack, slab_array, \
     stack_array
 
@@ -39,13 +39,17 @@ SIZE_SETTING, SIZE_LABEL = 'slice_resolution', 'Slice Resolution'
 
 @dataclass(frozen=True)
 class Tuning:
-    """Internal knobs, not user settings. normal_bias (texels) and depth_bias (slices): how
-    far a receiver's lookup sits from its own surface (see lookup.lookup_points).
-    reach_voxels: the voxel budget of the free-space grid that darkens receivers no light
-    reaches (reach.py; 0: none), chosen on the suite (docs/design.md, Reach)."""
+    """Internal knobs, not user settings. normal_bias (texels): how far out along its normal
+    a receiver reads the stack from, clear of its own surface's texels; depth_bias (slices):
+    how far toward the light its ways to the light's points are traced exactly before they
+    read the stack (lookup.stack_visibility); touch (of the scene's diagonal): hits this near
+    a receiver are its own surface. reach_voxels: the voxel budget of the free-space grid that darkens
+    receivers no light reaches (reach.py; 0: none). All chosen on the suite (docs/design.md,
+    Irradiance slices, and Reach)."""
 
     normal_bias: float = 2.0
     depth_bias: float = 1.0
+    touch: float = 1e-6
     reach_voxels: int = 2_000_000
 
 
@@ -53,14 +57,19 @@ TUNING = Tuning()
 
 
 def estimate_bytes(scene, settings, tuning=TUNING):
-    """Device bytes at most: a stack of square slices (a visibility bit per texel and light
-    point; slab intervals; occupancy bits) per area light when a partial refresh keeps them
-    between bakes, else one that the lights take in turn; plus the rasteriser's per-texel
-    scratch and its per-triangle records, or the free-space grid's while it is labelled,
-    whichever is more."""
+    """Device bytes at most: the BVH and the receivers' buffers; with the talk's stack also a
+    stack of square slices (a visibility bit per texel and light point; slab intervals;
+    occupancy bits) per area light when a partial refresh keeps them between bakes, else one
+    that the lights take in turn, plus the rasteriser's per-texel scratch and its
+    per-triangle records, or the free-space grid's while it is labelled, whichever is more."""
     areas = sum(light.kind == 'AREA' for light in scene.lights)
     if not areas:
         return 0  # bake refuses the scene, and says why
+    # the lookup's points, normals, irradiance and output, and each one's region shares
+    receivers = (48 + 4 * settings.light_regions ** 2) * len(scene.receiver_points)
+    traced = receivers + bvh.BYTES_PER_TRIANGLE * len(scene.triangles)
+    if settings.slices_model == 'TRACED':
+        return traced
     if SLICE_REFRESH[settings.slice_refresh] == 1:
         areas = 1
     res, count = settings.slice_resolution, settings.slice_count
@@ -71,8 +80,7 @@ def estimate_bytes(scene, settings, tuning=TUNING):
     stack = count * (4 * points * res * words + 8 * plane + occupancy)
     scratch = max(4 * plane * (1 + MAX_CROSSINGS) + 64 * len(scene.triangles),
                   reach.estimate_bytes(tuning.reach_voxels) + 36 * len(scene.triangles))
-    receivers = 32 * len(scene.receiver_points)  # the lookup's coordinates and output
-    return areas * stack + scratch + receivers
+    return areas * stack + scratch + traced
 
 
 def _light_name(light, index):
@@ -80,42 +88,46 @@ def _light_name(light, index):
 
 
 def bake(scene, settings, engine, progress=silent, tuning=TUNING):
-    """Direct light of every area light in ``scene.lights`` with irradiance-slice shadows.
+    """Direct light of every area light in ``scene.lights`` with soft shadows.
 
-    Each light gets ``settings.slice_count`` slices of at most ``slice_resolution`` squared
-    texels, a visibility bit per texel for each of ``rays`` points on the light (placed by
-    ``ray_pattern``, sorted into ``light_regions`` squared parts that each receiver weighs by
-    the light they give it); the lookup is
-    box-filtered over ``shadow_filter`` texels. The stacks are kept in
-    ``engine.memory.kept('SLICES')``: with ``slice_refresh`` HALF or QUARTER a bake redoes
-    only that share of each stack's slices (the next share next time), while the stack
-    settings and the lights' kinds stay the same; anything else is a full update, after which
-    each light's stack goes back to the pool for the next (device memory for one stack, not
-    one per light).
+    Each light's ``rays`` points (placed by ``ray_pattern``, sorted into ``light_regions``
+    squared parts that each receiver weighs by the light they give it) are seen or not from
+    each receiver. ``slices_model`` 'TRACED': the way to each point is traced against the
+    triangles (the scene's BVH, kept in ``engine.memory.kept('SLICES')`` while the triangles
+    stay the same). 'SLICES', the talk's: each light gets ``slice_count`` slices of at most
+    ``slice_resolution`` squared texels carrying a visibility bit per texel and point from
+    the light outward, read by each receiver past an exact near field (the lookup,
+    box-filtered over ``shadow_filter`` texels). The stacks are kept too: with
+    ``slice_refresh`` HALF or QUARTER a bake redoes only that share of each stack's slices
+    (the next share next time), while the stack settings and the lights' kinds stay the
+    same; anything else is a full update, after which each light's stack goes back to the
+    pool for the next (device memory for one stack, not one per light). Receivers no light
+    can reach through free space are dark (reach.py; the traced model's rays see that
+    themselves); its grid is kept while the triangles stay the same.
 
-    Receivers no light can reach through free space are dark (reach.py); its grid is kept
-    while the triangles stay the same.
-
-    Colours are the sum over lights of visibility x rect_irradiance x colour x reach, in
+    Colours are the sum over lights of visibility x rect_irradiance x colour (x reach), in
     docs/design.md units (Units). Timings: 'slices_reach' (free space, when not kept),
-    'slices_geometry' (fit and rasterise), 'slices_propagate', 'slices_shade' (unoccluded
-    irradiance, reach and lookup). Cost is linear in the number of area lights.
+    'slices_bvh' (when not kept), 'slices_geometry' (fit and rasterise), 'slices_propagate',
+    'slices_shade' (unoccluded irradiance, reach and lookup). Cost is linear in the number
+    of area lights.
     """
     lights = scene.lights
     areas = sum(light.kind == 'AREA' for light in lights)
     if not areas:
         raise VolumeGIError("Irradiance slices light a scene with area lights, and none "
                             "is chosen; add one, or switch it on under Lights")
-    progress(0.1, f"Slicing {len(scene.triangles)} triangles for {areas} area light(s)")
+    traced = settings.slices_model == 'TRACED'
+    progress(0.1, f"{'Tracing' if traced else 'Slicing'} {len(scene.triangles)} triangles for "
+                  f"{areas} area light(s)")
     kept = engine.memory.kept('SLICES')
-    stride = SLICE_REFRESH[settings.slice_refresh]
-    key = (settings.slice_count, settings.slice_resolution, settings.rays,
+    stride = 1 if traced else SLICE_REFRESH[settings.slice_refresh]
+    key = (settings.slices_model, settings.slice_count, settings.slice_resolution, settings.rays,
            settings.light_regions, settings.ray_pattern, tuple(light.kind for light in lights))
     if stride == 1 or key != kept.key:
-        space = kept.items.pop('reach', None)  # the stacks go; the free space may stay
+        scene_wide = {name: kept.items.pop(name) for name in ('reach', 'bvh')
+                      if name in kept.items}  # the stacks go; what the triangles make may stay
         kept.release()
-        if space is not None:
-            kept.items['reach'] = space
+        kept.items.update(scene_wide)
         stride, kept.key = 1, key
     phase = kept.state.get('phase', 0) % stride
     result = BakeResult(None, {stage: 0.0 for stage in ('slices_reach', 'slices_geometry',
@@ -124,8 +136,10 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     normals = np.asarray(scene.receiver_normals, np.float64).reshape(-1, 3)
     triangles = np.asarray(scene.triangles, np.float64).reshape(-1, 3, 3)
     t0 = time.perf_counter()
-    space = _free_space(engine, kept, scene, tuning.reach_voxels)
+    space = None if traced else _free_space(engine, kept, scene, tuning.reach_voxels)
     result.timings['slices_reach'] = time.perf_counter() - t0
+    hierarchy = _hierarchy(engine, kept, scene)
+    result.timings['slices_bvh'] = time.perf_counter() - t0 - result.timings['slices_reach']
     result.colors = np.zeros((len(points), 3), np.float32)
     others = [light for light in lights if light.kind != 'AREA']
     if others:
@@ -141,11 +155,25 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
                      f"Light {done + 1} of {areas}: {_light_name(light, index)}")
             done += 1
             _bake_light(engine.queue, program, engine.memory.pool, kept, index, light,
-                        triangles, points, normals, reached, settings, phase, stride, tuning,
-                        result)
+                        triangles, points, normals, reached, hierarchy, settings, phase, stride,
+                        tuning, result)
     kept.state['phase'] = phase + 1
     result.info.update(slice_phase=phase, slice_stride=stride)
     return result
+
+
+def _kept(kept, name, key, make):
+    """``kept.items[name]`` while its key is ``key``; else the old one released and
+    ``make()``'s in its place, keyed ``key``."""
+    old = kept.items.pop(name, None)
+    if old is not None and old.key == key:
+        kept.items[name] = old
+        return old
+    if old is not None:
+        old.release()
+    kept.items[name] = item = make()
+    item.key = key
+    return item
 
 
 def _free_space(engine, kept, scene, voxels):
@@ -156,15 +184,27 @@ def _free_space(engine, kept, scene, voxels):
         return None
     key = (hashlib.blake2b(scene.triangles.tobytes(), digest_size=16).hexdigest(),
            reach.fit(scene.triangles, scene.receiver_points, voxels))
-    old = kept.items.pop('reach', None)
-    if old is not None and old.key == key:
-        kept.items['reach'] = old
-        return old
-    if old is not None:
-        old.release()
-    kept.items['reach'] = reach.free_space(engine.queue, engine.program('sdf'), scene.triangles,
-                                           scene.receiver_points, voxels, key)
-    return kept.items['reach']
+    return _kept(kept, 'reach', key, lambda: reach.free_space(
+        engine.queue, engine.program('sdf'), scene.triangles, scene.receiver_points, voxels,
+        key))
+
+
+def _hierarchy(engine, kept, scene):
+    """The scene's bvh.Hierarchy (the receivers' rays), ``kept.items['bvh']`` while the
+    triangles stay the same (None without triangles)."""
+    if not len(scene.triangles):
+        return None
+    key = hashlib.blake2b(scene.triangles.tobytes(), digest_size=16).hexdigest()
+    return _kept(kept, 'bvh', key,
+                 lambda: bvh.build(engine.queue, engine.program('bvh'), scene.triangles))
+
+
+def _diagonal(triangles):
+    """The length of the triangles' bounding box's diagonal (1 without triangles)."""
+    if not len(triangles):
+        return 1.0
+    corners = triangles.reshape(-1, 3)
+    return float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0))) or 1.0
 
 
 def _reach(queue, program, space, frame, points, normals):
@@ -205,9 +245,10 @@ def region_shares(queue, program, frame, points, normals, regions):
 
 
 def _bake_light(queue, program, pool, kept, index, light, triangles, points, normals, reached,
-                settings, phase, stride, tuning, result):
+                hierarchy, settings, phase, stride, tuning, result):
     """Add one area light's shadowed light to ``result.colors``; its stack goes to ``kept``.
-    reached(frame, points, normals): the share of each receiver the light reaches (_reach)."""
+    reached(frame, points, normals): the share of each receiver the light reaches (_reach);
+    hierarchy: the scene's bvh.Hierarchy (the lookup's near field)."""
     timings, warnings = result.timings, result.warnings
     name = _light_name(light, index)
     t0 = time.perf_counter()
@@ -222,21 +263,28 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     if not lit.any():
         warnings.append(f"Area light {name} faces away from every receiver; it adds no light")
         return
+    if hierarchy is None:  # nothing in the way: the exact irradiance
+        result.colors[lit] += irradiance[lit, None] * np.asarray(light.color, np.float32)
+        return
+    shares = region_shares(queue, program, frame, points[lit], normals[lit],
+                           settings.light_regions)
+    touch = tuning.touch * _diagonal(triangles)
+    if settings.slices_model == 'TRACED':
+        uv, starts = light_points(frame, settings.rays, settings.light_regions,
+                                  settings.ray_pattern)
+        shaded = traced_visibility(queue, program, frame, uv, starts,
+                                   (points[lit], normals[lit]), hierarchy, touch,
+                                   irradiance[lit], shares)
+        result.colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
+        timings['slices_shade'] += time.perf_counter() - t1
+        return
     # The stack's texel and slice spacing depend on the fit; fit once without the biases
     # to learn them, then fit to the biased lookup points.
     probe = frame.to_light(points[lit])
     tris_l = frame.to_light(triangles)
     depths, _, texel, _ = fit_stack(frame, tris_l, probe, settings.slice_count,
                                     settings.slice_resolution)
-    delta = float(depths[1] - depths[0])
-    shares = region_shares(queue, program, frame, points[lit], normals[lit],
-                           settings.light_regions)
-    toward = None
-    if shares is not None:
-        centres = frame.to_light(region_polygons(frame, settings.light_regions).mean(axis=1))
-        toward = shares.astype(np.float64) @ centres
-    look = lookup_points(frame, points[lit], normals[lit], texel, delta, tuning.normal_bias,
-                         tuning.depth_bias, toward)
+    look = lookup_points(frame, points[lit], normals[lit], texel, tuning.normal_bias)
     old = kept.items.get(index)
     stack = build_stack(queue, program, pool, frame, tris_l, np.concatenate([probe, look]),
                            settings.slice_count, settings.slice_resolution, old, stride, phase)
@@ -250,10 +298,9 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     propagate(queue, program, stack, settings.rays, settings.light_regions, settings.ray_pattern,
               phase, stride)
     t3 = time.perf_counter()
-    # Recompute the lookups against the final stack (its texel/delta may differ slightly
-    # from the probe fit because the lookup points widened it).
-    look = lookup_points(frame, points[lit], normals[lit], stack.texel, stack.delta,
-                         tuning.normal_bias, tuning.depth_bias, toward)
+    # The read points against the final stack (its texel may differ slightly from the probe
+    # fit's because the read points widened it).
+    look = lookup_points(frame, points[lit], normals[lit], stack.texel, tuning.normal_bias)
     coords = stack.texel_coords(look)
     nx, ny = stack.dims
     outside = ((coords[:, 0] < -0.5) | (coords[:, 0] > nx - 0.5) | (coords[:, 1] < -0.5) |
@@ -261,8 +308,8 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     if outside.any():
         warnings.append(f"{int(outside.sum())} receivers lie outside area light {name}'s "
                         "slices; they read its nearest edge")
-    shaded = stack_visibility(queue, program, stack, coords,
-                              (probe, normals[lit] @ np.stack([frame.u, frame.v, frame.n]).T),
+    shaded = stack_visibility(queue, program, stack, (points[lit], normals[lit]), hierarchy,
+                              tuning.normal_bias * stack.texel, tuning.depth_bias, touch,
                               irradiance[lit], settings.shadow_filter, shares)
     result.colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
     if SLICE_REFRESH[settings.slice_refresh] == 1:  # no later partial refresh reads it:

@@ -1,61 +1,75 @@
-"""Receivers read the stack: where each one looks (clear of its own surface) and the
-trilinear, optionally box-filtered, visibility there (kernel 'lookup')."""
+"""Receivers read the stack: where each one reads it from (clear of its own surface) and
+its visibility of the light, traced exactly through the triangles near it and read from the
+stack beyond (kernel 'lookup')."""
 
 import numpy as np
 import pyopencl as cl
 
-from ..clctx import padded, upload, LOCAL_SIZE
+from ..clctx import LOCAL_SIZE, float4, padded, upload, xyz0
 
 
-def lookup_points(frame, points, normals, texel, delta, normal_bias, depth_bias, toward=None):
-    """Where each receiver reads the stack, in light space (N, 3) float64.
-
-    A receiver's own surface lies in the slab it sits in, so the slice just behind it is dark;
-    read ``normal_bias`` texels out along the normal (clear of the conservatively rasterised
-    texel of its own surface) and then ``depth_bias`` slice spacings back along the line to
-    ``toward`` (N, 3), the light-space point its light comes from (the regions' centres
-    weighted by its shares of them; default the light's centre), clear of its own slab. Toward
-    the centre, a receiver beside an occluder that reaches the light (a wall's face under a
-    light it splits) would step into the occluder. This ignores occluders nearer than about
-    that to the receiver: contact shadows start a slice or two from the contact.
-    """
-    q = frame.to_light(np.asarray(points, np.float64) +
-                       normal_bias * texel * np.asarray(normals, np.float64))
-    alpha = np.clip(depth_bias * delta / np.maximum(q[:, 2], 1e-12), 0.0, 1.0)[:, None]
-    if toward is None:
-        return q * (1.0 - alpha)
-    return q + alpha * (np.asarray(toward, np.float64) - q)
+def lookup_points(frame, points, normals, texel, normal_bias):
+    """Where each receiver reads the stack from, in light space (N, 3) float64: ``normal_bias``
+    texels out along its normal, clear of the conservatively rasterised texels of its own
+    surface (the way there is traced, so a crease still darkens it)."""
+    return frame.to_light(np.asarray(points, np.float64) +
+                          normal_bias * texel * np.asarray(normals, np.float64))
 
 
-def stack_visibility(queue, program, stack, coords, receivers, scale=None, blur=0.0,
-                     weights=None):
-    """Trilinear visibility of the stack at (N, 3) float32 ``coords`` (from texel_coords): at
-    each texel around a point the share of each region's light points it sees, among those
-    above the horizon of its receiver (``receivers``: (points, normals) (N, 3) in light
-    space), summed with ``weights`` (N, C), each receiver's share of the light from each
-    region (default: equal), times ``scale`` (N,) if given; ``blur`` > 0 box-filters it over
-    that many texels (four taps). Returns (N,) float32."""
+def stack_visibility(queue, program, stack, receivers, hierarchy, hop, near, touch,
+                     scale=None, blur=0.0, weights=None):
+    """Each receiver's visibility of the stack's light (kernel 'lookup'): per light point,
+    the way from the receiver toward it traced exactly through ``hierarchy`` (a
+    bvh.Hierarchy of the scene's triangles) up to the last slice at least ``near`` slice
+    spacings nearer the light than its read point (``hop`` metres out along its normal),
+    then that point's bit read there (bilinear; ``blur`` > 0 box-filters it over that many
+    texels). Hits within ``touch`` metres of a receiver are its own surface. A region's share
+    is the mean over its points above the receiver's horizon, summed with ``weights`` (N, C),
+    each receiver's share of the light from each region (default: equal), times ``scale``
+    (N,) if given. receivers: (points, normals) (N, 3), world. Returns (N,) float32."""
+    grid = float4(stack.origin[0], stack.origin[1], stack.texel, stack.depths[0])
+    return _lookup(queue, program, stack.frame, (stack.vis, stack.dims, len(stack.depths)),
+                   grid, stack.delta, stack.samples, stack.starts, receivers, hierarchy, hop,
+                   near, touch, scale, blur, weights)
+
+
+def traced_visibility(queue, program, frame, points_uv, starts, receivers, hierarchy, touch,
+                      scale=None, weights=None):
+    """The traced model's visibility (the lookup with no stack): per light point
+    (``points_uv`` (K, 2) light-space metres, regions from ``starts``), the way from each
+    receiver to it traced exactly through ``hierarchy``; otherwise as stack_visibility."""
+    stackless = (cl.Buffer(queue.context, cl.mem_flags.READ_ONLY, 4), (1, 1), 0)
+    try:
+        return _lookup(queue, program, frame, stackless, float4(0.0, 0.0, 1.0, 0.0), 1.0,
+                       points_uv, starts, receivers, hierarchy, 0.0, 0.0, touch, scale, 0.0,
+                       weights)
+    finally:
+        stackless[0].release()
+
+
+def _lookup(queue, program, frame, stack, grid, delta, samples, starts, receivers, hierarchy,
+            hop, near, touch, scale, blur, weights):
+    """Kernel 'lookup': stack = (visibility buffer, (nx, ny), slice count; 0: none), grid =
+    (origin u, v, texel, depth of slice 0) and ``samples`` the light points in its texel
+    units."""
     ctx = queue.context
-    n = len(coords)
-    nx, ny = stack.dims
-    packed = np.empty((max(n, 1), 4), np.float32)
-    packed[:n, :3] = coords
-    packed[:n, 3] = 1.0 if scale is None else scale
-    # The receivers in texel units, so that the light's points sit at depth 0 as stored.
-    where, normal = (np.zeros((max(n, 1), 4), np.float32) for _ in range(2))
-    where[:n, :2] = (receivers[0][:, :2] - stack.origin) / stack.texel
-    where[:n, 2] = receivers[0][:, 2] / stack.texel
-    normal[:n, :3] = receivers[1]
+    vis, (nx, ny), count = stack
+    points, normals = receivers
+    n = len(points)
     weighted = weights is not None and n > 0
-    bufs = [upload(ctx, a) for a in (packed, np.asarray(stack.starts, np.int32),
-                                     np.asarray(stack.samples, np.float32), where, normal,
-                                     np.asarray(weights, np.float32) if weighted
-                                     else np.zeros(1, np.float32))]
+    bufs = [upload(ctx, a) for a in (
+        xyz0(points), xyz0(normals),
+        np.ones(max(n, 1), np.float32) if scale is None or not n else
+        np.asarray(scale, np.float32).reshape(-1),
+        np.asarray(starts, np.int32), np.asarray(samples, np.float32),
+        np.asarray(weights, np.float32) if weighted else np.zeros(1, np.float32))]
     out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n, 1))
-    program.lookup(queue, padded(n), (LOCAL_SIZE,), stack.vis, bufs[0], np.int32(n),
-                   np.int32(nx), np.int32(ny), np.int32(len(stack.depths)), bufs[1], bufs[2],
-                   bufs[3], bufs[4], np.int32(stack.regions ** 2), np.float32(blur), bufs[5],
-                   np.int32(weighted), out_buf)
+    program.lookup(queue, padded(n), (LOCAL_SIZE,), vis, np.int32(nx), np.int32(ny),
+                   np.int32(count), bufs[0], bufs[1], np.int32(n), bufs[2], bufs[3], bufs[4],
+                   np.int32(len(starts) - 1), float4(*frame.centre), float4(*frame.u),
+                   float4(*frame.v), float4(*frame.n), grid, np.float32(delta),
+                   np.float32(hop), np.float32(near), np.float32(blur), hierarchy.nodes,
+                   hierarchy.frames, np.float32(touch), bufs[5], np.int32(weighted), out_buf)
     out = np.empty(n, np.float32)
     cl.enqueue_copy(queue, out, out_buf)
     for buf in bufs + [out_buf]:

@@ -6,9 +6,16 @@ import numpy as np
 
 def light_samples(frame, stack, count, grid, pattern):
     """The points every texel's rays aim at, the same for every slice (each is a bit plane
-    of the stack: propagate): ((K, 2) float32 in the stack's texel units, (grid^2 + 1,) int
-    start of each region's points), region-major over a grid x grid split of the light's
-    parameter square.
+    of the stack: propagate): light_points in the stack's texel units, (K, 2) float32, and
+    the start of each region's points."""
+    uv, starts = light_points(frame, count, grid, pattern)
+    return ((uv - stack.origin) / stack.texel).astype(np.float32), starts
+
+
+def light_points(frame, count, grid, pattern):
+    """The light's sample points: ((K, 2) float64 light-space (u, v), metres, (grid^2 + 1,)
+    int32 start of each region's points), region-major over a grid x grid split of the
+    light's parameter square.
 
     'HAMMERSLEY': the K = ``count`` points of the 2-D Hammersley set ((k + 1/2)/K, radical
     inverse of k + 1/(2K)) over the whole light, each then sorted into its region: a (0, m, 2)
@@ -51,8 +58,7 @@ def light_samples(frame, stack, count, grid, pattern):
         p = concentric(p)
     # Light space of centre + p0 * axis0 + p1 * axis1: the axes' (u, v) components.
     axes_uv = np.stack([frame.axes @ frame.u, frame.axes @ frame.v], axis=1)  # (2, 2)
-    uv = p @ axes_uv  # the centre is the light-space origin
-    return ((uv - stack.origin) / stack.texel).astype(np.float32), starts.astype(np.int32)
+    return p @ axes_uv, starts.astype(np.int32)  # the centre is the light-space origin
 
 
 def concentric(p):
