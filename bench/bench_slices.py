@@ -129,6 +129,23 @@ def time_config(engine, scene, slice_count, res, runs, regions=2):
     return row, colors[:, 0]
 
 
+def time_traced(engine, scene, runs):
+    """The default, traced model (no stack): median bake and stages, and its colours."""
+    from volume_gi_addon import BakeSettings, slices
+
+    data = _scene_data(scene)
+    settings = BakeSettings(method='SLICES')
+    slices.bake(data, settings, engine)  # warm up
+    walls, bakes = [], []
+    for _ in range(runs):
+        start = time.perf_counter()
+        bakes.append(slices.bake(data, settings, engine))
+        walls.append(time.perf_counter() - start)
+    row = {key: median([b.timings[key] for b in bakes]) for key in bakes[0].timings}
+    row['bake'] = median(walls)
+    return row, bakes[-1].colors[:, 0]
+
+
 def partial_update(engine, scene, runs, slice_count=64, res=256):
     """Median wall time of a bake refreshing a quarter of the slices (the talk's demo)."""
     from volume_gi_addon import BakeSettings, slices
@@ -203,6 +220,10 @@ def main():
                    shadow_relative_rmse=shadow_rmse(ours))
         results['regions'].append(row)
     results['partial_update_64x256_stride4'] = partial_update(engine, scene, args.runs)
+    traced, ours = time_traced(engine, scene, args.runs)
+    results['traced'] = dict(traced, relative_rmse=relative_rmse(ours, reference),
+                             shadow_relative_rmse=shadow_rmse(ours),
+                             max_abs_error=float(np.abs(ours - reference).max() / exact.max()))
     # A bake that finds no pooled device buffers (the first of a process) pays their page
     # faults on first touch.
     engine.release()
@@ -239,6 +260,10 @@ def print_table(results):
         print(f"64 x 256^2, light in {r['regions']}x{r['regions']} regions: full update "
               f"{r['full_update'] * 1e3:.1f} ms, rel. RMSE {r['relative_rmse']:.4f}, shadow "
               f"{r['shadow_relative_rmse']:.4f}")
+    t = results['traced']
+    print(f"traced (the default, no stack): bake {t['bake'] * 1e3:.1f} ms, rel. RMSE "
+          f"{t['relative_rmse']:.4f}, shadow {t['shadow_relative_rmse']:.4f}, max "
+          f"{t['max_abs_error']:.3f}")
     print(f"partial update (64 x 256^2, a quarter of the slices): "
           f"{results['partial_update_64x256_stride4'] * 1e3:.1f} ms; a bake with fresh device "
           f"buffers: {results['bake_64x256_fresh_buffers'] * 1e3:.1f} ms")
@@ -256,6 +281,10 @@ def chart(results):
     labelled_line(ax, results.get('regions', []), 'full_update', 'relative_rmse',
                   lambda r: f"{r['regions']}x{r['regions']}", offset=(4, -10), marker='D',
                   ls=':', color='purple', label='64 x 256$^2$, light split in n x n regions')
+    if 'traced' in results:
+        t = results['traced']
+        ax.plot(t['bake'], t['relative_rmse'], '*', ms=11, color='tab:red',
+                label='traced, the default (its whole bake: no stack)')
     cycles_line(ax, results['cycles'])
     ref = results['reference']
     ax.axhline(ref['relative_rmse_noise'], color='grey', ls=':', lw=1,

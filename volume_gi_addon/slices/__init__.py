@@ -43,9 +43,9 @@ class Tuning:
     a receiver reads the stack from, clear of its own surface's texels; depth_bias (slices):
     how far toward the light its ways to the light's points are traced exactly before they
     read the stack (lookup.stack_visibility); touch (of the scene's diagonal): hits this near
-    a receiver are its own surface. reach_voxels: the voxel budget of the free-space grid that darkens
-    receivers no light reaches (reach.py; 0: none). All chosen on the suite (docs/design.md,
-    Irradiance slices, and Reach)."""
+    a receiver are its own surface. reach_voxels: the voxel budget of the free-space grid
+    that darkens receivers no light reaches (reach.py; 0: none). All chosen on the suite
+    (docs/design.md, Irradiance slices, and Reach)."""
 
     normal_bias: float = 2.0
     depth_bias: float = 1.0
