@@ -122,8 +122,10 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
     )
     slice_count: IntProperty(
         name="Slices",
-        description="Slices per area light, parallel to it: more resolve thinner occluders "
-                    "along the light's axis",
+        description="The stack's slices per area light, parallel to it: each vertex's way "
+                    "to the light is traced exactly for one slice spacing, so fewer slices "
+                    "trace farther (truer, more work per vertex) and more read more of the "
+                    "stack",
         **_sized('slice_count'), soft_max=128,
     )
     slice_resolution: IntProperty(
@@ -133,8 +135,9 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
     )
     rays: IntProperty(
         name="Rays",
-        description="Points on the light, each seen or not from every texel of every slice: "
-                    "more give smoother penumbrae, at more memory and time",
+        description="Points on the light, each seen or not from every vertex (and, with "
+                    "the stack, from every texel of every slice): more give smoother "
+                    "penumbrae, at more time (and the stack's memory)",
         **_sized('rays'), soft_max=64,
     )
     light_regions: IntProperty(

@@ -57,8 +57,23 @@ def test_swap_keeps_the_original_once_and_is_idempotent(tmp_path):
     assert avx512.read_bytes() == b'narrow' and kept.read_bytes() == b'wide'
     assert pocl_library.swap_in(tmp_path, TRIPLE)  # again: nothing more changes
     assert avx512.read_bytes() == b'narrow' and kept.read_bytes() == b'wide'
+    avx512.write_bytes(b'reinstalled')  # the wheel put back: swapped again, the first kept
+    assert pocl_library.swap_in(tmp_path, TRIPLE)
+    assert avx512.read_bytes() == b'narrow' and kept.read_bytes() == b'wide'
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         [avx512.name, kept.name, f'kernel-{TRIPLE}-{pocl_library.REPLACEMENT}.bc'])
+
+
+def test_a_swap_that_cannot_write_changes_nothing(tmp_path, monkeypatch):
+    avx512 = _libraries(tmp_path)
+    before = sorted(p.name for p in tmp_path.iterdir())
+
+    def refuse(*_):
+        raise PermissionError("read-only")
+    monkeypatch.setattr(pocl_library.os, 'replace', refuse)
+    assert not pocl_library.swap_in(tmp_path, TRIPLE)
+    assert avx512.read_bytes() == b'wide'
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # no scratch file left
 
 
 def test_swap_without_a_replacement_changes_nothing(tmp_path):
@@ -81,9 +96,15 @@ def test_repair_returns_the_cache_key_define_or_a_warning(tmp_path, monkeypatch)
     monkeypatch.setattr(pocl_library, 'library_dir', lambda: None)
     defines, warning = pocl_library.repair(_Device(), ZEN4_FLAGS)
     assert defines == {} and 'znver3' in warning and '15-40 times slower' in warning
+    # A CPU LLVM 14 does not know compiles for 'generic', which no library matches: it is
+    # told so, and nothing is swapped.
+    monkeypatch.setattr(pocl_library, 'library_dir', lambda: tmp_path)
+    unknown = type('D', (), {'version': f'OpenCL 3.0 PoCL HSTR: pthread-{TRIPLE}-generic'})()
+    defines, warning = pocl_library.repair(unknown, ZEN4_FLAGS)
+    assert defines == {} and "no library of PoCL's matches" in warning
 
 
-CALLS = re.compile(r'\bcall[q]?\s+\S*\s*<(_Z\d+_cl_\w+)>')
+CALLS = re.compile(r'\b(?:call|jmp)q?\s+\S*\s*<(_Z\d+_cl_\w+)(?:@plt)?>')
 
 
 def test_kernels_built_here_inline_the_built_in_library():

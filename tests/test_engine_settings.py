@@ -218,9 +218,10 @@ def check_slices_model():
 def check_slice_count():
     # A receiver's way to the light is exact for one slice spacing, the stack's bits after
     # that: fewer slices, a longer exact part and a truer contact shadow (measured 0.0061 at
-    # 2 slices, 0.012 at 8, 0.023 at 64), for more rays' work per receiver.
-    assert shadow_error(CONTACT, slice_count=2, slice_resolution=128, **SLICES) < \
-        0.5 * shadow_error(CONTACT, slice_count=64, slice_resolution=128, **SLICES)
+    # 2 slices, where nearly every way is traced to the light, 0.012 at 8, 0.023 at 64), for
+    # more rays' work per receiver.
+    assert shadow_error(CONTACT, slice_count=8, slice_resolution=128, **SLICES) < \
+        0.7 * shadow_error(CONTACT, slice_count=64, slice_resolution=128, **SLICES)
 
 
 def check_slice_resolution():

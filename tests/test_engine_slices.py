@@ -166,7 +166,6 @@ def test_propagate_kernel_matches_numpy(w_range, occupancy, nx, ny, rays, region
         # the other texel (measured: 1 bit of 368,600 over these 15 slices).
         assert np.mean(got[s] != expected) <= 1e-3, f"slice {s}"
     assert seen[0] < got[-1].mean() < seen[1]
-    stack.samples = samples  # as propagate leaves it (the lookup reads both)
     # Receivers in front of the light and up to past the last slice (some read no slice:
     # they trace all the way), under and beside the grid, facing every way (many see only
     # part of the light above their horizon), and 40 triangles their near field is traced
@@ -509,6 +508,9 @@ def test_a_full_bake_keeps_one_stack_whatever_the_lights():
     e = Engine()
     colors, _ = bake(tris, pts, nrm, lights, engine=e)
     assert [k for k in e.memory.kept('SLICES').items if k not in ('reach', 'bvh')] == []
+    assert 'reach' in e.memory.kept('SLICES').items
+    bake(tris, pts, nrm, lights, engine=e, slices_model='TRACED')  # rays keep no free space
+    assert sorted(e.memory.kept('SLICES').items) == ['bvh']
     alone = sum(bake(tris, pts, nrm, [light])[0] for light in lights)
     ref.compare('slices_three_lights', colors, alone, max_abs=1e-5 * alone.max())
     e.release()

@@ -6,13 +6,15 @@ CPU's feature flags, but compiles kernels for the CPU as its LLVM 14 names it. O
 AVX-512 that LLVM 14 does not know (AMD Zen 4 is named ``znver3``, which has none) the
 AVX-512 library's functions need features the kernel lacks, so LLVM inlines none of them:
 every ``fmin``, ``clamp`` or ``sqrt`` stays a call, nothing is vectorised, and every bake runs
-15 to 40 times slower. ``repair`` then puts the AVX (F16C) variant, whose features every such
-CPU has, in the AVX-512 library's place, keeping the original beside it.
+15 to 40 times slower. ``repair`` then puts the AVX (F16C) variant in the AVX-512 library's
+place for good, the original kept beside it, when the kernels' CPU has that variant's
+features (every LLVM 14 name from Ivy Bridge on); for a CPU LLVM 14 does not know at all
+('generic') no library of the wheel matches, and every bake warns.
 """
 
 import os
 import re
-import shutil
+import tempfile
 from importlib.util import find_spec
 from pathlib import Path
 
@@ -21,7 +23,13 @@ AVX512_CPUS = frozenset({
     'knl', 'knm', 'skylake-avx512', 'skx', 'cascadelake', 'cooperlake', 'cannonlake',
     'icelake-client', 'icelake-server', 'tigerlake', 'rocketlake', 'sapphirerapids',
     'x86-64-v4'})
-REPLACEMENT = 'avx_f16c'  # features of Sandy Bridge's successor: in every AVX-512 CPU's set
+REPLACEMENT = 'avx_f16c'  # Ivy Bridge's features: in every AVX-512 CPU's set
+# LLVM 14's names with Ivy Bridge's features but no AVX-512: kernels compiled for one of them
+# inline the REPLACEMENT library. 'generic' (a CPU LLVM 14 does not know) has no AVX at all:
+# no library of the wheel matches it, so nothing is swapped and every bake warns.
+F16C_CPUS = frozenset({
+    'ivybridge', 'core-avx-i', 'haswell', 'core-avx2', 'broadwell', 'skylake', 'alderlake',
+    'bdver2', 'bdver3', 'bdver4', 'znver1', 'znver2', 'znver3', 'x86-64-v3'})
 KEPT_SUFFIX = '.volume-gi-original'
 
 
@@ -66,18 +74,29 @@ def swap_in(folder, triple):
     avx512 = Path(folder) / f'kernel-{triple}-avx512.bc'
     replacement = Path(folder) / f'kernel-{triple}-{REPLACEMENT}.bc'
     try:
-        new = replacement.read_bytes()
-        if avx512.read_bytes() == new:
+        new, old = replacement.read_bytes(), avx512.read_bytes()
+        if old == new:
             return True
         kept = avx512.with_name(avx512.name + KEPT_SUFFIX)
         if not kept.exists():
-            shutil.copyfile(avx512, kept)
-        scratch = avx512.with_name(avx512.name + '.tmp')
-        scratch.write_bytes(new)
-        os.replace(scratch, avx512)
+            _write_atomically(kept, old)
+        _write_atomically(avx512, new)
         return True
     except OSError:
         return False
+
+
+def _write_atomically(path, data):
+    """``path`` holds ``data`` or what it held before, whoever else writes it at the same
+    time: a scratch file of this process's own, renamed into place."""
+    handle, scratch = tempfile.mkstemp(dir=path.parent, prefix=path.name + '.')
+    try:
+        with os.fdopen(handle, 'wb') as out:
+            out.write(data)
+        os.replace(scratch, path)
+    except BaseException:
+        Path(scratch).unlink(missing_ok=True)
+        raise
 
 
 def repair(device, flags=None):
@@ -89,9 +108,10 @@ def repair(device, flags=None):
     triple, cpu = compiled_for(device.version)
     if not mismatched(cpu, host_flags() if flags is None else flags):
         return {}, None
-    folder = library_dir()
+    folder = library_dir() if cpu in F16C_CPUS else None
     if folder is not None and swap_in(folder, triple):
         return {'POCL_LIBRARY': REPLACEMENT}, None
+    where = (f"its {REPLACEMENT} library could not be put in place ({folder or 'not found'})"
+             if cpu in F16C_CPUS else "no library of PoCL's matches that CPU")
     return {}, (f"PoCL compiles kernels for '{cpu}' but links its AVX-512 library, which "
-                "cannot be inlined there: bakes run 15-40 times slower. Volume GI could not "
-                f"put its {REPLACEMENT} library in place ({folder or 'not found'})")
+                f"cannot be inlined there: bakes run 15-40 times slower ({where})")

@@ -589,7 +589,6 @@ inline int axis_weights(float g, float blur, int n, float *wt, int *span)
  * frame: the light's centre and axes u, v, n (world; light space (u, v, w) metres, w along
  * n); grid: (origin u, origin v, texel, depth of slice 0), all metres; delta: the slices'
  * spacing, metres. */
-#define MAX_POINTS 256 /* settings.LIMITS['rays'] */
 __kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
                      __global const float4 *at, __global const float4 *up, int n,
                      __global const float *scale, __global const int *starts,

@@ -136,6 +136,8 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     normals = np.asarray(scene.receiver_normals, np.float64).reshape(-1, 3)
     triangles = np.asarray(scene.triangles, np.float64).reshape(-1, 3, 3)
     t0 = time.perf_counter()
+    if traced and 'reach' in kept.items:  # the stack's free space: rays need none
+        kept.items.pop('reach').release()
     space = None if traced else _free_space(engine, kept, scene, tuning.reach_voxels)
     result.timings['slices_reach'] = time.perf_counter() - t0
     hierarchy = _hierarchy(engine, kept, scene)

@@ -58,20 +58,23 @@ def _lookup(queue, program, frame, stack, grid, delta, samples, starts, receiver
     n = len(points)
     weighted = weights is not None and n > 0
     bufs = [upload(ctx, a) for a in (
-        xyz0(points), xyz0(normals),
+        xyz0(points if n else np.zeros((1, 3))), xyz0(normals if n else np.zeros((1, 3))),
         np.ones(max(n, 1), np.float32) if scale is None or not n else
         np.asarray(scale, np.float32).reshape(-1),
         np.asarray(starts, np.int32), np.asarray(samples, np.float32),
         np.asarray(weights, np.float32) if weighted else np.zeros(1, np.float32))]
     out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n, 1))
-    program.lookup(queue, padded(n), (LOCAL_SIZE,), vis, np.int32(nx), np.int32(ny),
-                   np.int32(count), bufs[0], bufs[1], np.int32(n), bufs[2], bufs[3], bufs[4],
-                   np.int32(len(starts) - 1), float4(*frame.centre), float4(*frame.u),
-                   float4(*frame.v), float4(*frame.n), grid, np.float32(delta),
-                   np.float32(hop), np.float32(near), np.float32(blur), hierarchy.nodes,
-                   hierarchy.frames, np.float32(touch), bufs[5], np.int32(weighted), out_buf)
-    out = np.empty(n, np.float32)
-    cl.enqueue_copy(queue, out, out_buf)
-    for buf in bufs + [out_buf]:
-        buf.release()
+    try:
+        program.lookup(queue, padded(n), (LOCAL_SIZE,), vis, np.int32(nx), np.int32(ny),
+                       np.int32(count), bufs[0], bufs[1], np.int32(n), bufs[2], bufs[3],
+                       bufs[4], np.int32(len(starts) - 1), float4(*frame.centre),
+                       float4(*frame.u), float4(*frame.v), float4(*frame.n), grid,
+                       np.float32(delta), np.float32(hop), np.float32(near), np.float32(blur),
+                       hierarchy.nodes, hierarchy.frames, np.float32(touch), bufs[5],
+                       np.int32(weighted), out_buf)
+        out = np.empty(n, np.float32)
+        cl.enqueue_copy(queue, out, out_buf)
+    finally:
+        for buf in bufs + [out_buf]:
+            buf.release()
     return out
