@@ -136,11 +136,14 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     normals = np.asarray(scene.receiver_normals, np.float64).reshape(-1, 3)
     triangles = np.asarray(scene.triangles, np.float64).reshape(-1, 3, 3)
     t0 = time.perf_counter()
+    # What the triangles make is kept while they stay the same: one digest keys it all.
+    digest = hashlib.blake2b(scene.triangles.tobytes(), digest_size=16).hexdigest()
     if traced and 'reach' in kept.items:  # the stack's free space: rays need none
         kept.items.pop('reach').release()
-    space = None if traced else _free_space(engine, kept, scene, tuning.reach_voxels)
+    space = None if traced else _free_space(engine, kept, scene, tuning.reach_voxels, digest)
     result.timings['slices_reach'] = time.perf_counter() - t0
-    hierarchy = _hierarchy(engine, kept, scene)
+    hierarchy = _hierarchy(engine, kept, scene, digest)
+    touch = tuning.touch * _diagonal(triangles)
     result.timings['slices_bvh'] = time.perf_counter() - t0 - result.timings['slices_reach']
     result.colors = np.zeros((len(points), 3), np.float32)
     others = [light for light in lights if light.kind != 'AREA']
@@ -157,8 +160,8 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
                      f"Light {done + 1} of {areas}: {_light_name(light, index)}")
             done += 1
             _bake_light(engine.queue, program, engine.memory.pool, kept, index, light,
-                        triangles, points, normals, reached, hierarchy, settings, phase, stride,
-                        tuning, result)
+                        triangles, points, normals, reached, hierarchy, touch, settings, phase,
+                        stride, tuning, result)
     kept.state['phase'] = phase + 1
     result.info.update(slice_phase=phase, slice_stride=stride)
     return result
@@ -178,26 +181,24 @@ def _kept(kept, name, key, make):
     return item
 
 
-def _free_space(engine, kept, scene, voxels):
+def _free_space(engine, kept, scene, voxels, digest):
     """The scene's reach.FreeSpace (None with no budget or nothing to enclose anything),
-    ``kept.items['reach']`` while the triangles, the receivers' bounds and the budget stay the
-    same."""
+    ``kept.items['reach']`` while the triangles (their ``digest``), the receivers' bounds and
+    the budget stay the same."""
     if not voxels or not len(scene.triangles):
         return None
-    key = (hashlib.blake2b(scene.triangles.tobytes(), digest_size=16).hexdigest(),
-           reach.fit(scene.triangles, scene.receiver_points, voxels))
+    key = (digest, reach.fit(scene.triangles, scene.receiver_points, voxels))
     return _kept(kept, 'reach', key, lambda: reach.free_space(
         engine.queue, engine.program('sdf'), scene.triangles, scene.receiver_points, voxels,
         key))
 
 
-def _hierarchy(engine, kept, scene):
+def _hierarchy(engine, kept, scene, digest):
     """The scene's bvh.Hierarchy (the receivers' rays), ``kept.items['bvh']`` while the
-    triangles stay the same (None without triangles)."""
+    triangles (their ``digest``) stay the same (None without triangles)."""
     if not len(scene.triangles):
         return None
-    key = hashlib.blake2b(scene.triangles.tobytes(), digest_size=16).hexdigest()
-    return _kept(kept, 'bvh', key,
+    return _kept(kept, 'bvh', digest,
                  lambda: bvh.build(engine.queue, engine.program('bvh'), scene.triangles))
 
 
@@ -247,10 +248,11 @@ def region_shares(queue, program, frame, points, normals, regions):
 
 
 def _bake_light(queue, program, pool, kept, index, light, triangles, points, normals, reached,
-                hierarchy, settings, phase, stride, tuning, result):
+                hierarchy, touch, settings, phase, stride, tuning, result):
     """Add one area light's shadowed light to ``result.colors``; its stack goes to ``kept``.
     reached(frame, points, normals): the share of each receiver the light reaches (_reach);
-    hierarchy: the scene's bvh.Hierarchy (the lookup's near field)."""
+    hierarchy: the scene's bvh.Hierarchy (the receivers' rays), hits within ``touch`` metres
+    of a receiver its own surface."""
     timings, warnings = result.timings, result.warnings
     name = _light_name(light, index)
     t0 = time.perf_counter()
@@ -270,7 +272,6 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
         return
     shares = region_shares(queue, program, frame, points[lit], normals[lit],
                            settings.light_regions)
-    touch = tuning.touch * _diagonal(triangles)
     if settings.slices_model == 'TRACED':
         uv, starts = light_points(frame, settings.rays, settings.light_regions,
                                   settings.ray_pattern)
