@@ -200,19 +200,21 @@ class Bake:
     nothing).
 
     ``camera`` (a ViewCamera) stands in for the scene camera, as the live preview does with
-    the viewport's view; only a ``preview`` bake refreshes part of the slices. Each step
-    raises VolumeGIError before anything is written.
+    the viewport's view; only a ``preview`` bake refreshes part of the slices, and reads the
+    meshes through its ``cache`` (capture.MeshCache). Each step raises VolumeGIError before
+    anything is written.
     """
 
-    def __init__(self, scene, depsgraph, camera=None, preview=False):
+    def __init__(self, scene, depsgraph, camera=None, preview=False, cache=None):
         self.scene, props = scene, scene.volume_gi
         settings = bake_settings(scene)
-        self.settings = settings if preview else settings.replace(slice_refresh='ALL')
+        self.settings = (settings.replace(trace_budget_ms=props.preview_budget_ms) if preview
+                         else settings.replace(slice_refresh='ALL'))
         self.images = props.target == 'IMAGE_TEXTURES'
         self.engine = get_engine()
         start = time.perf_counter()
         self.captured = capture(depsgraph, props.only_selected, props.only_selected_lights,
-                                surfaces=self.images)
+                                surfaces=self.images, cache=cache)
         data = self.captured.scene if camera is None else replace(self.captured.scene,
                                                                   camera=camera)
         self.timings = {'capture': time.perf_counter() - start}
@@ -309,11 +311,11 @@ class Bake:
         return captured._replace(warnings=warnings), result, timings
 
 
-def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False):
+def bake_scene(scene, depsgraph, progress=None, camera=None, preview=False, cache=None):
     """Capture, bake with ``scene.volume_gi`` and write the light back into colour attributes
     or image textures (its ``target``), in this thread: all or nothing (Bake has the steps).
     Returns (capture, BakeResult, timings); raises VolumeGIError before anything is written,
     and on any failure while writing leaves every mesh and image as it was."""
-    job = Bake(scene, depsgraph, camera, preview)
+    job = Bake(scene, depsgraph, camera, preview, cache)
     job.light(progress)
     return job.write()

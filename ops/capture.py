@@ -15,6 +15,7 @@ NO_MATERIAL_ALBEDO = (0.8, 0.8, 0.8)
 # The volumes span every occluder. When the whole scene is this many times wider than the box
 # holding 98 % of its vertices, a few far objects coarsen every voxel: say which.
 STRETCH = 4.0
+PERCENTILE_SAMPLE = 50_000  # triangle corners it is measured on, at most about
 
 
 class Surface(NamedTuple):
@@ -113,20 +114,23 @@ def material_albedo(material):
     return tuple(material.diffuse_color[:3])
 
 
-def _triangles(obj, mesh, co):
-    """Triangle corners (T, 3, 3) in the space of ``co`` and per-triangle albedo (T, 3)."""
+def _albedo_table(obj, mesh):
+    """(M, 3) float32 albedo of each material slot of the evaluated object (its slots resolve
+    object- versus data-linked materials), one default row without materials."""
+    materials = [slot.material for slot in obj.material_slots] or list(mesh.materials)
+    return np.array([material_albedo(m) for m in materials] or [NO_MATERIAL_ALBEDO],
+                    dtype=np.float32)
+
+
+def _triangle_arrays(mesh):
+    """(the vertex of each triangle corner (T, 3), each triangle's material index (T,))."""
     mesh.calc_loop_triangles()
     t = len(mesh.loop_triangles)
     corners = np.empty(t * 3, dtype=np.int32)
     mat_index = np.empty(t, dtype=np.int32)
     mesh.loop_triangles.foreach_get('vertices', corners)
     mesh.loop_triangles.foreach_get('material_index', mat_index)
-    # Slots of the evaluated object resolve object- versus data-linked materials.
-    materials = [slot.material for slot in obj.material_slots] or list(mesh.materials)
-    table = np.array([material_albedo(m) for m in materials] or [NO_MATERIAL_ALBEDO],
-                     dtype=np.float32)
-    albedo = table[np.clip(mat_index, 0, len(table) - 1)]
-    return co[corners].reshape(t, 3, 3), albedo
+    return corners.reshape(t, 3), mat_index
 
 
 def _light(obj, matrix):
@@ -249,9 +253,10 @@ def _surface(mesh, co, corner_normal, matrix):
                    normals, material)
 
 
-def _receiver(original, mesh, co, normal, matrix, warnings, surface=False):
-    """World-space points and normals of the receivers of the original mesh, where colours are
-    written, their CornerReceivers, and (with ``surface``) its Surface, else None.
+def _receiver(original, mesh, co, normal, warnings):
+    """(the vertex positions and the corner normals of the mesh the receivers are read
+    from, that mesh, and the CornerReceivers of the original mesh, where colours are
+    written), in mesh space.
 
     ``mesh`` (with ``co``/``normal``) is the evaluated mesh; it is used when its vertices and
     corners map one to one onto the original's.
@@ -264,16 +269,108 @@ def _receiver(original, mesh, co, normal, matrix, warnings, surface=False):
         mesh = base
         co, normal = _vertex_arrays(base)
         corners = _corner_arrays(base)
-    r = corner_receivers(*corners, normal)
-    return (_to_world(co[r.vertex], matrix), _normals_to_world(r.normal, matrix), r,
-            _surface(mesh, co, corners[1], matrix) if surface else None)
+    return co, corners[1], mesh, corner_receivers(*corners, normal)
+
+
+class _Local(NamedTuple):
+    """What capture reads from one evaluated object, in its own space: its vertices (V, 3),
+    its triangles' corner vertices (T, 3) and material indices (T,), and when it receives,
+    the receivers' positions (R, 3) and CornerReceivers, and the warnings reading it gave."""
+
+    co: np.ndarray
+    triangles: np.ndarray
+    material: np.ndarray
+    points: np.ndarray = None
+    corners: object = None
+    warnings: tuple = ()
+
+
+def _read_local(original, mesh, receives, surfaces):
+    """The _Local of an evaluated object from its ``mesh`` (and the Surface of a receiver,
+    in world space, when ``surfaces`` is a matrix; else None)."""
+    co, normal = _vertex_arrays(mesh)
+    triangles, material = _triangle_arrays(mesh)
+    if not receives:
+        return _Local(co, triangles, material), None
+    warnings = []
+    source_co, corner_normal, source, corners = _receiver(original, mesh, co, normal, warnings)
+    surface = None if surfaces is None else _surface(source, source_co, corner_normal, surfaces)
+    return _Local(co, triangles, material, source_co[corners.vertex], corners,
+                  tuple(warnings)), surface
+
+
+def _fingerprint(mesh):
+    """What capture reads from ``mesh`` that an edit can change: its vertices, its corners'
+    normals and its faces' materials (arrays; a bake writing colours changes none of them).
+    Read through the attribute API, about a millisecond for 14k vertices."""
+    arrays = []
+    for collection, name, dtype, width in (
+            (mesh.vertices, 'co', np.float32, 3),
+            (mesh.corner_normals, 'vector', np.float32, 3),
+            (getattr(mesh.attributes.get('material_index'), 'data', ()), 'value', np.int32, 1)):
+        values = np.empty(len(collection) * width, dtype)
+        if len(collection):
+            collection.foreach_get(name, values)
+        arrays.append(values)
+    return arrays
+
+
+def _same(a, b):
+    return len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
+class MeshCache:
+    """What capture read from each mesh object, kept between the captures of a live preview
+    so that a moved light or a moved rigid object reads no mesh again (docs/design.md, Live
+    preview). ``edited(objects)`` takes the evaluated objects the depsgraph reported a
+    geometry update for: it compares what their meshes hold now with what was read
+    (``_fingerprint``) and forgets those that changed, since a bake's own colour writes come
+    as geometry updates too. Instanced geometry is always read again."""
+
+    def __init__(self):
+        self._entries = {}  # original object name -> (fingerprint, receives, _Local)
+
+    def clear(self):
+        self._entries.clear()
+
+    def edited(self, objects):
+        """Whether any of the evaluated ``objects`` that have geometry changed what capture
+        reads (one it never read counts as changed); the changed ones are read again at the
+        next capture."""
+        changed = False
+        for obj in objects:
+            if obj.type not in MESH_LIKE:
+                continue
+            name = obj.original.name_full
+            entry = self._entries.get(name)
+            if entry is None or obj.type != 'MESH' or not _same(_fingerprint(obj.data),
+                                                                entry[0]):
+                self._entries.pop(name, None)
+                changed = True
+        return changed
+
+    def local(self, original, receives):
+        """The kept _Local of ``original`` when read for the same ``receives``, else None
+        (read it, then ``keep``)."""
+        entry = self._entries.get(original.name_full)
+        return entry[2] if entry is not None and entry[1] == receives else None
+
+    def keep(self, obj, original, receives, local):
+        if obj.type == 'MESH':
+            self._entries[original.name_full] = (_fingerprint(obj.data), receives, local)
+
+    def forget_missing(self, names):
+        """Drop the objects not in ``names`` (deleted or hidden since)."""
+        for name in set(self._entries) - set(names):
+            del self._entries[name]
 
 
 def _stretching(objects):
     """A warning naming the objects far from the rest that stretch the scene's bounds more
-    than STRETCH times, or ''. ``objects``: (name, (T, 3, 3) world triangles) pairs."""
-    corners = np.concatenate([t.reshape(-1, 3) for _, t in objects])
-    lo, hi = np.percentile(corners, 1, axis=0), np.percentile(corners, 99, axis=0)
+    than STRETCH times, or ''. ``objects``: (name, (V, 3) world vertices) pairs."""
+    corners = np.concatenate([t for _, t in objects])
+    sample = corners[::len(corners) // PERCENTILE_SAMPLE + 1]  # as good a percentile, faster
+    lo, hi = np.percentile(sample, 1, axis=0), np.percentile(sample, 99, axis=0)
     core = float((hi - lo).max())
     whole = float((corners.max(axis=0) - corners.min(axis=0)).max())
     if not whole > STRETCH * max(core, 1e-9):
@@ -289,7 +386,8 @@ def _stretching(objects):
             "Properties > Visibility) to leave them out")
 
 
-def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces=False):
+def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces=False,
+            cache=None):
     """Gather occluders, lights, world and receivers from an evaluated depsgraph.
 
     Every visible mesh-like object and instance occludes. Receivers are the distinct (vertex,
@@ -297,11 +395,12 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
     ``only_selected``), as a Cycles vertex bake lights them; each original mesh is baked once.
     Lights are the visible ones whose ``volume_gi.use`` is on (and, with
     ``only_selected_lights``, that are selected). With ``surfaces`` each receiver carries its
-    Surface (an image bake's triangles). Raises VolumeGIError when there is nothing to bake.
+    Surface (an image bake's triangles). A MeshCache as ``cache`` keeps what was read from
+    each mesh for the next capture. Raises VolumeGIError when there is nothing to bake.
     """
     view_layer = depsgraph.view_layer
     warnings = []
-    tris, albedo, lights, owners = [], [], [], []
+    tris, albedo, lights, owners, vertices = [], [], [], [], []
     points, normals, receivers = [], [], []
     baked_meshes = {}
     start = 0
@@ -323,39 +422,51 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
         if obj.type not in MESH_LIKE:
             continue
         original = obj.original
-        receives = (not inst.is_instance and obj.type == 'MESH' and len(original.data.vertices)
-                    and (not only_selected or original.select_get(view_layer=view_layer)))
-        mesh = obj.to_mesh()
-        if mesh is None:
+        receives = bool(not inst.is_instance and obj.type == 'MESH' and
+                        len(original.data.vertices) and
+                        (not only_selected or original.select_get(view_layer=view_layer)))
+        if receives and original.data in baked_meshes:
+            warnings.append(f"'{original.name}' shares its mesh with "
+                            f"'{baked_meshes[original.data]}', which alone is baked")
+            receives = False
+        cached = cache is not None and not inst.is_instance and not surfaces
+        local = cache.local(original, receives) if cached else None
+        surface = None
+        if local is None:
+            mesh = obj.to_mesh()
+            if mesh is None:
+                continue
+            try:
+                local, surface = _read_local(original, mesh, receives,
+                                             matrix if surfaces else None)
+                if cached:
+                    cache.keep(obj, original, receives, local)
+            finally:
+                obj.to_mesh_clear()
+        world_co = _to_world(local.co, matrix)
+        problem = coordinate_problem(world_co)
+        if problem:
+            raise VolumeGIError(f"Object '{original.name}' has vertices at {problem}; fix "
+                                "or delete them (or hide the object for renders)")
+        world = world_co[local.triangles]
+        table = _albedo_table(obj, obj.data)
+        # A mirroring transform turns the winding round; put it back, as Blender's own
+        # renderers do, so outward faces stay counter-clockwise (the SDF's sign reads it).
+        tris.append(world[:, ::-1] if np.linalg.det(matrix[:3, :3]) < 0 else world)
+        owners.append(original.name)
+        vertices.append(world_co)
+        albedo.append(table[np.clip(local.material, 0, len(table) - 1)])
+        if not receives:
             continue
-        try:
-            co, normal = _vertex_arrays(mesh)
-            world_co = _to_world(co, matrix)
-            problem = coordinate_problem(world_co)
-            if problem:
-                raise VolumeGIError(f"Object '{original.name}' has vertices at {problem}; fix "
-                                    "or delete them (or hide the object for renders)")
-            world, face_albedo = _triangles(obj, mesh, world_co)
-            # A mirroring transform turns the winding round; put it back, as Blender's own
-            # renderers do, so outward faces stay counter-clockwise (the SDF's sign reads it).
-            tris.append(world[:, ::-1] if np.linalg.det(matrix[:3, :3]) < 0 else world)
-            owners.append(original.name)
-            albedo.append(face_albedo)
-            if not receives:
-                continue
-            if original.data in baked_meshes:
-                warnings.append(f"'{original.name}' shares its mesh with "
-                                f"'{baked_meshes[original.data]}', which alone is baked")
-                continue
-            baked_meshes[original.data] = original.name
-            p, n, corners, surface = _receiver(original, mesh, co, normal, matrix, warnings,
-                                               surfaces)
-        finally:
-            obj.to_mesh_clear()
+        baked_meshes[original.data] = original.name
+        warnings.extend(local.warnings)
+        p = _to_world(local.points, matrix)
         points.append(p)
-        normals.append(n)
-        receivers.append(ReceiverSlice(original, start, len(p), corners, surface))
+        normals.append(_normals_to_world(local.corners.normal, matrix))
+        receivers.append(ReceiverSlice(original, start, len(p), local.corners, surface))
         start += len(p)
+    if cache is not None:
+        cache.forget_missing(owners)
 
     if not receivers:
         which = "selected" if only_selected else "visible"
@@ -364,7 +475,7 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
         names = sorted(hidden)
         warnings.append(f"{len(names)} objects hidden for renders were left out, as Cycles "
                         f"does: {', '.join(names[:5])}{' ...' if len(names) > 5 else ''}")
-    stretched = _stretching(list(zip(owners, tris)))
+    stretched = _stretching(list(zip(owners, vertices)))
     if stretched:
         warnings.append(stretched)
     world_color, world_strength, world_map = _world(depsgraph.scene.world, warnings)

@@ -3,10 +3,13 @@ world or an object's transform), so an artist sees the lighting follow while dra
 things in the viewport.
 
 A thin UI layer over ``bake_scene`` (docs/design.md, Blender platform facts: background mode
-has no timers, but does run depsgraph handlers). A timer polls what the depsgraph does not
-report: the lights' Use toggles, and with the View Volume method the 3D Viewport's view,
-which the volume follows instead of the scene camera. Whether the preview runs is state of this Blender process, never saved in
-a .blend: loading a file stops it.
+has no timers, but does run depsgraph handlers; Live preview). The depsgraph handler sees
+what changed; in background mode it bakes at once, in the UI a timer bakes what waits, so
+that a drag's burst of updates bakes once, and keeps baking while the last bake's trace
+budget left receivers to catch up on. The timer also follows, with the View Volume method,
+the 3D Viewport's view, which the volume follows instead of the scene camera. Captures go
+through a MeshCache, so that only edited meshes are read again. Whether the preview runs is
+state of this Blender process, never saved in a .blend: loading a file stops it.
 """
 
 import math
@@ -15,10 +18,13 @@ import bpy
 import numpy as np
 
 from ..volume_gi_addon import ViewCamera, VolumeGIError
-from .bake import bake_scene, running
+from .bake import bake_scene, last_bake, running
+from .capture import MeshCache
 
-POLL_SECONDS = 0.25
-_state = {'scene': None, 'busy': False, 'error': '', 'view': None}  # scene: session_uid
+POLL_SECONDS = 0.25  # how often the timer looks for what the depsgraph does not report
+BUSY_SECONDS = 0.01  # how soon it bakes again while changes wait or traces catch up
+# scene: session_uid; cache: what the preview's captures read from the meshes
+_state = {'scene': None, 'busy': False, 'error': '', 'view': None, 'cache': MeshCache()}
 
 
 def viewport_camera(region_3d, aspect=None):
@@ -47,8 +53,9 @@ def rebake(scene, depsgraph, camera=None):
         _state['pending'] = True
         return
     _state['busy'], _state['pending'] = True, False
+    _state['settings'] = _settings(scene)
     try:
-        bake_scene(scene, depsgraph, camera=camera, preview=True)
+        bake_scene(scene, depsgraph, camera=camera, preview=True, cache=_state['cache'])
         _state['error'] = ''
     except VolumeGIError as error:
         _state['error'] = str(error)
@@ -56,11 +63,35 @@ def rebake(scene, depsgraph, camera=None):
         _state['busy'] = False
 
 
+def catching_up(scene):
+    """Whether the last preview bake left receivers to trace again (its trace budget ran
+    out): the timer bakes again until none are left."""
+    last = last_bake(scene)
+    return bool(last and last['info'].get('pending')) and not _state['error']
+
+
+def _settings(scene):
+    """Every Volume GI setting of ``scene``, to compare with those of the last bake (each
+    change tags the scene: ops/props.py)."""
+    props = scene.volume_gi
+    return tuple(getattr(props, name) for name in props.bl_rna.properties.keys()
+                 if name != 'rna_type')
+
+
+def _edited(depsgraph):
+    """Whether an object's geometry changed (an edit, a modifier, a deformation): the mesh
+    cache compares each object with a geometry update, which our own colour writes send
+    too, with what it last read, and forgets the changed ones."""
+    return _state['cache'].edited([update.id for update in depsgraph.updates
+                                   if isinstance(update.id, bpy.types.Object)
+                                   and update.is_updated_geometry])
+
+
 def _lighting_changed(depsgraph, method):
     """Whether an update changes what ``method`` bakes. The sky light sees the world, the
     objects and sun lights, never other lights or the camera; the slices see lights and
-    objects; the view volume lights, objects and the camera it follows. Mesh edits (and our
-    own attribute writes) come as geometry updates and change nothing here."""
+    objects; the view volume lights, objects and the camera it follows. Mesh edits come as
+    geometry updates (_edited)."""
     for update in depsgraph.updates:
         data = update.id
         if isinstance(data, bpy.types.World):
@@ -86,27 +117,26 @@ def _lighting_changed(depsgraph, method):
 
 @bpy.app.handlers.persistent
 def on_depsgraph_update(scene, depsgraph):
-    if (is_running(scene) and not _state['busy']
-            and _lighting_changed(depsgraph, scene.volume_gi.method)):
-        rebake(scene, depsgraph, _state['view'])
-
-
-def _light_uses(scene):
-    """Which lights are switched on for Volume GI: a Python property changes no Blender data,
-    so toggling it sends the depsgraph handler nothing; the timer compares this instead."""
-    return tuple(sorted((obj.name, obj.volume_gi.use) for obj in scene.objects
-                        if obj.type == 'LIGHT'))
+    """A change the preview's method sees, or a new setting, re-bakes: at once in background
+    mode (there are no timers), else on the timer's next tick, so that a burst of updates
+    while dragging bakes once."""
+    if not is_running(scene) or _state['busy']:
+        return
+    if (_edited(depsgraph) or _lighting_changed(depsgraph, scene.volume_gi.method)
+            or _settings(scene) != _state.get('settings')):
+        if bpy.app.background:
+            rebake(scene, depsgraph, _state['view'])
+        else:
+            _state['pending'] = True
 
 
 def poll():
-    """Timer: re-bake when a light's Use changed, and follow the viewport's view with the
-    View Volume method."""
+    """Timer: re-bake when a change waits (from the depsgraph handler) or the last bake left
+    receivers to catch up on; follow the viewport's view with the View Volume method."""
     scene = bpy.context.scene
     if scene is None or not is_running(scene):
         return None  # unregisters the timer
-    uses = _light_uses(scene)
-    changed = uses != _state.get('uses') or _state.get('pending', False)
-    _state['uses'] = uses
+    changed = _state.get('pending', False) or catching_up(scene)
     region = _viewport_region()
     if region is not None and scene.volume_gi.method == 'VIEW_VOLUME':
         key = tuple(map(tuple, region.view_matrix)) + (region.is_perspective,)
@@ -115,7 +145,7 @@ def poll():
             changed = True
     if changed:
         rebake(scene, bpy.context.evaluated_depsgraph_get(), _state['view'])
-    return POLL_SECONDS
+    return BUSY_SECONDS if _state.get('pending') or catching_up(scene) else POLL_SECONDS
 
 
 @bpy.app.handlers.persistent
@@ -138,17 +168,17 @@ def start(scene, depsgraph):
         bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
     if not bpy.app.timers.is_registered(poll):
         bpy.app.timers.register(poll, first_interval=POLL_SECONDS)
-    _state['uses'] = _light_uses(scene)
     rebake(scene, depsgraph)
 
 
 def stop():
     _state['scene'] = None
+    _state['cache'].clear()
     if on_depsgraph_update in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.remove(on_depsgraph_update)
     if bpy.app.timers.is_registered(poll):
         bpy.app.timers.unregister(poll)
-    _state.update(view=None, view_key=None, uses=None, error='', pending=False)
+    _state.update(view=None, view_key=None, error='', pending=False, settings=None)
 
 
 def last_error():

@@ -9,6 +9,15 @@ from ..volume_gi_addon.settings import LIMITS, MAX_SHADOW_FILTER
 
 # The engine's defaults are the one source: a property here only adds UI limits and text.
 DEFAULT = BakeSettings()
+# The live preview's trace budget per update (ms): chosen with bench/bench_preview.py for 20
+# updates a second on its scenes (docs/design.md, Live preview). A bake's own is 0: all.
+PREVIEW_BUDGET_MS = 25.0
+
+
+def _changed(self, context):
+    """A setting changed: tag its scene (or light object), so that the depsgraph reports it
+    and the live preview re-bakes; a Python property changes no Blender data by itself."""
+    self.id_data.update_tag()
 
 
 def _sized(name):
@@ -171,6 +180,15 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
                 "did: fastest, shadows lag behind moving lights")],
         default=DEFAULT.slice_refresh,
     )
+    preview_budget_ms: FloatProperty(
+        name="Preview Budget (ms)",
+        description="How long each live-preview update may trace (the traced sky and slices): "
+                    "after a change the vertices are re-traced a share per update, spread "
+                    "over the scene, the others keeping their last shadow until later updates "
+                    "catch up. 0 re-traces every vertex each update; the Bake button always "
+                    "does",
+        default=PREVIEW_BUDGET_MS, min=0.0, soft_max=200.0,
+    )
     view_slice_count: IntProperty(
         name="View Slices",
         description="Slices parallel to the camera's image, evenly spaced in 1/depth",
@@ -262,3 +280,9 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         description="Bake only the selected meshes; every visible object still occludes",
         default=False,
     )
+
+
+# Every setting tags its data-block when it changes (_changed).
+for _group in (VolumeGILightSettings, VolumeGISceneSettings):
+    for _prop in _group.__annotations__.values():
+        _prop.keywords['update'] = _changed

@@ -51,6 +51,10 @@ class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
         running = preview.is_running(context.scene)
         layout.operator("volume_gi.preview", icon='PAUSE' if running else 'PLAY',
                         text="Stop Live Preview" if running else "Live Preview", depress=running)
+        col = layout.column()
+        col.use_property_split = True
+        col.active = props.method != 'VIEW_VOLUME'  # it traces nothing
+        col.prop(props, "preview_budget_ms")
         error = preview.last_error() if running else ''
         if error:
             layout.label(text=error, icon='ERROR')

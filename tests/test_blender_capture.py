@@ -307,3 +307,58 @@ def test_triangles_wind_outward_under_mirroring_transforms(bpy, capture, scale):
     n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     outward = np.einsum('ij,ij->i', n, tris.mean(axis=1) - tris.reshape(-1, 3).mean(axis=0))
     assert np.all(outward > 0)
+
+
+def test_a_mesh_cache_reads_only_what_changed_and_gives_what_a_fresh_capture_gives(
+        bpy, volume_gi):
+    # The live preview's captures: a moved object, a recoloured material, an edited mesh or a
+    # new modifier give exactly the arrays of a capture without the cache; a bake's own
+    # colour write (a geometry update too) reads nothing again.
+    module = volume_gi.ops.capture
+    floor = grid_plane(bpy, 'Floor', 4.0, 8)
+    box = mesh_object(bpy, 'Box', location=(0, 0, 0.5), rotation=(0.1, 0.2, 0.3))
+    cache = module.MeshCache()
+    reads = []
+    real = module._read_local
+    module._read_local = lambda *a: (reads.append(a[0].name), real(*a))[1]
+    try:
+        def same_as_fresh():
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+            cached, fresh = module.capture(depsgraph, cache=cache), module.capture(depsgraph)
+            for field in ('triangles', 'triangle_albedo', 'receiver_points',
+                          'receiver_normals'):
+                assert np.array_equal(getattr(cached.scene, field),
+                                      getattr(fresh.scene, field)), field
+            assert cached.warnings == fresh.warnings
+
+        def edited():
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+            return cache.edited([o.evaluated_get(depsgraph) for o in (floor, box)])
+        same_as_fresh()
+        reads.clear()
+        box.location.x += 0.4
+        box.rotation_euler.z += 0.5
+        bpy.context.view_layer.update()
+        same_as_fresh()
+        assert reads == ['Floor', 'Box'], "only the uncached capture read the meshes"
+        volume_gi.ops.writeback.write_colors(floor.data, 'VolumeGI', np.ones((81, 3)))
+        bpy.context.view_layer.update()
+        assert not edited(), "our own colours change nothing capture reads"
+        box.data.vertices[0].co.z += 0.3
+        box.data.update()
+        bpy.context.view_layer.update()
+        assert edited()
+        reads.clear()
+        same_as_fresh()
+        assert reads == ['Box', 'Floor', 'Box'], "the edited mesh read again, and only it"
+        box.modifiers.new('Bevel', 'BEVEL')
+        bpy.context.view_layer.update()
+        assert edited()
+        same_as_fresh()
+        material = bpy.data.materials.new('Red')
+        material.diffuse_color = (0.9, 0.1, 0.1, 1.0)
+        box.data.materials.append(material)
+        bpy.context.view_layer.update()
+        same_as_fresh()
+    finally:
+        module._read_local = real

@@ -14,7 +14,8 @@ from volume_gi_addon import BakeSettings
 
 UI_ONLY_PROPS = {'attribute_name', 'overwrite_attribute', 'domain', 'only_selected',
                  'only_selected_lights', 'target', 'image_size', 'margin', 'uv_map',
-                 'save_images'}
+                 'save_images', 'preview_budget_ms'}
+ENGINE_ONLY = {'trace_budget_ms'}  # the preview's budget, from preview_budget_ms
 MACHINE_SETTINGS = {'memory_mb', 'device'}  # in the preferences, not the scene
 
 
@@ -50,7 +51,8 @@ def test_registration_exposes_settings_and_operators(bpy, volume_gi):
     assert volume_gi.__name__ == 'bl_ext.user_default.volume_gi'
     props = bpy.context.scene.volume_gi
     names = set(props.bl_rna.properties.keys()) - {'rna_type', 'name'}
-    assert names == {f.name for f in fields(BakeSettings)} - MACHINE_SETTINGS | UI_ONLY_PROPS
+    assert names == ({f.name for f in fields(BakeSettings)} - MACHINE_SETTINGS - ENGINE_ONLY |
+                     UI_ONLY_PROPS)
     prefs = volume_gi.ops.prefs.preferences()
     assert set(prefs.bl_rna.properties.keys()) - {'rna_type', 'bl_idname'} == MACHINE_SETTINGS
     # Blender's defaults are the engine's defaults, so an untouched scene bakes as documented.
@@ -140,7 +142,8 @@ def test_panels_draw_every_setting_once_and_the_operators(bpy):
     assert len(image_props) == len(set(image_props))
     assert {'image_size', 'margin', 'uv_map', 'save_images'} <= set(image_props)
     assert 'attribute_name' not in image_props and 'image_size' not in props
-    assert set(props) | set(image_props) == {f.name for f in fields(BakeSettings)} | UI_ONLY_PROPS
+    assert set(props) | set(image_props) == ({f.name for f in fields(BakeSettings)} -
+                                             ENGINE_ONLY | UI_ONLY_PROPS)
     # A mesh without a UV map: the panel says so and offers Lightmap Pack.
     mesh = bpy.data.meshes.new('Bare')
     mesh.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])

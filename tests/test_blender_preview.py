@@ -98,20 +98,25 @@ def test_preview_failure_is_kept_for_the_panel_not_raised(preview, volume_gi):
     assert 'none is chosen' in volume_gi.ops.preview.last_error()
 
 
-def test_toggling_a_lights_use_rebakes(preview, volume_gi):
+def test_toggling_a_lights_use_or_a_setting_rebakes(preview, volume_gi):
     bpy = preview
-    _, light = box_under_area_light(bpy)
-    bpy.context.scene.volume_gi.method = 'SLICES'
+    floor, light = box_under_area_light(bpy)
+    props = bpy.context.scene.volume_gi
+    props.method = 'SLICES'
     bpy.ops.volume_gi.preview()
     assert volume_gi.ops.preview.last_error() == ''
-    # A Python property sends the depsgraph nothing; the preview's timer (run here by hand:
-    # background mode has no timers) sees the change.
+    # A Python property changes no Blender data; ours tag their data-block when set, so the
+    # depsgraph handler hears of it (run here by view_layer.update(), as in a script).
     light.volume_gi.use = False
-    volume_gi.ops.preview.poll()
+    bpy.context.view_layer.update()
     assert 'none is chosen' in volume_gi.ops.preview.last_error()
     light.volume_gi.use = True
-    volume_gi.ops.preview.poll()
+    bpy.context.view_layer.update()
     assert volume_gi.ops.preview.last_error() == ''
+    before = read_color(floor.data, 'VolumeGI')[:, 0].copy()
+    props.light_regions, props.rays = 1, 1  # one point: a hard shadow
+    bpy.context.view_layer.update()
+    assert np.abs(read_color(floor.data, 'VolumeGI')[:, 0] - before).max() > 0.01
 
 
 def test_preview_refreshes_part_of_the_slices_and_bake_all_of_them(preview, volume_gi):

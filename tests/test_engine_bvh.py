@@ -87,9 +87,7 @@ def test_rays_agree_with_every_triangle():
     trace = sky.trace_cones(e.queue, e.program('sky'), hierarchy, starts.astype(np.float32),
                             normals.astype(np.float32), 16, 1e-5)
     hierarchy.release()
-    got = np.empty((n, 16), np.float32)
-    cl.enqueue_copy(e.queue, got, trace.visibility)
-    trace.release()
+    got = trace.visibility
     expected = ref.sky_traced(tris, starts.astype(np.float32), normals, 16, 1e-5)
     assert 0.2 < expected.mean() < 0.8  # blocked and free rays both
     assert (got == expected).all(), np.argwhere(got != expected)

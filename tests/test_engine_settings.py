@@ -278,6 +278,19 @@ def check_slice_refresh():
         assert (np.abs(got - full).max() > 1e-3) == lags, refresh
 
 
+def check_trace_budget_ms():
+    # After the light moves, a budget no receiver fits in traces one receiver's shadow again
+    # and keeps the others' (lagging behind a full bake); 0 traces them all.
+    here, _ = SOFT
+    there, _ = slices_case(1.0, 0.4, 1.2, light_at=(0.3, 0.0, 2.0))
+    full = slices_visibility(there, Engine())
+    for budget, lags in ((0.0, False), (1e-6, True)):
+        e = Engine()
+        slices_visibility(here, e, trace_budget_ms=budget)
+        got = slices_visibility(there, e, trace_budget_ms=budget)
+        assert (np.abs(got - full).max() > 1e-3) == lags, budget
+
+
 # --- View volume: a floor under point lights, seen by a camera -------------------------------
 
 def view_scene(outside=False):

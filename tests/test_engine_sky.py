@@ -3,7 +3,6 @@
 from dataclasses import replace
 
 import numpy as np
-import pyopencl as cl
 import pytest
 
 from volume_gi_addon import (BakeSettings, Engine, Light, SceneData, VolumeGIError, bvh,
@@ -82,8 +81,7 @@ def test_traced_kernel_matches_numpy():
     trace = sky.trace_cones(e.queue, e.program('sky'), hierarchy, starts,
                             nrm.astype(np.float32), 8, 1e-5)
     hierarchy.release()
-    got = np.empty((60, 8), np.float32)
-    cl.enqueue_copy(e.queue, got, trace.visibility)
+    got = trace.visibility
     expected = ref.sky_traced(tris, starts, nrm, 8, 1e-5)
     # Binary per ray; float32 against float64 could flip a ray grazing an edge: none did.
     ref.compare('sky_traced', got, expected, max_abs=0.0)
@@ -94,7 +92,6 @@ def test_traced_kernel_matches_numpy():
     env = np.stack([1.0 + rows, 0.5 + 0.2 * columns, 0.3 + rows * columns / 10], axis=-1)
     weighed = sky.weigh(e.queue, e.program('sky'), trace, nrm.astype(np.float32),
                         env.astype(np.float32))
-    trace.release()
     ref.compare('sky_weigh', weighed, ref.sky_weigh(nrm, expected, env), max_abs=1e-4)
 
 

@@ -9,11 +9,15 @@ Every technique is a module with the same shape (docs/design.md, "Techniques"):
         the panel (the memory check names a value of it that fits)
 
 ``scene`` is a validated SceneData, ``settings`` the BakeSettings as they are (no renaming),
-``engine`` this Engine: ``queue``, ``program(name, defines)`` and ``memory``.
+``engine`` this Engine: ``queue``, ``program(name, defines)``, ``memory`` and
+``digest(*arrays)``.
 """
 
+import hashlib
 import importlib
 import time
+
+import numpy as np
 
 from . import clctx, pocl_library
 from .memory import DeviceMemory, enforce_budget
@@ -21,6 +25,33 @@ from .result import silent
 from .settings import LIMITS
 
 TECHNIQUES = {'SKY': 'sky', 'SLICES': 'slices', 'VIEW_VOLUME': 'viewvol'}
+DIGESTS_KEPT = 8  # the last distinct array tuples whose digests are remembered
+
+
+class Digests:
+    """Digests of arrays, what the kept volumes are keyed by, remembered for the last
+    DIGESTS_KEPT distinct tuples of arrays: a live preview hands the same triangles and
+    receivers over and over, and comparing them with a kept copy takes a sixth of the time
+    of hashing them (3 MB: 1 against 6 ms)."""
+
+    def __init__(self):
+        self._last = []  # (copies of the arrays, digest), the newest last
+
+    def __call__(self, *arrays):
+        """The blake2b hex digest of ``arrays`` (contiguous numpy arrays) together."""
+        for index, (copies, digest) in enumerate(self._last):
+            if len(copies) == len(arrays) and all(
+                    a.dtype == c.dtype and a.shape == c.shape and np.array_equal(a, c)
+                    for a, c in zip(arrays, copies)):
+                self._last.append(self._last.pop(index))
+                return digest
+        digest = hashlib.blake2b(digest_size=16)
+        for a in arrays:
+            digest.update(np.ascontiguousarray(a).tobytes())
+            digest.update(repr((a.dtype.str, a.shape)).encode())
+        self._last = self._last[-(DIGESTS_KEPT - 1):] + [(tuple(a.copy() for a in arrays),
+                                                            digest.hexdigest())]
+        return digest.hexdigest()
 
 
 class Engine:
@@ -37,6 +68,7 @@ class Engine:
         self._programs = {}
         self._library = ({}, None)  # pocl_library.repair's (defines, warning) for the device
         self.memory = DeviceMemory()
+        self.digest = Digests()
 
     @property
     def queue(self):

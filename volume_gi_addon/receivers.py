@@ -34,8 +34,10 @@ class CornerReceivers(NamedTuple):
         per_corner = values[self.of_corner]
         if domain == 'CORNER':
             return per_corner
-        out = np.zeros((self.vertex_count,) + values.shape[1:], np.float64)
-        np.add.at(out, self.corner_vertex, per_corner)
+        flat = per_corner.reshape(len(per_corner), -1)
+        out = np.stack([np.bincount(self.corner_vertex, flat[:, k], self.vertex_count)
+                        for k in range(flat.shape[1])], axis=1).reshape(
+                            (self.vertex_count,) + values.shape[1:])
         count = np.bincount(self.corner_vertex, minlength=self.vertex_count)
         loose = count == 0
         out[~loose] /= count[~loose].reshape((-1,) + (1,) * (values.ndim - 1))

@@ -59,6 +59,10 @@ class BakeSettings:
     slice_refresh:  SLICES: 'ALL', or 'HALF' / 'QUARTER' of the slices per bake, the rest kept
                     from the previous bakes (the talk's demo updated a quarter per frame; for
                     a live preview: faster, with a short lag behind moving lights)
+    trace_budget_ms: the traced models (SKY, SLICES): a bake traces the receivers whose
+                    value went stale for about this long and the others keep their last
+                    value, later bakes catching up (0: every stale one, as a full bake; the
+                    live preview's budget per update)
     view_slice_count: VIEW_VOLUME: slices parallel to the image, evenly spaced in 1/z
     view_resolution:  VIEW_VOLUME: voxels across the image; the height follows the aspect
     view_filter:    VIEW_VOLUME: 'NONE', or 'SPLAT' to blur each light over a slice spacing
@@ -89,6 +93,7 @@ class BakeSettings:
     ray_pattern: str = 'HAMMERSLEY'
     shadow_filter: float = 1.0
     slice_refresh: str = 'ALL'
+    trace_budget_ms: float = 0.0
     view_slice_count: int = 16
     view_resolution: int = 160
     view_filter: str = 'NONE'
@@ -117,6 +122,8 @@ class BakeSettings:
                                 f"policy one of {VIEW_OUTSIDE}")
         if self.cones < 1:
             raise VolumeGIError("At least one cone is needed")
+        if not self.trace_budget_ms >= 0:
+            raise VolumeGIError("The trace budget must not be negative")
         if self.d0 <= 0 or self.k < 0 or self.normal_offset < 0:
             raise VolumeGIError("d0 must be positive; k and the normal offset must not be negative")
 

@@ -2,7 +2,6 @@
 cone traces through the blurred SDF pyramid (technique 2 of the talk); docs/design.md, Sky
 light (SDF) and Traced sky."""
 
-import hashlib
 import math
 import time
 from dataclasses import dataclass
@@ -12,6 +11,7 @@ import pyopencl as cl
 
 from . import bvh, grid as gridmod, sdf
 from .clctx import float4, int4, padded, upload, xyz0, LOCAL_SIZE
+from .refresh import Refresh
 from .result import BakeResult, silent
 from .scene import equirect_directions, sun_irradiance
 
@@ -52,11 +52,9 @@ def estimate_bytes(scene, settings):
                                   len(scene.receiver_points))
 
 
-def _volume_key(scene, grid, bleed):
-    digest = hashlib.blake2b(scene.triangles.tobytes(), digest_size=16)
-    if bleed:
-        digest.update(scene.triangle_albedo.tobytes())
-    return digest.hexdigest(), grid, bleed
+def _volume_key(engine, scene, grid, bleed):
+    arrays = (scene.triangles, scene.triangle_albedo) if bleed else (scene.triangles,)
+    return engine.digest(*arrays), grid, bleed
 
 
 def bake(scene, settings, engine, progress=silent):
@@ -66,20 +64,25 @@ def bake(scene, settings, engine, progress=silent):
     knobs re-traces without voxelising (steps, d0 and the normal offset set the grid's
     margin); with them the covered receivers and the last trace are kept, so a new world
     colour, or a knob the model does not read (the talk's in the traced model), re-bakes
-    without tracing."""
+    without tracing. The traced model's rays are kept through a new volume too: with
+    ``trace_budget_ms`` a bake traces only that long's share of the stale receivers again
+    (the live preview; ``info['pending']`` says how many wait)."""
     result = BakeResult(None)
     t0 = time.perf_counter()
     progress(0.05, 'Fitting the volume')
     grid = fit(scene, settings)
     bleed = settings.bleed_strength * grid.h if settings.bleeding else 0.0
-    key = _volume_key(scene, grid, bleed)
+    key = _volume_key(engine, scene, grid, bleed)
     kept = engine.memory.kept('SKY')
     result.timings['prepare'] = time.perf_counter() - t0
     result.info.update(dims=grid.dims, voxel_size=grid.h, cached=key == kept.key)
     if key != kept.key:
         progress(0.15, f"Voxelising {len(scene.triangles)} triangles into "
                        f"{'x'.join(map(str, grid.dims))}")
+        rays = kept.state.get('rays')  # the last rays stay, for a partial refresh
         kept.release()
+        if rays is not None:
+            kept.state['rays'] = rays
         kept.items['pyramid'] = sdf.build_pyramid(engine.queue, engine.program('sdf'),
                                                   scene.triangles, scene.triangle_albedo, grid,
                                                   bleed, result.timings)
@@ -89,8 +92,7 @@ def bake(scene, settings, engine, progress=silent):
         kept.key = key
     progress(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
     t1 = time.perf_counter()
-    receivers = hashlib.blake2b(scene.receiver_points.tobytes() +
-                                scene.receiver_normals.tobytes(), digest_size=16).hexdigest()
+    receivers = engine.digest(scene.receiver_points, scene.receiver_normals)
     if kept.state.get('covered', (None,))[0] != receivers:  # kept with the pyramid
         kept.state['covered'] = receivers, *covered(
             engine.queue, engine.program('sky'), kept.items['pyramid'], kept.items['bvh'],
@@ -99,19 +101,18 @@ def bake(scene, settings, engine, progress=silent):
     _, hidden, inward = kept.state['covered']
     t1 = time.perf_counter()
     talk_reads = settings.sky_model == 'CONES' or bool(bleed)
-    trace_key = (receivers, settings.sky_model, settings.cones) + (
-        (settings.k, settings.d0, settings.steps, settings.sky_skew, settings.cone_angle,
-         settings.normal_offset) if talk_reads else ())
-    if kept.state.get('visibility', (None,))[0] != trace_key:  # a new world or k alone: kept
-        kept.state.pop('visibility', None)  # first: a failed trace leaves nothing stale
-        if 'cones' in kept.items:
-            kept.items.pop('cones').release()
-        trace, talk = _trace(engine, kept, scene, settings, inward, talk_reads)
-        if trace is not None:
-            kept.items['cones'] = trace
-        kept.state['visibility'] = trace_key, talk
+    talk_key = (receivers, settings.k, settings.d0, settings.steps, settings.sky_skew,
+                settings.cones, settings.cone_angle, settings.normal_offset)
+    if talk_reads and kept.state.get('talk', (None,))[0] != talk_key:  # a new world: kept
+        kept.state.pop('talk', None)  # first: a failed trace leaves nothing stale
+        kept.state['talk'] = talk_key, sky_visibility(
+            engine.queue, engine.program('sky'), kept.items['pyramid'], scene.receiver_points,
+            scene.receiver_normals, settings)
         result.timings['trace'] = time.perf_counter() - t1
-    talk = kept.state['visibility'][1]
+    talk = kept.state['talk'][1] if talk_reads else None
+    if settings.sky_model == 'TRACED':
+        rays = _rays(engine, kept, scene, settings, inward, receivers, result)
+        result.info['pending'] = rays.pending
     sky_rgb = np.asarray(scene.world_color, np.float32) * np.float32(scene.world_strength)
     if settings.sky_model == 'CONES':
         colors = talk[:, :3] * sky_rgb
@@ -120,7 +121,7 @@ def bake(scene, settings, engine, progress=silent):
                                    "colour (the traced model follows it per direction)")
     else:
         env = world_env(scene, settings.cones)
-        weighed = weigh(engine.queue, engine.program('sky'), kept.items['cones'],
+        weighed = weigh(engine.queue, engine.program('sky'), ConeTrace(rays.values),
                         scene.receiver_normals, env)
         colors = weighed[:, :3]
         if talk_reads:  # bleeding: the talk's tint, its bled visibility over its plain one,
@@ -173,20 +174,29 @@ def _sun_shadows(engine, kept, scene, receivers, suns, timings):
     return kept.state['suns'][1]
 
 
-def _trace(engine, kept, scene, settings, inward, talk_reads):
-    """The trace ``settings.sky_model`` reads, before covering: (the traced model's
-    ConeTrace or None, the talk's (N, 4) visibility when ``talk_reads`` or None), from the
-    pyramid and BVH ``kept``."""
-    queue, program = engine.queue, engine.program('sky')
-    h = kept.items['pyramid'].grid.h
-    talk = (sky_visibility(queue, program, kept.items['pyramid'], scene.receiver_points,
-                           scene.receiver_normals, settings) if talk_reads else None)
-    if settings.sky_model == 'CONES':
-        return None, talk
-    starts = scene.receiver_points + np.float32(TRACE_OFFSET * h) * (scene.receiver_normals +
-                                                                     inward)
-    return trace_cones(queue, program, kept.items['bvh'], starts.astype(np.float32),
-                       scene.receiver_normals, settings.cones, TOUCH * h), talk
+def _rays(engine, kept, scene, settings, inward, receivers, result):
+    """The traced model's rays, one per cone and receiver, before covering: a refresh.Refresh
+    of (N, cones) visibilities in ``kept.state['rays']``, kept for the volume (triangles and
+    grid: ``kept.key``), the receivers (their digest ``receivers``) and the cones, and kept
+    through a new volume, so that with a trace budget only a share of the stale receivers is
+    traced again ('trace' in the timings when any was). Starts TRACE_OFFSET voxels off the
+    surface and into the receivers' own faces (``inward``)."""
+    n, cones = len(scene.receiver_points), settings.cones
+    rays = kept.state.get('rays')
+    if rays is None or not rays.matches(n, cones):
+        rays = kept.state['rays'] = Refresh(n, cones)
+    t0 = time.perf_counter()
+    due = rays.due((kept.key, receivers), settings.trace_budget_ms / 1e3)
+    if len(due):
+        h = kept.items['pyramid'].grid.h
+        normals = scene.receiver_normals[due]
+        starts = scene.receiver_points[due] + np.float32(TRACE_OFFSET * h) * (normals +
+                                                                             inward[due])
+        trace = trace_cones(engine.queue, engine.program('sky'), kept.items['bvh'],
+                            starts.astype(np.float32), normals, cones, TOUCH * h)
+        rays.store(due, trace.visibility, time.perf_counter() - t0)
+        result.timings['trace'] = result.timings.get('trace', 0.0) + time.perf_counter() - t0
+    return rays
 
 
 def _per_receiver(queue, kernel, points, normals, *args):
@@ -251,31 +261,35 @@ def cone_cos_half(cones):
 
 @dataclass
 class ConeTrace:
-    """The traced model's trace: per receiver and cone its visibility (``visibility``, a
-    device buffer of N x ``cones`` float32, 0 or 1) and per receiver their mean (``seen``,
-    (N,) float32)."""
+    """The traced model's trace: per receiver and cone its visibility (``visibility``,
+    (N, cones) float32, 0 or 1)."""
 
-    visibility: object
-    seen: np.ndarray
-    cones: int
+    visibility: np.ndarray
 
-    def release(self):
-        self.visibility.release()
+    @property
+    def cones(self):
+        return self.visibility.shape[1]
+
+    @property
+    def seen(self):
+        """(N,) float32: each receiver's mean visibility."""
+        return self.visibility.mean(axis=1, dtype=np.float32)
 
 
 def trace_cones(queue, program, hierarchy, points, normals, cones, touch):
     """``cones`` rays per receiver, from ``points`` about ``normals`` ((N, 3) float32), each
     blocked by any triangle of ``hierarchy`` (a bvh.Hierarchy) it meets beyond ``touch``
     metres (kernel 'sky_traced'): a ConeTrace."""
-    visibility = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE,
-                           4 * max(len(points) * cones, 1))
+    n = len(points)
+    visibility = cl.Buffer(queue.context, cl.mem_flags.WRITE_ONLY, 4 * max(n * cones, 1))
     try:
-        out = _per_receiver(queue, program.sky_traced, points, normals, hierarchy.nodes,
-                            hierarchy.frames, np.int32(cones), np.float32(touch), visibility)
-    except BaseException:
+        _per_receiver(queue, program.sky_traced, points, normals, hierarchy.nodes,
+                      hierarchy.frames, np.int32(cones), np.float32(touch), visibility)
+        out = np.empty((n, cones), np.float32)
+        cl.enqueue_copy(queue, out, visibility)
+    finally:
         visibility.release()
-        raise
-    return ConeTrace(visibility, out[:, 0].copy(), cones)
+    return ConeTrace(out)
 
 
 def weigh(queue, program, trace, normals, env):
@@ -291,10 +305,11 @@ def weigh(queue, program, trace, normals, env):
     env4 = np.zeros(env.shape[:2] + (4,), np.float32)
     env4[..., :3] = env
     bufs = [upload(ctx, xyz0(normals)), upload(ctx, env4),
-            cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))]
+            cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1)),
+            upload(ctx, np.ascontiguousarray(trace.visibility, np.float32))]
     try:
         program.sky_weigh(queue, padded(n), (LOCAL_SIZE,), bufs[0], np.int32(n),
-                          trace.visibility, bufs[1], int4(env.shape[1], env.shape[0]),
+                          bufs[3], bufs[1], int4(env.shape[1], env.shape[0]),
                           np.int32(trace.cones), bufs[2])
         out = np.empty((n, 4), np.float32)
         cl.enqueue_copy(queue, out, bufs[2])

@@ -8,7 +8,6 @@ visibility read back from the stack (lookup). The entry point is ``bake``.
 """
 
 import functools
-import hashlib
 import time
 from dataclasses import dataclass
 
@@ -18,6 +17,7 @@ import pyopencl as cl
 from .. import bvh, reach
 from ..clctx import LOCAL_SIZE, padded, upload, xyz0
 from ..errors import VolumeGIError
+from ..refresh import Refresh
 from ..result import BakeResult, silent
 from ..settings import SLICE_REFRESH
 from .area_light import LightFrame, light_frame, polygon_form_factor, rect_irradiance
@@ -121,9 +121,11 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
                   f"{areas} area light(s)")
     kept = engine.memory.kept('SLICES')
     stride = 1 if traced else SLICE_REFRESH[settings.slice_refresh]
-    key = (settings.slices_model, settings.slice_count, settings.slice_resolution, settings.rays,
-           settings.light_regions, settings.ray_pattern, tuple(light.kind for light in lights))
-    if stride == 1 or key != kept.key:
+    # The stacks' shape; the traced model keys each light's visibilities itself.
+    key = ('TRACED',) if traced else (
+        settings.slices_model, settings.slice_count, settings.slice_resolution, settings.rays,
+        settings.light_regions, settings.ray_pattern, tuple(light.kind for light in lights))
+    if (stride == 1 and not traced) or key != kept.key:
         scene_wide = {name: kept.items.pop(name) for name in ('reach', 'bvh')
                       if name in kept.items}  # the stacks go; what the triangles make may stay
         kept.release()
@@ -137,13 +139,16 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     triangles = np.asarray(scene.triangles, np.float64).reshape(-1, 3, 3)
     t0 = time.perf_counter()
     # What the triangles make is kept while they stay the same: one digest keys it all.
-    digest = hashlib.blake2b(scene.triangles.tobytes(), digest_size=16).hexdigest()
+    digest = engine.digest(scene.triangles)
+    seen_from = (digest, engine.digest(scene.receiver_points, scene.receiver_normals))
     if traced and 'reach' in kept.items:  # the stack's free space: rays need none
         kept.items.pop('reach').release()
     space = None if traced else _free_space(engine, kept, scene, tuning.reach_voxels, digest)
     result.timings['slices_reach'] = time.perf_counter() - t0
     hierarchy = _hierarchy(engine, kept, scene, digest)
-    touch = tuning.touch * _diagonal(triangles)
+    if kept.state.get('diagonal', (None,))[0] != digest:
+        kept.state['diagonal'] = digest, _diagonal(scene.triangles)
+    touch = tuning.touch * kept.state['diagonal'][1]
     result.timings['slices_bvh'] = time.perf_counter() - t0 - result.timings['slices_reach']
     result.colors = np.zeros((len(points), 3), np.float32)
     others = [light for light in lights if light.kind != 'AREA']
@@ -161,9 +166,13 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
             done += 1
             _bake_light(engine.queue, program, engine.memory.pool, kept, index, light,
                         triangles, points, normals, reached, hierarchy, touch, settings, phase,
-                        stride, tuning, result)
+                        stride, tuning, seen_from, result)
     kept.state['phase'] = phase + 1
-    result.info.update(slice_phase=phase, slice_stride=stride)
+    traces = kept.state.get('traced', {})
+    for index in set(traces) - {i for i, light in enumerate(lights) if light.kind == 'AREA'}:
+        del traces[index]
+    result.info.update(slice_phase=phase, slice_stride=stride,
+                       pending=sum(trace.pending for trace in traces.values()))
     return result
 
 
@@ -247,12 +256,42 @@ def region_shares(queue, program, frame, points, normals, regions):
     return shares
 
 
+def _traced_visibility(queue, program, kept, index, light, frame, points, normals, lit,
+                       hierarchy, touch, settings, seen_from):
+    """(N,) float32 visibility of area light ``index`` at the receivers, the traced model's:
+    kept in ``kept.state['traced']`` for the light's place and shape and the scene it was
+    traced in (``seen_from``: the triangles' and the receivers' digests) with the light
+    points' settings, and with a trace budget only a share of the stale receivers traced
+    again (refresh.Refresh), the others keeping theirs. Receivers not ``lit`` get 0."""
+    traces = kept.state.setdefault('traced', {})
+    trace = traces.get(index)
+    if trace is None or not trace.matches(len(points), 1):
+        trace = traces[index] = Refresh(len(points))
+    t0 = time.perf_counter()
+    due = trace.due((seen_from, np.asarray(light.matrix, np.float64).tobytes(),
+                     tuple(light.size), light.shape, settings.rays, settings.light_regions,
+                     settings.ray_pattern), settings.trace_budget_ms / 1e3)
+    values = np.zeros(len(due), np.float32)
+    traced = due[lit[due]]
+    if len(traced):
+        shares = region_shares(queue, program, frame, points[traced], normals[traced],
+                               settings.light_regions)
+        uv, starts = light_points(frame, settings.rays, settings.light_regions,
+                                  settings.ray_pattern)
+        values[lit[due]] = traced_visibility(queue, program, frame, uv, starts,
+                                             (points[traced], normals[traced]), hierarchy,
+                                             touch, None, shares)
+    trace.store(due, values, time.perf_counter() - t0)
+    return trace.values[:, 0]
+
+
 def _bake_light(queue, program, pool, kept, index, light, triangles, points, normals, reached,
-                hierarchy, touch, settings, phase, stride, tuning, result):
+                hierarchy, touch, settings, phase, stride, tuning, seen_from, result):
     """Add one area light's shadowed light to ``result.colors``; its stack goes to ``kept``.
     reached(frame, points, normals): the share of each receiver the light reaches (_reach);
     hierarchy: the scene's bvh.Hierarchy (the receivers' rays), hits within ``touch`` metres
-    of a receiver its own surface."""
+    of a receiver its own surface; ``seen_from``: the digests of the scene's triangles and
+    receivers (what the traced model's kept visibilities were traced in)."""
     timings, warnings = result.timings, result.warnings
     name = _light_name(light, index)
     t0 = time.perf_counter()
@@ -270,17 +309,15 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     if hierarchy is None:  # nothing in the way: the exact irradiance
         result.colors[lit] += irradiance[lit, None] * np.asarray(light.color, np.float32)
         return
-    shares = region_shares(queue, program, frame, points[lit], normals[lit],
-                           settings.light_regions)
     if settings.slices_model == 'TRACED':
-        uv, starts = light_points(frame, settings.rays, settings.light_regions,
-                                  settings.ray_pattern)
-        shaded = traced_visibility(queue, program, frame, uv, starts,
-                                   (points[lit], normals[lit]), hierarchy, touch,
-                                   irradiance[lit], shares)
+        seen = _traced_visibility(queue, program, kept, index, light, frame, points, normals,
+                                  lit, hierarchy, touch, settings, seen_from)
+        shaded = irradiance[lit].astype(np.float32) * seen[lit]
         result.colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
         timings['slices_shade'] += time.perf_counter() - t1
         return
+    shares = region_shares(queue, program, frame, points[lit], normals[lit],
+                           settings.light_regions)
     # The stack's texel and slice spacing depend on the fit; fit once without the biases
     # to learn them, then fit to the biased lookup points.
     probe = frame.to_light(points[lit])
