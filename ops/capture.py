@@ -6,6 +6,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..volume_gi_addon import Light, SceneData, ViewCamera, VolumeGIError
+from ..volume_gi_addon.grid import bounds
 from ..volume_gi_addon.scene import coordinate_problem, equirect_mean, shrink_equirect
 from ..volume_gi_addon.receivers import corner_receivers
 
@@ -372,13 +373,13 @@ def _stretching(objects):
     sample = corners[::len(corners) // PERCENTILE_SAMPLE + 1]  # as good a percentile, faster
     lo, hi = np.percentile(sample, 1, axis=0), np.percentile(sample, 99, axis=0)
     core = float((hi - lo).max())
-    whole = float((corners.max(axis=0) - corners.min(axis=0)).max())
+    corner_lo, corner_hi = bounds(corners)
+    whole = float((corner_hi - corner_lo).max())
     if not whole > STRETCH * max(core, 1e-9):
         return ''
     margin = 0.25 * core
     far = sorted({name for name, t in objects if len(t) and (
-        np.any(t.reshape(-1, 3).min(axis=0) < lo - margin) or
-        np.any(t.reshape(-1, 3).max(axis=0) > hi + margin))})
+        np.any(bounds(t)[0] < lo - margin) or np.any(bounds(t)[1] > hi + margin))})
     return (f"Objects far from the rest stretch the volumes: {', '.join(far[:5])}"
             f"{' ...' if len(far) > 5 else ''}. The scene is {whole:.3g} m across and 98 % of "
             f"its vertices lie within {core:.3g} m, so voxels are about {whole / core:.0f}x "

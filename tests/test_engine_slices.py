@@ -547,3 +547,20 @@ def test_region_shares_match_numpy_and_the_regions_tile_the_light(shape):
     # The regions tile the light (a disk's within its 16-gon's area-kept outline).
     assert np.allclose(ff.sum(axis=1), whole, atol=2e-3 if shape == 'DISK' else 1e-9)
     assert slices.region_shares(e.queue, program(), frame, pts, nrm, 1) is None
+
+
+@pytest.mark.parametrize('shape', ['RECTANGLE', 'DISK'])
+def test_light_irradiance_kernel_matches_numpy(shape):
+    # Receivers all round a tilted light: in front, behind its plane, and with normals that
+    # put part of it below their horizon (the clipped polygon).
+    light = area_light((1.2, 0.7), (0.2, -0.1, 1.5), 150.0, shape, rotation=rot_x(0.6))
+    rng = np.random.default_rng(11)
+    pts = rng.uniform([-3, -3, -1], [3, 3, 3], (4000, 3))
+    nrm = rng.normal(size=(4000, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    e = ref.engine()
+    frame = slices.light_frame(light)
+    got = slices.light_irradiance(e.queue, program(), frame, pts, nrm)
+    want = slices.rect_irradiance(pts, nrm, light)
+    assert (want == 0).mean() > 0.3 and (want > 0).mean() > 0.3  # both sides, lit and not
+    ref.compare('light_irradiance', got, want, max_abs=1e-5 * want.max())

@@ -16,6 +16,7 @@ import numpy as np
 import pyopencl as cl
 
 from .clctx import LOCAL_SIZE, padded, upload, xyz0
+from .grid import bounds
 
 MORTON_BITS = 10  # per axis
 BOX_PAD = 1e-6  # node boxes grow by this times the scene's diagonal (cl/bvh.cl, bvh_boxes)
@@ -51,7 +52,7 @@ def _spread(v):
 def morton_keys(centres):
     """Sorted-order keys: the 30-bit Morton code of each centre in their box, above its
     index (so every key differs). Returns (keys sorted, the order that sorts them)."""
-    lo, hi = centres.min(axis=0), centres.max(axis=0)
+    lo, hi = bounds(centres)
     cells = np.clip((centres - lo) / np.maximum(hi - lo, 1e-30) * (1 << MORTON_BITS), 0,
                     (1 << MORTON_BITS) - 1).astype(np.uint64)
     code = _spread(cells[:, 0]) << np.uint64(2) | _spread(cells[:, 1]) << np.uint64(1) | \
@@ -81,10 +82,12 @@ def build(queue, program, triangles):
     if count == 1:
         triangles = np.concatenate([triangles, triangles])
     n = len(triangles)
-    keys, order = morton_keys(triangles.mean(axis=1))
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    keys, order = morton_keys((a + b + c) / 3)
+    lo, hi = np.minimum(np.minimum(a, b), c)[order], np.maximum(np.maximum(a, b), c)[order]
     tris, order = triangles[order], order % count
-    lo, hi = tris.min(axis=1), tris.max(axis=1)
-    pad = BOX_PAD * float(np.linalg.norm(hi.max(axis=0) - lo.min(axis=0)))
+    scene_lo, scene_hi = bounds(triangles)
+    pad = BOX_PAD * float(np.linalg.norm(scene_hi - scene_lo))
     ctx, mf = queue.context, cl.mem_flags
     kept = [cl.Buffer(ctx, mf.READ_WRITE, 64 * (n - 1))]
     scratch = [upload(ctx, keys), cl.Buffer(ctx, mf.READ_WRITE, 16 * (n - 1)),

@@ -66,8 +66,8 @@ def fit(triangles, points, voxels):
     """The grid of a FreeSpace over ``triangles`` (T, 3, 3) and ``points`` (N, 3): cubic
     voxels, as fine as keeps their count within ``voxels`` (so a flat yard gets finer voxels
     than a cubic room of the same width, at the same cost)."""
-    lo = np.minimum(triangles.min(axis=(0, 1)), points.min(axis=0))
-    hi = np.maximum(triangles.max(axis=(0, 1)), points.max(axis=0))
+    (tri_lo, tri_hi), (point_lo, point_hi) = gridmod.bounds(triangles), gridmod.bounds(points)
+    lo, hi = np.minimum(tri_lo, point_lo), np.maximum(tri_hi, point_hi)
     low, high = 4 * MARGIN + 4, 4096  # voxels along the longest axis
     while high - low > 1:
         middle = (low + high) // 2

@@ -38,7 +38,7 @@ def trace_reach(settings):
 def fit(scene, settings):
     """The grid a bake of ``scene`` with ``settings`` voxelises into."""
     reach = trace_reach(settings)
-    lo, hi = scene.triangles.min(axis=(0, 1)), scene.triangles.max(axis=(0, 1))
+    lo, hi = gridmod.bounds(scene.triangles)
     return gridmod.fit_grid(lo, hi, settings.resolution,
                             gridmod.margin_voxels(settings.resolution, reach))
 

@@ -672,6 +672,39 @@ inline float edge_term(float3 a, float3 b, float3 N)
     return s > 0.0f ? atan2(s, dot(a, b)) * dot(c, N) / s : 0.0f;
 }
 
+/* Lambert's form factor at P (unit normal N) of the polygon of k world corners `poly`
+ * (counter-clockwise about the light's normal, k <= MAX_REGION_CORNERS), first clipped to
+ * P's upper hemisphere (Sutherland-Hodgman). */
+inline float clipped_form_factor(float3 P, float3 N, __global const float4 *poly, int k)
+{
+    float3 clipped[2 * MAX_REGION_CORNERS];
+    int m = 0;
+    for (int i = 0; i < k; ++i) {
+        float3 a = poly[i].xyz - P, b = poly[(i + 1) % k].xyz - P;
+        float da = dot(a, N), db = dot(b, N);
+        if (da >= 0.0f) clipped[m++] = a;
+        if ((da >= 0.0f) != (db >= 0.0f)) clipped[m++] = a + (da / (da - db)) * (b - a);
+    }
+    float sum = 0.0f;
+    for (int i = 0; i < m; ++i)
+        sum += edge_term(clipped[i], clipped[(i + 1) % m], N);
+    return fmax(-sum / (2.0f * M_PI_F), 0.0f);
+}
+
+/* The light's unoccluded irradiance at each receiver: its polygon's clipped form factor
+ * times `radiance`, 0 behind the light's plane (through `centre` with normal `axis_n`). As
+ * slices/area_light.py's rect_irradiance, in float. */
+__kernel void light_irradiance(__global const float4 *points, __global const float4 *normals,
+                               int n, __global const float4 *poly, int k, float4 centre,
+                               float4 axis_n, float radiance, __global float *out)
+{
+    int gid = get_global_id(0);
+    if (gid >= n) return;
+    float3 P = points[gid].xyz;
+    out[gid] = dot(P - centre.xyz, axis_n.xyz) > 0.0f
+        ? radiance * clipped_form_factor(P, normals[gid].xyz, poly, k) : 0.0f;
+}
+
 __kernel void region_shares(__global const float4 *points, __global const float4 *normals,
                             int n, __global const float4 *polys, int regions, int k,
                             __global const float4 *grid, int side, float orientation,
@@ -705,18 +738,7 @@ __kernel void region_shares(__global const float4 *points, __global const float4
             }
     } else {
         for (int g = 0; g < regions; ++g) {
-            float3 clipped[2 * MAX_REGION_CORNERS];
-            int m = 0;
-            for (int i = 0; i < k; ++i) {
-                float3 a = polys[g * k + i].xyz - P, b = polys[g * k + (i + 1) % k].xyz - P;
-                float da = dot(a, N), db = dot(b, N);
-                if (da >= 0.0f) clipped[m++] = a;
-                if ((da >= 0.0f) != (db >= 0.0f)) clipped[m++] = a + (da / (da - db)) * (b - a);
-            }
-            float sum = 0.0f;
-            for (int i = 0; i < m; ++i)
-                sum += edge_term(clipped[i], clipped[(i + 1) % m], N);
-            float ff = fmax(-sum / (2.0f * M_PI_F), 0.0f);
+            float ff = clipped_form_factor(P, N, polys + g * k, k);
             out[(size_t)gid * regions + g] = ff;
             total += ff;
         }

@@ -15,7 +15,8 @@ import numpy as np
 import pyopencl as cl
 
 from .. import bvh, reach
-from ..clctx import LOCAL_SIZE, padded, upload, xyz0
+from ..grid import bounds
+from ..clctx import LOCAL_SIZE, float4, padded, upload, xyz0
 from ..errors import VolumeGIError
 from ..refresh import Refresh
 from ..result import BakeResult, silent
@@ -29,7 +30,8 @@ from .stack import BAND, DEFINES, EMPTY, MAX_CROSSINGS, SliceStack, fit_stack, s
     stack_array
 
 __all__ = ['BAND', 'DEFINES', 'EMPTY', 'LightFrame', 'SliceStack', 'Tuning', 'bake',
-           'build_stack', 'estimate_bytes', 'fit_stack', 'light_frame', 'light_samples',
+           'build_stack', 'estimate_bytes', 'fit_stack', 'light_frame', 'light_irradiance',
+           'light_samples',
            'lookup_points', 'polygon_form_factor', 'propagate', 'rasterise_slabs',
            'rect_irradiance', 'region_polygons', 'region_shares', 'slab_array',
            'stack_array', 'stack_visibility']
@@ -216,7 +218,8 @@ def _diagonal(triangles):
     if not len(triangles):
         return 1.0
     corners = triangles.reshape(-1, 3)
-    return float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0))) or 1.0
+    lo, hi = bounds(corners)
+    return float(np.linalg.norm(hi - lo)) or 1.0
 
 
 def _reach(queue, program, space, frame, points, normals):
@@ -227,6 +230,28 @@ def _reach(queue, program, space, frame, points, normals):
     h = space.grid.h
     seeds = space.components(frame.surface_points(h / 2) + h * frame.n)
     return space.reached(queue, program, points, normals, seeds)
+
+
+def light_irradiance(queue, program, frame, points, normals):
+    """(N,) float32 unoccluded irradiance of the light of ``frame`` at the receivers (kernel
+    'light_irradiance'; area_light.rect_irradiance, its reference, in numpy)."""
+    n = len(points)
+    if not n:
+        return np.zeros(0, np.float32)
+    ctx = queue.context
+    bufs = [upload(ctx, xyz0(a)) for a in (points, normals, frame.polygon)]
+    out = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * n)
+    try:
+        program.light_irradiance(queue, padded(n), (LOCAL_SIZE,), bufs[0], bufs[1],
+                                 np.int32(n), bufs[2], np.int32(len(frame.polygon)),
+                                 float4(*frame.centre), float4(*frame.n),
+                                 np.float32(frame.radiance), out)
+        irradiance = np.empty(n, np.float32)
+        cl.enqueue_copy(queue, irradiance, out)
+    finally:
+        for buf in bufs + [out]:
+            buf.release()
+    return irradiance
 
 
 def region_shares(queue, program, frame, points, normals, regions):
@@ -299,7 +324,8 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     if frame is None:
         warnings.append(f"Area light {name} has no area or no power; it adds no light")
         return
-    irradiance = rect_irradiance(points, normals, frame) * reached(frame, points, normals)
+    irradiance = (light_irradiance(queue, program, frame, points, normals) *
+                  reached(frame, points, normals))
     lit = irradiance > 0
     t1 = time.perf_counter()
     timings['slices_shade'] += t1 - t0
