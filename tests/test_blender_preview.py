@@ -196,3 +196,31 @@ def test_other_load_handlers_still_run(preview, volume_gi, tmp_path):
     finally:
         handlers.remove(after)
     assert seen and volume_gi.ops.preview.on_load_post in handlers
+
+
+def test_the_traced_preview_lags_within_its_budget_and_catches_up_to_the_bake(preview,
+                                                                            volume_gi):
+    bpy = preview
+    floor, light = box_under_area_light(bpy)
+    props = bpy.context.scene.volume_gi
+    props.method, props.preview_budget_ms = 'SLICES', 1e-6  # one vertex's shadow per update
+    module = volume_gi.ops.preview
+    bpy.ops.volume_gi.preview()
+    light.location.x += 0.8
+    bpy.context.view_layer.update()
+    assert module.catching_up(bpy.context.scene), "the shadows of most vertices wait"
+    lagging = read_color(floor.data, 'VolumeGI')[:, 0].copy()
+    props.preview_budget_ms = 1.0  # the timer (run here by hand) catches up
+    bpy.context.view_layer.update()
+    for ticks in range(1, 5000):
+        module.poll()
+        if not module.catching_up(bpy.context.scene):
+            break
+    assert ticks > 1
+    caught = read_color(floor.data, 'VolumeGI')[:, 0].copy()
+    bpy.ops.volume_gi.preview()  # stop
+    volume_gi.ops.bake.get_engine().clear_cache('SLICES')
+    bpy.ops.volume_gi.bake()
+    full = read_color(floor.data, 'VolumeGI')[:, 0]
+    assert np.abs(lagging - full).max() > 0.05, "the shadow lagged behind the light"
+    assert np.allclose(caught, full, rtol=0, atol=1e-6), "and caught up to the bake"

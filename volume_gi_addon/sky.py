@@ -79,10 +79,10 @@ def bake(scene, settings, engine, progress=silent):
     if key != kept.key:
         progress(0.15, f"Voxelising {len(scene.triangles)} triangles into "
                        f"{'x'.join(map(str, grid.dims))}")
-        rays = kept.state.get('rays')  # the last rays stay, for a partial refresh
+        seen = kept.state.get('seen')  # the receivers' last rays stay, for a partial refresh
         kept.release()
-        if rays is not None:
-            kept.state['rays'] = rays
+        if seen is not None:
+            kept.state['seen'] = seen
         kept.items['pyramid'] = sdf.build_pyramid(engine.queue, engine.program('sdf'),
                                                   scene.triangles, scene.triangle_albedo, grid,
                                                   bleed, result.timings)
@@ -91,14 +91,10 @@ def bake(scene, settings, engine, progress=silent):
         result.timings['bvh'] = time.perf_counter() - t1
         kept.key = key
     progress(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
-    t1 = time.perf_counter()
     receivers = engine.digest(scene.receiver_points, scene.receiver_normals)
-    if kept.state.get('covered', (None,))[0] != receivers:  # kept with the pyramid
-        kept.state['covered'] = receivers, *covered(
-            engine.queue, engine.program('sky'), kept.items['pyramid'], kept.items['bvh'],
-            scene.receiver_points, scene.receiver_normals, COVER_REACH * grid.h, TOUCH * grid.h)
-        result.timings['covered'] = time.perf_counter() - t1
-    _, hidden, inward = kept.state['covered']
+    seen = _seen(engine, kept, scene, settings, receivers, result)
+    hidden, rays = seen.values[:, 0] > 0.5, ConeTrace(seen.values[:, 4:])
+    result.info['pending'] = seen.pending
     t1 = time.perf_counter()
     talk_reads = settings.sky_model == 'CONES' or bool(bleed)
     talk_key = (receivers, settings.k, settings.d0, settings.steps, settings.sky_skew,
@@ -110,9 +106,6 @@ def bake(scene, settings, engine, progress=silent):
             scene.receiver_normals, settings)
         result.timings['trace'] = time.perf_counter() - t1
     talk = kept.state['talk'][1] if talk_reads else None
-    if settings.sky_model == 'TRACED':
-        rays = _rays(engine, kept, scene, settings, inward, receivers, result)
-        result.info['pending'] = rays.pending
     sky_rgb = np.asarray(scene.world_color, np.float32) * np.float32(scene.world_strength)
     if settings.sky_model == 'CONES':
         colors = talk[:, :3] * sky_rgb
@@ -121,8 +114,7 @@ def bake(scene, settings, engine, progress=silent):
                                    "colour (the traced model follows it per direction)")
     else:
         env = world_env(scene, settings.cones)
-        weighed = weigh(engine.queue, engine.program('sky'), ConeTrace(rays.values),
-                        scene.receiver_normals, env)
+        weighed = weigh(engine.queue, engine.program('sky'), rays, scene.receiver_normals, env)
         colors = weighed[:, :3]
         if talk_reads:  # bleeding: the talk's tint, its bled visibility over its plain one,
             # with the tinted visibility at most 1
@@ -174,29 +166,38 @@ def _sun_shadows(engine, kept, scene, receivers, suns, timings):
     return kept.state['suns'][1]
 
 
-def _rays(engine, kept, scene, settings, inward, receivers, result):
-    """The traced model's rays, one per cone and receiver, before covering: a refresh.Refresh
-    of (N, cones) visibilities in ``kept.state['rays']``, kept for the volume (triangles and
-    grid: ``kept.key``), the receivers (their digest ``receivers``) and the cones, and kept
-    through a new volume, so that with a trace budget only a share of the stale receivers is
-    traced again ('trace' in the timings when any was). Starts TRACE_OFFSET voxels off the
-    surface and into the receivers' own faces (``inward``)."""
+def _seen(engine, kept, scene, settings, receivers, result):
+    """What each receiver sees, kept in ``kept.state['seen']`` (a refresh.Refresh) for the
+    volume (triangles and grid: ``kept.key``), the receivers (their digest ``receivers``)
+    and the model: per receiver whether it is covered (1 or 0), the direction into its own
+    faces (covered()), then with the traced model its rays' visibilities, one per cone (the
+    ray from TRACE_OFFSET voxels off its surface and into those faces). Kept through a new
+    volume, so that with a trace budget only a share of the stale receivers is traced again
+    ('covered' and 'trace' in the timings when any was)."""
     n, cones = len(scene.receiver_points), settings.cones
-    rays = kept.state.get('rays')
-    if rays is None or not rays.matches(n, cones):
-        rays = kept.state['rays'] = Refresh(n, cones)
+    width = 4 + (cones if settings.sky_model == 'TRACED' else 0)
+    seen = kept.state.get('seen')
+    if seen is None or not seen.matches(n, width):
+        seen = kept.state['seen'] = Refresh(n, width)
     t0 = time.perf_counter()
-    due = rays.due((kept.key, receivers), settings.trace_budget_ms / 1e3)
-    if len(due):
-        h = kept.items['pyramid'].grid.h
-        normals = scene.receiver_normals[due]
-        starts = scene.receiver_points[due] + np.float32(TRACE_OFFSET * h) * (normals +
-                                                                             inward[due])
-        trace = trace_cones(engine.queue, engine.program('sky'), kept.items['bvh'],
-                            starts.astype(np.float32), normals, cones, TOUCH * h)
-        rays.store(due, trace.visibility, time.perf_counter() - t0)
-        result.timings['trace'] = result.timings.get('trace', 0.0) + time.perf_counter() - t0
-    return rays
+    due = seen.due((kept.key, receivers), settings.trace_budget_ms / 1e3)
+    if not len(due):
+        return seen
+    h = kept.items['pyramid'].grid.h
+    points, normals = scene.receiver_points[due], scene.receiver_normals[due]
+    hidden, inward = covered(engine.queue, engine.program('sky'), kept.items['pyramid'],
+                             kept.items['bvh'], points, normals, COVER_REACH * h, TOUCH * h)
+    values = [hidden[:, None].astype(np.float32), inward]
+    t1 = time.perf_counter()
+    result.timings['covered'] = t1 - t0
+    if width > 4:
+        starts = points + np.float32(TRACE_OFFSET * h) * (normals + inward)
+        values.append(trace_cones(engine.queue, engine.program('sky'), kept.items['bvh'],
+                                  starts.astype(np.float32), normals, cones,
+                                  TOUCH * h).visibility)
+        result.timings['trace'] = time.perf_counter() - t1
+    seen.store(due, np.concatenate(values, axis=1), time.perf_counter() - t0)
+    return seen
 
 
 def _per_receiver(queue, kernel, points, normals, *args):
