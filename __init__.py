@@ -18,6 +18,7 @@ def register():
     bpy.types.Scene.volume_gi = bpy.props.PointerProperty(type=ops.VolumeGISceneSettings)
     bpy.types.Object.volume_gi = bpy.props.PointerProperty(type=ops.VolumeGILightSettings)
     bpy.app.handlers.load_post.append(ops.preview.on_load_post)
+    ops.overlay.enable()
     if not bpy.app.background:  # a script bakes at once; the UI has time to compile first
         prefs = ops.prefs.preferences()
         ops.bake.warm_up_in_background(prefs.device if prefs is not None else '')
@@ -27,6 +28,7 @@ def unregister():
     if ops.preview.on_load_post in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.remove(ops.preview.on_load_post)
     ops.preview.stop()
+    ops.overlay.disable()
     ops.bake.release_engine()
     del bpy.types.Object.volume_gi
     del bpy.types.Scene.volume_gi

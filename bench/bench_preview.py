@@ -8,7 +8,9 @@ change to the written attribute.
 
 Run from the repository root:  .venv/bin/python -m bench.bench_preview [--runs N]
 Prints medians, worsts and updates per second against the targets (a light move >= 20 per
-second, an object move >= 10, no update over twice the median); writes
+second, an object move >= 10, no update over twice the median), and after each kind of
+change how many timer updates the preview took to catch up with a full bake (a traced
+model refreshes a share of its receivers per update: Preview Budget); writes
 bench/results/preview.json.
 """
 
@@ -93,6 +95,16 @@ def _time_loop(bpy, module, change, runs):
                    for stage in names}
 
 
+def _catch_up(bpy, module):
+    """After the changes stop: the timer's ticks (run here by hand) until the preview holds
+    a full bake again, and how long they took."""
+    preview, start, ticks = module.ops.preview, time.perf_counter(), 0
+    while preview.catching_up(bpy.context.scene):
+        preview.poll()
+        ticks += 1
+    return ticks, time.perf_counter() - start
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--runs', type=int, default=20, help='updates per kind of change')
@@ -117,10 +129,12 @@ def main():
             receivers = module.ops.bake.last_bake(bpy.context.scene)['receivers']
             for kind, change in _changes(bpy, props, method, area, point, mover).items():
                 walls, stages = _time_loop(bpy, module, change, args.runs)
+                ticks, seconds = _catch_up(bpy, module)
                 median = statistics.median(walls)
                 row = dict(scene=scene_name, method=method, receivers=receivers, change=kind,
                            median_ms=1e3 * median, worst_ms=1e3 * max(walls),
-                           updates_per_s=1 / median, stages_ms={k: 1e3 * v
+                           updates_per_s=1 / median, catch_up_updates=ticks,
+                           catch_up_s=seconds, stages_ms={k: 1e3 * v
                                                                 for k, v in stages.items()})
                 rows.append(row)
                 target = TARGETS.get(kind)
@@ -128,7 +142,8 @@ def main():
                            f" (target {target:.0f}/s: {'met' if row['updates_per_s'] >= target else 'missed'})")
                 print(f"{scene_name:18s} {method:11s} {kind:8s} median {row['median_ms']:7.1f} ms  "
                       f"worst {row['worst_ms']:7.1f} ms ({max(walls) / median:.1f}x)  "
-                      f"{row['updates_per_s']:5.1f}/s{verdict}", flush=True)
+                      f"{row['updates_per_s']:5.1f}/s{verdict}; caught up in {ticks} updates, "
+                      f"{seconds:.2f} s", flush=True)
                 print('    ' + ', '.join(f"{k} {v:.1f}" for k, v in row['stages_ms'].items()),
                       flush=True)
             bpy.ops.volume_gi.preview()  # stop

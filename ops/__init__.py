@@ -1,5 +1,6 @@
 """Operators and the Blender <-> engine bridge (capture, write-back)."""
 
+from . import overlay
 from .bake import VOLUME_GI_OT_bake
 from .demo import VOLUME_GI_OT_demo_scene
 from .prefs import VolumeGIPreferences

@@ -75,7 +75,7 @@ def _settings(scene):
     change tags the scene: ops/props.py)."""
     props = scene.volume_gi
     return tuple(getattr(props, name) for name in props.bl_rna.properties.keys()
-                 if name != 'rna_type')
+                 if name not in ('rna_type', 'show_overlay'))  # the overlay bakes nothing
 
 
 def _edited(depsgraph):

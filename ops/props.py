@@ -275,6 +275,13 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         description="Use only the selected lights (that are also enabled for Volume GI)",
         default=False,
     )
+    show_overlay: BoolProperty(
+        name="Show Volumes",
+        description="Draw the last bake's volumes in the 3D Viewport: the sky's voxel grid, "
+                    "each area light's slices (or, traced, its regions), the view volume's "
+                    "slices",
+        default=False,
+    )
     only_selected: BoolProperty(
         name="Only Selected",
         description="Bake only the selected meshes; every visible object still occludes",

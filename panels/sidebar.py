@@ -55,6 +55,7 @@ class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
         col.use_property_split = True
         col.active = props.method != 'VIEW_VOLUME'  # it traces nothing
         col.prop(props, "preview_budget_ms")
+        layout.prop(props, "show_overlay")
         error = preview.last_error() if running else ''
         if error:
             layout.label(text=error, icon='ERROR')

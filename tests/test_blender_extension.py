@@ -14,7 +14,7 @@ from volume_gi_addon import BakeSettings
 
 UI_ONLY_PROPS = {'attribute_name', 'overwrite_attribute', 'domain', 'only_selected',
                  'only_selected_lights', 'target', 'image_size', 'margin', 'uv_map',
-                 'save_images', 'preview_budget_ms'}
+                 'save_images', 'preview_budget_ms', 'show_overlay'}
 ENGINE_ONLY = {'trace_budget_ms'}  # the preview's budget, from preview_budget_ms
 MACHINE_SETTINGS = {'memory_mb', 'device'}  # in the preferences, not the scene
 

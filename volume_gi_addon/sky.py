@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
-from . import bvh, grid as gridmod, sdf
+from . import bvh, grid as gridmod, outline, sdf
 from .clctx import float4, int4, padded, upload, xyz0, LOCAL_SIZE
 from .refresh import Refresh
 from .result import BakeResult, silent
@@ -121,6 +121,7 @@ def bake(scene, settings, engine, progress=silent):
             tint = np.minimum(talk[:, :3] / np.maximum(talk[:, 3:], 1e-6), MAX_TINT)
             colors = colors * np.minimum(tint, 1.0 / np.maximum(weighed[:, 3:], 1e-6))
     result.info['covered'] = int(hidden.sum())
+    result.info['outline'] = outline.box(grid.origin, grid.upper)
     outside = ~np.all((scene.receiver_points >= grid.origin) &
                       (scene.receiver_points <= grid.upper), axis=1)
     if outside.any():

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
-from .. import bvh, reach
+from .. import bvh, outline, reach
 from ..grid import bounds
 from ..clctx import LOCAL_SIZE, float4, padded, upload, xyz0
 from ..errors import VolumeGIError
@@ -136,6 +136,7 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     phase = kept.state.get('phase', 0) % stride
     result = BakeResult(None, {stage: 0.0 for stage in ('slices_reach', 'slices_geometry',
                                                         'slices_propagate', 'slices_shade')})
+    result.info['outline'] = np.zeros((0, 2, 3), np.float32)
     points = np.asarray(scene.receiver_points, np.float64).reshape(-1, 3)
     normals = np.asarray(scene.receiver_normals, np.float64).reshape(-1, 3)
     triangles = np.asarray(scene.triangles, np.float64).reshape(-1, 3, 3)
@@ -327,6 +328,9 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     irradiance = (light_irradiance(queue, program, frame, points, normals) *
                   reached(frame, points, normals))
     lit = irradiance > 0
+    if settings.slices_model == 'TRACED':
+        result.info['outline'] = np.concatenate([result.info['outline'], outline.loops(
+            region_polygons(frame, settings.light_regions))])
     t1 = time.perf_counter()
     timings['slices_shade'] += t1 - t0
     if not lit.any():
@@ -354,6 +358,8 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
     old = kept.items.get(index)
     stack = build_stack(queue, program, pool, frame, tris_l, np.concatenate([probe, look]),
                            settings.slice_count, settings.slice_resolution, old, stride, phase)
+    result.info['outline'] = np.concatenate([result.info['outline'], outline.light_slices(
+        frame, stack.origin, stack.texel, stack.dims, stack.depths)])
     if stack.crosses_light:
         warnings.append(f"Area light {name} intersects geometry: shadows near it are "
                         "approximate")

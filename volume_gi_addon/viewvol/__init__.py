@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import outline
 from ..errors import VolumeGIError
 from ..result import BakeResult, silent
 from .binning import TILE, tile_spans
@@ -223,4 +224,5 @@ def _through_volume(queue, program, scene, settings, tuning, records, near, far,
     finally:
         volume.release()
     return colors, dict(exact=False, dims=volume.dims, near_far=(near, far),
-                        clusters=volume.clusters, near_lights_per_receiver=near_lights)
+                        clusters=volume.clusters, near_lights_per_receiver=near_lights,
+                        outline=outline.view_slices(camera, near, far, volume.dims[2]))
