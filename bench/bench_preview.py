@@ -11,7 +11,7 @@ Prints medians, worsts and updates per second against the targets (a light move 
 second, an object move >= 10, no update over twice the median), and after each kind of
 change how many timer updates the preview took to catch up with a full bake (a traced
 model refreshes a share of its receivers per update: Preview Budget); writes
-bench/results/preview.json.
+bench/results/preview.json and the README's table, bench/results/preview.md.
 """
 
 import argparse
@@ -25,6 +25,7 @@ from tools.blender_env import install
 from tools.build_extension import ROOT
 
 RESULTS = ROOT / 'bench' / 'results' / 'preview.json'
+TABLE = ROOT / 'bench' / 'results' / 'preview.md'  # the README's table
 TARGETS = {'light': 20.0, 'object': 10.0}  # updates per second
 
 
@@ -105,6 +106,27 @@ def _catch_up(bpy, module):
     return ticks, time.perf_counter() - start
 
 
+def markdown(rows):
+    """The README's table: per scene, method and change the median and worst update, updates
+    a second against the target, and the catch-up after the changes stop."""
+    lines = ['| scene (receivers) | method | change | median | worst | updates/s | '
+             'target | caught up after |', '|---|---|---|---|---|---|---|---|']
+    for r in rows:
+        if not r['stages_ms']:  # the handler baked nothing: the method does not see it
+            lines.append(f"| {r['scene']} ({r['receivers']:,}) | {r['method'].lower()} | "
+                         f"{r['change']} | no bake: the method does not see it | | | | |")
+            continue
+        target = TARGETS.get(r['change'])
+        verdict = '—' if target is None else (
+            f"≥ {target:.0f}: {'met' if r['updates_per_s'] >= target else 'missed'}")
+        catch = ('at once' if not r['catch_up_updates'] else
+                 f"{r['catch_up_updates']} updates, {r['catch_up_s']:.2f} s")
+        lines.append(f"| {r['scene']} ({r['receivers']:,}) | {r['method'].lower()} | "
+                     f"{r['change']} | {r['median_ms']:.0f} ms | {r['worst_ms']:.0f} ms | "
+                     f"{r['updates_per_s']:.1f} | {verdict} | {catch} |")
+    return '\n'.join(lines) + '\n'
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--runs', type=int, default=20, help='updates per kind of change')
@@ -151,7 +173,8 @@ def main():
     RESULTS.write_text(json.dumps(dict(machine=platform.processor() or platform.machine(),
                                        cpus=os.cpu_count(), runs=args.runs, rows=rows),
                                   indent=1) + '\n')
-    print(f"wrote {RESULTS.relative_to(ROOT)}")
+    TABLE.write_text(markdown(rows))
+    print(f"wrote {RESULTS.relative_to(ROOT)} and {TABLE.relative_to(ROOT)}")
 
 
 if __name__ == '__main__':

@@ -11,7 +11,7 @@ from ..volume_gi_addon.settings import LIMITS, MAX_SHADOW_FILTER
 DEFAULT = BakeSettings()
 # The live preview's trace budget per update (ms): chosen with bench/bench_preview.py for 20
 # updates a second on its scenes (docs/design.md, Live preview). A bake's own is 0: all.
-PREVIEW_BUDGET_MS = 25.0
+PREVIEW_BUDGET_MS = 20.0
 
 
 def _changed(self, context):

@@ -5,7 +5,7 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from volume_gi_addon import bvh, primitives, sky
+from volume_gi_addon import bvh, clctx, primitives, sky
 from volume_gi_addon.clctx import float4
 
 import reference as ref
@@ -107,7 +107,7 @@ def test_axis_aligned_rays_from_box_faces_agree_with_every_triangle():
     wrong, blocked = 0, 0
     for axis in np.vstack([np.eye(3), -np.eye(3)]).astype(np.float32):
         normals = np.tile(axis, (len(pts), 1))
-        got = sky._per_receiver(e.queue, e.program('sky').sun_shadow, pts, normals,
+        got = clctx.per_receiver(e.queue, e.program('sky').sun_shadow, pts, normals,
                                 hierarchy.nodes, hierarchy.frames, float4(*axis, 0.0),
                                 np.int32(1), np.float32(1e-5))[:, 0]
         expected = np.array([0.0 if ref.ray_hits(p, axis.astype(np.float64), tris, 1e-5)

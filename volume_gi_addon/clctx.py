@@ -109,6 +109,25 @@ def xyz0(points):
                                        ((0, 0), (0, 1))))
 
 
+def per_receiver(queue, kernel, points, normals, *args, channels=4):
+    """Run a kernel of signature (points, normals, n, *args, out) over the receivers
+    (``points``, ``normals``: (N, 3)); returns its (N, channels) float32 output."""
+    cl = _cl()
+    ctx = queue.context
+    n = len(points)
+    points_buf, normals_buf = upload(ctx, xyz0(points)), upload(ctx, xyz0(normals))
+    out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * channels * max(n, 1))
+    try:
+        kernel(queue, padded(n), (LOCAL_SIZE,), points_buf, normals_buf, np.int32(n), *args,
+               out_buf)
+        out = np.empty((n, channels), np.float32)
+        cl.enqueue_copy(queue, out, out_buf)
+    finally:
+        for buf in (points_buf, normals_buf, out_buf):
+            buf.release()
+    return out
+
+
 def padded(n):
     """Global size for ``n`` work-items: a multiple of LOCAL_SIZE (kernels bound-check)."""
     return (max(1, -(-int(n) // LOCAL_SIZE)) * LOCAL_SIZE,)

@@ -10,7 +10,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import bvh, grid as gridmod, outline, sdf
-from .clctx import float4, int4, padded, upload, xyz0, LOCAL_SIZE
+from .clctx import float4, int4, padded, per_receiver, upload, xyz0, LOCAL_SIZE
 from .refresh import Refresh
 from .result import BakeResult, silent
 from .scene import equirect_directions, sun_irradiance
@@ -158,7 +158,7 @@ def _sun_shadows(engine, kept, scene, receivers, suns, timings):
         for sun in suns:
             half = 0.5 * min(max(sun.angle, 0.0), math.radians(179))
             rays = SUN_RAYS if sun.angle > SUN_SOFT else 1
-            shadows.append(_per_receiver(
+            shadows.append(per_receiver(
                 engine.queue, engine.program('sky').sun_shadow, scene.receiver_points,
                 scene.receiver_normals, hierarchy.nodes, hierarchy.frames,
                 float4(*sun.toward, math.tan(half)), np.int32(rays), np.float32(TOUCH * h))[:, 0])
@@ -201,24 +201,6 @@ def _seen(engine, kept, scene, settings, receivers, result):
     return seen
 
 
-def _per_receiver(queue, kernel, points, normals, *args):
-    """Run a kernel of signature (points, normals, n, *args, out) over the receivers;
-    returns its (N, 4) float32 output."""
-    ctx = queue.context
-    n = len(points)
-    points_buf, normals_buf = upload(ctx, xyz0(points)), upload(ctx, xyz0(normals))
-    out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))
-    try:
-        kernel(queue, padded(n), (LOCAL_SIZE,), points_buf, normals_buf, np.int32(n), *args,
-               out_buf)
-        out = np.empty((n, 4), np.float32)
-        cl.enqueue_copy(queue, out, out_buf)
-    finally:
-        for buf in (points_buf, normals_buf, out_buf):
-            buf.release()
-    return out
-
-
 def covered(queue, program, pyramid, hierarchy, points, normals, reach, touch):
     """The receivers a surface covers, which no sky reaches: one crossing the segment from
     the point ``reach`` metres along its normal, or pressed against it face to face within
@@ -227,7 +209,7 @@ def covered(queue, program, pyramid, hierarchy, points, normals, reach, touch):
     bvh.Hierarchy. Returns ((N,) bool covered, (N, 3) the direction into each receiver's own
     faces, times how one-sided they lie). Kernel 'covered'."""
     grid = pyramid.grid
-    out = _per_receiver(queue, program.covered, points, normals, pyramid.buffer,
+    out = per_receiver(queue, program.covered, points, normals, pyramid.buffer,
                         pyramid.levels_buffer, hierarchy.nodes, hierarchy.frames,
                         np.float32(reach), np.float32(touch), float4(*grid.origin, grid.h),
                         float4(*grid.upper))
@@ -244,7 +226,7 @@ def sky_visibility(queue, program, pyramid, points, normals, settings):
     bleeding. Returns (N, 4) float32.
     """
     grid = pyramid.grid
-    return _per_receiver(queue, program.sky_trace, points, normals, pyramid.buffer,
+    return per_receiver(queue, program.sky_trace, points, normals, pyramid.buffer,
                          pyramid.levels_buffer, np.int32(len(pyramid.levels)),
                          float4(*grid.origin, grid.h),
                          float4(*grid.upper), np.float32(settings.k), np.float32(settings.d0),
@@ -285,7 +267,7 @@ def trace_cones(queue, program, hierarchy, points, normals, cones, touch):
     n = len(points)
     visibility = cl.Buffer(queue.context, cl.mem_flags.WRITE_ONLY, 4 * max(n * cones, 1))
     try:
-        _per_receiver(queue, program.sky_traced, points, normals, hierarchy.nodes,
+        per_receiver(queue, program.sky_traced, points, normals, hierarchy.nodes,
                       hierarchy.frames, np.int32(cones), np.float32(touch), visibility)
         out = np.empty((n, cones), np.float32)
         cl.enqueue_copy(queue, out, visibility)

@@ -16,7 +16,7 @@ import pyopencl as cl
 
 from .. import bvh, outline, reach
 from ..grid import bounds
-from ..clctx import LOCAL_SIZE, float4, padded, upload, xyz0
+from ..clctx import LOCAL_SIZE, float4, padded, per_receiver, upload, xyz0
 from ..errors import VolumeGIError
 from ..refresh import Refresh
 from ..result import BakeResult, silent
@@ -236,23 +236,13 @@ def _reach(queue, program, space, frame, points, normals):
 def light_irradiance(queue, program, frame, points, normals):
     """(N,) float32 unoccluded irradiance of the light of ``frame`` at the receivers (kernel
     'light_irradiance'; area_light.rect_irradiance, its reference, in numpy)."""
-    n = len(points)
-    if not n:
-        return np.zeros(0, np.float32)
-    ctx = queue.context
-    bufs = [upload(ctx, xyz0(a)) for a in (points, normals, frame.polygon)]
-    out = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * n)
+    polygon = upload(queue.context, xyz0(frame.polygon))
     try:
-        program.light_irradiance(queue, padded(n), (LOCAL_SIZE,), bufs[0], bufs[1],
-                                 np.int32(n), bufs[2], np.int32(len(frame.polygon)),
-                                 float4(*frame.centre), float4(*frame.n),
-                                 np.float32(frame.radiance), out)
-        irradiance = np.empty(n, np.float32)
-        cl.enqueue_copy(queue, irradiance, out)
+        return per_receiver(queue, program.light_irradiance, points, normals, polygon,
+                            np.int32(len(frame.polygon)), float4(*frame.centre),
+                            float4(*frame.n), np.float32(frame.radiance), channels=1)[:, 0]
     finally:
-        for buf in bufs + [out]:
-            buf.release()
-    return irradiance
+        polygon.release()
 
 
 def region_shares(queue, program, frame, points, normals, regions):
