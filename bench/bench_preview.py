@@ -60,7 +60,7 @@ SETTING = {'SKY': ('k', 0.05, 0.07), 'SLICES': ('light_regions', 4, 3),
            'VIEW_VOLUME': ('view_filter', 'NONE', 'SPLAT')}
 
 
-def _changes(bpy, props, method, area, point, mover):
+def _changes(bpy, module, props, method, area, point, mover):
     """name -> a function making the i-th change of that kind."""
     light = point if method == 'VIEW_VOLUME' else area
     name, a, b = SETTING[method]
@@ -70,6 +70,7 @@ def _changes(bpy, props, method, area, point, mover):
 
     def setting(i):
         setattr(props, name, a if i % 2 else b)
+        module.ops.preview.poll()  # the timer's check: a setting sends the depsgraph nothing
 
     def move_object(i):
         mover.location.x += 0.03 if i % 2 else -0.03
@@ -149,7 +150,7 @@ def main():
             error = module.ops.preview.last_error()
             assert not error, error
             receivers = module.ops.bake.last_bake(bpy.context.scene)['receivers']
-            for kind, change in _changes(bpy, props, method, area, point, mover).items():
+            for kind, change in _changes(bpy, module, props, method, area, point, mover).items():
                 walls, stages = _time_loop(bpy, module, change, args.runs)
                 ticks, seconds = _catch_up(bpy, module)
                 median = statistics.median(walls)

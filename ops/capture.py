@@ -302,13 +302,16 @@ def _read_local(original, mesh, receives, surfaces):
 
 def _fingerprint(mesh):
     """What capture reads from ``mesh`` that an edit can change: its vertices, its corners'
-    normals and its faces' materials (arrays; a bake writing colours changes none of them).
-    Read through the attribute API, about a millisecond for 14k vertices."""
-    arrays = []
+    vertices and normals, its face count and faces' materials (arrays; a bake writing
+    colours changes none of them). Read through the attribute API, about a millisecond for
+    14k vertices (``loops`` would take 10 ms for the corners' vertices alone)."""
+    attribute = mesh.attributes.get
+    arrays = [np.array([len(mesh.polygons)])]
     for collection, name, dtype, width in (
             (mesh.vertices, 'co', np.float32, 3),
+            (getattr(attribute('.corner_vert'), 'data', ()), 'value', np.int32, 1),
             (mesh.corner_normals, 'vector', np.float32, 3),
-            (getattr(mesh.attributes.get('material_index'), 'data', ()), 'value', np.int32, 1)):
+            (getattr(attribute('material_index'), 'data', ()), 'value', np.int32, 1)):
         values = np.empty(len(collection) * width, dtype)
         if len(collection):
             collection.foreach_get(name, values)
@@ -401,7 +404,7 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
     """
     view_layer = depsgraph.view_layer
     warnings = []
-    tris, albedo, lights, owners, vertices = [], [], [], [], []
+    tris, albedo, lights, owners, read, vertices = [], [], [], [], [], []
     points, normals, receivers = [], [], []
     baked_meshes = {}
     start = 0
@@ -455,6 +458,7 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
         # renderers do, so outward faces stay counter-clockwise (the SDF's sign reads it).
         tris.append(world[:, ::-1] if np.linalg.det(matrix[:3, :3]) < 0 else world)
         owners.append(original.name)
+        read.append(original.name_full)
         vertices.append(world_co)
         albedo.append(table[np.clip(local.material, 0, len(table) - 1)])
         if not receives:
@@ -467,7 +471,7 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
         receivers.append(ReceiverSlice(original, start, len(p), local.corners, surface))
         start += len(p)
     if cache is not None:
-        cache.forget_missing(owners)
+        cache.forget_missing(read)
 
     if not receivers:
         which = "selected" if only_selected else "visible"

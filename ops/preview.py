@@ -6,7 +6,8 @@ A thin UI layer over ``bake_scene`` (docs/design.md, Blender platform facts: bac
 has no timers, but does run depsgraph handlers; Live preview). The depsgraph handler sees
 what changed; in background mode it bakes at once, in the UI a timer bakes what waits, so
 that a drag's burst of updates bakes once, and keeps baking while the last bake's trace
-budget left receivers to catch up on. The timer also follows, with the View Volume method,
+budget left receivers to catch up on. The timer also compares the settings and the
+lights' Use toggles, which the depsgraph does not report (a script calls ``poll()``). The timer also follows, with the View Volume method,
 the 3D Viewport's view, which the volume follows instead of the scene camera. Captures go
 through a MeshCache, so that only edited meshes are read again. Whether the preview runs is
 state of this Blender process, never saved in a .blend: loading a file stops it.
@@ -71,11 +72,16 @@ def catching_up(scene):
 
 
 def _settings(scene):
-    """Every Volume GI setting of ``scene``, to compare with those of the last bake (each
-    change tags the scene: ops/props.py)."""
+    """What the preview's bakes read that the depsgraph does not report (a Python property
+    changes no Blender data): every Volume GI setting of ``scene`` and which lights are on
+    for it, to compare with those of the last bake. No property has an update callback to
+    tag its scene instead: with one, the bpy 4.2 module crashes as Python exits (checked with
+    4.2.23, a one-property script; 5.0 does not)."""
     props = scene.volume_gi
-    return tuple(getattr(props, name) for name in props.bl_rna.properties.keys()
-                 if name not in ('rna_type', 'show_overlay'))  # the overlay bakes nothing
+    values = tuple(getattr(props, name) for name in props.bl_rna.properties.keys()
+                   if name not in ('rna_type', 'show_overlay'))  # the overlay bakes nothing
+    return values + tuple(sorted((obj.name, obj.volume_gi.use) for obj in scene.objects
+                                 if obj.type == 'LIGHT'))
 
 
 def _edited(depsgraph):
@@ -124,19 +130,49 @@ def on_depsgraph_update(scene, depsgraph):
         return
     if (_edited(depsgraph) or _lighting_changed(depsgraph, scene.volume_gi.method)
             or _settings(scene) != _state.get('settings')):
-        if bpy.app.background:
-            rebake(scene, depsgraph, _state['view'])
-        else:
-            _state['pending'] = True
+        _changed(scene, depsgraph)
+
+
+def _changed(scene, depsgraph):
+    """Bake now in background mode; in the UI wake the timer to bake on its next tick."""
+    if bpy.app.background:
+        rebake(scene, depsgraph, _state['view'])
+        return
+    if not _state.get('pending'):
+        _state['pending'] = True
+        if bpy.app.timers.is_registered(poll):  # it may sleep for POLL_SECONDS
+            bpy.app.timers.unregister(poll)
+            bpy.app.timers.register(poll, first_interval=BUSY_SECONDS)
+
+
+@bpy.app.handlers.persistent
+def on_frame_change(scene, depsgraph):
+    """A new frame may have moved, deformed or animated anything, and sends no depsgraph
+    update: every mesh read is compared again (animated modifiers, shape keys, armatures),
+    then the preview bakes."""
+    if not is_running(scene) or _state['busy']:
+        return
+    _state['cache'].edited([obj.evaluated_get(depsgraph) for obj in scene.objects])
+    _changed(scene, depsgraph)
+
+
+@bpy.app.handlers.persistent
+def on_undo(scene, *args):
+    """Undo and redo swap data-blocks: what was read from the meshes may be gone."""
+    _state['cache'].clear()
+    if is_running(scene) and not _state['busy']:
+        _changed(scene, bpy.context.evaluated_depsgraph_get())
 
 
 def poll():
-    """Timer: re-bake when a change waits (from the depsgraph handler) or the last bake left
-    receivers to catch up on; follow the viewport's view with the View Volume method."""
+    """Timer: re-bake when a change waits (from the depsgraph handler), a setting or a
+    light's Use changed, or the last bake left receivers to catch up on; follow the
+    viewport's view with the View Volume method."""
     scene = bpy.context.scene
     if scene is None or not is_running(scene):
         return None  # unregisters the timer
-    changed = _state.get('pending', False) or catching_up(scene)
+    changed = (_state.get('pending', False) or _settings(scene) != _state.get('settings')
+               or catching_up(scene))
     region = _viewport_region()
     if region is not None and scene.volume_gi.method == 'VIEW_VOLUME':
         key = tuple(map(tuple, region.view_matrix)) + (region.is_perspective,)
@@ -162,10 +198,16 @@ def is_running(scene=None):
     return _state['scene'] == scene.session_uid
 
 
+HANDLERS = (('depsgraph_update_post', on_depsgraph_update),
+            ('frame_change_post', on_frame_change), ('undo_post', on_undo),
+            ('redo_post', on_undo))  # Blender's handler lists the preview adds itself to
+
+
 def start(scene, depsgraph):
     _state['scene'] = scene.session_uid
-    if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
-        bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
+    for kind, handler in HANDLERS:
+        if handler not in getattr(bpy.app.handlers, kind):
+            getattr(bpy.app.handlers, kind).append(handler)
     if not bpy.app.timers.is_registered(poll):
         bpy.app.timers.register(poll, first_interval=POLL_SECONDS)
     rebake(scene, depsgraph)
@@ -174,8 +216,9 @@ def start(scene, depsgraph):
 def stop():
     _state['scene'] = None
     _state['cache'].clear()
-    if on_depsgraph_update in bpy.app.handlers.depsgraph_update_post:
-        bpy.app.handlers.depsgraph_update_post.remove(on_depsgraph_update)
+    for kind, handler in HANDLERS:
+        if handler in getattr(bpy.app.handlers, kind):
+            getattr(bpy.app.handlers, kind).remove(handler)
     if bpy.app.timers.is_registered(poll):
         bpy.app.timers.unregister(poll)
     _state.update(view=None, view_key=None, error='', pending=False, settings=None)

@@ -14,12 +14,6 @@ DEFAULT = BakeSettings()
 PREVIEW_BUDGET_MS = 20.0
 
 
-def _changed(self, context):
-    """A setting changed: tag its scene (or light object), so that the depsgraph reports it
-    and the live preview re-bakes; a Python property changes no Blender data by itself."""
-    self.id_data.update_tag()
-
-
 def _sized(name):
     """Default and bounds of a setting that sizes a bake, from the engine's own."""
     return dict(default=getattr(DEFAULT, name), min=LIMITS[name][0], max=LIMITS[name][1])
@@ -287,9 +281,3 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
         description="Bake only the selected meshes; every visible object still occludes",
         default=False,
     )
-
-
-# Every setting tags its data-block when it changes (_changed).
-for _group in (VolumeGILightSettings, VolumeGISceneSettings):
-    for _prop in _group.__annotations__.values():
-        _prop.keywords['update'] = _changed

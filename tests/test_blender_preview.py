@@ -105,17 +105,17 @@ def test_toggling_a_lights_use_or_a_setting_rebakes(preview, volume_gi):
     props.method = 'SLICES'
     bpy.ops.volume_gi.preview()
     assert volume_gi.ops.preview.last_error() == ''
-    # A Python property changes no Blender data; ours tag their data-block when set, so the
-    # depsgraph handler hears of it (run here by view_layer.update(), as in a script).
+    # A Python property sends the depsgraph nothing; the preview's timer (run here by hand:
+    # background mode has no timers) sees the change.
     light.volume_gi.use = False
-    bpy.context.view_layer.update()
+    volume_gi.ops.preview.poll()
     assert 'none is chosen' in volume_gi.ops.preview.last_error()
     light.volume_gi.use = True
-    bpy.context.view_layer.update()
+    volume_gi.ops.preview.poll()
     assert volume_gi.ops.preview.last_error() == ''
     before = read_color(floor.data, 'VolumeGI')[:, 0].copy()
     props.light_regions, props.rays = 1, 1  # one point: a hard shadow
-    bpy.context.view_layer.update()
+    volume_gi.ops.preview.poll()
     assert np.abs(read_color(floor.data, 'VolumeGI')[:, 0] - before).max() > 0.01
 
 
@@ -198,8 +198,7 @@ def test_other_load_handlers_still_run(preview, volume_gi, tmp_path):
     assert seen and volume_gi.ops.preview.on_load_post in handlers
 
 
-def test_the_traced_preview_lags_within_its_budget_and_catches_up_to_the_bake(preview,
-                                                                            volume_gi):
+def test_the_traced_preview_lags_then_catches_up_to_the_bake(preview, volume_gi):
     bpy = preview
     floor, light = box_under_area_light(bpy)
     props = bpy.context.scene.volume_gi
@@ -211,7 +210,6 @@ def test_the_traced_preview_lags_within_its_budget_and_catches_up_to_the_bake(pr
     assert module.catching_up(bpy.context.scene), "the shadows of most vertices wait"
     lagging = read_color(floor.data, 'VolumeGI')[:, 0].copy()
     props.preview_budget_ms = 1.0  # the timer (run here by hand) catches up
-    bpy.context.view_layer.update()
     for ticks in range(1, 5000):
         module.poll()
         if not module.catching_up(bpy.context.scene):
@@ -224,3 +222,27 @@ def test_the_traced_preview_lags_within_its_budget_and_catches_up_to_the_bake(pr
     full = read_color(floor.data, 'VolumeGI')[:, 0]
     assert np.abs(lagging - full).max() > 0.05, "the shadow lagged behind the light"
     assert np.allclose(caught, full, rtol=0, atol=1e-6), "and caught up to the bake"
+
+
+def test_a_new_frame_rebakes_with_the_animated_mesh(preview, volume_gi):
+    # A keyframed modifier deforms the floor; frame_set sends no depsgraph update, and the
+    # preview must not bake the deformed floor from the mesh it read on the first frame.
+    bpy = preview
+    floor, light = box_under_area_light(bpy)
+    bpy.context.scene.volume_gi.method = 'SLICES'
+    displace = floor.modifiers.new('Lift', 'DISPLACE')
+    displace.strength = 0.0
+    displace.keyframe_insert('strength', frame=1)
+    displace.strength = 1.5
+    displace.keyframe_insert('strength', frame=10)
+    bpy.context.scene.frame_set(1)
+    bpy.ops.volume_gi.preview()
+    first = read_color(floor.data, 'VolumeGI')[:, 0].copy()
+    bpy.context.scene.frame_set(10)  # the floor rises 1.5 m toward the light
+    while volume_gi.ops.preview.catching_up(bpy.context.scene):
+        volume_gi.ops.preview.poll()  # the timer's catch-up, by hand
+    raised = read_color(floor.data, 'VolumeGI')[:, 0].copy()
+    assert raised.mean() > 1.3 * first.mean(), "baked at frame 10, closer to the light"
+    bpy.ops.volume_gi.preview()  # stop
+    bpy.ops.volume_gi.bake()
+    assert np.allclose(raised, read_color(floor.data, 'VolumeGI')[:, 0], rtol=0, atol=1e-5)

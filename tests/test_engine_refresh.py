@@ -2,14 +2,20 @@
 traces a share of the stale receivers, keeps the others' last values, and catches up to
 exactly what a full bake gives."""
 
+import math
+
 import numpy as np
 
 from volume_gi_addon import BakeSettings, Engine, Light, SceneData, primitives
-from volume_gi_addon.refresh import Refresh
+from volume_gi_addon.refresh import MIN_SHARE, Refresh
 
 import reference as ref
 
-TINY_MS = 1e-6  # a budget no receiver fits in: one per bake
+TINY_MS = 1e-6  # a budget no receiver fits in: the least share per bake
+
+
+def least(count):
+    return math.ceil(MIN_SHARE * count)
 
 
 def test_refresh_traces_the_stale_share_and_the_never_traced_all():
@@ -24,6 +30,26 @@ def test_refresh_traces_the_stale_share_and_the_never_traced_all():
     rest = r.due('b')  # no budget: every stale one
     assert sorted(np.concatenate([share, rest])) == list(range(10))
     assert list(r.order) != list(range(10)), "taken in a scattered order, not by index"
+
+
+def test_a_drag_goes_round_every_receiver_and_a_tiny_budget_still_catches_up():
+    r = Refresh(1000)
+    r.store(r.due('start'), np.ones(1000), seconds=1.0)  # 1 ms each
+    traced = set()
+    for step in range(20):  # a new key every update, as while a light is dragged
+        share = r.due(('drag', step), budget_s=0.05)
+        assert len(share) == 50
+        r.store(share, np.zeros(50), seconds=0.05)
+        traced.update(share.tolist())
+    assert len(traced) == 1000, "the shares went round, not the first 50 twenty times"
+    r.due('stop')
+    for bakes in range(1, 1000):
+        share = r.due('stop', budget_s=1e-9)
+        assert len(share) == least(1000)
+        r.store(share, np.zeros(len(share)), seconds=1.0)
+        if not r.pending:
+            break
+    assert bakes == math.ceil(1000 / least(1000))
 
 
 def _scene(lights, box_at=0.0):
@@ -60,7 +86,7 @@ def test_traced_slices_refresh_a_share_after_a_light_moves_and_catch_up():
     full = Engine().bake(there, settings).colors
     budget = settings.replace(trace_budget_ms=TINY_MS)
     lagging = e.bake(there, budget)
-    assert lagging.info['pending'] == len(full) - 1, "one receiver traced, the rest wait"
+    assert lagging.info['pending'] == len(full) - least(len(full)), "the rest wait"
     # The unshadowed light follows at once (exact irradiance), the shadow lags.
     assert np.abs(lagging.colors - full).max() > 0.05
     lit = full[:, 0] > 0.05 * full.max()
@@ -98,8 +124,49 @@ def test_traced_sky_refreshes_a_share_after_an_object_moves_and_catches_up():
     full = Engine().bake(moved, settings).colors
     budget = settings.replace(trace_budget_ms=TINY_MS)
     lagging = e.bake(moved, budget)
-    assert lagging.info['pending'] == len(full) - 1
+    assert lagging.info['pending'] == len(full) - least(len(full))
     assert np.abs(lagging.colors - full).max() > 0.1, "the old shadow stays a while"
     caught, bakes = _catch_up(e, moved, budget, full)
     assert bakes > 100
     ref.compare('sky_traced_catch_up', caught, full, max_abs=1e-6)
+
+
+def _named(x, name, power=100.0):
+    light = _area(x)
+    return Light('AREA', light.matrix, light.color, power, size=light.size, shape=light.shape,
+                 name=name)
+
+
+def test_traced_slices_keep_each_lights_visibility_by_name():
+    settings = BakeSettings(method='SLICES', rays=8, light_regions=2)
+    budget = settings.replace(trace_budget_ms=TINY_MS)
+    e = Engine()
+    e.bake(_scene([_named(-0.8, 'A'), _named(0.8, 'B')]), settings)
+    alone = e.bake(_scene([_named(0.8, 'B')]), budget)  # A switched off: B moves up the list
+    assert alone.info['pending'] == 0, "B's visibility is B's, kept"
+    ref.compare('slices_traced_by_name', alone.colors,
+                Engine().bake(_scene([_named(0.8, 'B')]), settings).colors, max_abs=1e-5)
+
+
+def test_a_light_that_stops_lighting_leaves_nothing_pending():
+    budget = BakeSettings(method='SLICES', rays=8, light_regions=2, trace_budget_ms=TINY_MS)
+    e = Engine()
+    e.bake(_scene([_named(0.0, 'A')]), budget)
+    assert e.bake(_scene([_named(0.8, 'A')]), budget).info['pending'] > 0
+    dark = e.bake(_scene([_named(0.8, 'A', power=0.0)]), budget)
+    assert dark.info['pending'] == 0, "the preview would re-bake forever"
+
+
+def test_digests_tell_arrays_apart_and_remember_few():
+    from volume_gi_addon.engine import DIGESTS_KEPT, Digests
+    digest = Digests()
+    a = np.arange(30000, dtype=np.float32).reshape(-1, 3)
+    first = digest(a)
+    b = a.copy()
+    assert digest(b) == first, "equal arrays, one digest"
+    b[5000, 1] += 1.0  # off the compared sample: the full comparison tells it apart
+    assert digest(b) != first and digest(a) == first
+    assert digest(a.reshape(-1)) != first, "the shape counts"
+    for k in range(DIGESTS_KEPT + 2):
+        digest(a + k + 1)
+    assert len(digest._last) == DIGESTS_KEPT

@@ -25,33 +25,49 @@ from .result import silent
 from .settings import LIMITS
 
 TECHNIQUES = {'SKY': 'sky', 'SLICES': 'slices', 'VIEW_VOLUME': 'viewvol'}
-DIGESTS_KEPT = 8  # the last distinct array tuples whose digests are remembered
+DIGESTS_KEPT = 4  # the last distinct array tuples whose digests are remembered, at most
+DIGESTS_BYTES = 256 << 20  # and at most this many bytes of copies of them
+SAMPLE = 4099  # a remembered copy is compared with every SAMPLE-th element first
 
 
 class Digests:
-    """Digests of arrays, what the kept volumes are keyed by, remembered for the last
-    DIGESTS_KEPT distinct tuples of arrays: a live preview hands the same triangles and
-    receivers over and over, and comparing them with a kept copy takes a sixth of the time
-    of hashing them (3 MB: 1 against 6 ms)."""
+    """Digests of arrays, what the kept volumes are keyed by, remembered for the last few
+    distinct tuples of arrays: a live preview hands the same triangles and receivers over
+    and over, and comparing them with a kept copy takes a sixth of the time of hashing them
+    (3 MB: 1 against 6 ms). A tuple that changed is told apart by a sample of its elements
+    first, so a miss costs little more than the hash."""
 
     def __init__(self):
         self._last = []  # (copies of the arrays, digest), the newest last
 
+    @staticmethod
+    def _same(arrays, copies):
+        return len(copies) == len(arrays) and all(
+            a.dtype == c.dtype and a.shape == c.shape and
+            np.array_equal(a.reshape(-1)[::SAMPLE], c.reshape(-1)[::SAMPLE])
+            for a, c in zip(arrays, copies)) and all(
+                np.array_equal(a, c) for a, c in zip(arrays, copies))
+
     def __call__(self, *arrays):
-        """The blake2b hex digest of ``arrays`` (contiguous numpy arrays) together."""
-        for index, (copies, digest) in enumerate(self._last):
-            if len(copies) == len(arrays) and all(
-                    a.dtype == c.dtype and a.shape == c.shape and np.array_equal(a, c)
-                    for a, c in zip(arrays, copies)):
+        """The blake2b hex digest of ``arrays`` (numpy arrays) together."""
+        for index in reversed(range(len(self._last))):
+            copies, digest = self._last[index]
+            if self._same(arrays, copies):
                 self._last.append(self._last.pop(index))
                 return digest
         digest = hashlib.blake2b(digest_size=16)
         for a in arrays:
             digest.update(np.ascontiguousarray(a).tobytes())
             digest.update(repr((a.dtype.str, a.shape)).encode())
-        self._last = self._last[-(DIGESTS_KEPT - 1):] + [(tuple(a.copy() for a in arrays),
-                                                            digest.hexdigest())]
+        self._last.append((tuple(np.array(a) for a in arrays), digest.hexdigest()))
+        while len(self._last) > DIGESTS_KEPT or (
+                len(self._last) > 1 and
+                sum(c.nbytes for copies, _ in self._last for c in copies) > DIGESTS_BYTES):
+            self._last.pop(0)
         return digest.hexdigest()
+
+    def clear(self):
+        self._last.clear()
 
 
 class Engine:
@@ -160,6 +176,7 @@ class Engine:
         """Free every device buffer kept between bakes (volumes, slice stacks, the pool); the
         next bake starts from nothing. The context and programs stay."""
         self.memory.release()
+        self.digest.clear()
 
     def clear_cache(self, method):
         """Forget what ``method`` keeps: its next bake starts over."""

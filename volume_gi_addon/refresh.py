@@ -7,7 +7,12 @@ scene rather than one object at a time; a bake without a budget traces every sta
 and so equals a full bake.
 """
 
+import math
+
 import numpy as np
+
+MIN_SHARE = 1 / 256  # of the receivers a budgeted bake traces at least: it catches up in
+# at most 256 bakes however small the budget (a share's fixed cost counts against it)
 
 
 class Refresh:
@@ -20,6 +25,12 @@ class Refresh:
         self.fresh = np.zeros(count, bool)
         self.known = np.zeros(count, bool)  # traced once, for any key: a value to show
         self.order = np.random.default_rng(0).permutation(count)
+        self.position = np.empty(count, np.int64)  # of each receiver in ``order``
+        self.position[self.order] = np.arange(count)
+        # Where in ``order`` the next share starts, kept through a new key: while a light is
+        # dragged every update has a new key, and each share starts where the last one ended,
+        # so the updates go round every receiver rather than the first share over and over.
+        self.cursor = 0
         self.key = None
         self.seconds_each = None
 
@@ -28,16 +39,17 @@ class Refresh:
 
     def due(self, key, budget_s=0.0):
         """The receivers to trace now, for ``key``: every stale one, or with a budget (> 0)
-        every one never traced and, of the others, as many as took about ``budget_s``
-        seconds last time, at least one."""
+        every one never traced and, of the others from the cursor on, as many as took about
+        ``budget_s`` seconds last time, at least MIN_SHARE of them."""
         if key != self.key:
             self.fresh[:] = False
             self.key = key
-        stale = self.order[~self.fresh[self.order]]
+        order = np.roll(self.order, -self.cursor)
+        stale = order[~self.fresh[order]]
         if budget_s > 0 and self.seconds_each:
             known = self.known[stale]
-            share = stale[known][:max(1, int(budget_s / self.seconds_each))]
-            stale = np.concatenate([stale[~known], share])
+            count = max(int(budget_s / self.seconds_each), math.ceil(MIN_SHARE * len(order)))
+            stale = np.concatenate([stale[~known], stale[known][:count]])
         return stale
 
     def store(self, index, values, seconds):
@@ -47,6 +59,7 @@ class Refresh:
         self.values[index] = np.asarray(values, np.float32).reshape(len(index), -1)
         self.fresh[index] = self.known[index] = True
         self.seconds_each = max(seconds, 1e-9) / len(index)
+        self.cursor = int(self.position[index[-1]] + 1) % len(self.order)
 
     @property
     def pending(self):

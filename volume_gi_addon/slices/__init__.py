@@ -136,7 +136,7 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     phase = kept.state.get('phase', 0) % stride
     result = BakeResult(None, {stage: 0.0 for stage in ('slices_reach', 'slices_geometry',
                                                         'slices_propagate', 'slices_shade')})
-    result.info['outline'] = np.zeros((0, 2, 3), np.float32)
+    result.info.update(outline=np.zeros((0, 2, 3), np.float32), traced_lights=[])
     points = np.asarray(scene.receiver_points, np.float64).reshape(-1, 3)
     normals = np.asarray(scene.receiver_normals, np.float64).reshape(-1, 3)
     triangles = np.asarray(scene.triangles, np.float64).reshape(-1, 3, 3)
@@ -160,6 +160,7 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
         result.warnings.append(f"{len(others)} {'/'.join(kinds)} light(s) ignored: irradiance "
                                "slices only handle area lights")
     program = engine.program('slices', DEFINES)
+    each = settings.replace(trace_budget_ms=settings.trace_budget_ms / areas)  # shared
     reached = functools.partial(_reach, engine.queue, engine.program('sdf'), space)
     done = 0
     for index, light in enumerate(lights):
@@ -168,12 +169,12 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
                      f"Light {done + 1} of {areas}: {_light_name(light, index)}")
             done += 1
             _bake_light(engine.queue, program, engine.memory.pool, kept, index, light,
-                        triangles, points, normals, reached, hierarchy, touch, settings, phase,
+                        triangles, points, normals, reached, hierarchy, touch, each, phase,
                         stride, tuning, seen_from, result)
     kept.state['phase'] = phase + 1
     traces = kept.state.get('traced', {})
-    for index in set(traces) - {i for i, light in enumerate(lights) if light.kind == 'AREA'}:
-        del traces[index]
+    for name in set(traces) - set(result.info.pop('traced_lights')):
+        del traces[name]  # a light gone, or one that traced nothing this time
     result.info.update(slice_phase=phase, slice_stride=stride,
                        pending=sum(trace.pending for trace in traces.values()))
     return result
@@ -273,16 +274,18 @@ def region_shares(queue, program, frame, points, normals, regions):
 
 
 def _traced_visibility(queue, program, kept, index, light, frame, points, normals, lit,
-                       hierarchy, touch, settings, seen_from):
+                       hierarchy, touch, settings, seen_from, traced_lights):
     """(N,) float32 visibility of area light ``index`` at the receivers, the traced model's:
-    kept in ``kept.state['traced']`` for the light's place and shape and the scene it was
-    traced in (``seen_from``: the triangles' and the receivers' digests) with the light
-    points' settings, and with a trace budget only a share of the stale receivers traced
-    again (refresh.Refresh), the others keeping theirs. Receivers not ``lit`` get 0."""
+    kept in ``kept.state['traced']`` under the light's name (its place in the list without
+    one) for its place and shape and the scene it was traced in (``seen_from``: the
+    triangles' and the receivers' digests) with the light points' settings, and with a trace
+    budget only a share of the stale receivers traced again (refresh.Refresh), the others
+    keeping theirs. Receivers not ``lit`` get 0; the name goes to ``traced_lights``."""
     traces = kept.state.setdefault('traced', {})
-    trace = traces.get(index)
+    name = light.name or index
+    trace = traces.get(name)
     if trace is None or not trace.matches(len(points), 1):
-        trace = traces[index] = Refresh(len(points))
+        trace = traces[name] = Refresh(len(points))
     t0 = time.perf_counter()
     due = trace.due((seen_from, np.asarray(light.matrix, np.float64).tobytes(),
                      tuple(light.size), light.shape, settings.rays, settings.light_regions,
@@ -298,6 +301,7 @@ def _traced_visibility(queue, program, kept, index, light, frame, points, normal
                                              (points[traced], normals[traced]), hierarchy,
                                              touch, None, shares)
     trace.store(due, values, time.perf_counter() - t0)
+    traced_lights.append(name)
     return trace.values[:, 0]
 
 
@@ -331,7 +335,8 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
         return
     if settings.slices_model == 'TRACED':
         seen = _traced_visibility(queue, program, kept, index, light, frame, points, normals,
-                                  lit, hierarchy, touch, settings, seen_from)
+                                  lit, hierarchy, touch, settings, seen_from,
+                                  result.info['traced_lights'])
         shaded = irradiance[lit].astype(np.float32) * seen[lit]
         result.colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
         timings['slices_shade'] += time.perf_counter() - t1
