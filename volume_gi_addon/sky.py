@@ -169,8 +169,7 @@ def _sun_shadows(engine, kept, scene, receivers, suns, timings):
 
 def _seen(engine, kept, scene, settings, receivers, result):
     """What each receiver sees, kept in ``kept.state['seen']`` (a refresh.Refresh) for the
-    volume (triangles and grid: ``kept.key``), the receivers (their digest ``receivers``)
-    and the model: per receiver whether it is covered (1 or 0), the direction into its own
+    triangles, the grid, the receivers (their digest ``receivers``) and the model: per receiver whether it is covered (1 or 0), the direction into its own
     faces (covered()), then with the traced model its rays' visibilities, one per cone (the
     ray from TRACE_OFFSET voxels off its surface and into those faces). Kept through a new
     volume, so that with a trace budget only a share of the stale receivers is traced again
@@ -181,7 +180,10 @@ def _seen(engine, kept, scene, settings, receivers, result):
     if seen is None or not seen.matches(n, width):
         seen = kept.state['seen'] = Refresh(n, width)
     t0 = time.perf_counter()
-    due = seen.due((kept.key, receivers), settings.trace_budget_ms / 1e3)
+    # What it is traced in: the triangles and the grid (the albedo that colours a bleeding
+    # pyramid shapes none of it), and the receivers.
+    due = seen.due((engine.digest(scene.triangles), kept.items['pyramid'].grid, receivers),
+                   settings.trace_budget_ms / 1e3)
     if not len(due):
         return seen
     h = kept.items['pyramid'].grid.h
