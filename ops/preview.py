@@ -157,10 +157,11 @@ def on_frame_change(scene, depsgraph):
 
 
 @bpy.app.handlers.persistent
-def on_undo(scene, *args):
+def on_undo(*args):
     """Undo and redo swap data-blocks: what was read from the meshes may be gone."""
     _state['cache'].clear()
-    if is_running(scene) and not _state['busy']:
+    scene = bpy.context.scene
+    if scene is not None and is_running(scene) and not _state['busy']:
         _changed(scene, bpy.context.evaluated_depsgraph_get())
 
 

@@ -246,3 +246,20 @@ def test_a_new_frame_rebakes_with_the_animated_mesh(preview, volume_gi):
     bpy.ops.volume_gi.preview()  # stop
     bpy.ops.volume_gi.bake()
     assert np.allclose(raised, read_color(floor.data, 'VolumeGI')[:, 0], rtol=0, atol=1e-5)
+
+
+def test_undo_forgets_the_meshes_read_and_rebakes(preview, volume_gi, monkeypatch):
+    # Undo and redo swap data-blocks; Blender runs the handler (here by hand: background
+    # mode has no undo stack), which reads every mesh again and bakes.
+    bpy = preview
+    box_under_area_light(bpy)
+    bpy.context.scene.volume_gi.method = 'SLICES'
+    bpy.ops.volume_gi.preview()
+    capture = volume_gi.ops.capture
+    reads = []
+    real = capture._read_local
+    monkeypatch.setattr(capture, '_read_local', lambda *a: (reads.append(a[0].name), real(*a))[1])
+    bpy.context.view_layer.update()
+    assert reads == [], "nothing changed, nothing read"
+    volume_gi.ops.preview.on_undo()
+    assert sorted(reads) == ['Box', 'Floor']
