@@ -512,3 +512,18 @@ def test_a_sun_change_retraces_only_its_shadow_and_other_lights_are_reported():
     with_lamp = bake_with(noon, Light('POINT', np.eye(4), (1.0, 1.0, 1.0), 10.0))
     assert any(w.startswith('1 point light(s) ignored') for w in with_lamp.warnings)
     ref.compare('lamp_ignored', with_lamp.colors, first.colors, max_abs=0.0)
+
+
+def test_the_traced_model_builds_level_0_alone_and_the_talks_gets_every_level():
+    tris = box_on_floor()
+    pts, nrm = face_points(tris)
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, nrm)
+    e = Engine()
+    e.bake(scene, BakeSettings(resolution=40))
+    grid = e.memory.kept('SKY').items['pyramid'].grid
+    assert len(e.memory.kept('SKY').items['pyramid'].levels) == 1, "the rays read level 0"
+    talk = BakeSettings(resolution=40, sky_model='CONES')
+    after = e.bake(scene, talk)
+    assert not after.info['cached'], "the blurred levels are built for the talk's cones"
+    assert len(e.memory.kept('SKY').items['pyramid'].levels) == len(sdf.pyramid_levels(grid.dims))
+    assert np.array_equal(after.colors, Engine().bake(scene, talk).colors)

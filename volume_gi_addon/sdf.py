@@ -170,12 +170,14 @@ def pyramid_levels(dims):
     return np.array(levels, np.int32)
 
 
-def build_pyramid(queue, program, tris, albedo, grid, bleed=0.0, timings=None):
+def build_pyramid(queue, program, tris, albedo, grid, bleed=0.0, timings=None, coarse=True):
     """Voxelise ``tris`` into ``grid`` and build the blurred SDF pyramid on the device.
 
     tris: (T, 3, 3) float32 world corners; albedo: (T, 3) float32 in [0, 1]; bleed: metres
     of SDF taken off per unit albedo in each colour channel (0: no colour bleeding).
-    ``timings`` (a dict) receives 'voxelise', 'sdf' and 'pyramid' seconds.
+    ``coarse``: build the blurred levels (the talk's cones read them); else level 0 alone,
+    all the traced sky reads. ``timings`` (a dict) receives 'voxelise', 'sdf' and 'pyramid'
+    seconds.
     """
     timings = {} if timings is None else timings
     ctx = queue.context
@@ -187,7 +189,7 @@ def build_pyramid(queue, program, tris, albedo, grid, bleed=0.0, timings=None):
 
     sweep_closest(queue, program, seed, seed_tri, grid)
     label = flood_outside(queue, program, seed, grid)
-    levels = pyramid_levels(grid.dims)
+    levels = pyramid_levels(grid.dims)[:None if coarse else 1]
     total = int(levels[-1, 3] + levels[-1, :3].prod())
     pyramid = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 16 * total)
     albedo_buf = upload(ctx, albedo.astype(np.float32))

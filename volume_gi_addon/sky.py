@@ -58,9 +58,10 @@ def _volume_key(engine, scene, grid, bleed):
 
 
 def bake(scene, settings, engine, progress=silent):
-    """Sky light of ``scene``'s world at its receivers. The pyramid and the BVH (the rays',
-    the covered test's and the suns') are kept in ``engine.memory.kept('SKY')`` and reused
-    while the triangles, grid and bleeding match, so changing only the cones or the talk's
+    """Sky light of ``scene``'s world at its receivers. The pyramid (its blurred levels only
+    where the talk's model reads them) and the BVH (the rays', the covered test's and the
+    suns') are kept in ``engine.memory.kept('SKY')`` and reused while the triangles, grid
+    and bleeding match, so changing only the cones or the talk's
     knobs re-traces without voxelising (steps, d0 and the normal offset set the grid's
     margin); with them the covered receivers and the last trace are kept, so a new world
     colour, or a knob the model does not read (the talk's in the traced model), re-bakes
@@ -72,11 +73,14 @@ def bake(scene, settings, engine, progress=silent):
     progress(0.05, 'Fitting the volume')
     grid = fit(scene, settings)
     bleed = settings.bleed_strength * grid.h if settings.bleeding else 0.0
+    talk_reads = settings.sky_model == 'CONES' or bool(bleed)  # and so the blurred levels
     key = _volume_key(engine, scene, grid, bleed)
     kept = engine.memory.kept('SKY')
     result.timings['prepare'] = time.perf_counter() - t0
-    result.info.update(dims=grid.dims, voxel_size=grid.h, cached=key == kept.key)
-    if key != kept.key:
+    reuse = key == kept.key and (not talk_reads or len(kept.items['pyramid'].levels) ==
+                                 len(sdf.pyramid_levels(grid.dims)))
+    result.info.update(dims=grid.dims, voxel_size=grid.h, cached=reuse)
+    if not reuse:
         progress(0.15, f"Voxelising {len(scene.triangles)} triangles into "
                        f"{'x'.join(map(str, grid.dims))}")
         seen = kept.state.get('seen')  # the receivers' last rays stay, for a partial refresh
@@ -85,7 +89,7 @@ def bake(scene, settings, engine, progress=silent):
             kept.state['seen'] = seen
         kept.items['pyramid'] = sdf.build_pyramid(engine.queue, engine.program('sdf'),
                                                   scene.triangles, scene.triangle_albedo, grid,
-                                                  bleed, result.timings)
+                                                  bleed, result.timings, coarse=talk_reads)
         t1 = time.perf_counter()
         kept.items['bvh'] = bvh.build(engine.queue, engine.program('bvh'), scene.triangles)
         result.timings['bvh'] = time.perf_counter() - t1
@@ -96,7 +100,6 @@ def bake(scene, settings, engine, progress=silent):
     hidden, rays = seen.values[:, 0] > 0.5, ConeTrace(seen.values[:, 4:])
     result.info['pending'] = seen.pending
     t1 = time.perf_counter()
-    talk_reads = settings.sky_model == 'CONES' or bool(bleed)
     talk_key = (receivers, settings.k, settings.d0, settings.steps, settings.sky_skew,
                 settings.cones, settings.cone_angle, settings.normal_offset)
     if talk_reads and kept.state.get('talk', (None,))[0] != talk_key:  # a new world: kept
