@@ -7,8 +7,9 @@ has no timers, but does run depsgraph handlers; Live preview). The depsgraph han
 what changed; in background mode it bakes at once, in the UI a timer bakes what waits, so
 that a drag's burst of updates bakes once, and keeps baking while the last bake's trace
 budget left receivers to catch up on. The timer also compares the settings and the
-lights' Use toggles, which the depsgraph does not report (a script calls ``poll()``). The timer also follows, with the View Volume method,
-the 3D Viewport's view, which the volume follows instead of the scene camera. Captures go
+lights' Use toggles, which the depsgraph does not report (a script calls ``poll()``), and
+with the View Volume method follows the 3D Viewport's view, which the volume then uses
+instead of the scene camera. Captures go
 through a MeshCache, so that only edited meshes are read again. Whether the preview runs is
 state of this Blender process, never saved in a .blend: loading a file stops it.
 """

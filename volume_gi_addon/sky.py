@@ -24,7 +24,7 @@ MAX_TINT = 4.0  # TRACED with bleeding: the talk's tint, bled over plain visibil
 TOUCH, COVER_REACH = 1e-3, 0.25
 VOXELISE_BYTES = 60  # device bytes per triangle while voxelising
 RECEIVER_BYTES = 48  # point, normal and output float4s of the trace
-CONE_BYTES = 4  # the traced model's kept visibility, per receiver and cone
+CONE_BYTES = 4  # the traced model's visibility on the device, per receiver and cone
 ENV_ROWS, ENV_COLUMNS = 16, 32  # the world map the traced model reads, averaged per cone
 # A sun whose disc is wider than SUN_SOFT (radians) casts SUN_RAYS rays over it; others one.
 SUN_SOFT, SUN_RAYS = math.radians(1.0), 16
@@ -61,9 +61,8 @@ def bake(scene, settings, engine, progress=silent):
     """Sky light of ``scene``'s world at its receivers. The pyramid (its blurred levels only
     where the talk's model reads them) and the BVH (the rays', the covered test's and the
     suns') are kept in ``engine.memory.kept('SKY')`` and reused while the triangles, grid
-    and bleeding match, so changing only the cones or the talk's
-    knobs re-traces without voxelising (steps, d0 and the normal offset set the grid's
-    margin); with them the covered receivers and the last trace are kept, so a new world
+    and bleeding match, so changing only the cones or the talk's knobs re-traces without
+    voxelising (steps, d0 and the normal offset set the grid's margin); with them the covered receivers and the last trace are kept, so a new world
     colour, or a knob the model does not read (the talk's in the traced model), re-bakes
     without tracing. The traced model's rays are kept through a new volume too: with
     ``trace_budget_ms`` a bake traces only that long's share of the stale receivers again
@@ -172,10 +171,11 @@ def _sun_shadows(engine, kept, scene, receivers, suns, timings):
 
 def _seen(engine, kept, scene, settings, receivers, result):
     """What each receiver sees, kept in ``kept.state['seen']`` (a refresh.Refresh) for the
-    triangles, the grid, the receivers (their digest ``receivers``) and the model: per receiver whether it is covered (1 or 0), the direction into its own
-    faces (covered()), then with the traced model its rays' visibilities, one per cone (the
-    ray from TRACE_OFFSET voxels off its surface and into those faces). Kept through a new
-    volume, so that with a trace budget only a share of the stale receivers is traced again
+    triangles, the grid, the receivers (their digest ``receivers``) and the model: per
+    receiver whether it is covered (1 or 0), the direction into its own faces (covered()),
+    then with the traced model its rays' visibilities, one per cone (the ray from
+    TRACE_OFFSET voxels off its surface and into those faces). Kept through a new volume, so
+    that with a trace budget only a share of the stale receivers is traced again
     ('covered' and 'trace' in the timings when any was)."""
     n, cones = len(scene.receiver_points), settings.cones
     width = 4 + (cones if settings.sky_model == 'TRACED' else 0)
@@ -215,9 +215,9 @@ def covered(queue, program, pyramid, hierarchy, points, normals, reach, touch):
     faces, times how one-sided they lie). Kernel 'covered'."""
     grid = pyramid.grid
     out = per_receiver(queue, program.covered, points, normals, pyramid.buffer,
-                        pyramid.levels_buffer, hierarchy.nodes, hierarchy.frames,
-                        np.float32(reach), np.float32(touch), float4(*grid.origin, grid.h),
-                        float4(*grid.upper))
+                       pyramid.levels_buffer, hierarchy.nodes, hierarchy.frames,
+                       np.float32(reach), np.float32(touch), float4(*grid.origin, grid.h),
+                       float4(*grid.upper))
     spread = out[:, 3:]
     return out[:, 3] < 0, np.where(spread > 0, out[:, :3] / np.maximum(spread, 1e-30), 0.0)
 
@@ -232,13 +232,13 @@ def sky_visibility(queue, program, pyramid, points, normals, settings):
     """
     grid = pyramid.grid
     return per_receiver(queue, program.sky_trace, points, normals, pyramid.buffer,
-                         pyramid.levels_buffer, np.int32(len(pyramid.levels)),
-                         float4(*grid.origin, grid.h),
-                         float4(*grid.upper), np.float32(settings.k), np.float32(settings.d0),
-                         np.int32(settings.steps), np.float32(settings.sky_skew),
-                         np.int32(settings.cones),
-                         np.float32(math.cos(math.radians(settings.cone_angle))),
-                         np.float32(settings.normal_offset))
+                        pyramid.levels_buffer, np.int32(len(pyramid.levels)),
+                        float4(*grid.origin, grid.h),
+                        float4(*grid.upper), np.float32(settings.k), np.float32(settings.d0),
+                        np.int32(settings.steps), np.float32(settings.sky_skew),
+                        np.int32(settings.cones),
+                        np.float32(math.cos(math.radians(settings.cone_angle))),
+                        np.float32(settings.normal_offset))
 
 
 def cone_cos_half(cones):
@@ -269,16 +269,9 @@ def trace_cones(queue, program, hierarchy, points, normals, cones, touch):
     """``cones`` rays per receiver, from ``points`` about ``normals`` ((N, 3) float32), each
     blocked by any triangle of ``hierarchy`` (a bvh.Hierarchy) it meets beyond ``touch``
     metres (kernel 'sky_traced'): a ConeTrace."""
-    n = len(points)
-    visibility = cl.Buffer(queue.context, cl.mem_flags.WRITE_ONLY, 4 * max(n * cones, 1))
-    try:
-        per_receiver(queue, program.sky_traced, points, normals, hierarchy.nodes,
-                      hierarchy.frames, np.int32(cones), np.float32(touch), visibility)
-        out = np.empty((n, cones), np.float32)
-        cl.enqueue_copy(queue, out, visibility)
-    finally:
-        visibility.release()
-    return ConeTrace(out)
+    return ConeTrace(per_receiver(queue, program.sky_traced, points, normals, hierarchy.nodes,
+                                  hierarchy.frames, np.int32(cones), np.float32(touch),
+                                  channels=cones))
 
 
 def weigh(queue, program, trace, normals, env):
@@ -295,7 +288,7 @@ def weigh(queue, program, trace, normals, env):
     env4[..., :3] = env
     bufs = [upload(ctx, xyz0(normals)), upload(ctx, env4),
             cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1)),
-            upload(ctx, np.ascontiguousarray(trace.visibility, np.float32))]
+            upload(ctx, trace.visibility)]
     try:
         program.sky_weigh(queue, padded(n), (LOCAL_SIZE,), bufs[0], np.int32(n),
                           bufs[3], bufs[1], int4(env.shape[1], env.shape[0]),

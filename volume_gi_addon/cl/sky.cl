@@ -210,24 +210,21 @@ inline float3 cone_direction(float3 N, float3 T, float3 B, int c, int cones)
 /* Sky visibility along rays (docs/design.md, Traced sky): from each receiver's start point,
  * `cones` rays, one along the axis of each cone of the spiral above, each blocked by any
  * triangle it meets (the BVH `nodes` over `frames`, cl/bvh.h) beyond `touch` metres, to the
- * scene's end. cone_vis[r * cones + c]: ray c's visibility, 0 or 1; out[r].x: their mean. */
+ * scene's end. cone_vis[r * cones + c]: ray c's visibility, 0 or 1. */
 __kernel void sky_traced(__global const float4 *points, __global const float4 *normals, int n,
                          __global const float4 *nodes, __global const float4 *frames, int cones,
-                         float touch, __global float *cone_vis, __global float4 *out)
+                         float touch, __global float *cone_vis)
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
     float3 P = points[gid].xyz, N = normals[gid].xyz;
     float3 T, B;
     frame_of(N, &T, &B);
-    int seen = 0;
     for (int c = 0; c < cones; ++c) {
         bool open = !bvh_ray_blocked(P, cone_direction(N, T, B, c, cones), touch, FAR_AWAY,
                                      nodes, frames);
         cone_vis[gid * cones + c] = open ? 1.0f : 0.0f;
-        seen += open;
     }
-    out[gid] = (float4)((float)seen / (float)cones, 0.0f, 0.0f, 0.0f);
 }
 
 /* The world's radiance toward unit d from an equirectangular map (Blender's: u = 1/2 -

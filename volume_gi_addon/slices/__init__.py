@@ -139,7 +139,6 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     result.info.update(outline=np.zeros((0, 2, 3), np.float32), traced_lights=[])
     points = np.asarray(scene.receiver_points, np.float64).reshape(-1, 3)
     normals = np.asarray(scene.receiver_normals, np.float64).reshape(-1, 3)
-    triangles = np.asarray(scene.triangles, np.float64).reshape(-1, 3, 3)
     t0 = time.perf_counter()
     # What the triangles make is kept while they stay the same: one digest keys it all.
     digest = engine.digest(scene.triangles)
@@ -169,7 +168,7 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
                      f"Light {done + 1} of {areas}: {_light_name(light, index)}")
             done += 1
             _bake_light(engine.queue, program, engine.memory.pool, kept, index, light,
-                        triangles, points, normals, reached, hierarchy, touch, each, phase,
+                        scene.triangles, points, normals, reached, hierarchy, touch, each, phase,
                         stride, tuning, seen_from, result)
     kept.state['phase'] = phase + 1
     traces = kept.state.get('traced', {})
@@ -219,8 +218,7 @@ def _diagonal(triangles):
     """The length of the triangles' bounding box's diagonal (1 without triangles)."""
     if not len(triangles):
         return 1.0
-    corners = triangles.reshape(-1, 3)
-    lo, hi = bounds(corners)
+    lo, hi = bounds(triangles)
     return float(np.linalg.norm(hi - lo)) or 1.0
 
 
