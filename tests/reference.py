@@ -226,11 +226,19 @@ def ray_hits(origin, d, tris, touch, reach=np.inf):
     return bool(np.any(inside & (s > touch) & (s < reach) & ~corner))
 
 
-def sky_traced(tris, points, normals, cones, touch):
-    """The sky_traced kernel in numpy: (N, cones), 1 where the ray from each point along
-    its cone's axis meets no triangle."""
-    return np.array([[0.0 if ray_hits(p, d, tris, touch) else 1.0
-                      for d in cone_directions(n, cones)] for p, n in zip(points, normals)])
+def sky_traced(tris, points, normals, sides, offset, cones, touch):
+    """The sky_traced kernel in numpy: (N, cones), 1 where ray c along its cone's axis,
+    from ``offset`` off each point along its normal and into its side c mod m (``sides``:
+    per point an (m, 3) array, as covered() gives them), meets no triangle."""
+    return np.array([[0.0 if ray_hits(ray_start(p, n, own, c, offset, offset), d, tris, touch) else 1.0
+                      for c, d in enumerate(cone_directions(n, cones))]
+                     for p, n, own in zip(points, normals, sides)])
+
+
+def ray_start(p, n, sides, j, lift, into):
+    """The kernels' ray_start: ray j from ``p`` starts ``lift`` along ``n`` and ``into``
+    side j mod m of ``sides`` ((m, 3))."""
+    return p + lift * n + (into * sides[j % len(sides)] if len(sides) else 0.0)
 
 
 def bvh_splits(keys):
@@ -296,20 +304,25 @@ def sky_weigh(normals, visibility, env):
     return out
 
 
-def covered(points, normals, tris, reach, touch, level0, grid, facing=-0.5, bary_eps=1e-5):
+SIDE_TURN = 0.1234  # cl/sky.cl's
+
+
+def covered(points, normals, tris, reach, touch, level0, grid, sides=8, facing=-0.5,
+            bary_eps=1e-5):
     """The covered kernel in numpy, every receiver against every triangle (Moller-Trumbore):
-    (covered (N,) bool, inward (N, 3)). Covered where the segment P .. P + reach N meets a
-    triangle beyond ``touch``, or touches one along its surface (|N . n| > -``facing``) not
-    its own with the SDF ``level0`` inside, from a voxel into P's own faces (those it is a
-    corner of that face its way), a voxel along N or -N for one facing it, else ``reach``
-    along N; inward = the sum of those faces' centroids - P, along its
-    tangent plane, over the sum of their lengths."""
+    (covered (N,) bool, sides: per receiver an (m, 3) array). Covered where the segment
+    P .. P + reach N meets a triangle beyond ``touch``, or touches one along its surface
+    (|N . n| > -``facing``) not its own with the SDF ``level0`` inside, from a voxel into
+    P's own faces (those it is a corner of that face its way), a voxel along N or -N for one
+    facing it, else ``reach`` along N. Its sides: the own faces' centroids - P along its
+    tangent plane, summed in ``sides`` equal turns about N, each non-empty one's unit
+    direction in turn order."""
     p, d = np.asarray(points, np.float64), np.asarray(normals, np.float64)
     t = np.asarray(tris, np.float64)
     n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
     n /= np.linalg.norm(n, axis=1)[:, None]
     centroid = t.mean(axis=1)
-    hidden, inward = np.zeros(len(p), bool), np.zeros((len(p), 3))
+    hidden, found = np.zeros(len(p), bool), []
     for i in range(len(p)):
         dn = n @ d[i]
         s, inside = line_hits(p[i], d[i], t, bary_eps)
@@ -320,15 +333,21 @@ def covered(points, normals, tris, reach, touch, level0, grid, facing=-0.5, bary
         to = centroid[own] - p[i]
         to -= np.outer(to @ d[i], d[i])
         spread = np.linalg.norm(to, axis=1).sum()
-        inward[i] = to.sum(axis=0) / spread if spread > 0 else 0.0
+        inward = to.sum(axis=0) / spread if spread > 0 else np.zeros(3)
+        t_axis, b_axis = cone_frame(d[i])
+        turn = np.arctan2(to @ b_axis, to @ t_axis) + np.pi + SIDE_TURN
+        bins = (turn * sides / (2 * np.pi)).astype(int) % sides
+        summed = np.array([to[bins == b].sum(axis=0) for b in range(sides) if (bins == b).any()])
+        found.append(summed / np.linalg.norm(summed, axis=1, keepdims=True) if len(summed)
+                     else np.zeros((0, 3)))
         hidden[i] = np.any(inside & (s > touch) & (s <= reach))
         facing_it, along = touching & (dn < facing), touching & ~own & (dn > -facing)
         if not hidden[i] and (facing_it.any() or along.any()):
-            q = p[i] + grid.h * inward[i]
+            q = p[i] + grid.h * inward
             near = (q + grid.h * np.array([d[i], -d[i]]) if facing_it.any()
                     else (q + reach * d[i])[None])
             hidden[i] = (sample_level(level0, grid, 0, near)[:, 3] > 0).any()
-    return hidden, inward
+    return hidden, found
 
 
 def slice_bilinear(plane, g):

@@ -84,11 +84,14 @@ def test_rays_agree_with_every_triangle():
                              rng.uniform([-2, -2, -0.5], [2, 2, 1.5], (n - n // 2, 3))])
     normals = rng.normal(size=(n, 3))
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    trace = sky.trace_cones(e.queue, e.program('sky'), hierarchy, starts.astype(np.float32),
-                            normals.astype(np.float32), 16, 1e-5)
+    no_sides = np.zeros((n, sky.FACES), np.float32)  # rays from the points themselves
+    trace = sky.trace_cones(e.queue, e.program('sky', sky.DEFINES), hierarchy,
+                            starts.astype(np.float32), normals.astype(np.float32), no_sides,
+                            0.0, 16, 1e-5)
     hierarchy.release()
     got = trace.visibility
-    expected = ref.sky_traced(tris, starts.astype(np.float32), normals, 16, 1e-5)
+    expected = ref.sky_traced(tris, starts.astype(np.float32), normals, [()] * n, 0.0, 16,
+                              1e-5)
     assert 0.2 < expected.mean() < 0.8  # blocked and free rays both
     assert (got == expected).all(), np.argwhere(got != expected)
 
@@ -104,16 +107,18 @@ def test_axis_aligned_rays_from_box_faces_agree_with_every_triangle():
     hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
     g = np.arange(-2, 2.01, 0.25)
     pts = np.array([[x, y, z] for x in g for y in g for z in (0.0, 0.5, 1.0, 1.5)], np.float32)
+    no_sides = clctx.upload(e.queue.context, np.zeros((len(pts), sky.FACES), np.float32))
     wrong, blocked = 0, 0
     for axis in np.vstack([np.eye(3), -np.eye(3)]).astype(np.float32):
-        normals = np.tile(axis, (len(pts), 1))
-        got = clctx.per_receiver(e.queue, e.program('sky').sun_shadow, pts, normals,
-                                hierarchy.nodes, hierarchy.frames, float4(*axis, 0.0),
-                                np.int32(1), np.float32(1e-5))[:, 0]
+        normals = np.tile(axis, (len(pts), 1))  # rays from the points themselves:
+        got = clctx.per_receiver(e.queue, e.program('sky', sky.DEFINES).sun_shadow, pts, normals,
+                                 no_sides, np.float32(0.0), hierarchy.nodes, hierarchy.frames,
+                                 float4(*axis, 0.0), np.int32(1), np.float32(1e-5))[:, 0]
         expected = np.array([0.0 if ref.ray_hits(p, axis.astype(np.float64), tris, 1e-5)
                              else 1.0 for p in pts.astype(np.float64)])
         wrong += int((got != expected).sum())
         blocked += int((expected == 0).sum())
     hierarchy.release()
+    no_sides.release()
     assert blocked > 1000  # (measured 582 of 6,936 rays wrong with unpadded boxes)
     assert wrong == 0

@@ -59,7 +59,7 @@ def test_trace_kernel_matches_numpy(cones, bleed, skew):
     nrm = nrm[pick] + rng.normal(0, 0.4, (300, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
     s = BakeSettings(cones=cones, bleeding=bleed, sky_skew=skew, steps=6, k=0.2)
-    got = sky.sky_visibility(e.queue, e.program('sky'), pyr, pts[pick].astype(np.float32),
+    got = sky.sky_visibility(e.queue, e.program('sky', sky.DEFINES), pyr, pts[pick].astype(np.float32),
                              nrm.astype(np.float32), s)
     expected = ref.sky_visibility(levels, grid, pts[pick], nrm, s)
     # float32 and -cl-fast-relaxed-math against float64 numpy: measured max 1e-6.
@@ -68,21 +68,26 @@ def test_trace_kernel_matches_numpy(cones, bleed, skew):
 
 
 def test_traced_kernel_matches_numpy():
-    """Per ray, against every triangle in numpy; then the weighing of a textured world."""
+    """Per ray, from its start into one of its receiver's sides, against every triangle in
+    numpy; then the weighing of a textured world."""
     tris = box_on_floor()
     e = ref.engine()
     rng = np.random.default_rng(5)
     pts, nrm = face_points(tris)
     pick = rng.choice(len(pts), 60)
-    nrm = nrm[pick] + rng.normal(0, 0.3, (60, 3))
+    pts = np.concatenate([pts[pick], tris[:8, 0]])  # and floor vertices, with sides
+    nrm = np.concatenate([nrm[pick] + rng.normal(0, 0.3, (60, 3)), np.tile([0, 0, 1.0], (8, 1))])
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    starts = (pts[pick] + 1e-3 * nrm).astype(np.float32)
+    _, pyr = pyramid_over(tris, 32)
+    faces = covered_by(tris, pts, nrm, pyr, 0.01, 1e-5)
     hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
-    trace = sky.trace_cones(e.queue, e.program('sky'), hierarchy, starts,
-                            nrm.astype(np.float32), 8, 1e-5)
+    trace = sky.trace_cones(e.queue, e.program('sky', sky.DEFINES), hierarchy,
+                            pts.astype(np.float32), nrm.astype(np.float32), faces, 1e-3, 8, 1e-5)
     hierarchy.release()
     got = trace.visibility
-    expected = ref.sky_traced(tris, starts, nrm, 8, 1e-5)
+    sides = sides_of(faces)
+    assert sum(len(own) > 0 for own in sides) >= 8
+    expected = ref.sky_traced(tris, pts, nrm, sides, 1e-3, 8, 1e-5)
     # Binary per ray; float32 against float64 could flip a ray grazing an edge: none did.
     ref.compare('sky_traced', got, expected, max_abs=0.0)
     ref.compare('sky_seen', trace.seen, expected.mean(axis=1), max_abs=1e-6)
@@ -90,7 +95,7 @@ def test_traced_kernel_matches_numpy():
     # The weighing against a world brighter toward +Z and +X, 5 x 7 texels (wrapping in u).
     rows, columns = np.meshgrid(np.arange(5), np.arange(7), indexing='ij')
     env = np.stack([1.0 + rows, 0.5 + 0.2 * columns, 0.3 + rows * columns / 10], axis=-1)
-    weighed = sky.weigh(e.queue, e.program('sky'), trace, nrm.astype(np.float32),
+    weighed = sky.weigh(e.queue, e.program('sky', sky.DEFINES), trace, nrm.astype(np.float32),
                         env.astype(np.float32))
     ref.compare('sky_weigh', weighed, ref.sky_weigh(nrm, expected, env), max_abs=1e-4)
 
@@ -194,45 +199,74 @@ def covering_scene(wound='outward'):
 
 
 def covered_by(tris, pts, nrm, pyr, reach, touch):
-    """sky.covered over a BVH of ``tris`` made for the call."""
+    """sky.covered's records over a BVH of ``tris`` made for the call."""
     e = ref.engine()
     hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
     try:
-        return sky.covered(e.queue, e.program('sky'), pyr, hierarchy, pts.astype(np.float32),
-                           nrm.astype(np.float32), reach, touch)
+        return sky.covered(e.queue, e.program('sky', sky.DEFINES), pyr, hierarchy,
+                           pts.astype(np.float32), nrm.astype(np.float32), reach, touch)
     finally:
         hierarchy.release()
+
+
+def sides_of(faces):
+    """covered()'s records as per receiver an (m, 3) array of its sides."""
+    sides = faces[:, 4:].reshape(len(faces), sky.SIDES, 4)[:, :, :3]
+    return [own[:int(m)] for own, m in zip(sides, faces[:, 1])]
 
 
 @pytest.mark.parametrize('wound', ['outward', 'inward'])
 def test_covered_kernel_matches_numpy(wound):
     tris, pts, nrm = covering_scene(wound)
+    fp, fn = face_points(tris)  # and the triangles' first corners, which have sides
+    pts, nrm = np.concatenate([pts, tris[::5, 0]]), np.concatenate([nrm, fn[::5]])
     e = ref.engine()
     grid, pyr = pyramid_over(tris, 64)
     reach, touch = 0.01, 1e-4
-    got, inward = covered_by(tris, pts, nrm, pyr, reach, touch)
-    expected, expected_inward = ref.covered(pts, nrm, tris, reach, touch,
-                                            pyr.level_array(e.queue, 0).astype(np.float64), grid)
+    faces = covered_by(tris, pts, nrm, pyr, reach, touch)
+    got = faces[:, 0] > 0.5
+    expected, expected_sides = ref.covered(pts, nrm, tris, reach, touch,
+                                           pyr.level_array(e.queue, 0).astype(np.float64), grid,
+                                           sky.SIDES)
     assert list(got[:9]) == [True, True, True, True, False, False, False, False, False]
-    assert expected[9:].sum() > 100 and (~expected[9:]).sum() > 100  # both kinds at random
+    assert expected[9:409].sum() > 100 and (~expected[9:409]).sum() > 100  # both kinds
     assert (got != expected).sum() == 0, np.flatnonzero(got != expected)
-    # The direction into a receiver's own faces (and how one-sided they lie): float32
-    # against float64, measured max 1e-7.
-    ref.compare('covered_inward', inward, expected_inward, max_abs=1e-5, mask=~expected)
+    # The sides (a covered receiver's stop at the covering face): the same count, and the
+    # directions float32 against float64, measured max 1e-7.
+    open_ = np.flatnonzero(~expected)
+    sides = sides_of(faces)
+    assert [len(sides[i]) for i in open_] == [len(expected_sides[i]) for i in open_]
+    assert sum(len(expected_sides[i]) for i in open_) > 50
+    for i in open_:
+        ref.compare('covered_sides', sides[i], expected_sides[i], max_abs=1e-5)
 
 
-def test_inward_points_from_an_edge_into_its_own_face():
-    """A corner of a floor where it meets a wall: its faces lie on one side of it."""
+def test_sides_point_from_an_edge_into_its_own_faces_and_both_ways_under_a_wall():
+    """A corner of a floor where it meets a wall: its faces, and so its sides, lie on one
+    side of it; the floor's middle has faces all round."""
     floor = primitives.plane((0, 0, 0), (2, 2), (2, 2))
     wall = primitives.plane((0, 0, 0), (2, 2), (2, 2))[:, :, [2, 1, 0]] + [-1.0, 0, 1.0]
     tris = np.concatenate([floor, wall])
-    e = ref.engine()
     _, pyr = pyramid_over(tris, 32)
     pts = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], np.float32)  # edge, middle
     nrm = np.array([[0, 0, 1.0], [0, 0, 1.0]], np.float32)
-    _, inward = covered_by(tris, pts, nrm, pyr, 0.01, 1e-4)
-    assert inward[0, 0] > 0.5 and abs(inward[0, 2]) < 1e-5
-    assert np.abs(inward[1]).max() < 1e-5  # faces all round it
+    edge, middle = sides_of(covered_by(tris, pts, nrm, pyr, 0.01, 1e-4))
+    assert len(edge) >= 2 and edge[:, 0].min() > 0.1 and np.abs(edge[:, 2]).max() < 1e-5
+    assert len(middle) >= 4 and middle[:, 0].min() < -0.5 and middle[:, 0].max() > 0.5
+
+
+def test_a_floor_vertex_a_thin_wall_stands_on_sees_the_sky_of_both_sides():
+    """A Cycles bake lights each corner of a vertex from inside its face: a floor vertex
+    under a zero-thickness wall has corners on both sides, each seeing half the sky past the
+    wall (0.5 cosine-weighted), where one ray start on the wall's line saw all of it."""
+    floor = primitives.plane((0, 0, 0), (8, 8), (8, 8))
+    wall = primitives.plane((0, 0, 0), (2, 8), (2, 8))[:, :, [2, 1, 0]] + [0.0, 0, 1.0]
+    tris = np.concatenate([floor, wall, wall[:, ::-1]])
+    pts = np.array([[0.0, 0.0, 0.0], [0.0, 2.0, 0.0], [3.0, 0.0, 0.0]])
+    nrm = np.tile([0.0, 0, 1], (3, 1))
+    c = bake(tris, pts, nrm, cones=64).colors[:, 0]
+    assert np.abs(c[:2] - 0.5).max() < 0.06, c  # at the foot (was 1.0)
+    assert 0.85 < c[2] < 0.97, c  # 3 m off the 2 m wall: its sky but the wall's 0.08
 
 
 def test_covered_finds_a_large_tilted_triangle_among_fine_ones():
@@ -248,9 +282,9 @@ def test_covered_finds_a_large_tilted_triangle_among_fine_ones():
     pts[:5, 2] = 0.5 * pts[:5, 0] + 0.75 * pts[:5, 1] + 5.0 - 0.02  # 2 cm under the roof
     nrm = np.tile([0.0, 0, 1], (40, 1))
     reach = 0.04
-    got, _ = covered_by(tris, pts, nrm, pyr, reach, 1e-4)
+    got = covered_by(tris, pts, nrm, pyr, reach, 1e-4)[:, 0] > 0.5
     expected, _ = ref.covered(pts, nrm, tris, reach, 1e-4,
-                              pyr.level_array(e.queue, 0).astype(np.float64), grid)
+                              pyr.level_array(e.queue, 0).astype(np.float64), grid, sky.SIDES)
     assert expected[:5].all() and not expected[5:].any()
     assert (got == expected).all(), np.flatnonzero(got != expected)
 

@@ -16,8 +16,11 @@ from .result import BakeResult, silent
 from .scene import equirect_directions, sun_irradiance
 
 SIZE_SETTING, SIZE_LABEL = 'resolution', 'Resolution'
-TRACE_OFFSET = 0.05  # TRACED: rays start this far (voxels) off the surface and, at a
-# sheet's edge or corner, into its own faces (where another surface meets it edge to edge)
+TRACE_OFFSET = 0.05  # TRACED: rays start this far (voxels) off the surface and as far into
+# one of its own faces (its sides, covered()); a sun's, only into the face
+SIDES = 8  # the directions into a receiver's own faces kept, one per eighth of a turn
+DEFINES = {'SIDES': SIDES}  # cl/sky.cl's
+FACES = 4 * (1 + SIDES)  # floats per receiver of covered()'s record: covered, sides, sides
 MAX_TINT = 4.0  # TRACED with bleeding: the talk's tint, bled over plain visibility, at most
 # A surface this many voxels from a ray's start touches it, and never blocks it (the rays,
 # the suns, covered()); one crossing a receiver's normal within COVER_REACH voxels covers it.
@@ -96,7 +99,7 @@ def bake(scene, settings, engine, progress=silent):
     progress(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
     receivers = engine.digest(scene.receiver_points, scene.receiver_normals)
     seen = _seen(engine, kept, scene, settings, receivers, result)
-    hidden, rays = seen.values[:, 0] > 0.5, ConeTrace(seen.values[:, 4:])
+    hidden, rays = seen.values[:, 0] > 0.5, ConeTrace(seen.values[:, FACES:])
     result.info['pending'] = seen.pending
     t1 = time.perf_counter()
     talk_key = (receivers, settings.k, settings.d0, settings.steps, settings.sky_skew,
@@ -104,7 +107,7 @@ def bake(scene, settings, engine, progress=silent):
     if talk_reads and kept.state.get('talk', (None,))[0] != talk_key:  # a new world: kept
         kept.state.pop('talk', None)  # first: a failed trace leaves nothing stale
         kept.state['talk'] = talk_key, sky_visibility(
-            engine.queue, engine.program('sky'), kept.items['pyramid'], scene.receiver_points,
+            engine.queue, engine.program('sky', DEFINES), kept.items['pyramid'], scene.receiver_points,
             scene.receiver_normals, settings)
         result.timings['trace'] = time.perf_counter() - t1
     talk = kept.state['talk'][1] if talk_reads else None
@@ -116,7 +119,7 @@ def bake(scene, settings, engine, progress=silent):
                                    "colour (the traced model follows it per direction)")
     else:
         env = world_env(scene, settings.cones)
-        weighed = weigh(engine.queue, engine.program('sky'), rays, scene.receiver_normals, env)
+        weighed = weigh(engine.queue, engine.program('sky', DEFINES), rays, scene.receiver_normals, env)
         colors = weighed[:, :3]
         if talk_reads:  # bleeding: the talk's tint, its bled visibility over its plain one,
             # with the tinted visibility at most 1
@@ -139,7 +142,8 @@ def bake(scene, settings, engine, progress=silent):
         result.warnings.append("The world is black (or there is none), so the sky light bakes "
                                "black: give the scene a World with a Background colour")
     if suns:
-        shadows = _sun_shadows(engine, kept, scene, receivers, suns, result.timings)
+        shadows = _sun_shadows(engine, kept, scene, receivers, seen.values[:, :FACES], suns,
+                               result.timings)
         for sun, shadow in zip(suns, shadows):
             colors = colors + sun_irradiance(scene.receiver_normals, [sun]) * shadow[:, None]
     colors[hidden] = 0.0  # neither sky nor sun reaches a covered receiver
@@ -147,23 +151,30 @@ def bake(scene, settings, engine, progress=silent):
     return result
 
 
-def _sun_shadows(engine, kept, scene, receivers, suns, timings):
+def _sun_shadows(engine, kept, scene, receivers, faces, suns, timings):
     """(N,) shadow of each sun at the receivers in [0, 1]: the share of rays toward its disc
-    no triangle blocks (docs/design.md, Suns). The last ones are kept with the pyramid,
-    keyed by the receivers and the suns' directions and discs, so a sun's colour or strength
-    re-bakes without tracing ('suns' in ``timings`` when it traced)."""
+    no triangle blocks, at least one from each of a receiver's sides (``faces``, covered()'s
+    records; docs/design.md, Suns). The last ones are kept with the pyramid, keyed by the
+    receivers and the suns' directions and discs, so a sun's colour or strength re-bakes
+    without tracing ('suns' in ``timings`` when it traced)."""
     key = (receivers, tuple((tuple(sun.toward.round(9)), sun.angle) for sun in suns))
     if kept.state.get('suns', (None,))[0] != key:
         t0 = time.perf_counter()
         hierarchy, h = kept.items['bvh'], kept.items['pyramid'].grid.h
         shadows = []
-        for sun in suns:
-            half = 0.5 * min(max(sun.angle, 0.0), math.radians(179))
-            rays = SUN_RAYS if sun.angle > SUN_SOFT else 1
-            shadows.append(per_receiver(
-                engine.queue, engine.program('sky').sun_shadow, scene.receiver_points,
-                scene.receiver_normals, hierarchy.nodes, hierarchy.frames,
-                float4(*sun.toward, math.tan(half)), np.int32(rays), np.float32(TOUCH * h))[:, 0])
+        faces_buf = upload(engine.queue.context, np.ascontiguousarray(faces, np.float32))
+        try:
+            for sun in suns:
+                half = 0.5 * min(max(sun.angle, 0.0), math.radians(179))
+                rays = SUN_RAYS if sun.angle > SUN_SOFT else 1
+                shadows.append(per_receiver(
+                    engine.queue, engine.program('sky', DEFINES).sun_shadow,
+                    scene.receiver_points, scene.receiver_normals, faces_buf,
+                    np.float32(TRACE_OFFSET * h), hierarchy.nodes, hierarchy.frames,
+                    float4(*sun.toward, math.tan(half)), np.int32(rays),
+                    np.float32(TOUCH * h))[:, 0])
+        finally:
+            faces_buf.release()
         kept.state['suns'] = key, shadows
         timings['suns'] = time.perf_counter() - t0
     return kept.state['suns'][1]
@@ -172,13 +183,13 @@ def _sun_shadows(engine, kept, scene, receivers, suns, timings):
 def _seen(engine, kept, scene, settings, receivers, result):
     """What each receiver sees, kept in ``kept.state['seen']`` (a refresh.Refresh) for the
     triangles, the grid, the receivers (their digest ``receivers``) and the model: per
-    receiver whether it is covered (1 or 0), the direction into its own faces (covered()),
-    then with the traced model its rays' visibilities, one per cone (the ray from
-    TRACE_OFFSET voxels off its surface and into those faces). Kept through a new volume, so
-    that with a trace budget only a share of the stale receivers is traced again
+    receiver its covered() record (whether it is covered, the directions into its own
+    faces), then with the traced model its rays' visibilities, one per cone (each ray from
+    TRACE_OFFSET voxels off its surface and into one of those faces). Kept through a new
+    volume, so that with a trace budget only a share of the stale receivers is traced again
     ('covered' and 'trace' in the timings when any was)."""
     n, cones = len(scene.receiver_points), settings.cones
-    width = 4 + (cones if settings.sky_model == 'TRACED' else 0)
+    width = FACES + (cones if settings.sky_model == 'TRACED' else 0)
     seen = kept.state.get('seen')
     if seen is None or not seen.matches(n, width):
         seen = kept.state['seen'] = Refresh(n, width)
@@ -191,16 +202,15 @@ def _seen(engine, kept, scene, settings, receivers, result):
         return seen
     h = kept.items['pyramid'].grid.h
     points, normals = scene.receiver_points[due], scene.receiver_normals[due]
-    hidden, inward = covered(engine.queue, engine.program('sky'), kept.items['pyramid'],
-                             kept.items['bvh'], points, normals, COVER_REACH * h, TOUCH * h)
-    values = [hidden[:, None].astype(np.float32), inward]
+    program = engine.program('sky', DEFINES)
+    faces = covered(engine.queue, program, kept.items['pyramid'], kept.items['bvh'], points,
+                    normals, COVER_REACH * h, TOUCH * h)
+    values = [faces]
     t1 = time.perf_counter()
     result.timings['covered'] = t1 - t0
-    if width > 4:
-        starts = points + np.float32(TRACE_OFFSET * h) * (normals + inward)
-        values.append(trace_cones(engine.queue, engine.program('sky'), kept.items['bvh'],
-                                  starts.astype(np.float32), normals, cones,
-                                  TOUCH * h).visibility)
+    if width > FACES:
+        values.append(trace_cones(engine.queue, program, kept.items['bvh'], points, normals,
+                                  faces, TRACE_OFFSET * h, cones, TOUCH * h).visibility)
         result.timings['trace'] = time.perf_counter() - t1
     seen.store(due, np.concatenate(values, axis=1), time.perf_counter() - t0)
     return seen
@@ -211,15 +221,14 @@ def covered(queue, program, pyramid, hierarchy, points, normals, reach, touch):
     the point ``reach`` metres along its normal, or pressed against it face to face within
     ``touch`` metres with a solid beside the point in ``pyramid`` (a box's base on a floor:
     the two surfaces' distances cannot tell them apart); ``hierarchy``: the triangles'
-    bvh.Hierarchy. Returns ((N,) bool covered, (N, 3) the direction into each receiver's own
-    faces, times how one-sided they lie). Kernel 'covered'."""
+    bvh.Hierarchy. Returns (N, FACES) float32 records (kernel 'covered'): column 0 is 1 where
+    covered, column 1 the count m of its sides, then SIDES float4s whose first m hold the
+    unit directions into its own faces (docs/design.md, Traced sky)."""
     grid = pyramid.grid
-    out = per_receiver(queue, program.covered, points, normals, pyramid.buffer,
-                       pyramid.levels_buffer, hierarchy.nodes, hierarchy.frames,
-                       np.float32(reach), np.float32(touch), float4(*grid.origin, grid.h),
-                       float4(*grid.upper))
-    spread = out[:, 3:]
-    return out[:, 3] < 0, np.where(spread > 0, out[:, :3] / np.maximum(spread, 1e-30), 0.0)
+    return per_receiver(queue, program.covered, points, normals, pyramid.buffer,
+                        pyramid.levels_buffer, hierarchy.nodes, hierarchy.frames,
+                        np.float32(reach), np.float32(touch), float4(*grid.origin, grid.h),
+                        float4(*grid.upper), channels=FACES)
 
 
 def sky_visibility(queue, program, pyramid, points, normals, settings):
@@ -265,13 +274,18 @@ class ConeTrace:
         return self.visibility.mean(axis=1, dtype=np.float32)
 
 
-def trace_cones(queue, program, hierarchy, points, normals, cones, touch):
-    """``cones`` rays per receiver, from ``points`` about ``normals`` ((N, 3) float32), each
-    blocked by any triangle of ``hierarchy`` (a bvh.Hierarchy) it meets beyond ``touch``
-    metres (kernel 'sky_traced'): a ConeTrace."""
-    return ConeTrace(per_receiver(queue, program.sky_traced, points, normals, hierarchy.nodes,
-                                  hierarchy.frames, np.int32(cones), np.float32(touch),
-                                  channels=cones))
+def trace_cones(queue, program, hierarchy, points, normals, faces, offset, cones, touch):
+    """``cones`` rays per receiver about ``normals`` ((N, 3) float32), each started
+    ``offset`` metres off its point and into one of its sides (``faces``, covered()'s
+    records) in turn and blocked by any triangle of ``hierarchy`` (a bvh.Hierarchy) it meets
+    beyond ``touch`` metres (kernel 'sky_traced'): a ConeTrace."""
+    faces_buf = upload(queue.context, np.ascontiguousarray(faces, np.float32))
+    try:
+        return ConeTrace(per_receiver(queue, program.sky_traced, points, normals, faces_buf,
+                                      np.float32(offset), hierarchy.nodes, hierarchy.frames,
+                                      np.int32(cones), np.float32(touch), channels=cones))
+    finally:
+        faces_buf.release()
 
 
 def weigh(queue, program, trace, normals, env):

@@ -110,12 +110,14 @@ inline uint receiver_hash(int r)
  * lies inside (a texel's) faces its way with its solid behind; a sheet's reversed twin
  * faces it with no solid on either side. The triangles read are the BVH's leaves whose
  * boxes overlap the segment's, grown by `touch` (`nodes`, `frames` in leaf order).
- * out[r].w = -1 when covered;
- * else out[r].xyz = the sum, over the faces P is a corner of that face its way (its own), of
- * their centroids - P along its tangent plane, and .w the sum of those vectors' lengths:
- * the ratio is 0 inside a surface and 1 where all its faces lie to one side (an edge or
- * corner of a sheet); a point inside a face (a texel) has none. */
+ * Per receiver, 1 + SIDES float4s: out[0] = (1 if covered else 0, m, 0, 0), then its m sides
+ * (docs/design.md, Traced sky): the unit directions, along its tangent plane, into its own
+ * faces, one per SIDES-th of the turn about N that holds any (the mean of their centroids'
+ * directions), zeros after them. A Cycles bake lights each face corner from a point inside
+ * that face; the rays start into the sides in turn (ray_start), so that a vertex a thin wall
+ * stands on sees from both of the wall's sides. */
 #define CONTACT_FACING -0.5f
+#define SIDE_TURN 0.1234f  /* the bins' first edge, radians off T: not along a grid's axes */
 __kernel void covered(__global const float4 *points, __global const float4 *normals, int n,
                       __global const float4 *pyramid, __global const int4 *levels,
                       __global const float4 *nodes, __global const float4 *frames, float reach,
@@ -126,9 +128,13 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
     float3 p = points[r].xyz, d = normals[r].xyz;
     float3 end = p + reach * d;
     float3 lo = fmin(p, end) - touch, hi = fmax(p, end) + touch;
+    float3 T, B;
+    frame_of(d, &T, &B);
     BvhWalk walk = {{0}, 1};
     int hit = 0;
-    float3 inward = (float3)(0.0f);
+    float3 inward = (float3)(0.0f), side[SIDES];
+    for (int i = 0; i < SIDES; ++i)
+        side[i] = (float3)(0.0f);
     float spread = 0.0f;
     int contact = 0, ahead = 0;
     for (int k; !hit && (k = bvh_next_overlap(&walk, lo, hi, nodes)) >= 0;) {
@@ -149,6 +155,8 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
             to -= dot(to, d) * d;  /* along its tangent plane */
             inward += to;
             spread += length(to);
+            float turn = atan2(dot(to, B), dot(to, T)) + M_PI_F + SIDE_TURN;
+            side[(int)(turn * ((float)SIDES / (2.0f * M_PI_F))) % SIDES] += to;
         } else if (touching && dn < CONTACT_FACING)
             contact = 1;
         else if (touching && dn > -CONTACT_FACING)
@@ -159,43 +167,64 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
     if (!hit && (contact || ahead)) {
         /* inward / spread: the unit direction into its surface times how one-sided it is */
         float3 q = spread > 0.0f ? p + (origin_h.w / spread) * inward : p;
-        float3 side = origin_h.w * d;
+        float3 ahead_of = origin_h.w * d;
         /* One lying along it may be its own face (a texel's): only a solid within `reach`
          * ahead, as a segment would meet, covers it. */
         if (contact)
-            hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q + side).w > 0.0f ||
-                  sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q - side).w > 0.0f;
+            hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q + ahead_of).w > 0.0f ||
+                  sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q - ahead_of).w > 0.0f;
         else
             hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz,
                                q + reach * d).w > 0.0f;
     }
-    out[r] = (float4)(inward, hit ? -1.0f : spread);
+    __global float4 *o = out + r * (1 + SIDES);
+    int m = 0;
+    for (int i = 0; i < SIDES; ++i)
+        if (dot(side[i], side[i]) > 0.0f)
+            o[1 + m++] = (float4)(normalize(side[i]), 0.0f);
+    for (int i = m; i < SIDES; ++i)
+        o[1 + i] = (float4)(0.0f);
+    o[0] = (float4)(hit ? 1.0f : 0.0f, (float)m, 0.0f, 0.0f);
 }
 
-/* A sun's shadow at each receiver: the share of `rays` rays toward its disc (`sun`.xyz the
- * unit direction to its centre, .w the tangent of its half-angle; one ray: the centre) that
- * no triangle blocks, 0 for those below the receiver's tangent plane. The rays are a spiral
- * over the disc turned by a hash of the receiver, so a soft shadow's edge is noise, not
- * bands. out.x: the share. */
+/* Ray j's start from receiver P (unit normal N, its covered() record `faces`): `lift`
+ * metres along N and `into` metres into its sides in turn (along its tangent plane). */
+inline float3 ray_start(float3 P, float3 N, __global const float4 *faces, int j, float lift,
+                        float into)
+{
+    int m = (int)faces[0].y;
+    return P + lift * N + (m > 0 ? into * faces[1 + j % m].xyz : (float3)(0.0f));
+}
+
+/* A sun's shadow at each receiver: the share of its rays toward the sun's disc (`sun`.xyz
+ * the unit direction to its centre, .w the tangent of its half-angle; one ray: the centre)
+ * that no triangle blocks, 0 for those below the receiver's tangent plane. The rays are a
+ * spiral of `rays` over the disc turned by a hash of the receiver, so a soft shadow's edge
+ * is noise, not bands, and at least one per side (`faces`, covered()), each from its
+ * receiver's point `into` metres into that side (ray_start). out.x: the share. */
 __kernel void sun_shadow(__global const float4 *points, __global const float4 *normals, int n,
+                         __global const float4 *faces, float into,
                          __global const float4 *nodes, __global const float4 *frames,
                          float4 sun, int rays, float touch, __global float4 *out)
 {
     int r = get_global_id(0);
     if (r >= n) return;
     float3 p = points[r].xyz, N = normals[r].xyz, L = sun.xyz;
+    __global const float4 *own = faces + r * (1 + SIDES);
     float3 T, B;
     frame_of(L, &T, &B);
     float turn = (float)(receiver_hash(r) >> 8) * (6.28318531f / 16777216.0f);
-    int clear = 0;
-    for (int j = 0; j < rays; ++j) {
-        float u = rays > 1 ? ((float)j + 0.5f) / (float)rays : 0.0f;
-        float phi = 2.39996322973f * (float)j + turn;
+    int clear = 0, count = max(rays, (int)own[0].y);
+    for (int j = 0; j < count; ++j) {
+        int i = j % rays;
+        float u = rays > 1 ? ((float)i + 0.5f) / (float)rays : 0.0f;
+        float phi = 2.39996322973f * (float)i + turn;
         float3 dir = normalize(L + (sun.w * sqrt(u)) * (cos(phi) * T + sin(phi) * B));
         if (dot(dir, N) <= 0.0f) continue;
-        clear += !bvh_ray_blocked(p, dir, touch, FAR_AWAY, nodes, frames);
+        clear += !bvh_ray_blocked(ray_start(p, N, own, j, 0.0f, into), dir, touch, FAR_AWAY,
+                                  nodes, frames);
     }
-    out[r] = (float4)((float)clear / (float)rays, 0.0f, 0.0f, 0.0f);
+    out[r] = (float4)((float)clear / (float)count, 0.0f, 0.0f, 0.0f);
 }
 
 /* Cone c of `cones` about N (frame T, B): the cosine-distributed spiral of sky_traced. */
@@ -207,21 +236,25 @@ inline float3 cone_direction(float3 N, float3 T, float3 B, int c, int cones)
     return r * cos(phi) * T + r * sin(phi) * B + sqrt(1.0f - u) * N;
 }
 
-/* Sky visibility along rays (docs/design.md, Traced sky): from each receiver's start point,
- * `cones` rays, one along the axis of each cone of the spiral above, each blocked by any
- * triangle it meets (the BVH `nodes` over `frames`, cl/bvh.h) beyond `touch` metres, to the
- * scene's end. cone_vis[r * cones + c]: ray c's visibility, 0 or 1. */
+/* Sky visibility along rays (docs/design.md, Traced sky): from each receiver, `cones` rays,
+ * one along the axis of each cone of the spiral above, started `offset` metres off its
+ * surface and as far into its sides in turn (ray_start of its covered() record `faces`),
+ * each blocked by any triangle it meets (the BVH `nodes` over `frames`, cl/bvh.h) beyond
+ * `touch` metres, to the scene's end. cone_vis[r * cones + c]: ray c's visibility, 0 or 1. */
 __kernel void sky_traced(__global const float4 *points, __global const float4 *normals, int n,
+                         __global const float4 *faces, float offset,
                          __global const float4 *nodes, __global const float4 *frames, int cones,
                          float touch, __global float *cone_vis)
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
     float3 P = points[gid].xyz, N = normals[gid].xyz;
+    __global const float4 *own = faces + gid * (1 + SIDES);
     float3 T, B;
     frame_of(N, &T, &B);
     for (int c = 0; c < cones; ++c) {
-        bool open = !bvh_ray_blocked(P, cone_direction(N, T, B, c, cones), touch, FAR_AWAY,
+        bool open = !bvh_ray_blocked(ray_start(P, N, own, c, offset, offset),
+                                     cone_direction(N, T, B, c, cones), touch, FAR_AWAY,
                                      nodes, frames);
         cone_vis[gid * cones + c] = open ? 1.0f : 0.0f;
     }
