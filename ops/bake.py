@@ -105,6 +105,8 @@ def _reported(operator, context, captured, result, timings):
     """A finished bake's warnings and summary as ``operator``'s reports; {'FINISHED'}."""
     for warning in captured.warnings:
         operator.report({'WARNING'}, warning)
+    if result.info.get('auto'):
+        operator.report({'INFO'}, f"Volume GI Auto quality: {'; '.join(result.info['auto'])}")
     unit = last_bake(context.scene)['unit']
     operator.report({'INFO'}, f"Volume GI: baked {len(result.colors)} {unit} of "
                               f"{len(captured.receivers)} objects ({_format_timings(timings)})")

@@ -43,6 +43,16 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
                 "through a volume that follows the scene camera")],
         default=DEFAULT.method,
     )
+    quality: EnumProperty(
+        name="Quality",
+        description="Who sizes the bake: chosen from the scene, or the settings below",
+        items=[('AUTO', "Auto", "Choose the resolution, cones and rays from the scene's size, "
+                "its finest triangles and its receivers, no finer than it needs; the last "
+                "bake says what was chosen and why"),
+               ('CUSTOM', "Custom", "Bake the settings below as they are")],
+        # Not the engine's: a script's BakeSettings bakes what it says; a user starts on Auto.
+        default='AUTO',
+    )
     resolution: IntProperty(
         name="Resolution",
         description="Voxels along the longest side of the scene's bounds",

@@ -27,6 +27,7 @@ class VIEW3D_PT_volume_gi(VolumeGIPanelMixin, bpy.types.Panel):
     def draw(self, context):
         props, layout = self.split_layout(context)
         layout.prop(props, "method")
+        layout.prop(props, "quality")
         layout.prop(props, "target")
         col = layout.column()
         if props.target == 'IMAGE_TEXTURES':
@@ -87,9 +88,14 @@ class VIEW3D_PT_volume_gi_sky(_MethodPanel, bpy.types.Panel):
 
     def draw(self, context):
         props, layout = self.split_layout(context)
-        layout.prop(props, "resolution")
+        custom = props.quality == 'CUSTOM'  # Auto chooses the sizes (the Last Bake says)
+        row = layout.row()
+        row.active = custom
+        row.prop(props, "resolution")
         layout.prop(props, "sky_model")
-        layout.prop(props, "cones")
+        row = layout.row()
+        row.active = custom or props.sky_model != 'TRACED'
+        row.prop(props, "cones")
         layout.prop(props, "normal_offset")
         col = layout.column()
         col.active = props.sky_model == 'CONES'  # the talk's knobs
@@ -114,7 +120,10 @@ class VIEW3D_PT_volume_gi_slices(_MethodPanel, bpy.types.Panel):
     def draw(self, context):
         props, layout = self.split_layout(context)
         layout.prop(props, "slices_model")
-        for name in ('rays', 'light_regions', 'ray_pattern'):
+        row = layout.row()
+        row.active = props.quality == 'CUSTOM' or props.slices_model != 'TRACED'  # Auto's
+        row.prop(props, "rays")
+        for name in ('light_regions', 'ray_pattern'):
             layout.prop(props, name)
         col = layout.column()
         col.active = props.slices_model == 'SLICES'  # the talk's stack
@@ -207,5 +216,7 @@ class VIEW3D_PT_volume_gi_result(VolumeGIPanelMixin, bpy.types.Panel):
             text = _info_text(key, value)
             if text:
                 col.label(text=text)
+        for reason in last['info'].get('auto', ()):
+            layout.label(text=f"Auto: {reason}", icon='AUTO')
         for warning in last['warnings']:
             layout.label(text=warning, icon='ERROR')

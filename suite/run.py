@@ -32,14 +32,16 @@ SUMMARY = ROOT / 'docs' / 'suite_summary.png'
 CYCLES_SAMPLES = (1, 4, 16, 64, 256)
 CYCLES_BUDGET = 90.0  # seconds: a sample count projected past this is not baked
 CYCLES_REPEAT, CYCLES_REPEAT_UNDER = 3, 5.0  # bakes shorter than this (s) are timed 3 times
-# Quality settings swept per method; the BakeSettings defaults are among them.
+# Quality settings swept per method; the BakeSettings defaults are among them, and first
+# Auto quality (the panel's default), which chooses from the scene.
+AUTO = dict(quality='AUTO')
 SWEEPS = {
-    'SKY': [dict(cones=c) for c in (8, 16, 32, 64)] + [dict(resolution=r) for r in (64, 128)] +
+    'SKY': [AUTO] + [dict(cones=c) for c in (8, 16, 32, 64)] + [dict(resolution=r) for r in (64, 128)] +
            [dict(sky_model='CONES', cones=9, resolution=r) for r in (64, 128, 192)],
-    'SLICES': [dict(rays=n) for n in (16, 32, 64)] +
+    'SLICES': [AUTO] + [dict(rays=n) for n in (16, 32, 64)] +
               [dict(slices_model='SLICES', slice_count=c, slice_resolution=r)
                for c, r in ((16, 128), (32, 256), (64, 256), (64, 512))],
-    'VIEW_VOLUME': [dict(view_resolution=r, view_slice_count=s)
+    'VIEW_VOLUME': [AUTO] + [dict(view_resolution=r, view_slice_count=s)
                     for r, s in ((80, 8), (160, 16), (320, 32))],
 }
 
@@ -68,6 +70,7 @@ def ours(harness, captured, method, reference, scored, norm, runs):
         values = captured.to_domain(result.colors)[scored]
         default = all(getattr(defaults, k) == v for k, v in change.items())
         rows.append(dict(settings=change, seconds=seconds, default=default,
+                         auto=change == AUTO, chose=result.info.get('auto', []),
                          receivers=len(result.colors),
                          **metrics.errors(values, reference, norm)))
     return rows
@@ -161,16 +164,18 @@ def chart(row):
     for r in row['ours']:
         talks = (r['settings'].get('sky_model') == 'CONES' or
                  r['settings'].get('slices_model') == 'SLICES')
-        marker = 's' if talks else 'o'  # the talk's models: squares
-        ax.plot(r['seconds'], r['relative_rmse'], marker, color='tab:red' if r['default'] else
-                'tab:blue', ms=6 if r['default'] else 4)
-        ax.annotate(' '.join(str(v) for v in r['settings'].values()),
+        marker = '*' if r['auto'] else 's' if talks else 'o'  # the talk's models: squares
+        colour = 'tab:green' if r['auto'] else 'tab:red' if r['default'] else 'tab:blue'
+        ax.plot(r['seconds'], r['relative_rmse'], marker, color=colour,
+                ms=8 if r['auto'] else 6 if r['default'] else 4)
+        ax.annotate('' if r['auto'] else ' '.join(str(v) for v in r['settings'].values()),
                     (r['seconds'], r['relative_rmse']), fontsize=6, color='tab:blue',
                     textcoords='offset points', xytext=(3, -8))
     if row['reference']['noise']:
         ax.axhline(row['reference']['noise'], ls=':', color='k', lw=0.8,
                    label='reference noise')
     ax.plot([], [], 'o', color='tab:red', label='Volume GI default')
+    ax.plot([], [], '*', color='tab:green', label='Volume GI Auto')
     ax.plot([], [], 'o', color='tab:blue', label='Volume GI sweep')
     ax.plot([], [], 's', color='tab:blue', label="the talk's model")
     ax.set(xscale='log', yscale='log', xlabel='bake time, s (2-core CPU)',
@@ -220,13 +225,33 @@ def fmt(value, spec='.3f'):
     return '—' if value is None else format(value, spec)
 
 
+# Auto against the defaults: errors within 2 % and times within 10 % (the spread of one
+# setting timed twice) count as equal.
+SAME_ERROR, SAME_TIME = 1.02, 1.10
+
+
+def against_defaults(auto, default):
+    """'better' (lower error, no slower), 'faster' (the same error in less time), 'same', or
+    'worse': Auto's entry against the defaults' (within SAME_ERROR and SAME_TIME)."""
+    error = auto['relative_rmse'] / max(default['relative_rmse'], 1e-12)
+    time_ = auto['seconds'] / max(default['seconds'], 1e-12)
+    if error > SAME_ERROR or time_ > SAME_TIME:
+        return 'worse'
+    if error < 1 / SAME_ERROR:
+        return 'better'
+    return 'faster' if time_ < 1 / SAME_TIME else 'same'
+
+
 def table(rows):
-    """The README table: per scene and method, our default against Cycles at equal time."""
+    """The README table: per scene and method, our default against Cycles at equal time,
+    and Auto quality against the default."""
     lines = ['| scene | method | vertices scored | our bake | our rel. RMSE | after best scale | p95 | '
-             'in shadow | Cycles in the same time | Cycles time for our error | verdict |',
-             '|---|---|---|---|---|---|---|---|---|---|---|']
+             'in shadow | Cycles in the same time | Cycles time for our error | verdict | '
+             'Auto: bake | Auto: rel. RMSE | Auto against the default |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for row in rows:
         d = next(r for r in row['ours'] if r['default'])
+        auto = next(r for r in row['ours'] if r['auto'])
         theirs = row['cycles_error_at_our_time']
         if theirs is None:
             verdict = 'faster than 1 spp'
@@ -239,7 +264,9 @@ def table(rows):
             f"| {row['scene']} | {row['method'].lower()} | {row['scored']:,} | "
             f"{d['seconds']:.2f} s | {d['relative_rmse']:.3f} | {d['scaled_rmse']:.3f} | "
             f"{d['p95']:.2f} | {d['shadow_mean']:.3f} | {fmt(theirs)} | "
-            f"{fmt(slower, '.2f') + ' s' if slower else '—'} | {verdict} |")
+            f"{fmt(slower, '.2f') + ' s' if slower else '—'} | {verdict} | "
+            f"{auto['seconds']:.2f} s | {auto['relative_rmse']:.3f} | "
+            f"{against_defaults(auto, d)} |")
     return '\n'.join(lines)
 
 
@@ -282,9 +309,11 @@ def main():
             rows.append(row)
             chart(row)
             d = next(r for r in row['ours'] if r['default'])
+            auto = next(r for r in row['ours'] if r['auto'])
             print(f"{name:22s} {method:12s} ours {d['relative_rmse']:.3f} in "
-                  f"{d['seconds']:.2f} s; Cycles then {fmt(row['cycles_error_at_our_time'])}",
-                  flush=True)
+                  f"{d['seconds']:.2f} s; Cycles then {fmt(row['cycles_error_at_our_time'])}; "
+                  f"Auto {auto['relative_rmse']:.3f} in {auto['seconds']:.2f} s "
+                  f"({'; '.join(auto['chose'])})", flush=True)
     if args.scenes or args.method:  # a partial run updates those rows of the last full one
         done = {(r['scene'], r['method']) for r in rows}
         kept = [r for r in json.loads((RESULTS / 'suite.json').read_text())['rows']

@@ -54,6 +54,12 @@ def test_warnings_and_timings_are_reported(bpy, volume_gi):
     kinds, text = reports[-1]
     assert kinds == {'INFO'} and 'capture' in text and 'total' in text
     assert NAME in box.data.attributes
+    # A new scene bakes on Auto quality, which says what it chose
+    assert any(kinds == {'INFO'} and text.startswith('Volume GI Auto quality: resolution ') and
+               'cones' in text for kinds, text in reports)
+    bpy.context.scene.volume_gi.quality = 'CUSTOM'
+    _, reports = _execute(volume_gi, bpy)
+    assert not any('Auto' in text for _, text in reports)
 
 
 def test_bake_writes_plausible_sky_light(bpy, volume_gi):

@@ -55,9 +55,11 @@ def test_registration_exposes_settings_and_operators(bpy, volume_gi):
                      UI_ONLY_PROPS)
     prefs = volume_gi.ops.prefs.preferences()
     assert set(prefs.bl_rna.properties.keys()) - {'rna_type', 'bl_idname'} == MACHINE_SETTINGS
-    # Blender's defaults are the engine's defaults, so an untouched scene bakes as documented.
+    # Blender's defaults are the engine's defaults, so an untouched scene bakes as documented,
+    # but for the quality: a user starts on Auto, a script's BakeSettings on Custom.
     # (Float properties hold float32, so compare those to float32 precision.)
-    got, want = volume_gi.ops.prefs.bake_settings(bpy.context.scene), BakeSettings()
+    got, want = (volume_gi.ops.prefs.bake_settings(bpy.context.scene),
+                 BakeSettings(quality='AUTO'))
     for f in fields(BakeSettings):
         value = getattr(want, f.name)
         expected = pytest.approx(value, rel=1e-6) if isinstance(value, float) else value
@@ -112,6 +114,8 @@ class _LayoutRecorder:
 
     def column(self, **kwargs):
         return _LayoutRecorder(self.log)
+
+    row = column
 
     def label(self, text='', **kwargs):
         self.log.append(('label', text))

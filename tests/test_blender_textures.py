@@ -85,8 +85,9 @@ def test_texels_at_the_vertices_match_a_vertex_bake(bpy):
     props = _scene(bpy, size=256, margin=2)
     # 3 cm voxels (resolution 128 over the 4 m floor), where this was measured: with 4 cm
     # ones (96, the default) the sky near the sphere's contact changes over fewer texels and
-    # the worst texel is 0.30 of the mean from its corner.
-    props.resolution = 128
+    # the worst texel is 0.30 of the mean from its corner. Custom: Auto would size the
+    # texels' bake and the corners' differently (they are not as many).
+    props.quality, props.resolution = 'CUSTOM', 128
     assert bpy.ops.volume_gi.bake() == {'FINISHED'}
     props.target, props.domain = 'VERTEX_COLORS', 'CORNER'
     assert bpy.ops.volume_gi.bake() == {'FINISHED'}
@@ -145,6 +146,7 @@ def test_image_bake_matches_cycles_within_measured_bound(bpy):
     """As close to Cycles' image bake as the vertex bake is to Cycles' vertex bake: the
     texture target adds no error of its own to the sky light's."""
     props = _scene(bpy, size=128, margin=0)
+    props.quality = 'CUSTOM'  # the same settings for the texels and the vertices
     sphere = bpy.data.objects['Sphere']
     image = _image_material(bpy, sphere, 64)
     seconds = bake_diffuse_direct_image(bpy, sphere, samples=256)

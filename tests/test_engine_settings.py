@@ -368,6 +368,16 @@ def check_view_outside():
 
 # --- Method and machine settings ---------------------------------------------------------------
 
+def check_quality():
+    # Auto sizes the bake from the scene and says why (quality.choose; its rules are tested
+    # in test_engine_quality.py); Custom bakes what it is given.
+    custom = bake(SKY, method='SKY', resolution=32, cones=4)
+    auto = bake(SKY, method='SKY', resolution=32, cones=4, quality='AUTO')
+    assert max(custom.info['dims']) == 32 and max(auto.info['dims']) >= 64
+    assert 'auto' not in custom.info and any('cones' in r for r in auto.info['auto'])
+    assert not np.array_equal(auto.colors, custom.colors)  # more cones than 4
+
+
 def check_method():
     # The same scene (lights and a world) baked three ways: the sky ignores the lights and
     # stays under the world's value; the two light methods scale with the lights' power.

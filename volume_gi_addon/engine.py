@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from . import clctx, pocl_library
+from . import clctx, pocl_library, quality
 from .memory import DeviceMemory, enforce_budget
 from .result import silent
 from .settings import LIMITS
@@ -116,6 +116,7 @@ class Engine:
         report = progress or silent
         t0 = time.perf_counter()
         scene = scene.validated()
+        settings, chosen = quality.choose(scene, settings)
         self.use_device(settings.device)
         self.queue  # first, so a missing OpenCL gets its VolumeGIError before any import
         technique = self.technique(settings.method)
@@ -125,6 +126,8 @@ class Engine:
         if need + self.memory.held_bytes(besides=settings.method) > settings.memory_mb * 2**20:
             self.memory.release(besides=settings.method)  # what the others keep must go
         result = technique.bake(scene, settings, self, report)
+        if chosen:
+            result.info['auto'] = chosen
         self.memory.kept(settings.method).bytes = need
         result.info['device_memory_mb'] = round(need / 2**20, 1)
         if self._library[1]:

@@ -5,6 +5,7 @@ from dataclasses import dataclass, fields, replace
 from .errors import VolumeGIError
 
 METHODS = ('SKY', 'SLICES', 'VIEW_VOLUME')
+QUALITIES = ('AUTO', 'CUSTOM')
 SKY_MODELS = ('CONES', 'TRACED')
 SLICES_MODELS = ('TRACED', 'SLICES')
 RAY_PATTERNS = ('HAMMERSLEY', 'GRID')
@@ -26,6 +27,9 @@ class BakeSettings:
     method:         'SKY' (SDF sky light from the world), 'SLICES' (irradiance slices:
                     area lights with soft shadows) or 'VIEW_VOLUME' (many lights, unshadowed,
                     through a volume that follows the camera)
+    quality:        'CUSTOM' bakes these settings as they are; 'AUTO' (the panel's default)
+                    first chooses the sizes from the scene (quality.choose: the sky's
+                    resolution and cones, the traced slices' rays) and reports why
     resolution:     voxels along the longest axis of the occluders' bounds
     sky_model:      SKY: 'TRACED' (the default: one ray per cone traced against the
                     triangles through a BVH to the scene's bounds, so enclosed spaces are
@@ -74,6 +78,7 @@ class BakeSettings:
     """
 
     method: str = 'SKY'
+    quality: str = 'CUSTOM'
     resolution: int = 96
     sky_model: str = 'TRACED'
     k: float = 0.06
@@ -108,6 +113,8 @@ class BakeSettings:
             if not low <= getattr(self, name) <= high:
                 raise VolumeGIError(f"{name.replace('_', ' ').capitalize()} "
                                     f"{getattr(self, name)} is outside {low}..{high}")
+        if self.quality not in QUALITIES:
+            raise VolumeGIError(f"Quality must be one of {', '.join(QUALITIES)}")
         if self.sky_model not in SKY_MODELS:
             raise VolumeGIError(f"Sky model must be one of {', '.join(SKY_MODELS)}")
         if self.slices_model not in SLICES_MODELS:
