@@ -11,6 +11,7 @@ Times are medians of --runs warm bakes (kernels compiled, nothing kept between r
 
 import argparse
 import csv
+import dataclasses
 import json
 import math
 import os
@@ -56,22 +57,37 @@ def median_time(fn, runs):
 
 
 def ours(harness, captured, method, reference, scored, norm, runs):
-    """Every swept setting of ``method``: median bake time and errors (per scored vertex)."""
+    """Every swept setting of ``method``: median bake time and errors (per scored vertex);
+    for Auto also the settings it chose that differ from the defaults ('effective'). The
+    timed bakes go round the settings ``runs`` times, so that a slow spell of the machine
+    falls on all of them alike (one setting's runs back to back moved Auto against the
+    defaults by 20 % either way)."""
     engine, defaults = harness.engine, harness.addon.BakeSettings()
-    rows = []
-    for change in SWEEPS[method]:
-        settings = defaults.replace(method=method, **change)
+    defaults_here = defaults.replace(method=method)
+    sweep = [defaults.replace(method=method, **change) for change in SWEEPS[method]]
 
-        def bake():
-            engine.clear_cache(method)
-            return engine.bake(captured.scene, settings)
-        bake()  # kernels compiled, buffers in the pool: a warm bake, as an artist's second
-        result, seconds = median_time(bake, runs)
+    def bake(settings):
+        engine.clear_cache(method)
+        return engine.bake(captured.scene, settings)
+    for settings in sweep:
+        bake(settings)  # kernels compiled, buffers in the pool: a warm bake, as an artist's second
+    times, results = [[] for _ in sweep], [None] * len(sweep)
+    for _ in range(runs):
+        for i, settings in enumerate(sweep):
+            start = time.perf_counter()
+            results[i] = bake(settings)
+            times[i].append(time.perf_counter() - start)
+    rows = []
+    for change, settings, result, seconds in zip(SWEEPS[method], sweep, results, times):
+        chosen = harness.addon.quality.choose(captured.scene, settings)[0]
+        effective = {f.name: getattr(chosen, f.name) for f in dataclasses.fields(chosen)
+                     if f.name != 'quality' and
+                     getattr(chosen, f.name) != getattr(defaults_here, f.name)}
         values = captured.to_domain(result.colors)[scored]
-        default = all(getattr(defaults, k) == v for k, v in change.items())
-        rows.append(dict(settings=change, seconds=seconds, default=default,
+        rows.append(dict(settings=change, seconds=float(statistics.median(seconds)),
+                         default=all(getattr(defaults, k) == v for k, v in change.items()),
                          auto=change == AUTO, chose=result.info.get('auto', []),
-                         receivers=len(result.colors),
+                         effective=effective, receivers=len(result.colors),
                          **metrics.errors(values, reference, norm)))
     return rows
 
@@ -232,7 +248,8 @@ SAME_ERROR, SAME_TIME = 1.02, 1.10
 
 def against_defaults(auto, default):
     """'better' (lower error, no slower), 'faster' (the same error in less time), 'same', or
-    'worse': Auto's entry against the defaults' (within SAME_ERROR and SAME_TIME)."""
+    'worse': Auto's entry against the defaults' (within SAME_ERROR and SAME_TIME), where it
+    chose other settings (the table says 'the defaults' where it chose theirs)."""
     error = auto['relative_rmse'] / max(default['relative_rmse'], 1e-12)
     time_ = auto['seconds'] / max(default['seconds'], 1e-12)
     if error > SAME_ERROR or time_ > SAME_TIME:
@@ -266,7 +283,7 @@ def table(rows):
             f"{d['p95']:.2f} | {d['shadow_mean']:.3f} | {fmt(theirs)} | "
             f"{fmt(slower, '.2f') + ' s' if slower else '—'} | {verdict} | "
             f"{auto['seconds']:.2f} s | {auto['relative_rmse']:.3f} | "
-            f"{against_defaults(auto, d)} |")
+            f"{against_defaults(auto, d) if auto['effective'] else 'the defaults'} |")
     return '\n'.join(lines)
 
 

@@ -236,9 +236,9 @@ def sky_traced(tris, points, normals, sides, offset, cones, touch):
 
 
 def ray_start(p, n, sides, j, lift, into):
-    """The kernels' ray_start: ray j from ``p`` starts ``lift`` along ``n`` and ``into``
-    side j mod m of ``sides`` ((m, 3))."""
-    return p + lift * n + (into * sides[j % len(sides)] if len(sides) else 0.0)
+    """The kernels' ray_start: ray j from ``p`` starts ``into`` along ``n`` and into side
+    j mod m of ``sides`` ((m, 3)); without sides ``lift`` along n."""
+    return p + (into * (n + sides[j % len(sides)]) if len(sides) else lift * n)
 
 
 def bvh_splits(keys):

@@ -14,23 +14,24 @@ CASES = [
     # (sky rays traced against the triangles; with cones through the SDF these were 0.382,
     # 0.032 and 0.151: binary rays through a window are coarser than cones)
     ('open_box', 'SKY', dict(resolution=64), 0.2175 * 1.03, 0.4361 * 1.03),
-    ('window_room', 'SKY', dict(resolution=64), 0.0514 * 1.03, 0.1157 * 1.03),
+    ('window_room', 'SKY', dict(resolution=64), 0.0515 * 1.03, 0.1157 * 1.03),
     # (an environment image for a world: its colour per direction)
-    ('gradient_sky', 'SKY', dict(resolution=64), 0.0760 * 1.03, 0.1472 * 1.03),
-    # (area lights, rays traced to each light point; read through coarse slices these were
-    # 0.112, 0.059 and 0.083)
-    ('resting_objects', 'SLICES', {}, 0.0555 * 1.03, 0.0297 * 1.03),
+    ('gradient_sky', 'SKY', dict(resolution=64), 0.0716 * 1.03, 0.1413 * 1.03),
+    # (area lights, rays traced to each light point, each from inside one of its vertex's
+    # faces; read through coarse slices these were 0.112, 0.059 and 0.083, and traced from
+    # the vertex itself 0.0555, 0.0142 and 0.1138: a vertex on a contact line saw the light
+    # on both sides of it)
+    ('resting_objects', 'SLICES', {}, 0.0142 * 1.03, 0.0280 * 1.03),
     ('ceiling_light_box', 'SLICES', {}, 0.0142 * 1.03, 0.0296 * 1.03),
-    # (a wall through the light: its foot's vertices, on the contact line, see their side's
-    # half of the light, where Cycles' corners on either side of the line disagree)
-    ('light_crossing_wall', 'SLICES', {}, 0.1138 * 1.03, 0.0371 * 1.03),
+    # (a wall through the light)
+    ('light_crossing_wall', 'SLICES', {}, 0.0730 * 1.03, 0.0371 * 1.03),
     # (the talk's stack, coarse; a wall through the light was at 0.82 at the default settings
     # while each texel kept a share of the light per region, which the wall cut again at
-    # every slab)
+    # every slab; the ways started from the vertices themselves, 0.0989 and 0.0830)
     ('resting_objects', 'SLICES', dict(slices_model='SLICES', slice_count=16,
-                                       slice_resolution=128), 0.0989 * 1.03, 0.1136 * 1.03),
+                                       slice_resolution=128), 0.1019 * 1.03, 0.1223 * 1.03),
     ('light_crossing_wall', 'SLICES', dict(slices_model='SLICES', slice_count=16,
-                                           slice_resolution=128), 0.0830 * 1.03, 0.0443 * 1.03),
+                                           slice_resolution=128), 0.0766 * 1.03, 0.0442 * 1.03),
     # (1,000 lights: past where the exact sum is cheaper, so the volume is what is measured)
     ('points_1000', 'VIEW_VOLUME', dict(view_resolution=80, view_slice_count=8), 0.0997 * 1.03,
      0.2022 * 1.03),

@@ -564,3 +564,50 @@ def test_light_irradiance_kernel_matches_numpy(shape):
     want = slices.rect_irradiance(pts, nrm, light)
     assert (want == 0).mean() > 0.3 and (want > 0).mean() > 0.3  # both sides, lit and not
     ref.compare('light_irradiance', got, want, max_abs=1e-5 * want.max())
+
+
+def test_receiver_sides_match_the_sky_covered_tests_sides():
+    """The slices' own-face search (kernel receiver_sides) against the numpy covered(): at
+    the triangles' corners of a floor and a box over it (touching nothing, so that the
+    covered test reads no volume), the same sides."""
+    tris = np.concatenate([primitives.plane((0, 0, 0), (2, 2), (4, 4)),
+                           primitives.box((-0.5, -0.5, 0.2), (0.5, 0.5, 1), 2)])
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    pts, nrm = tris[::3, 0], (n / np.linalg.norm(n, axis=1, keepdims=True))[::3]
+    e = ref.engine()
+    hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
+    got = slices_per_receiver(e, 'receiver_sides', pts, nrm, hierarchy.nodes, hierarchy.frames,
+                              np.float32(1e-4))
+    hierarchy.release()
+    _, expected = ref.covered(pts, nrm, tris, 1e-6, 1e-4, np.zeros((1, 1, 1, 4)), None,
+                              bvh.SIDES)
+    counts = got[:, 1].astype(int)
+    assert list(counts) == [len(s) for s in expected] and counts.sum() > 2 * len(pts)
+    for record, own in zip(got, expected):
+        sides = record[4:].reshape(bvh.SIDES, 4)[:len(own), :3]
+        ref.compare('receiver_sides', sides, own, max_abs=1e-5)
+
+
+def slices_per_receiver(e, kernel, points, normals, *args):
+    from volume_gi_addon.clctx import per_receiver
+    return per_receiver(e.queue, getattr(program(), kernel), points.astype(np.float32),
+                        normals.astype(np.float32), *args, channels=bvh.FACES)
+
+
+@pytest.mark.parametrize('model', ['TRACED', 'SLICES'])
+def test_a_floor_vertex_a_thin_wall_stands_on_sees_the_light_from_both_sides(model):
+    """A Cycles bake lights each corner from inside its face: a floor vertex under a
+    zero-thickness wall, the light beyond one side of it, has its corners on that side lit
+    and the others in the wall's shadow: about half (a start on the wall's line saw it all)."""
+    floor = primitives.plane((0, 0, 0), (4, 4), (8, 8))
+    wall = primitives.plane((0, 0, 0), (2, 4), (2, 8))[:, :, [2, 1, 0]] + [0.0, 0, 1.0]
+    tris = np.concatenate([floor, wall, wall[:, ::-1]])
+    pts = np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.5, 0.0, 0.0]])
+    nrm = np.tile([0.0, 0, 1], (3, 1))
+    light = area_light((0.5, 0.5), (2.0, 0.0, 1.5))  # beyond x > 0, under the wall's top
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, nrm, (light,))
+    got = ref.engine().bake(scene, BakeSettings(method='SLICES', slices_model=model,
+                                                rays=64)).colors[:, 0]
+    open_ = slices.rect_irradiance(pts, nrm, light)
+    assert np.abs(got[:2] / open_[:2] - 0.5).max() < 0.2, got / open_  # at the foot (was 1)
+    assert got[2] / open_[2] > 0.95, got / open_  # on the light's side, away from the wall

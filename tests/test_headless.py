@@ -30,6 +30,9 @@ def test_a_saved_file_is_baked_and_saved(bpy, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=str(baked))
     box = bpy.data.objects['Box'].data
     assert 'Headless' in box.attributes and 0.05 < read_color(box, 'Headless')[:, 0].mean() < 1
+    # A size given bakes as given: Custom quality, which Auto would have overridden
+    props = bpy.context.scene.volume_gi
+    assert (props.quality, props.resolution) == ('CUSTOM', 32)
     bpy.ops.wm.open_mainfile(filepath=str(source))  # the input is untouched
     assert 'Headless' not in bpy.data.objects['Box'].data.attributes
 

@@ -25,7 +25,8 @@ if sys.path and Path(sys.path[0] or '.').resolve() == ROOT / 'tools':
     sys.path.pop(0)  # run as a script: tools/cycles.py would shadow Blender's Cycles add-on
 MODULE = 'bl_ext.user_default.volume_gi'
 # flag -> (scene.volume_gi property, type)
-SETTINGS = {'method': ('method', str), 'resolution': ('resolution', int), 'k': ('k', float),
+SETTINGS = {'method': ('method', str), 'quality': ('quality', str),
+            'resolution': ('resolution', int), 'k': ('k', float),
             'sky_model': ('sky_model', str), 'bleeding': ('bleeding', bool),
             'slices_model': ('slices_model', str), 'slice_count': ('slice_count', int), 'slice_resolution': ('slice_resolution', int),
             'light_regions': ('light_regions', int),
@@ -36,7 +37,9 @@ SETTINGS = {'method': ('method', str), 'resolution': ('resolution', int), 'k': (
             'margin': ('margin', int), 'uv_map': ('uv_map', str),
             'save_images': ('save_images', str), 'only_selected': ('only_selected', bool)}
 # given in any case
-ENUMS = ('method', 'sky_model', 'slices_model', 'domain', 'target', 'save_images')
+ENUMS = ('method', 'quality', 'sky_model', 'slices_model', 'domain', 'target', 'save_images')
+# Sizes Auto quality would choose: given without --quality, they bake as given (Custom).
+SIZES = ('resolution',)
 
 
 def on_off(text):
@@ -75,6 +78,8 @@ def _enable_in_blender(bpy):
 def bake(bpy, args, blend):
     """Apply the flags, bake through the operator and save; returns the exit status."""
     props = bpy.context.scene.volume_gi
+    if args.quality is None and any(getattr(args, flag) is not None for flag in SIZES):
+        args.quality = 'custom'
     for flag, (name, _) in SETTINGS.items():
         value = getattr(args, flag)
         if value is None:

@@ -21,6 +21,10 @@ from .grid import bounds
 MORTON_BITS = 10  # per axis
 BOX_PAD = 1e-6  # node boxes grow by this times the scene's diagonal (cl/bvh.cl, bvh_boxes)
 BYTES_PER_TRIANGLE = 128  # device bytes a triangle costs: its node (64) and frame (64)
+# A receiver's sides, the ways into its own faces its rays start along (cl/bvh.h): one per
+# eighth of a turn about its normal; its record is FACES floats (a flag, the count, sides).
+SIDES = 8
+FACES = 4 * (1 + SIDES)
 
 
 @dataclass

@@ -102,4 +102,52 @@ inline int bvh_next_overlap(BvhWalk *walk, float3 lo, float3 hi, __global const 
     return -1;
 }
 
+#ifdef SIDES
+/* A receiver's sides (docs/design.md, Traced sky): the unit directions, along its tangent
+ * plane, into its own faces (those it is a corner of that face its way), one per SIDES-th
+ * of the turn about its normal that holds any: the mean direction of those faces'
+ * centroids. A Cycles bake lights each face corner from a point inside that face; rays
+ * that start into the sides in turn (ray_start) see, at a vertex a thin wall stands on,
+ * from both of the wall's sides, as its corners do. */
+#define SIDE_TURN 0.1234f  /* the turns' first edge, radians off T: not along a grid's axes */
+
+inline void sides_clear(float3 *side)
+{
+    for (int i = 0; i < SIDES; ++i)
+        side[i] = (float3)(0.0f);
+}
+
+/* Add an own face whose centroid lies `to` from the receiver along its tangent plane
+ * (T, B: frame_of its normal). */
+inline void sides_add(float3 *side, float3 to, float3 T, float3 B)
+{
+    float turn = atan2(dot(to, B), dot(to, T)) + M_PI_F + SIDE_TURN;
+    side[(int)(turn * ((float)SIDES / (2.0f * M_PI_F))) % SIDES] += to;
+}
+
+/* The receiver's record, 1 + SIDES float4s at `o`: (flag, m, 0, 0), then its m sides'
+ * unit directions, zeros after them. */
+inline void sides_store(__global float4 *o, const float3 *side, float flag)
+{
+    int m = 0;
+    for (int i = 0; i < SIDES; ++i)
+        if (dot(side[i], side[i]) > 0.0f)
+            o[1 + m++] = (float4)(normalize(side[i]), 0.0f);
+    for (int i = m; i < SIDES; ++i)
+        o[1 + i] = (float4)(0.0f);
+    o[0] = (float4)(flag, (float)m, 0.0f, 0.0f);
+}
+
+/* Ray j's start from receiver P (unit normal N, its record `faces`): `into` metres into
+ * its sides in turn and as far along N (a start in the tangent plane lies under the faces
+ * of a concave vertex), or `lift` metres along N for a receiver without sides (inside a
+ * face: a texel). */
+inline float3 ray_start(float3 P, float3 N, __global const float4 *faces, int j, float lift,
+                        float into)
+{
+    int m = (int)faces[0].y;
+    return P + (m > 0 ? into * (N + faces[1 + j % m].xyz) : lift * N);
+}
+#endif
+
 #endif

@@ -5,6 +5,15 @@
 
 #define FAR_AWAY 1e30f
 
+/* The frame of unit n (Duff et al. 2017): t, b with t x b = n. */
+inline void frame_of(float3 n, float3 *t, float3 *b)
+{
+    float sgn = n.z >= 0.0f ? 1.0f : -1.0f;
+    float a = -1.0f / (sgn + n.z), c = n.x * n.y * a;
+    *t = (float3)(1.0f + sgn * n.x * n.x * a, sgn * c, -sgn * n.x);
+    *b = (float3)(c, sgn + n.y * n.y * a, -n.y);
+}
+
 inline int voxel_index(int3 v, int4 dims) { return v.x + dims.x * (v.y + dims.y * v.z); }
 
 inline float3 voxel_centre(int3 v, float4 origin_h)

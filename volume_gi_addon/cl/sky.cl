@@ -32,15 +32,6 @@ inline float4 sample_level(__global const float4 *pyramid, __global const int4 *
     return s - distance(p, pc);
 }
 
-/* The frame of unit n (Duff et al. 2017): t, b with t x b = n. */
-inline void frame_of(float3 n, float3 *t, float3 *b)
-{
-    float sgn = n.z >= 0.0f ? 1.0f : -1.0f;
-    float a = -1.0f / (sgn + n.z), c = n.x * n.y * a;
-    *t = (float3)(1.0f + sgn * n.x * n.x * a, sgn * c, -sgn * n.x);
-    *b = (float3)(c, sgn + n.y * n.y * a, -n.y);
-}
-
 /* Per receiver: N' = normalize(N + skew*Z); cone 0 runs along N', cones 1.. sit on a ring
  * `cone_cos` from N'. Sample i of a cone is d_i = d0 * 2^i voxels out and reads level i.
  * The talk sums SDF(P + d N) + d, which is 0 when nothing is near; we measure against the
@@ -110,14 +101,9 @@ inline uint receiver_hash(int r)
  * lies inside (a texel's) faces its way with its solid behind; a sheet's reversed twin
  * faces it with no solid on either side. The triangles read are the BVH's leaves whose
  * boxes overlap the segment's, grown by `touch` (`nodes`, `frames` in leaf order).
- * Per receiver, 1 + SIDES float4s: out[0] = (1 if covered else 0, m, 0, 0), then its m sides
- * (docs/design.md, Traced sky): the unit directions, along its tangent plane, into its own
- * faces, one per SIDES-th of the turn about N that holds any (the mean of their centroids'
- * directions), zeros after them. A Cycles bake lights each face corner from a point inside
- * that face; the rays start into the sides in turn (ray_start), so that a vertex a thin wall
- * stands on sees from both of the wall's sides. */
+ * Per receiver its record of 1 + SIDES float4s (sides_store, cl/bvh.h): whether it is
+ * covered, then its sides, the ways into its own faces the rays start along (ray_start). */
 #define CONTACT_FACING -0.5f
-#define SIDE_TURN 0.1234f  /* the bins' first edge, radians off T: not along a grid's axes */
 __kernel void covered(__global const float4 *points, __global const float4 *normals, int n,
                       __global const float4 *pyramid, __global const int4 *levels,
                       __global const float4 *nodes, __global const float4 *frames, float reach,
@@ -133,8 +119,7 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
     BvhWalk walk = {{0}, 1};
     int hit = 0;
     float3 inward = (float3)(0.0f), side[SIDES];
-    for (int i = 0; i < SIDES; ++i)
-        side[i] = (float3)(0.0f);
+    sides_clear(side);
     float spread = 0.0f;
     int contact = 0, ahead = 0;
     for (int k; !hit && (k = bvh_next_overlap(&walk, lo, hi, nodes)) >= 0;) {
@@ -155,8 +140,7 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
             to -= dot(to, d) * d;  /* along its tangent plane */
             inward += to;
             spread += length(to);
-            float turn = atan2(dot(to, B), dot(to, T)) + M_PI_F + SIDE_TURN;
-            side[(int)(turn * ((float)SIDES / (2.0f * M_PI_F))) % SIDES] += to;
+            sides_add(side, to, T, B);
         } else if (touching && dn < CONTACT_FACING)
             contact = 1;
         else if (touching && dn > -CONTACT_FACING)
@@ -177,23 +161,7 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
             hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz,
                                q + reach * d).w > 0.0f;
     }
-    __global float4 *o = out + r * (1 + SIDES);
-    int m = 0;
-    for (int i = 0; i < SIDES; ++i)
-        if (dot(side[i], side[i]) > 0.0f)
-            o[1 + m++] = (float4)(normalize(side[i]), 0.0f);
-    for (int i = m; i < SIDES; ++i)
-        o[1 + i] = (float4)(0.0f);
-    o[0] = (float4)(hit ? 1.0f : 0.0f, (float)m, 0.0f, 0.0f);
-}
-
-/* Ray j's start from receiver P (unit normal N, its covered() record `faces`): `lift`
- * metres along N and `into` metres into its sides in turn (along its tangent plane). */
-inline float3 ray_start(float3 P, float3 N, __global const float4 *faces, int j, float lift,
-                        float into)
-{
-    int m = (int)faces[0].y;
-    return P + lift * N + (m > 0 ? into * faces[1 + j % m].xyz : (float3)(0.0f));
+    sides_store(out + r * (1 + SIDES), side, hit ? 1.0f : 0.0f);
 }
 
 /* A sun's shadow at each receiver: the share of its rays toward the sun's disc (`sun`.xyz
@@ -201,7 +169,8 @@ inline float3 ray_start(float3 P, float3 N, __global const float4 *faces, int j,
  * that no triangle blocks, 0 for those below the receiver's tangent plane. The rays are a
  * spiral of `rays` over the disc turned by a hash of the receiver, so a soft shadow's edge
  * is noise, not bands, and at least one per side (`faces`, covered()), each from its
- * receiver's point `into` metres into that side (ray_start). out.x: the share. */
+ * receiver's point `into` metres into that side and as far off its surface (ray_start).
+ * out.x: the share. */
 __kernel void sun_shadow(__global const float4 *points, __global const float4 *normals, int n,
                          __global const float4 *faces, float into,
                          __global const float4 *nodes, __global const float4 *frames,

@@ -565,6 +565,31 @@ inline int axis_weights(float g, float blur, int n, float *wt, int *span)
     return base;
 }
 
+/* Each receiver's record of its sides (cl/bvh.h; flag 0): its own faces are the triangles
+ * of the BVH's leaves within `touch` of P that P is a corner of and that face its way
+ * (N . n > 0.5), as the sky's covered() finds them. */
+__kernel void receiver_sides(__global const float4 *points, __global const float4 *normals,
+                             int n, __global const float4 *nodes, __global const float4 *frames,
+                             float touch, __global float4 *out)
+{
+    int r = get_global_id(0);
+    if (r >= n) return;
+    float3 p = points[r].xyz, d = normals[r].xyz;
+    float3 T, B, side[SIDES];
+    frame_of(d, &T, &B);
+    sides_clear(side);
+    BvhWalk walk = {{0}, 1};
+    for (int k; (k = bvh_next_overlap(&walk, p - touch, p + touch, nodes)) >= 0;) {
+        __global const float4 *f = frames + 4 * k;
+        float3 a = f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz;
+        if (dot(d, f[3].xyz) > 0.5f && corner_distance2(p - a, e1, e2) <= touch * touch) {
+            float3 to = a + (e1 + e2) / 3.0f - p;
+            sides_add(side, to - dot(to, d) * d, T, B);
+        }
+    }
+    sides_store(out + r * (1 + SIDES), side, 0.0f);
+}
+
 /* Each receiver's visibility of the light (docs/design.md, Irradiance slices: the near
  * field): per light point k, the straight way from the receiver toward k is traced exactly
  * through the triangles (the BVH nodes/frames, cl/bvh.h) as far as the read slice, and the
@@ -576,7 +601,8 @@ inline int axis_weights(float g, float blur, int n, float *wt, int *span)
  * exactly all the way to the light; the traced model).
  * Point k's way leaves Q toward k, y_k = samples[k] on the light's plane, and meets slice
  * s_r at B_k; the segment P .. B_k is traced (hits within `touch` metres of P, or on faces
- * P is a corner of, are its own surface), and if clear the bit of k is read at B_k:
+ * P is a corner of, are its own surface; it starts `into` metres into P's sides in turn
+ * and as far off its surface, ray_start of its record faces[gid]), and if clear the bit of k is read at B_k:
  * bilinear, or with blur > 0 box-filtered over that many texels on top (each texel the
  * filter touches read once, with the sum of its weights). A point below P's horizon gives
  * nothing whether seen or not (counted, it read a wall's face under a light the wall splits
@@ -596,6 +622,7 @@ __kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
                      float4 axis_v, float4 axis_n, float4 grid, float delta, float hop,
                      float near, float blur, __global const float4 *nodes,
                      __global const float4 *frames, float touch,
+                     __global const float4 *faces, float into,
                      __global const float *weights, int weighted, __global float *out)
 {
     int gid = get_global_id(0);
@@ -630,9 +657,10 @@ __kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
             if (above && !(dot((float3)(y, 0.0f) - p, nl) > 0.0f)) continue;
             float3 b = q + ((float3)(y, 0.0f) - q) * f;  /* light space, on slice s_r */
             float3 Bw = C + b.x * U + b.y * V + b.z * W;
-            float3 seg = Bw - P;
+            float3 S = ray_start(P, N, faces + (size_t)gid * (1 + SIDES), k, 0.0f, into);
+            float3 seg = Bw - S;
             float len = length(seg);
-            if (len > touch && bvh_ray_blocked(P, seg / len, touch, len, nodes, frames))
+            if (len > touch && bvh_ray_blocked(S, seg / len, touch, len, nodes, frames))
                 continue;
             if (s_r < 0) { seen += 1.0f; continue; }  /* traced all the way to the light */
             float wx[SPAN], wy[SPAN];

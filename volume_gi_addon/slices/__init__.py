@@ -45,13 +45,15 @@ class Tuning:
     a receiver reads the stack from, clear of its own surface's texels; depth_bias (slices):
     how far toward the light its ways to the light's points are traced exactly before they
     read the stack (lookup.stack_visibility); touch (of the scene's diagonal): hits this near
-    a receiver are its own surface. reach_voxels: the voxel budget of the free-space grid
-    that darkens receivers no light reaches (reach.py; 0: none). All chosen on the suite
-    (docs/design.md, Irradiance slices, and Reach)."""
+    a receiver are its own surface; side_into (of the scene's diagonal): how far into one of
+    its own faces each of a receiver's rays starts (its sides, cl/bvh.h). reach_voxels: the
+    voxel budget of the free-space grid that darkens receivers no light reaches (reach.py;
+    0: none). All chosen on the suite (docs/design.md, Irradiance slices, and Reach)."""
 
     normal_bias: float = 2.0
     depth_bias: float = 1.0
     touch: float = 1e-6
+    side_into: float = 1e-5
     reach_voxels: int = 2_000_000
 
 
@@ -151,6 +153,10 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
     if kept.state.get('diagonal', (None,))[0] != digest:
         kept.state['diagonal'] = digest, _diagonal(scene.triangles)
     touch = tuning.touch * kept.state['diagonal'][1]
+    program = engine.program('slices', DEFINES)
+    sides = None if hierarchy is None else (
+        _sides(engine.queue, program, kept, hierarchy, points, normals, touch, seen_from),
+        tuning.side_into * kept.state['diagonal'][1])
     result.timings['slices_bvh'] = time.perf_counter() - t0 - result.timings['slices_reach']
     result.colors = np.zeros((len(points), 3), np.float32)
     others = [light for light in lights if light.kind != 'AREA']
@@ -158,7 +164,6 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
         kinds = sorted({light.kind.lower() for light in others})
         result.warnings.append(f"{len(others)} {'/'.join(kinds)} light(s) ignored: irradiance "
                                "slices only handle area lights")
-    program = engine.program('slices', DEFINES)
     each = settings.replace(trace_budget_ms=settings.trace_budget_ms / areas)  # shared
     reached = functools.partial(_reach, engine.queue, engine.program('sdf'), space)
     done = 0
@@ -168,8 +173,8 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
                      f"Light {done + 1} of {areas}: {_light_name(light, index)}")
             done += 1
             _bake_light(engine.queue, program, engine.memory.pool, kept, index, light,
-                        scene.triangles, points, normals, reached, hierarchy, touch, each, phase,
-                        stride, tuning, seen_from, result)
+                        scene.triangles, points, normals, sides, reached, hierarchy, touch,
+                        each, phase, stride, tuning, seen_from, result)
     kept.state['phase'] = phase + 1
     traces = kept.state.get('traced', {})
     for name in set(traces) - set(result.info.pop('traced_lights')):
@@ -212,6 +217,17 @@ def _hierarchy(engine, kept, scene, digest):
         return None
     return _kept(kept, 'bvh', digest,
                  lambda: bvh.build(engine.queue, engine.program('bvh'), scene.triangles))
+
+
+def _sides(queue, program, kept, hierarchy, points, normals, touch, seen_from):
+    """(N, bvh.FACES) float32: each receiver's record of its sides (kernel
+    'receiver_sides'), kept in ``kept.state['sides']`` while the triangles and receivers
+    (their digests ``seen_from``) stay the same."""
+    if kept.state.get('sides', (None,))[0] != seen_from:
+        kept.state['sides'] = seen_from, per_receiver(
+            queue, program.receiver_sides, points, normals, hierarchy.nodes, hierarchy.frames,
+            np.float32(touch), channels=bvh.FACES)
+    return kept.state['sides'][1]
 
 
 def _diagonal(triangles):
@@ -271,14 +287,15 @@ def region_shares(queue, program, frame, points, normals, regions):
     return shares
 
 
-def _traced_visibility(queue, program, kept, index, light, frame, points, normals, lit,
+def _traced_visibility(queue, program, kept, index, light, frame, points, normals, sides, lit,
                        hierarchy, touch, settings, seen_from, traced_lights):
     """(N,) float32 visibility of area light ``index`` at the receivers, the traced model's:
     kept in ``kept.state['traced']`` under the light's name (its place in the list without
     one) for its place and shape and the scene it was traced in (``seen_from``: the
     triangles' and the receivers' digests) with the light points' settings, and with a trace
     budget only a share of the stale receivers traced again (refresh.Refresh), the others
-    keeping theirs. Receivers not ``lit`` get 0; the name goes to ``traced_lights``."""
+    keeping theirs. Receivers not ``lit`` get 0; the name goes to ``traced_lights``.
+    ``sides``: (the receivers' records of their sides, how far into them rays start)."""
     traces = kept.state.setdefault('traced', {})
     name = light.name or index
     trace = traces.get(name)
@@ -297,18 +314,19 @@ def _traced_visibility(queue, program, kept, index, light, frame, points, normal
                                   settings.ray_pattern)
         values[lit[due]] = traced_visibility(queue, program, frame, uv, starts,
                                              (points[traced], normals[traced]), hierarchy,
-                                             touch, None, shares)
+                                             touch, None, shares, (sides[0][traced], sides[1]))
     trace.store(due, values, time.perf_counter() - t0)
     traced_lights.append(name)
     return trace.values[:, 0]
 
 
-def _bake_light(queue, program, pool, kept, index, light, triangles, points, normals, reached,
-                hierarchy, touch, settings, phase, stride, tuning, seen_from, result):
+def _bake_light(queue, program, pool, kept, index, light, triangles, points, normals, sides,
+                reached, hierarchy, touch, settings, phase, stride, tuning, seen_from, result):
     """Add one area light's shadowed light to ``result.colors``; its stack goes to ``kept``.
     reached(frame, points, normals): the share of each receiver the light reaches (_reach);
     hierarchy: the scene's bvh.Hierarchy (the receivers' rays), hits within ``touch`` metres
-    of a receiver its own surface; ``seen_from``: the digests of the scene's triangles and
+    of a receiver its own surface, the rays started into its ``sides`` (records, metres);
+    ``seen_from``: the digests of the scene's triangles and
     receivers (what the traced model's kept visibilities were traced in)."""
     timings, warnings = result.timings, result.warnings
     name = _light_name(light, index)
@@ -333,7 +351,7 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
         return
     if settings.slices_model == 'TRACED':
         seen = _traced_visibility(queue, program, kept, index, light, frame, points, normals,
-                                  lit, hierarchy, touch, settings, seen_from,
+                                  sides, lit, hierarchy, touch, settings, seen_from,
                                   result.info['traced_lights'])
         shaded = irradiance[lit].astype(np.float32) * seen[lit]
         result.colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
@@ -375,7 +393,8 @@ def _bake_light(queue, program, pool, kept, index, light, triangles, points, nor
                         "slices; they read its nearest edge")
     shaded = stack_visibility(queue, program, stack, (points[lit], normals[lit]), hierarchy,
                               tuning.normal_bias * stack.texel, tuning.depth_bias, touch,
-                              irradiance[lit], settings.shadow_filter, shares)
+                              irradiance[lit], settings.shadow_filter, shares,
+                              (sides[0][lit], sides[1]))
     result.colors[lit] += shaded[:, None] * np.asarray(light.color, np.float32)
     if SLICE_REFRESH[settings.slice_refresh] == 1:  # no later partial refresh reads it:
         kept.items.pop(index).release()             # the next light takes its buffers

@@ -5,6 +5,7 @@ stack beyond (kernel 'lookup')."""
 import numpy as np
 import pyopencl as cl
 
+from ..bvh import FACES
 from ..clctx import LOCAL_SIZE, float4, padded, upload, xyz0
 
 
@@ -17,7 +18,7 @@ def lookup_points(frame, points, normals, texel, normal_bias):
 
 
 def stack_visibility(queue, program, stack, receivers, hierarchy, hop, near, touch,
-                     scale=None, blur=0.0, weights=None):
+                     scale=None, blur=0.0, weights=None, sides=None):
     """Each receiver's visibility of the stack's light (kernel 'lookup'): per light point,
     the way from the receiver toward it traced exactly through ``hierarchy`` (a
     bvh.Hierarchy of the scene's triangles) up to the last slice at least ``near`` slice
@@ -26,15 +27,17 @@ def stack_visibility(queue, program, stack, receivers, hierarchy, hop, near, tou
     texels). Hits within ``touch`` metres of a receiver are its own surface. A region's share
     is the mean over its points above the receiver's horizon, summed with ``weights`` (N, C),
     each receiver's share of the light from each region (default: equal), times ``scale``
-    (N,) if given. receivers: (points, normals) (N, 3), world. Returns (N,) float32."""
+    (N,) if given. receivers: (points, normals) (N, 3), world; ``sides``: their records of
+    their sides ((N, bvh.FACES)) and how far into them the ways start (metres), or None:
+    from the points. Returns (N,) float32."""
     grid = float4(stack.origin[0], stack.origin[1], stack.texel, stack.depths[0])
     return _lookup(queue, program, stack.frame, (stack.vis, stack.dims, len(stack.depths)),
                    grid, stack.delta, stack.samples, stack.starts, receivers, hierarchy, hop,
-                   near, touch, scale, blur, weights)
+                   near, touch, scale, blur, weights, sides)
 
 
 def traced_visibility(queue, program, frame, points_uv, starts, receivers, hierarchy, touch,
-                      scale=None, weights=None):
+                      scale=None, weights=None, sides=None):
     """The traced model's visibility (the lookup with no stack): per light point
     (``points_uv`` (K, 2) light-space metres, regions from ``starts``), the way from each
     receiver to it traced exactly through ``hierarchy``; otherwise as stack_visibility."""
@@ -42,13 +45,13 @@ def traced_visibility(queue, program, frame, points_uv, starts, receivers, hiera
     try:
         return _lookup(queue, program, frame, stackless, float4(0.0, 0.0, 1.0, 0.0), 1.0,
                        points_uv, starts, receivers, hierarchy, 0.0, 0.0, touch, scale, 0.0,
-                       weights)
+                       weights, sides)
     finally:
         stackless[0].release()
 
 
 def _lookup(queue, program, frame, stack, grid, delta, samples, starts, receivers, hierarchy,
-            hop, near, touch, scale, blur, weights):
+            hop, near, touch, scale, blur, weights, sides):
     """Kernel 'lookup': stack = (visibility buffer, (nx, ny), slice count; 0: none), grid =
     (origin u, v, texel, depth of slice 0) and ``samples`` the light points in its texel
     units."""
@@ -62,7 +65,9 @@ def _lookup(queue, program, frame, stack, grid, delta, samples, starts, receiver
         np.ones(max(n, 1), np.float32) if scale is None or not n else
         np.asarray(scale, np.float32).reshape(-1),
         np.asarray(starts, np.int32), np.asarray(samples, np.float32),
-        np.asarray(weights, np.float32) if weighted else np.zeros(1, np.float32))]
+        np.asarray(weights, np.float32) if weighted else np.zeros(1, np.float32),
+        np.zeros((max(n, 1), FACES), np.float32) if sides is None or not n else
+        np.ascontiguousarray(sides[0], np.float32))]
     out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n, 1))
     try:
         program.lookup(queue, padded(n), (LOCAL_SIZE,), vis, np.int32(nx), np.int32(ny),
@@ -70,7 +75,8 @@ def _lookup(queue, program, frame, stack, grid, delta, samples, starts, receiver
                        bufs[4], np.int32(len(starts) - 1), float4(*frame.centre),
                        float4(*frame.u), float4(*frame.v), float4(*frame.n), grid,
                        np.float32(delta), np.float32(hop), np.float32(near), np.float32(blur),
-                       hierarchy.nodes, hierarchy.frames, np.float32(touch), bufs[5],
+                       hierarchy.nodes, hierarchy.frames, np.float32(touch), bufs[6],
+                       np.float32(0.0 if sides is None else sides[1]), bufs[5],
                        np.int32(weighted), out_buf)
         out = np.empty(n, np.float32)
         cl.enqueue_copy(queue, out, out_buf)
