@@ -106,8 +106,8 @@ def bake(scene, settings, engine, progress=silent):
     if talk_reads and kept.state.get('talk', (None,))[0] != talk_key:  # a new world: kept
         kept.state.pop('talk', None)  # first: a failed trace leaves nothing stale
         kept.state['talk'] = talk_key, sky_visibility(
-            engine.queue, engine.program('sky', DEFINES), kept.items['pyramid'], scene.receiver_points,
-            scene.receiver_normals, settings)
+            engine.queue, engine.program('sky', DEFINES), kept.items['pyramid'],
+            scene.receiver_points, scene.receiver_normals, settings)
         result.timings['trace'] = time.perf_counter() - t1
     talk = kept.state['talk'][1] if talk_reads else None
     sky_rgb = np.asarray(scene.world_color, np.float32) * np.float32(scene.world_strength)
@@ -118,7 +118,8 @@ def bake(scene, settings, engine, progress=silent):
                                    "colour (the traced model follows it per direction)")
     else:
         env = world_env(scene, settings.cones)
-        weighed = weigh(engine.queue, engine.program('sky', DEFINES), rays, scene.receiver_normals, env)
+        weighed = weigh(engine.queue, engine.program('sky', DEFINES), rays,
+                        scene.receiver_normals, env)
         colors = weighed[:, :3]
         if talk_reads:  # bleeding: the talk's tint, its bled visibility over its plain one,
             # with the tinted visibility at most 1
