@@ -36,12 +36,24 @@ inline float box_entry(float3 lo, float3 hi, float3 p, float3 inv)
     return enter <= leave ? enter : FAR_AWAY;
 }
 
-/* Does the ray p + s dir, touch < s < reach, meet a triangle p is not a corner of (any hit,
- * the nearer child first; reach FAR_AWAY: to the scene's end)? nodes: the BVH (4 float4 per
- * internal node: left lo, hi, right lo, hi, the child index in each lo's w); frames: per
- * triangle in leaf order its corner, edges and normal. */
-inline bool bvh_ray_blocked(float3 p, float3 dir, float touch, float reach,
-                            __global const float4 *nodes, __global const float4 *frames)
+/* Does the ray p + s dir, touch < s < reach, meet triangle k (in leaf order) of `frames`,
+ * which p is not a corner of? */
+inline bool triangle_blocks(float3 p, float3 dir, float touch, float reach,
+                            __global const float4 *frames, int k)
+{
+    __global const float4 *f = frames + 4 * k;
+    float3 tv = p - f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz;
+    float s = line_hits(tv, dir, e1, e2);
+    return s > touch && s < reach && corner_distance2(tv, e1, e2) > touch * touch;
+}
+
+/* The first triangle found (its leaf-order index) that the ray p + s dir, touch < s < reach,
+ * meets and p is not a corner of, or -1 (any hit, the nearer child first; reach FAR_AWAY:
+ * to the scene's end). nodes: the BVH (4 float4 per internal node: left lo, hi, right lo,
+ * hi, the child index in each lo's w); frames: per triangle in leaf order its corner, edges
+ * and normal. */
+inline int bvh_ray_blocker(float3 p, float3 dir, float touch, float reach,
+                           __global const float4 *nodes, __global const float4 *frames)
 {
     float3 safe = copysign(fmax(fabs(dir), 1e-12f), dir);
     float3 inv = 1.0f / safe;
@@ -55,11 +67,8 @@ inline bool bvh_ray_blocked(float3 p, float3 dir, float touch, float reach,
             enter[side] = box_entry(nd[2 * side].xyz, nd[2 * side + 1].xyz, p, inv);
             if (enter[side] >= reach) enter[side] = FAR_AWAY;
             if (enter[side] < FAR_AWAY && child[side] < 0) {
-                __global const float4 *f = frames + 4 * ~child[side];
-                float3 tv = p - f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz;
-                float s = line_hits(tv, dir, e1, e2);
-                if (s > touch && s < reach && corner_distance2(tv, e1, e2) > touch * touch)
-                    return true;
+                if (triangle_blocks(p, dir, touch, reach, frames, ~child[side]))
+                    return ~child[side];
                 enter[side] = FAR_AWAY;
             }
         }
@@ -71,10 +80,32 @@ inline bool bvh_ray_blocked(float3 p, float3 dir, float touch, float reach,
         } else if (a || b) {
             node = child[a ? 0 : 1];
         } else {
-            if (top == 0) return false;
+            if (top == 0) return -1;
             node = stack[--top];
         }
     }
+}
+
+inline bool bvh_ray_blocked(float3 p, float3 dir, float touch, float reach,
+                            __global const float4 *nodes, __global const float4 *frames)
+{
+    return bvh_ray_blocker(p, dir, touch, reach, nodes, frames) >= 0;
+}
+
+/* bvh_ray_blocked, trying first the triangle that blocked the last ray (*last, -1: none) and
+ * keeping the one that blocks this one: rays from one point toward nearby points of a light
+ * are mostly blocked by the same triangle, which then costs one test instead of a walk. The
+ * answer is the walk's. */
+inline bool bvh_ray_blocked_after(float3 p, float3 dir, float touch, float reach,
+                                  __global const float4 *nodes, __global const float4 *frames,
+                                  int *last)
+{
+    if (*last >= 0 && triangle_blocks(p, dir, touch, reach, frames, *last))
+        return true;
+    int k = bvh_ray_blocker(p, dir, touch, reach, nodes, frames);
+    if (k >= 0)
+        *last = k;
+    return k >= 0;
 }
 
 /* A walk over the leaves whose boxes overlap a box: nodes and leaves to visit (a leaf ~k).

@@ -643,6 +643,7 @@ __kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
     size_t plane = (size_t)words * ny;
     __global const uint *slice = vis + (size_t)max(s_r, 0) * points * plane;
     float total = 0.0f;
+    int last = -1;  /* the triangle that blocked the last way (bvh_ray_blocked_after) */
     for (int r = 0; r < regions; ++r) {
         int k0 = starts[r], k1 = starts[r + 1];
         if (k0 == k1) { k0 = 0; k1 = points; }
@@ -660,7 +661,8 @@ __kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
             float3 S = ray_start(P, N, faces + (size_t)gid * (1 + SIDES), k, 0.0f, into);
             float3 seg = Bw - S;
             float len = length(seg);
-            if (len > touch && bvh_ray_blocked(S, seg / len, touch, len, nodes, frames))
+            if (len > touch && bvh_ray_blocked_after(S, seg / len, touch, len, nodes, frames,
+                                                     &last))
                 continue;
             if (s_r < 0) { seen += 1.0f; continue; }  /* traced all the way to the light */
             float wx[SPAN], wy[SPAN];
