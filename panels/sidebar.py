@@ -88,13 +88,14 @@ class VIEW3D_PT_volume_gi_sky(_MethodPanel, bpy.types.Panel):
 
     def draw(self, context):
         props, layout = self.split_layout(context)
-        custom = props.quality == 'CUSTOM'  # Auto chooses the sizes (the Last Bake says)
+        # Auto chooses the traced model's sizes (the Last Bake says what and why)
+        chosen = props.quality == 'AUTO' and props.sky_model == 'TRACED'
         row = layout.row()
-        row.active = custom
+        row.active = not chosen
         row.prop(props, "resolution")
         layout.prop(props, "sky_model")
         row = layout.row()
-        row.active = custom or props.sky_model != 'TRACED'
+        row.active = not chosen
         row.prop(props, "cones")
         layout.prop(props, "normal_offset")
         col = layout.column()

@@ -49,6 +49,12 @@ def test_the_traced_slices_get_more_rays_only_for_few_receivers():
     assert quality.choose(floor_and_box(4, 400), talks) == (talks, [])
 
 
+def test_the_talks_sky_keeps_its_sizes():
+    # its trace distances are in voxels: the resolution is part of its look
+    cones = BakeSettings(quality='AUTO', sky_model='CONES')
+    assert quality.choose(floor_and_box(4, 64), cones) == (cones, [])
+
+
 def test_an_auto_bake_is_the_custom_bake_of_what_it_chose_and_says_so():
     scene = floor_and_box(4, 64)
     e = ref.engine()

@@ -25,22 +25,22 @@ SLICES_RAYS_BUDGET, SLICES_RAYS = 131072, (32, 128)
 def choose(scene, settings):
     """(settings, reasons): ``settings`` with its sizes chosen for ``scene`` (a validated
     SceneData) when its quality is 'AUTO', else unchanged with no reasons; ``reasons`` are
-    short sentences, one per choice."""
+    short sentences, one per choice. The traced models only: the talk's (the sky's cones,
+    the slices' stack) are a look whose sizes are the user's."""
     if settings.quality == 'CUSTOM':
         return settings, []
     changes, reasons = {}, []
     receivers = len(scene.receiver_points)
-    if settings.method == 'SKY':
-        extent, fine = _extent_and_fine_triangle(scene.triangles)
+    if settings.method == 'SKY' and settings.sky_model == 'TRACED':
+        extent, fine = _extent_and_fine_triangle(scene.triangles)  # (validated: some)
         low, high = SKY_RESOLUTION
         resolution = int(np.clip(8 * np.ceil(extent / (FINE_VOXEL * fine) / 8), low, high))
         changes['resolution'] = resolution
         reasons.append(f"resolution {resolution}: the finest tenth of the triangles is "
                        f"{fine * 100:.2g} cm across in {extent:.3g} m")
-        if settings.sky_model == 'TRACED':
-            cones = _rays(receivers, SKY_RAYS_BUDGET, SKY_CONES)
-            changes['cones'] = cones
-            reasons.append(f"{cones} cones: {receivers:,} receivers")
+        cones = _rays(receivers, SKY_RAYS_BUDGET, SKY_CONES)
+        changes['cones'] = cones
+        reasons.append(f"{cones} cones: {receivers:,} receivers")
     elif settings.method == 'SLICES' and settings.slices_model == 'TRACED':
         rays = _rays(receivers, SLICES_RAYS_BUDGET, SLICES_RAYS)
         changes['rays'] = rays

@@ -28,8 +28,8 @@ class BakeSettings:
                     area lights with soft shadows) or 'VIEW_VOLUME' (many lights, unshadowed,
                     through a volume that follows the camera)
     quality:        'CUSTOM' bakes these settings as they are; 'AUTO' (the panel's default)
-                    first chooses the sizes from the scene (quality.choose: the sky's
-                    resolution and cones, the traced slices' rays) and reports why
+                    first chooses the sizes from the scene (quality.choose: the traced
+                    sky's resolution and cones, the traced slices' rays) and reports why
     resolution:     voxels along the longest axis of the occluders' bounds
     sky_model:      SKY: 'TRACED' (the default: one ray per cone traced against the
                     triangles through a BVH to the scene's bounds, so enclosed spaces are
