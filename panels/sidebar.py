@@ -6,6 +6,7 @@ from ..ops import preview
 from ..ops.bake import last_bake
 from ..ops.prefs import MACHINE_SETTINGS, preferences
 from ..ops.textures import meshes_without_uvs
+from ..volume_gi_addon.quality import chosen
 
 
 class VolumeGIPanelMixin:
@@ -88,14 +89,13 @@ class VIEW3D_PT_volume_gi_sky(_MethodPanel, bpy.types.Panel):
 
     def draw(self, context):
         props, layout = self.split_layout(context)
-        # Auto chooses the traced model's sizes (the Last Bake says what and why)
-        chosen = props.quality == 'AUTO' and props.sky_model == 'TRACED'
+        auto = chosen(props)  # Auto's sizes, greyed (the Last Bake says what and why)
         row = layout.row()
-        row.active = not chosen
+        row.active = 'resolution' not in auto
         row.prop(props, "resolution")
         layout.prop(props, "sky_model")
         row = layout.row()
-        row.active = not chosen
+        row.active = 'cones' not in auto
         row.prop(props, "cones")
         layout.prop(props, "normal_offset")
         col = layout.column()
@@ -122,7 +122,7 @@ class VIEW3D_PT_volume_gi_slices(_MethodPanel, bpy.types.Panel):
         props, layout = self.split_layout(context)
         layout.prop(props, "slices_model")
         row = layout.row()
-        row.active = props.quality == 'CUSTOM' or props.slices_model != 'TRACED'  # Auto's
+        row.active = 'rays' not in chosen(props)  # Auto's
         row.prop(props, "rays")
         for name in ('light_regions', 'ray_pattern'):
             layout.prop(props, name)

@@ -49,6 +49,15 @@ def test_the_traced_slices_get_more_rays_only_for_few_receivers():
     assert quality.choose(floor_and_box(4, 400), talks) == (talks, [])
 
 
+def test_what_auto_chooses_is_named_for_the_panel():
+    assert quality.chosen(BakeSettings(quality='AUTO')) == ('resolution', 'cones')
+    assert quality.chosen(BakeSettings(quality='AUTO', method='SLICES')) == ('rays',)
+    for none in (BakeSettings(), BakeSettings(quality='AUTO', sky_model='CONES'),
+                 BakeSettings(quality='AUTO', method='SLICES', slices_model='SLICES'),
+                 BakeSettings(quality='AUTO', method='VIEW_VOLUME')):
+        assert quality.chosen(none) == ()
+
+
 def test_the_talks_sky_keeps_its_sizes():
     # its trace distances are in voxels: the resolution is part of its look
     cones = BakeSettings(quality='AUTO', sky_model='CONES')

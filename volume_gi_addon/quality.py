@@ -22,26 +22,41 @@ SKY_RAYS_BUDGET, SKY_CONES = 65536, (16, 64)
 SLICES_RAYS_BUDGET, SLICES_RAYS = 131072, (32, 128)
 
 
+def chosen(settings):
+    """The names of the settings Auto chooses for ``settings`` (a BakeSettings, or the
+    scene's properties, which the panel greys out by it): the traced models' sizes only,
+    none with Custom."""
+    if settings.quality != 'AUTO':
+        return ()
+    if settings.method == 'SKY' and settings.sky_model == 'TRACED':
+        return ('resolution', 'cones')
+    if settings.method == 'SLICES' and settings.slices_model == 'TRACED':
+        return ('rays',)
+    return ()
+
+
 def choose(scene, settings):
     """(settings, reasons): ``settings`` with its sizes chosen for ``scene`` (a validated
     SceneData) when its quality is 'AUTO', else unchanged with no reasons; ``reasons`` are
     short sentences, one per choice. The traced models only: the talk's (the sky's cones,
     the slices' stack) are a look whose sizes are the user's."""
-    if settings.quality == 'CUSTOM':
+    names = chosen(settings)
+    if not names:
         return settings, []
     changes, reasons = {}, []
     receivers = len(scene.receiver_points)
-    if settings.method == 'SKY' and settings.sky_model == 'TRACED':
+    if 'resolution' in names:
         extent, fine = _extent_and_fine_triangle(scene.triangles)  # (validated: some)
         low, high = SKY_RESOLUTION
         resolution = int(np.clip(8 * np.ceil(extent / (FINE_VOXEL * fine) / 8), low, high))
         changes['resolution'] = resolution
         reasons.append(f"resolution {resolution}: the finest tenth of the triangles is "
                        f"{fine * 100:.2g} cm across in {extent:.3g} m")
+    if 'cones' in names:
         cones = _rays(receivers, SKY_RAYS_BUDGET, SKY_CONES)
         changes['cones'] = cones
         reasons.append(f"{cones} cones: {receivers:,} receivers")
-    elif settings.method == 'SLICES' and settings.slices_model == 'TRACED':
+    if 'rays' in names:
         rays = _rays(receivers, SLICES_RAYS_BUDGET, SLICES_RAYS)
         changes['rays'] = rays
         reasons.append(f"{rays} rays per light: {receivers:,} receivers")

@@ -141,6 +141,15 @@ inline int bvh_next_overlap(BvhWalk *walk, float3 lo, float3 hi, __global const 
  * that start into the sides in turn (ray_start) see, at a vertex a thin wall stands on,
  * from both of the wall's sides, as its corners do. */
 #define SIDE_TURN 0.1234f  /* the turns' first edge, radians off T: not along a grid's axes */
+#define OWN_FACING 0.5f  /* an own face faces the receiver's way: N . n above this */
+
+/* From receiver p (unit normal d) to the centroid of the triangle a, a + e1, a + e2, along
+ * its tangent plane: the way into that face, for sides_add. */
+inline float3 toward_face(float3 p, float3 d, float3 a, float3 e1, float3 e2)
+{
+    float3 to = a + (e1 + e2) / 3.0f - p;
+    return to - dot(to, d) * d;
+}
 
 inline void sides_clear(float3 *side)
 {

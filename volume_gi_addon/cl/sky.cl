@@ -103,7 +103,7 @@ inline uint receiver_hash(int r)
  * boxes overlap the segment's, grown by `touch` (`nodes`, `frames` in leaf order).
  * Per receiver its record of 1 + SIDES float4s (sides_store, cl/bvh.h): whether it is
  * covered, then its sides, the ways into its own faces the rays start along (ray_start). */
-#define CONTACT_FACING -0.5f
+#define CONTACT_FACING (-OWN_FACING)
 __kernel void covered(__global const float4 *points, __global const float4 *normals, int n,
                       __global const float4 *pyramid, __global const int4 *levels,
                       __global const float4 *nodes, __global const float4 *frames, float reach,
@@ -136,8 +136,7 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
         if (s > touch && s <= reach) hit = 1;
         else if (touching && dn > -CONTACT_FACING && corner <= touch * touch) {
             /* One of its own faces: they say which way its surface lies. */
-            float3 to = a + (e1 + e2) / 3.0f - p;
-            to -= dot(to, d) * d;  /* along its tangent plane */
+            float3 to = toward_face(p, d, a, e1, e2);
             inward += to;
             spread += length(to);
             sides_add(side, to, T, B);

@@ -567,7 +567,7 @@ inline int axis_weights(float g, float blur, int n, float *wt, int *span)
 
 /* Each receiver's record of its sides (cl/bvh.h; flag 0): its own faces are the triangles
  * of the BVH's leaves within `touch` of P that P is a corner of and that face its way
- * (N . n > 0.5), as the sky's covered() finds them. */
+ * (N . n > OWN_FACING), as the sky's covered() finds them. */
 __kernel void receiver_sides(__global const float4 *points, __global const float4 *normals,
                              int n, __global const float4 *nodes, __global const float4 *frames,
                              float touch, __global float4 *out)
@@ -582,10 +582,8 @@ __kernel void receiver_sides(__global const float4 *points, __global const float
     for (int k; (k = bvh_next_overlap(&walk, p - touch, p + touch, nodes)) >= 0;) {
         __global const float4 *f = frames + 4 * k;
         float3 a = f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz;
-        if (dot(d, f[3].xyz) > 0.5f && corner_distance2(p - a, e1, e2) <= touch * touch) {
-            float3 to = a + (e1 + e2) / 3.0f - p;
-            sides_add(side, to - dot(to, d) * d, T, B);
-        }
+        if (dot(d, f[3].xyz) > OWN_FACING && corner_distance2(p - a, e1, e2) <= touch * touch)
+            sides_add(side, toward_face(p, d, a, e1, e2), T, B);
     }
     sides_store(out + r * (1 + SIDES), side, 0.0f);
 }
@@ -602,7 +600,8 @@ __kernel void receiver_sides(__global const float4 *points, __global const float
  * Point k's way leaves Q toward k, y_k = samples[k] on the light's plane, and meets slice
  * s_r at B_k; the segment P .. B_k is traced (hits within `touch` metres of P, or on faces
  * P is a corner of, are its own surface; it starts `into` metres into P's sides in turn
- * and as far off its surface, ray_start of its record faces[gid]), and if clear the bit of k is read at B_k:
+ * and as far off its surface, ray_start of its record faces[gid]), and if clear the bit
+ * of k is read at B_k:
  * bilinear, or with blur > 0 box-filtered over that many texels on top (each texel the
  * filter touches read once, with the sum of its weights). A point below P's horizon gives
  * nothing whether seen or not (counted, it read a wall's face under a light the wall splits
