@@ -216,7 +216,8 @@ class Bake:
         self.engine = get_engine()
         start = time.perf_counter()
         self.captured = capture(depsgraph, props.only_selected, props.only_selected_lights,
-                                surfaces=self.images, cache=cache)
+                                surfaces=self.images, cache=cache,
+                                read_world=settings.method == 'SKY')
         data = self.captured.scene if camera is None else replace(self.captured.scene,
                                                                   camera=camera)
         self.timings = {'capture': time.perf_counter() - start}

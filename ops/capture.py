@@ -7,8 +7,9 @@ import numpy as np
 
 from ..volume_gi_addon import Light, SceneData, ViewCamera, VolumeGIError
 from ..volume_gi_addon.grid import bounds
-from ..volume_gi_addon.scene import coordinate_problem, equirect_mean, shrink_equirect
+from ..volume_gi_addon.scene import coordinate_problem
 from ..volume_gi_addon.receivers import corner_receivers
+from .world import BLACK, world_light
 
 # Object types whose evaluated geometry converts to a mesh, so they occlude light.
 MESH_LIKE = {'MESH', 'CURVE', 'SURFACE', 'META', 'FONT'}
@@ -148,67 +149,6 @@ def _light(obj, matrix):
     if data.type == 'SUN':
         kwargs['angle'] = float(data.angle)
     return Light(**kwargs)
-
-
-def _srgb_to_linear(c):
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
-def _environment_map(node, world, warnings):
-    """The (H, W, 3) linear map of an Environment Texture node, shrunk (scene.shrink_equirect),
-    or None with a warning when it cannot be read as one."""
-    image = node.image
-    if image is None or node.projection != 'EQUIRECTANGULAR' or min(image.size[:]) == 0:
-        warnings.append(f"World '{world.name}': the environment texture has no image or is "
-                        "not equirectangular; baked as the world's viewport colour")
-        return None
-    if node.inputs['Vector'].is_linked:
-        warnings.append(f"World '{world.name}': the environment texture's Vector input "
-                        "(a rotation or mapping) is ignored")
-    width, height = image.size[:]
-    channels = image.channels
-    pixels = np.empty(width * height * channels, np.float32)
-    image.pixels.foreach_get(pixels)
-    rgb = pixels.reshape(height, width, channels)[..., :3]
-    if channels < 3:
-        rgb = np.repeat(rgb[..., :1], 3, axis=2)
-    # Byte images keep their colour space's values; float buffers are linear already.
-    if not image.is_float and image.colorspace_settings.name == 'sRGB':
-        rgb = _srgb_to_linear(rgb)
-    return shrink_equirect(np.maximum(rgb, 0.0))
-
-
-def _world(world, warnings):
-    """(colour, strength, map) of the world: the Background node feeding the output (its
-    colour, or an equirectangular Environment Texture image feeding it, as a map whose mean
-    is the colour), else world.color; map None for a uniform world."""
-    if world is None:
-        return (0.0, 0.0, 0.0), 0.0, None
-    tree = world.node_tree
-    if tree is not None:
-        output = tree.get_output_node('ALL')
-        if output is not None and output.inputs['Surface'].is_linked:
-            node = output.inputs['Surface'].links[0].from_node
-            if node.bl_idname == 'ShaderNodeBackground':
-                color, strength = node.inputs['Color'], node.inputs['Strength']
-                if strength.is_linked:
-                    warnings.append(f"World '{world.name}': linked Strength is read as 1")
-                strength = 1.0 if strength.is_linked else float(strength.default_value)
-                if not color.is_linked:
-                    return tuple(color.default_value[:3]), strength, None
-                source = color.links[0].from_node
-                world_map = (_environment_map(source, world, warnings)
-                             if source.bl_idname == 'ShaderNodeTexEnvironment' else None)
-                if world_map is not None:
-                    return tuple(float(c) for c in equirect_mean(world_map)), strength, world_map
-                if source.bl_idname != 'ShaderNodeTexEnvironment':
-                    warnings.append(f"World '{world.name}': a '{source.name}' world is baked as "
-                                    "its viewport colour (only an Environment Texture image "
-                                    "is read per direction)")
-                return tuple(world.color), strength, None
-            warnings.append(f"World '{world.name}': '{node.name}' is not a Background node; "
-                            "baked as the world's viewport colour")
-    return tuple(world.color), 1.0, None
 
 
 def _camera(depsgraph):
@@ -391,7 +331,7 @@ def _stretching(objects):
 
 
 def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces=False,
-            cache=None):
+            cache=None, read_world=True):
     """Gather occluders, lights, world and receivers from an evaluated depsgraph.
 
     Every visible mesh-like object and instance occludes. Receivers are the distinct (vertex,
@@ -400,7 +340,9 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
     Lights are the visible ones whose ``volume_gi.use`` is on (and, with
     ``only_selected_lights``, that are selected). With ``surfaces`` each receiver carries its
     Surface (an image bake's triangles). A MeshCache as ``cache`` keeps what was read from
-    each mesh for the next capture. Raises VolumeGIError when there is nothing to bake.
+    each mesh for the next capture. The world's light (ops.world) is read with
+    ``read_world`` (only the sky light sees it), and its sun discs join the lights. Raises
+    VolumeGIError when there is nothing to bake.
     """
     view_layer = depsgraph.view_layer
     warnings = []
@@ -483,18 +425,21 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
     stretched = _stretching(list(zip(owners, vertices)))
     if stretched:
         warnings.append(stretched)
-    world_color, world_strength, world_map = _world(depsgraph.scene.world, warnings)
     camera, camera_note = _camera(depsgraph)
+    world = depsgraph.scene.world
+    # Last: rendering a world adds and removes data, after which the depsgraph is stale.
+    world = world_light(world.original, warnings) if world is not None and read_world \
+        else BLACK
     scene = SceneData(
         triangles=np.concatenate(tris).astype(np.float32),
         triangle_albedo=np.concatenate(albedo).astype(np.float32),
         receiver_points=np.concatenate(points).astype(np.float32),
         receiver_normals=np.concatenate(normals).astype(np.float32),
-        lights=tuple(lights),
-        world_color=world_color,
-        world_strength=world_strength,
+        lights=tuple(lights) + world.suns,
+        world_color=world.color,
+        world_strength=world.strength,
         camera=camera,
-        world_map=world_map,
+        world_map=world.map,
         extra=dict(camera_note=camera_note),
     )
     return Capture(scene, receivers, warnings)
