@@ -27,7 +27,6 @@ MAP_SAMPLES = 16  # per texel of the rendered map: the spread within a 5.6 degre
 DISC_PIXELS, DISC_SAMPLES = 48, 16  # the frame aimed at a sun disc
 DISC_FRAME = 3.0  # that frame's width, in disc diameters
 DISC_FRAME_MAX = math.radians(120.0)  # a wider disc stays in the map
-DISC_EDGE = 0.02  # more of the disc's light than this in the frame's border: it moved
 NO_DISC = {'PREETHAM', 'HOSEK_WILKIE'}  # Sky Texture types without a sun disc
 
 
@@ -39,7 +38,7 @@ class WorldLight(NamedTuple):
 
 
 BLACK = WorldLight((0.0, 0.0, 0.0), 0.0, None)
-_kept = {}  # 'key': the fingerprint of the world last rendered, 'light', 'warnings'
+_kept = {}  # 'key': the fingerprint of the world last rendered, 'light': its WorldLight
 
 
 def world_light(world, warnings):
@@ -52,16 +51,14 @@ def world_light(world, warnings):
         return direct
     key = fingerprint(world)
     if _kept.get('key') != key:
-        notes = []
         try:
-            light = _rendered(world, notes)
+            light = _rendered(world)
         except RuntimeError as error:  # another render under way, or no Cycles
             warnings.append(f"World '{world.name}' could not be rendered to read its light "
                             f"per direction ({str(error).strip()}); baked as its viewport "
                             "colour")
             return WorldLight(tuple(world.color), 1.0, None)
-        _kept.update(key=key, light=light, warnings=notes)
-    warnings.extend(_kept['warnings'])
+        _kept.update(key=key, light=light)
     return _kept['light']
 
 
@@ -83,11 +80,14 @@ def _read_directly(world, warnings):
         return WorldLight(tuple(color.default_value[:3]), strength, None)
     source = color.links[0].from_node
     if source.bl_idname != 'ShaderNodeTexEnvironment' or source.inputs['Vector'].is_linked \
-            or source.mute:
+            or source.mute or source.projection != 'EQUIRECTANGULAR':
         return None
-    world_map = _environment_map(source, world, warnings)
-    if world_map is None:
+    image = source.image
+    if image is None or min(image.size[:]) == 0:
+        warnings.append(f"World '{world.name}': the environment texture has no image; baked "
+                        "as the world's viewport colour")
         return WorldLight(tuple(world.color), strength, None)
+    world_map = _environment_map(image)
     return WorldLight(tuple(float(c) for c in equirect_mean(world_map)), strength, world_map)
 
 
@@ -95,14 +95,8 @@ def _srgb_to_linear(c):
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
-def _environment_map(node, world, warnings):
-    """The (H, W, 3) linear map of an Environment Texture node, shrunk (scene.shrink_equirect),
-    or None with a warning when it cannot be read as one."""
-    image = node.image
-    if image is None or node.projection != 'EQUIRECTANGULAR' or min(image.size[:]) == 0:
-        warnings.append(f"World '{world.name}': the environment texture has no image or is "
-                        "not equirectangular; baked as the world's viewport colour")
-        return None
+def _environment_map(image):
+    """The (H, W, 3) linear map of an equirectangular image, shrunk (scene.shrink_equirect)."""
     width, height = image.size[:]
     channels = image.channels
     pixels = np.empty(width * height * channels, np.float32)
@@ -210,11 +204,12 @@ def fingerprint(world):
 
 def _disc_nodes(tree):
     """The names of the Sky Texture nodes whose sun disc is measured apart from the map (one
-    too wide for a frame stays in it)."""
+    too wide for a frame, or turned by a mapped Vector, stays in it)."""
     return [node.name for node in tree.nodes
             if node.bl_idname == 'ShaderNodeTexSky' and not node.mute
             and getattr(node, 'sun_disc', False) and node.sky_type not in NO_DISC
-            and node.sun_size * DISC_FRAME <= DISC_FRAME_MAX]
+            and node.sun_size * DISC_FRAME <= DISC_FRAME_MAX
+            and not getattr(node.inputs.get('Vector'), 'is_linked', False)]
 
 
 def sun_disc_direction(node):
@@ -224,7 +219,7 @@ def sun_disc_direction(node):
     return np.array([math.cos(e) * math.sin(r), math.cos(e) * math.cos(r), math.sin(e)])
 
 
-def _rendered(world, warnings):
+def _rendered(world):
     """The WorldLight of ``world`` rendered by Cycles: its map with any sun discs off, and a
     sun light for each disc. Raises RuntimeError when Cycles cannot render now."""
     discs = _disc_nodes(world.node_tree)
@@ -234,7 +229,7 @@ def _rendered(world, warnings):
         suns = []
         for name in discs:
             with _copy(world, discs, (name,)) as only:
-                sun = _disc_sun(world, only, world.node_tree.nodes[name], directory, warnings)
+                sun = _disc_sun(world, only, world.node_tree.nodes[name], directory)
             if sun is not None:
                 suns.append(sun)
     return WorldLight(tuple(float(c) for c in equirect_mean(world_map)), 1.0, world_map,
@@ -264,7 +259,10 @@ def _stage(world):
     camera = None
     try:
         scene.world = world
-        scene.render.engine = 'CYCLES'
+        try:
+            scene.render.engine = 'CYCLES'
+        except TypeError:  # not among the engines
+            raise RuntimeError("the Cycles add-on is not enabled") from None
         cycles = scene.cycles
         cycles.device = 'CPU'
         cycles.use_adaptive_sampling = False
@@ -334,7 +332,7 @@ def _equirect(scene, directory):
     return _shoot(scene, directory, MAP_COLUMNS, MAP_COLUMNS // 2, MAP_SAMPLES)
 
 
-def _disc_sun(world, lit, node, directory, warnings):
+def _disc_sun(world, lit, node, directory):
     """The sun Light of Sky Texture ``node``'s disc: ``lit`` (a world with only that disc on)
     through a square frame DISC_FRAME discs wide aimed at it, less the sky at the frame's
     border (a disc outshines the sky beside it some 1e5 times), summed by solid angle; its
@@ -365,10 +363,6 @@ def _disc_sun(world, lit, node, directory, warnings):
     toward = (directions * weight[:, None]).sum(0)
     toward /= np.linalg.norm(toward)
     irradiance = (light * (solid * (directions @ toward))[:, None]).sum(0)
-    if weight.reshape(DISC_PIXELS, DISC_PIXELS)[border].sum() > DISC_EDGE * weight.sum():
-        warnings.append(f"World '{world.name}': the sun disc of '{node.name}' is not where its "
-                        "elevation and rotation put it (its Vector is mapped?); its light may "
-                        "be short")
     power = float(irradiance.max())
     matrix = np.eye(4)
     matrix[:3, :3] = np.array(Vector(toward).to_track_quat('Z', 'Y').to_matrix())

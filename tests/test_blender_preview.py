@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from blender_scenes import box_under_area_light, read_color
+from blender_scenes import box_under_area_light, read_color, uniform_world
 
 
 @pytest.fixture
@@ -263,3 +263,25 @@ def test_undo_forgets_the_meshes_read_and_rebakes(preview, volume_gi, monkeypatc
     assert reads == [], "nothing changed, nothing read"
     volume_gi.ops.preview.on_undo()
     assert sorted(reads) == ['Box', 'Floor']
+
+
+def test_a_new_sky_texture_sun_rebakes_the_sky(preview, volume_gi):
+    """A world change reaches the sky's preview: the Sky Texture is rendered again (inside the
+    depsgraph handler, in background mode) and its disc's sun follows."""
+    bpy = preview
+    floor, _ = box_under_area_light(bpy)
+    tree = uniform_world(bpy).node_tree
+    sky = tree.nodes.new('ShaderNodeTexSky')
+    sky.sun_disc = True
+    sky.sun_elevation, sky.sun_rotation = math.radians(60.0), 0.0
+    tree.links.new(sky.outputs['Color'], tree.nodes['Background'].inputs['Color'])
+    bpy.context.scene.volume_gi.method = 'SKY'
+    assert bpy.ops.volume_gi.preview() == {'FINISHED'}
+    assert volume_gi.ops.preview.last_error() == ''
+    high = read_color(floor.data, 'VolumeGI')[:, 0].copy()
+    sky.sun_elevation = math.radians(10.0)
+    bpy.context.view_layer.update()
+    assert volume_gi.ops.preview.last_error() == ''
+    low = read_color(floor.data, 'VolumeGI')[:, 0]
+    # The floor's sun light falls with sin(elevation); the sky's own light changes less.
+    assert np.median(low) < 0.5 * np.median(high)
