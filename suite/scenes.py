@@ -290,6 +290,17 @@ def _gradient_sky(strength):
                               world.node_tree.nodes['Background'].inputs['Color'])
 
 
+def _sky_texture(strength):
+    """A Sky Texture world of Blender's default scattering model, its sun disc on, 25 degrees
+    up in the south-south-west."""
+    _world(strength)
+    tree = bpy.context.scene.world.node_tree
+    sky = tree.nodes.new('ShaderNodeTexSky')
+    sky.sun_disc = True
+    sky.sun_elevation, sky.sun_rotation = math.radians(25.0), math.radians(200.0)
+    tree.links.new(sky.outputs['Color'], tree.nodes['Background'].inputs['Color'])
+
+
 def _aim(location, target):
     """The rotation that points an object's -Z (a light's or camera's view) at ``target``."""
     return (Vector(target) - Vector(location)).to_track_quat('-Z', 'Y').to_euler()
@@ -534,14 +545,27 @@ def _resting_objects():
 @_scene(methods=('SKY', 'SLICES'), what="thin sheets: single-sided leaves at various heights "
                                         "and tilts, and a vertical sheet, casting shadows")
 def thin_sheets(bpy):
+    """The sheets of _thin_sheets under a 1.5 m, 250 W area light 2.5 m up."""
+    _thin_sheets()
+    _area_light('Area Light', 1.5, 250.0, (0.0, 0.0, 2.5))
+
+
+def _thin_sheets():
     """A floor with a 1.2 x 1 m vertical sheet standing on it and seven 0.3 to 0.8 m sheets
-    over it, under a 1.5 m, 250 W area light 2.5 m up."""
+    over it."""
     _ground()
     sheet = _grid('Vertical Sheet', (1.2, 1.0), FINE, (0.6, 1.2, 0.5), (math.pi / 2, 0.0, 0.3))
     bpy.context.view_layer.update()
     corners = np.array([sheet.matrix_world @ Vector(c) for c in sheet.bound_box])
     _leaves(7, [(corners.min(axis=0), corners.max(axis=0))], np.random.default_rng(7))
-    _area_light('Area Light', 1.5, 250.0, (0.0, 0.0, 2.5))
+
+
+@_scene(methods=('SKY',), world=_sky_texture,
+        what="a Sky Texture world: the scattering model's sky and its sun disc, low, over "
+             "thin sheets (its nodes rendered into a map, its disc measured as a sun)")
+def sky_texture(bpy):
+    """The sheets of thin_sheets under a Sky Texture world (no lights)."""
+    _thin_sheets()
 
 
 @_scene(methods=('SKY', 'SLICES'), what="a real closed mesh (Spot the cow) on the ground, "
