@@ -241,40 +241,54 @@ def ray_start(p, n, sides, j, lift, into):
     return p + (into * (n + sides[j % len(sides)]) if len(sides) else lift * n)
 
 
-def bvh_splits(keys):
-    """Karras' linear BVH over sorted distinct uint64 ``keys``, node by node in Python (the
-    bvh_splits kernel): (n - 1, 4) per internal node its left and right child (< 0: the
-    leaf ~k) and its first and last leaf."""
-    n = len(keys)
-
-    def prefix(i, j):
-        return -1 if j < 0 or j >= n else 64 - int(keys[i] ^ keys[j]).bit_length()
-    out = np.zeros((n - 1, 4), np.int64)
-    for i in range(n - 1):
-        d = 1 if prefix(i, i + 1) - prefix(i, i - 1) >= 0 else -1
-        floor = prefix(i, i - d)
-        bound = 2
-        while prefix(i, i + bound * d) > floor:
-            bound *= 2
-        length, t = 0, bound // 2
-        while t > 0:
-            if prefix(i, i + (length + t) * d) > floor:
-                length += t
-            t //= 2
-        j = i + length * d
-        node, split, div = prefix(i, j), 0, 2
-        while True:
-            t = -(-length // div)
-            if prefix(i, i + (split + t) * d) > node:
-                split += t
-            if t <= 1:
-                break
-            div *= 2
-        gamma = i + split * d + min(d, 0)
-        first, last = min(i, j), max(i, j)
-        out[i] = (~gamma if first == gamma else gamma,
-                  ~(gamma + 1) if last == gamma + 1 else gamma + 1, first, last)
+def nearest_clusters(lo, hi, radius):
+    """The ploc_nearest kernel in Python: per box i of lo..hi ((m, 3)) the index j != i,
+    |i - j| <= radius, whose union with it has the least surface area, the lowest among
+    equals."""
+    m = len(lo)
+    out = np.zeros(m, np.int64)
+    for i in range(m):
+        best = None
+        for j in range(max(0, i - radius), min(m, i + radius + 1)):
+            if j != i:
+                e = np.maximum(hi[i], hi[j]) - np.minimum(lo[i], lo[j])
+                area = e[0] * e[1] + e[1] * e[2] + e[2] * e[0]
+                if best is None or area < best:
+                    best, out[i] = area, j
     return out
+
+
+def clustered_nodes(lo, hi, radius, pad):
+    """Locally-ordered clustering in numpy (volume_gi_addon/bvh.py, cluster): the (n - 1,
+    16) float32 node records over n leaf boxes lo..hi in order, each node its children's
+    boxes grown by ``pad`` and their indices (a node, or ~leaf) in each lo's w, the pair
+    that chose each other made in order and numbered down from n - 2."""
+    lo, hi = np.asarray(lo, np.float32), np.asarray(hi, np.float32)
+    n = len(lo)
+    ids = list(~np.arange(n))
+    nodes = np.zeros((n - 1, 16), np.float32)
+    free = n - 2
+    while len(ids) > 1:
+        nearest = nearest_clusters(lo, hi, radius)
+        keep_lo, keep_hi, keep_ids = [], [], []
+        for i, j in enumerate(nearest):
+            mutual = nearest[j] == i
+            if mutual and j < i:
+                continue
+            a, b, c = lo[i], hi[i], ids[i]
+            if mutual:
+                for side, (x, y, z) in enumerate(((lo[i], hi[i], ids[i]),
+                                                  (lo[j], hi[j], ids[j]))):
+                    nodes[free, 8 * side:8 * side + 3] = x - pad
+                    nodes[free, 8 * side + 3] = np.int32(z).view(np.float32)
+                    nodes[free, 8 * side + 4:8 * side + 7] = y + pad
+                a, b, c = np.minimum(lo[i], lo[j]), np.maximum(hi[i], hi[j]), free
+                free -= 1
+            keep_lo.append(a)
+            keep_hi.append(b)
+            keep_ids.append(c)
+        lo, hi, ids = np.array(keep_lo), np.array(keep_hi), keep_ids
+    return nodes
 
 
 def world_radiance(env, d):

@@ -1,4 +1,4 @@
-"""The BVH of exact ray queries: its build against Karras' construction in numpy, its
+"""The BVH of exact ray queries: its build against locally-ordered clustering in numpy, its
 boxes, and its traversal against every triangle."""
 
 import numpy as np
@@ -27,16 +27,73 @@ def clustered(count, seed):
     return (centres + rng.normal(0, 0.002, (count, 3, 3))).astype(np.float32)
 
 
-@pytest.mark.parametrize('count', [2, 3, 17, 400])
-def test_splits_match_karras_in_numpy(count):
+def test_nearest_clusters_match_numpy():
+    """Boxes from a few distinct ones, so that many unions tie: the lowest index wins."""
+    rng = np.random.default_rng(3)
+    corner = rng.random((7, 3)).astype(np.float32)
+    lo = corner[rng.integers(0, 7, 300)]
+    hi = lo + rng.random((300, 3)).astype(np.float32) * 0.1
+    e = ref.engine()
+    ctx = e.queue.context
+    out = np.empty(300, np.int32)
+    buffers = [clctx.upload(ctx, clctx.xyz0(lo)), clctx.upload(ctx, clctx.xyz0(hi)),
+               cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)]
+    e.program('bvh').ploc_nearest(e.queue, clctx.padded(300), (clctx.LOCAL_SIZE,), buffers[0],
+                                  buffers[1], np.int32(300), np.int32(bvh.PLOC_RADIUS),
+                                  buffers[2])
+    cl.enqueue_copy(e.queue, out, buffers[2])
+    assert (out == ref.nearest_clusters(lo, hi, bvh.PLOC_RADIUS)).all()
+
+
+@pytest.mark.parametrize('count, finish', [(2, 4096), (3, 4096), (17, 4096), (400, 4096),
+                                           (400, 64), (3000, 256)])
+def test_the_tree_is_clustered_as_in_numpy(count, finish, monkeypatch):
+    """Node for node, in one launch (ploc_finish) and over rounds of ploc_merge first."""
+    monkeypatch.setattr(bvh, 'FINISH_CLUSTERS', finish)
     tris = clustered(count, count)
     e = ref.engine()
     hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
-    _, children = nodes_of(hierarchy, e.queue)
-    keys, order = bvh.morton_keys(tris.mean(axis=1))
-    assert (order == hierarchy.order).all()
-    assert (children == ref.bvh_splits(keys)[:, :2]).all()
+    nodes, _ = nodes_of(hierarchy, e.queue)
     hierarchy.release()
+    assert (hierarchy.order == bvh.morton_order((tris[:, 0] + tris[:, 1] + tris[:, 2]) / 3)).all()
+    leaves = tris[hierarchy.order]
+    pad = np.float32(bvh.BOX_PAD * np.linalg.norm(tris.max(axis=(0, 1)) - tris.min(axis=(0, 1))))
+    expected = ref.clustered_nodes(leaves.min(axis=1), leaves.max(axis=1), bvh.PLOC_RADIUS, pad)
+    ids = [3, 11]  # each lo's w: float bits, some of them NaNs
+    assert (nodes.view(np.int32)[:, ids] == expected.view(np.int32)[:, ids]).all()
+    boxes = [k for k in range(16) if k not in ids]
+    # relaxed maths: a box edge 3.5e-6 from the origin was once an ulp off
+    assert np.allclose(nodes[:, boxes], expected[:, boxes], rtol=1e-6, atol=0)
+
+
+def tree_height(hierarchy, tris, queue):
+    """The height of the tree, checking that every box holds its subtree's triangles (their
+    bounds grown by the pad) and every triangle is one leaf."""
+    nodes, children = nodes_of(hierarchy, queue)
+    leaves = np.zeros(max(len(tris), 2), int)
+    pad = bvh.BOX_PAD * np.linalg.norm(tris.max(axis=(0, 1)) - tris.min(axis=(0, 1)))
+
+    def check(node, lo, hi):
+        """(the corners of the triangles under ``node``, inside lo..hi, its height); counts
+        the leaves."""
+        under, height = [], 0
+        for side in (0, 1):
+            box_lo, box_hi = nodes[node, 8 * side:8 * side + 3], nodes[node, 8 * side + 4:8 * side + 7]
+            assert (box_lo >= lo).all() and (box_hi <= hi).all()
+            child = children[node, side]
+            if child < 0:
+                leaves[~child] += 1
+                corners, below = tris[hierarchy.order[~child]], 0
+            else:
+                corners, below = check(child, box_lo, box_hi)
+            assert np.allclose(box_lo, corners.min(axis=0) - pad, rtol=0, atol=1e-6)
+            assert np.allclose(box_hi, corners.max(axis=0) + pad, rtol=0, atol=1e-6)
+            under.append(corners)
+            height = max(height, below + 1)
+        return np.concatenate(under).reshape(-1, 3), height
+    _, height = check(0, np.full(3, -np.inf), np.full(3, np.inf))
+    assert (leaves[:len(hierarchy.order)] == 1).all()
+    return height
 
 
 @pytest.mark.parametrize('count', [1, 2, 5000])
@@ -44,30 +101,34 @@ def test_every_box_holds_its_subtree_and_every_triangle_is_one_leaf(count):
     tris = clustered(count, 1)
     e = ref.engine()
     hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
-    nodes, children = nodes_of(hierarchy, e.queue)
+    assert tree_height(hierarchy, tris, e.queue) <= bvh.BVH_STACK
     hierarchy.release()
-    leaves = np.zeros(max(count, 2), int)
-    pad = bvh.BOX_PAD * np.linalg.norm(tris.max(axis=(0, 1)) - tris.min(axis=(0, 1)))
 
-    def check(node, lo, hi):
-        """The corners of the triangles under ``node``, inside lo..hi; counts the leaves."""
-        under = []
-        for side in (0, 1):
-            box_lo, box_hi = nodes[node, 8 * side:8 * side + 3], nodes[node, 8 * side + 4:8 * side + 7]
-            assert (box_lo >= lo).all() and (box_hi <= hi).all()
-            child = children[node, side]
-            if child < 0:
-                leaves[~child] += 1
-                corners = tris[hierarchy.order[~child]]
-            else:
-                corners = check(child, box_lo, box_hi)
-            # each box the bounds of its triangles, grown by the pad
-            assert np.allclose(box_lo, corners.min(axis=0) - pad, rtol=0, atol=1e-6)
-            assert np.allclose(box_hi, corners.max(axis=0) + pad, rtol=0, atol=1e-6)
-            under.append(corners)
-        return np.concatenate(under).reshape(-1, 3)
-    check(0, np.full(3, -np.inf), np.full(3, np.inf))
-    assert (leaves[:len(hierarchy.order)] == 1).all()
+
+def test_a_tree_too_deep_for_the_stack_is_built_balanced():
+    """Triangles nested in a corner, each 0.8 the size of the last, cluster one at a time:
+    99 levels, over the traversal's stack; built balanced instead, 7 levels, traced right."""
+    corner = np.float32([[0, 0, 0], [1, 0, 0], [0, 0, 1]])
+    tris = (corner * 0.8 ** np.arange(100)[:, None, None]).astype(np.float32)
+    e = ref.engine()
+    program = e.program('bvh')
+    scene_lo, scene_hi = tris.min(axis=(0, 1)), tris.max(axis=(0, 1))
+    pad = np.float32(bvh.BOX_PAD * np.linalg.norm(scene_hi - scene_lo))
+    leaves = tris[bvh.morton_order((tris[:, 0] + tris[:, 1] + tris[:, 2]) / 3)]
+    ctx, flags = e.queue.context, cl.mem_flags
+    boxes = [cl.Buffer(ctx, flags.READ_WRITE | flags.COPY_HOST_PTR, hostbuf=clctx.xyz0(b))
+             for b in (leaves.min(axis=1), leaves.max(axis=1))]
+    nodes = cl.Buffer(ctx, flags.READ_WRITE, 64 * 99)
+    assert bvh.cluster(e.queue, program, *boxes, 100, pad, nodes) == 99
+    hierarchy = bvh.build(e.queue, program, tris)
+    assert tree_height(hierarchy, tris, e.queue) == 7
+    starts = np.float32([[x, -0.2, 0.3 * x] for x in np.linspace(0.01, 1.2, 40)])
+    toward = np.tile(np.float32([0.0, 1.0, 0.0]), (40, 1))
+    trace = sky.trace_cones(e.queue, e.program('sky', sky.DEFINES), hierarchy, starts, toward,
+                            np.zeros((40, sky.FACES), np.float32), 0.0, 16, 1e-6)
+    hierarchy.release()
+    expected = ref.sky_traced(tris, starts, toward, [()] * 40, 0.0, 16, 1e-6)
+    assert 0 < expected.mean() < 1 and (trace.visibility == expected).all()
 
 
 def test_rays_agree_with_every_triangle():

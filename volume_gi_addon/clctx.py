@@ -105,8 +105,10 @@ def upload(ctx, array):
 
 def xyz0(points):
     """(N, 3) vectors as (N, 4) float32 rows with w = 0, the layout float4 kernels read."""
-    return np.ascontiguousarray(np.pad(np.asarray(points, np.float32).reshape(-1, 3),
-                                       ((0, 0), (0, 1))))
+    points = np.asarray(points, np.float32).reshape(-1, 3)
+    rows = np.zeros((len(points), 4), np.float32)
+    rows[:, :3] = points
+    return rows
 
 
 def per_receiver(queue, kernel, points, normals, *args, channels=4):

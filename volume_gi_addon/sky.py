@@ -10,7 +10,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import bvh, grid as gridmod, outline, sdf
-from .bvh import FACES, SIDES
+from .bvh import BVH_STACK, FACES, SIDES
 from .clctx import float4, int4, padded, per_receiver, upload, xyz0, LOCAL_SIZE
 from .refresh import Refresh
 from .result import BakeResult, silent
@@ -19,7 +19,7 @@ from .scene import equirect_directions, sun_irradiance
 SIZE_SETTING, SIZE_LABEL = 'resolution', 'Resolution'
 TRACE_OFFSET = 0.01  # TRACED: rays start this far (voxels) off the surface and as far into
 # one of its own faces (its sides, covered(); a sun's too); chosen on the suite
-DEFINES = {'SIDES': SIDES}  # cl/sky.cl's
+DEFINES = {'SIDES': SIDES, 'BVH_STACK': BVH_STACK}  # cl/sky.cl's
 MAX_TINT = 4.0  # TRACED with bleeding: the talk's tint, bled over plain visibility, at most
 # A surface this many voxels from a ray's start touches it, and never blocks it (the rays,
 # the suns, covered()); one crossing a receiver's normal within COVER_REACH voxels covers it.

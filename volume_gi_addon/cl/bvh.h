@@ -5,7 +5,7 @@
 
 #define BARY_EPS 1e-5f
 #define NO_HIT (-FAR_AWAY)  /* line_hits' miss: finite, as -cl-fast-relaxed-math assumes */
-#define BVH_STACK 64  /* a node's keys share one bit more than its parent's: 64 levels */
+/* BVH_STACK (volume_gi_addon/bvh.py): the deepest tree a traversal's stack holds. */
 
 /* Where the line a + tv + s d meets the triangle of corner a and edges e1, e2
  * (Moller-Trumbore, barycentrics allowed BARY_EPS beyond its edges): s, or NO_HIT. */

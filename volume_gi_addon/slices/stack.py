@@ -7,14 +7,14 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
-from ..bvh import SIDES
+from ..bvh import BVH_STACK, SIDES
 from .area_light import LightFrame
 
 EMPTY = 1e30  # zmin of a texel with nothing in its slab (zmax is -EMPTY)
 MAX_CROSSINGS = 16  # surfaces kept per texel column for inside/outside (more: ignored)
 BAND = 8  # rows of texels per band bit of the occupancy (segment_blocked's coarse walk)
 DEFINES = {'EMPTY_Z': f'{EMPTY:g}f', 'MAX_CROSSINGS': MAX_CROSSINGS, 'BAND': BAND,
-           'SIDES': SIDES}
+           'SIDES': SIDES, 'BVH_STACK': BVH_STACK}
 
 
 @dataclass
