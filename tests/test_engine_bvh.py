@@ -183,3 +183,29 @@ def test_axis_aligned_rays_from_box_faces_agree_with_every_triangle():
     no_sides.release()
     assert blocked > 1000  # (measured 582 of 6,936 rays wrong with unpadded boxes)
     assert wrong == 0
+
+
+@pytest.mark.parametrize('count', [2, 400])
+def test_a_refit_hierarchy_holds_moved_triangles(count):
+    """Half the triangles moved 0.3 away (a rigid object in the live preview): the refit
+    tree's boxes are their bounds again, and rays agree with every triangle."""
+    tris = clustered(count, 5)
+    e = ref.engine()
+    program = e.program('bvh')
+    hierarchy = bvh.build(e.queue, program, tris)
+    moved = tris.copy()
+    moved[: max(count // 2, 1)] += np.float32([0.3, -0.2, 0.1])
+    assert bvh.remade(e.queue, program, hierarchy, moved) is hierarchy
+    assert tree_height(hierarchy, moved, e.queue) >= 1
+    rng = np.random.default_rng(6)
+    starts = rng.uniform(-0.3, 0.6, (60, 3)).astype(np.float32)
+    normals = rng.normal(size=(60, 3)).astype(np.float32)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    trace = sky.trace_cones(e.queue, e.program('sky', sky.DEFINES), hierarchy, starts, normals,
+                            np.zeros((60, sky.FACES), np.float32), 0.0, 16, 1e-6)
+    expected = ref.sky_traced(moved, starts, normals, [()] * 60, 0.0, 16, 1e-6)
+    assert (trace.visibility == expected).all()
+    fewer = moved[:-1]  # another count (for 2, one triangle: two leaves of it), built anew
+    other = bvh.remade(e.queue, program, hierarchy, fewer)
+    assert other is not hierarchy and tree_height(other, fewer, e.queue) >= 1
+    other.release()

@@ -123,12 +123,28 @@ def test_traced_sky_refreshes_a_share_after_an_object_moves_and_catches_up():
     moved = _scene([], box_at=0.7)
     full = Engine().bake(moved, settings).colors
     budget = settings.replace(trace_budget_ms=TINY_MS)
+    hierarchy = e.memory.kept('SKY').items['bvh']
     lagging = e.bake(moved, budget)
+    assert e.memory.kept('SKY').items['bvh'] is hierarchy, "refit to the moved box, not built"
     assert lagging.info['pending'] == len(full) - least(len(full))
     assert np.abs(lagging.colors - full).max() > 0.1, "the old shadow stays a while"
     caught, bakes = _catch_up(e, moved, budget, full)
     assert bakes > 100
     ref.compare('sky_traced_catch_up', caught, full, max_abs=1e-6)
+
+
+def test_traced_slices_refit_their_hierarchy_to_a_moved_object_and_catch_up():
+    settings = BakeSettings(method='SLICES', rays=8, light_regions=2)
+    budget = settings.replace(trace_budget_ms=TINY_MS)
+    e = Engine()
+    e.bake(_scene([_area(0.0)]), budget)
+    hierarchy = e.memory.kept('SLICES').items['bvh']
+    moved = _scene([_area(0.0)], box_at=0.7)
+    full = Engine().bake(moved, settings).colors
+    assert e.bake(moved, budget).info['pending'] > 0
+    assert e.memory.kept('SLICES').items['bvh'] is hierarchy, "refit, not built"
+    caught, _ = _catch_up(e, moved, budget, full)
+    ref.compare('slices_traced_refit_catch_up', caught, full, max_abs=1e-6 * full.max())
 
 
 def _named(x, name, power=100.0):

@@ -75,42 +75,107 @@ def morton_order(centres):
     return np.argsort(code, kind='stable')
 
 
+def _leaves(queue, program, triangles, order, frames):
+    """The leaves' boxes (two device buffers of n float4s, lo and hi) of ``triangles`` in
+    leaf order ``order``, their frames written into the device buffer ``frames`` (kernel
+    bvh_leaves)."""
+    n = len(triangles)
+    corners = np.zeros((n, 3, 4), np.float32)
+    corners[..., :3] = triangles
+    ctx, flags = queue.context, cl.mem_flags
+    boxes = [cl.Buffer(ctx, flags.READ_WRITE, 16 * n), cl.Buffer(ctx, flags.READ_WRITE, 16 * n)]
+    sources = [upload(ctx, corners), upload(ctx, order.astype(np.int32))]
+    try:
+        program.bvh_leaves(queue, padded(n), (LOCAL_SIZE,), *sources, np.int32(n), *boxes,
+                           frames)
+        queue.finish()
+    except BaseException:
+        for buf in boxes:
+            buf.release()
+        raise
+    finally:
+        for buf in sources:
+            buf.release()
+    return boxes
+
+
+def _pad(triangles):
+    lo, hi = bounds(triangles)
+    return np.float32(BOX_PAD * float(np.linalg.norm(hi - lo)))
+
+
+def _doubled(triangles):
+    """``triangles`` as float32, one triangle as two copies of it (a root needs two
+    children)."""
+    triangles = np.asarray(triangles, np.float32)
+    return np.concatenate([triangles, triangles]) if len(triangles) == 1 else triangles
+
+
+def refit(queue, program, hierarchy, triangles):
+    """``hierarchy`` made over ``triangles`` (as many as it was built for, moved: a rigid
+    object in the live preview; ``fits``) by making its boxes and frames again, its tree kept
+    (kernel bvh_refit): about a tenth of a build, but its rays walk further the further the
+    triangles moved from where they were clustered. Returns ``hierarchy``."""
+    triangles = np.asarray(triangles, np.float32)
+    n = len(triangles)
+    if not fits(hierarchy, n):
+        raise ValueError(f"a hierarchy of {len(hierarchy.order)} leaves refit to {n} triangles")
+    boxes = _leaves(queue, program, triangles, hierarchy.order, hierarchy.frames)
+    try:
+        program.bvh_refit(queue, (1,), (1,), hierarchy.nodes, np.int32(n), *boxes,
+                          _pad(triangles))
+        queue.finish()
+    finally:
+        for buf in boxes:
+            buf.release()
+    return hierarchy
+
+
+def fits(hierarchy, count):
+    """Whether ``hierarchy`` has a leaf for each of ``count`` triangles (one triangle was
+    built as two leaves of it, and refits to no other count)."""
+    return count >= 2 and len(hierarchy.order) == count and hierarchy.order.max() == count - 1
+
+
+def remade(queue, program, old, triangles):
+    """A hierarchy over ``triangles``: ``old`` (a Hierarchy, or None) refit when it has as
+    many leaves (refit), else a new build, ``old`` released."""
+    if old is not None and fits(old, len(triangles)):
+        try:
+            return refit(queue, program, old, triangles)
+        except BaseException:
+            old.release()
+            raise
+    if old is not None:
+        old.release()
+    return build(queue, program, triangles)
+
+
 def build(queue, program, triangles):
     """The BVH of ``triangles`` ((T, 3, 3), T >= 1) on ``queue``'s device, for
     bvh_ray_blocked (cl/bvh.h); ``program``: the built cl/bvh.cl. One triangle is built as
     two copies of it (a root needs two children)."""
-    triangles = np.asarray(triangles, np.float32)
     count = len(triangles)
-    if count == 1:
-        triangles = np.concatenate([triangles, triangles])
+    triangles = _doubled(triangles)
     n = len(triangles)
     order = morton_order((triangles[:, 0] + triangles[:, 1] + triangles[:, 2]) / 3)
-    scene_lo, scene_hi = bounds(triangles)
-    pad = np.float32(BOX_PAD * float(np.linalg.norm(scene_hi - scene_lo)))
-    corners = np.zeros((n, 3, 4), np.float32)
-    corners[..., :3] = triangles
+    pad = _pad(triangles)
     ctx, flags = queue.context, cl.mem_flags
     kept = [cl.Buffer(ctx, flags.READ_WRITE, 64 * (n - 1)), cl.Buffer(ctx, flags.READ_WRITE, 64 * n)]
-    leaves = [cl.Buffer(ctx, flags.READ_WRITE, 16 * n), cl.Buffer(ctx, flags.READ_WRITE, 16 * n)]
-    sources = [upload(ctx, corners), upload(ctx, order.astype(np.int32))]
     try:
-        program.bvh_leaves(queue, padded(n), (LOCAL_SIZE,), *sources, np.int32(n), *leaves,
-                           kept[1])
-        queue.finish()
-        for buf in sources:
-            buf.release()
-        sources = []
-        if cluster(queue, program, *leaves, n, pad, kept[0]) > BVH_STACK:
-            corners = triangles[order]
-            cl.enqueue_copy(queue, kept[0], balanced(corners.min(axis=1), corners.max(axis=1),
-                                                     pad))
+        boxes = _leaves(queue, program, triangles, order, kept[1])
+        try:
+            if cluster(queue, program, *boxes, n, pad, kept[0]) > BVH_STACK:
+                corners = triangles[order]
+                cl.enqueue_copy(queue, kept[0], balanced(corners.min(axis=1),
+                                                         corners.max(axis=1), pad))
+        finally:
+            for buf in boxes:
+                buf.release()
     except BaseException:
         for buf in kept:
             buf.release()
         raise
-    finally:
-        for buf in sources + leaves:
-            buf.release()
     return Hierarchy(*kept, order % count)
 
 

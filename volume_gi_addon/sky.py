@@ -85,14 +85,22 @@ def bake(scene, settings, engine, progress=silent):
         progress(0.15, f"Voxelising {len(scene.triangles)} triangles into "
                        f"{'x'.join(map(str, grid.dims))}")
         seen = kept.state.get('seen')  # the receivers' last rays stay, for a partial refresh
+        # and in the live preview the hierarchy, to refit to moved triangles (bvh.remade)
+        old = kept.items.pop('bvh', None) if settings.trace_budget_ms > 0 else None
         kept.release()
         if seen is not None:
             kept.state['seen'] = seen
-        kept.items['pyramid'] = sdf.build_pyramid(engine.queue, engine.program('sdf'),
-                                                  scene.triangles, scene.triangle_albedo, grid,
-                                                  bleed, result.timings, coarse=talk_reads)
+        try:
+            kept.items['pyramid'] = sdf.build_pyramid(
+                engine.queue, engine.program('sdf'), scene.triangles, scene.triangle_albedo,
+                grid, bleed, result.timings, coarse=talk_reads)
+        except BaseException:
+            if old is not None:
+                old.release()
+            raise
         t1 = time.perf_counter()
-        kept.items['bvh'] = bvh.build(engine.queue, engine.program('bvh'), scene.triangles)
+        kept.items['bvh'] = bvh.remade(engine.queue, engine.program('bvh'), old,
+                                       scene.triangles)
         result.timings['bvh'] = time.perf_counter() - t1
         kept.key = key
     progress(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")

@@ -22,6 +22,33 @@ __kernel void bvh_leaves(__global const float4 *corners, __global const int *ord
     f[3] = (float4)(length > 0.0f ? normal / length : (float3)(0.0f), 0.0f);
 }
 
+/* The nodes' boxes (n - 1 nodes) made again for leaves of new boxes lo..hi (bvh_leaves),
+ * the tree kept: every child follows its parent, so one work-item going from the last
+ * node to the root finds each child's box made. A leaf's box grows by `pad`; a node's is
+ * the union of its children's, grown already. */
+__kernel void bvh_refit(__global float4 *nodes, int n, __global const float4 *lo,
+                        __global const float4 *hi, float pad)
+{
+    if (get_global_id(0) != 0) return;
+    for (int k = n - 2; k >= 0; --k) {
+        __global float4 *record = nodes + 4 * k;
+        for (int side = 0; side < 2; ++side) {
+            int c = as_int(record[2 * side].w);
+            float3 a, b;
+            if (c < 0) {
+                a = lo[~c].xyz - pad;
+                b = hi[~c].xyz + pad;
+            } else {
+                __global const float4 *child = nodes + 4 * c;
+                a = fmin(child[0].xyz, child[2].xyz);
+                b = fmax(child[1].xyz, child[3].xyz);
+            }
+            record[2 * side] = (float4)(a, as_float(c));
+            record[2 * side + 1] = (float4)(b, 0.0f);
+        }
+    }
+}
+
 /* Half the surface area of the box lo..hi. */
 inline float half_area(float3 lo, float3 hi)
 {

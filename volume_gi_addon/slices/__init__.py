@@ -149,7 +149,7 @@ def bake(scene, settings, engine, progress=silent, tuning=TUNING):
         kept.items.pop('reach').release()
     space = None if traced else _free_space(engine, kept, scene, tuning.reach_voxels, digest)
     result.timings['slices_reach'] = time.perf_counter() - t0
-    hierarchy = _hierarchy(engine, kept, scene, digest)
+    hierarchy = _hierarchy(engine, kept, scene, digest, settings.trace_budget_ms > 0)
     if kept.state.get('diagonal', (None,))[0] != digest:
         kept.state['diagonal'] = digest, _diagonal(scene.triangles)
     touch = tuning.touch * kept.state['diagonal'][1]
@@ -210,11 +210,19 @@ def _free_space(engine, kept, scene, voxels, digest):
         key))
 
 
-def _hierarchy(engine, kept, scene, digest):
+def _hierarchy(engine, kept, scene, digest, refit):
     """The scene's bvh.Hierarchy (the receivers' rays), ``kept.items['bvh']`` while the
-    triangles (their ``digest``) stay the same (None without triangles)."""
+    triangles (their ``digest``) stay the same (None without triangles); with ``refit`` (the
+    live preview) new triangles as many as before refit the kept one (bvh.remade)."""
     if not len(scene.triangles):
         return None
+    old = kept.items.get('bvh')
+    if refit and old is not None and old.key != digest:
+        kept.items.pop('bvh')
+        kept.items['bvh'] = item = bvh.remade(engine.queue, engine.program('bvh'), old,
+                                               scene.triangles)
+        item.key = digest
+        return item
     return _kept(kept, 'bvh', digest,
                  lambda: bvh.build(engine.queue, engine.program('bvh'), scene.triangles))
 
