@@ -10,7 +10,8 @@ before and after it in that order, the one whose union with it has the least sur
 place in the order; until one cluster is left. Nodes are numbered from the last made: the
 root is node 0. Each node keeps both children's boxes, so a traversal tests the two at
 once and reads no leaf node: a child index c >= 0 is internal node c, c < 0 the triangle
-~c of the sorted order.
+~c of the sorted order. A tree too deep for the traversal's stack is built balanced
+instead; the live preview refits a kept tree to moved triangles (refit).
 """
 
 from dataclasses import dataclass
@@ -114,7 +115,7 @@ def _doubled(triangles):
 def refit(queue, program, hierarchy, triangles):
     """``hierarchy`` made over ``triangles`` (as many as it was built for, moved: a rigid
     object in the live preview; ``fits``) by making its boxes and frames again, its tree kept
-    (kernel bvh_refit): about a tenth of a build, but its rays walk further the further the
+    (kernel bvh_refit): about a sixth of a build, but its rays walk further the further the
     triangles moved from where they were clustered. Returns ``hierarchy``."""
     triangles = np.asarray(triangles, np.float32)
     n = len(triangles)
