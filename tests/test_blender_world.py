@@ -3,6 +3,7 @@ Texture's sun disc measured as a sun light, and nothing of the artist's file cha
 
 import math
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -197,3 +198,28 @@ def test_a_world_that_cannot_be_rendered_bakes_its_viewport_colour(bpy, capture,
     assert np.allclose(got.scene.world_color, (0.1, 0.2, 0.3))
     assert any('Render already in progress' in w and 'viewport colour' in w
                for w in got.warnings)
+
+
+def test_the_bake_operator_lights_a_floor_by_a_sky_texture_and_its_sun(bpy, volume_gi):
+    """Through the operator, as a user bakes: an open floor under a Sky Texture gets its
+    disc's sun (strength x sin(elevation) / pi) and the sky; the slices, which bake lights
+    alone, read no world."""
+    from blender_scenes import grid_plane, read_color
+    floor = grid_plane(bpy, 'Floor', 4.0, 8)
+    _sky_world(bpy, 30.0, 0.0)
+    volume_gi.ops.world._kept.clear()
+    assert bpy.ops.volume_gi.bake() == {'FINISHED'}
+    lit = read_color(floor.data, 'VolumeGI')[:, :3]
+    captured = volume_gi.ops.capture.capture(bpy.context.evaluated_depsgraph_get())
+    sun = next(light for light in captured.scene.lights if light.kind == 'SUN')
+    from_sun = sun.power * np.asarray(sun.color) * math.sin(math.radians(30.0)) / math.pi
+    # The sky's share: the upper half's cosine-weighted mean, above the whole sphere's mean
+    # (the ground below is darker) and below the brightest texel of the upper half
+    sky = lit - from_sun
+    upper = captured.scene.world_map[16:].reshape(-1, 3)
+    assert (sky > np.asarray(captured.scene.world_color)).all() and (sky < upper.max(axis=0)).all()
+    assert lit.std(axis=0).max() < 0.02 * lit.mean()  # open: every vertex alike
+    bpy.context.scene.volume_gi.method = 'SLICES'
+    job = sys.modules[volume_gi.__name__ + '.ops.bake'].Bake(
+        bpy.context.scene, bpy.context.evaluated_depsgraph_get())
+    assert job.captured.scene.world_map is None and job.captured.scene.lights == ()
