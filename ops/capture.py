@@ -428,8 +428,7 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
     camera, camera_note = _camera(depsgraph)
     world = depsgraph.scene.world
     # Last: rendering a world adds and removes data, after which the depsgraph is stale.
-    world = world_light(world.original, warnings) if world is not None and read_world \
-        else BLACK
+    world = world_light(world and world.original, warnings) if read_world else BLACK
     scene = SceneData(
         triangles=np.concatenate(tris).astype(np.float32),
         triangle_albedo=np.concatenate(albedo).astype(np.float32),

@@ -122,12 +122,13 @@ def _value(owner, prop):
     return tuple(value) if getattr(prop, 'is_array', False) else value
 
 
-def _struct_state(struct, depth, trees):
-    """The simple properties of an RNA struct, and of the structs and collections under it to
-    ``depth`` levels (a colour ramp's stops, a curve's points); IDs by _id_state."""
+def _struct_state(struct, depth, trees, skip=frozenset({'rna_type'})):
+    """The simple properties of an RNA struct but those named in ``skip``, and of the structs
+    and collections under it to ``depth`` levels (a colour ramp's stops, a curve's points);
+    IDs by _id_state."""
     state = []
     for prop in struct.bl_rna.properties:
-        if prop.identifier == 'rna_type':
+        if prop.identifier in skip:
             continue
         if prop.type in _SIMPLE:
             state.append(_value(struct, prop))
@@ -154,32 +155,21 @@ def _id_state(data, trees):
     return data.name_full
 
 
-_NODE_BASE = None  # the properties every node has (its place and look in the editor)
+# The properties every node has (its place and look in the editor, its sockets, rna_type)
+_NODE_BASE = frozenset(p.identifier for p in bpy.types.ShaderNode.bl_rna.properties)
 
 
 def _tree_state(tree, trees):
     """What a node tree's output depends on: each node's own settings, its inputs' values and
     the links. ``trees``: the groups already in it (a group used twice is read once)."""
-    global _NODE_BASE
     if tree.name_full in trees:
         return tree.name_full
     trees.add(tree.name_full)
-    if _NODE_BASE is None:
-        _NODE_BASE = {p.identifier for p in bpy.types.ShaderNode.bl_rna.properties}
     state = []
     for node in tree.nodes:
-        own = [prop for prop in node.bl_rna.properties if prop.identifier not in _NODE_BASE]
-        settings = []
-        for prop in own:
-            if prop.type in _SIMPLE:
-                settings.append(_value(node, prop))
-            elif prop.type == 'POINTER':
-                item = getattr(node, prop.identifier)
-                settings.append(_id_state(item, trees) if item is None or
-                                isinstance(item, bpy.types.ID) else
-                                _struct_state(item, 3, trees))
         inputs = tuple((socket.identifier, _socket_value(socket)) for socket in node.inputs)
-        state.append((node.bl_idname, node.name, node.mute, tuple(settings), inputs))
+        state.append((node.bl_idname, node.name, node.mute,
+                      _struct_state(node, 4, trees, skip=_NODE_BASE), inputs))
     links = tuple((link.from_node.name, link.from_socket.identifier, link.to_node.name,
                    link.to_socket.identifier, link.is_muted) for link in tree.links)
     return tuple(state), links
