@@ -78,7 +78,8 @@ def tree_height(hierarchy, tris, queue):
         the leaves."""
         under, height = [], 0
         for side in (0, 1):
-            box_lo, box_hi = nodes[node, 8 * side:8 * side + 3], nodes[node, 8 * side + 4:8 * side + 7]
+            box_lo = nodes[node, 8 * side:8 * side + 3]
+            box_hi = nodes[node, 8 * side + 4:8 * side + 7]
             assert (box_lo >= lo).all() and (box_hi <= hi).all()
             child = children[node, side]
             if child < 0:

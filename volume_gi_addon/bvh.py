@@ -162,7 +162,8 @@ def build(queue, program, triangles):
     order = morton_order((triangles[:, 0] + triangles[:, 1] + triangles[:, 2]) / 3)
     pad = _pad(triangles)
     ctx, flags = queue.context, cl.mem_flags
-    kept = [cl.Buffer(ctx, flags.READ_WRITE, 64 * (n - 1)), cl.Buffer(ctx, flags.READ_WRITE, 64 * n)]
+    kept = [cl.Buffer(ctx, flags.READ_WRITE, 64 * (n - 1)),
+            cl.Buffer(ctx, flags.READ_WRITE, 64 * n)]  # the nodes, the frames
     try:
         boxes = _leaves(queue, program, triangles, order, kept[1])
         try:
@@ -183,14 +184,14 @@ def build(queue, program, triangles):
 def cluster(queue, program, lo, hi, n, pad, nodes):
     """Write the n - 1 internal nodes over n >= 2 leaves, whose boxes are the device
     buffers lo..hi (n float4s each, in Morton order; used up), each box grown by ``pad``,
-    into the device buffer ``nodes`` (Hierarchy.nodes' layout); returns the tree's height. Each round: every cluster's
-    nearest (kernel ploc_nearest); a pair that chose each other is a node, the one earlier
-    in the order its left child, numbered down from n - 2 as they are made (the root, made
-    last, is node 0); the clusters that stay keep their order (kernel ploc_merge). By its
-    lowest index, a choice is mutual for at least the pair of least union and lowest
-    indices, so every round makes one node or more. The rounds from FINISH_CLUSTERS
-    clusters on run in one launch (kernel ploc_finish): each round costs launches and
-    copies, and the last few dozen have a few clusters."""
+    into the device buffer ``nodes`` (Hierarchy.nodes' layout); returns the tree's height.
+    Each round: every cluster's nearest (kernel ploc_nearest); a pair that chose each other
+    is a node, the one earlier in the order its left child, numbered down from n - 2 as
+    they are made (the root, made last, is node 0); the clusters that stay keep their order
+    (kernel ploc_merge). By its lowest index, a choice is mutual for at least the pair of
+    least union and lowest indices, so every round makes one node or more. The rounds from
+    FINISH_CLUSTERS clusters on run in one launch (kernel ploc_finish): each round costs
+    launches and copies, and the last few dozen have a few clusters."""
     ctx, flags = queue.context, cl.mem_flags
     scratch = []
 
