@@ -88,8 +88,10 @@ def build_with_wheels(output_dir=ROOT / 'build'):
     wheels = download_wheels()
     with tempfile.TemporaryDirectory() as tmp:
         stage = Path(tmp) / 'volume_gi'
+        # What .gitignore names stays out: the other Blender releases' venvs (.venv-bpy*)
+        # made the stage 4.7 GB, which filled CI's disk.
         shutil.copytree(ROOT, stage, ignore=shutil.ignore_patterns(
-            '.git', '.venv', 'build', 'out', 'wheels', '__pycache__'))
+            '.git', '.venv*', 'build', 'out', 'wheels', '__pycache__', '.pytest_cache'))
         (stage / 'wheels').mkdir()
         for wheel in wheels:
             shutil.copy2(wheel, stage / 'wheels')
