@@ -189,6 +189,28 @@ def test_box_on_a_floor_has_its_inside_whatever_the_winding(wound, cuts):
         assert ((level0 > 0) == inside)[decided].all(), f"wrong sign at h = {h:.3f}"
 
 
+@pytest.mark.parametrize('wound', ['outward', 'inward'])
+def test_band_only_level_is_the_sdf_clamped_to_the_band(wound):
+    # What the traced sky builds (coarse=False): level 0 alone, without the sweeps. Within
+    # the band it is the whole SDF; beyond, the band's edge with the SDF's sign.
+    lo, hi = (-0.6, -0.3, -0.2), (0.5, 0.4, 0.25)
+    box = primitives.box(lo, hi, 3)
+    tris = np.concatenate([primitives.plane((0, 0, -0.2), (3, 3), (6, 6)),
+                           box if wound == 'outward' else box[:, ::-1]]).astype(np.float32)
+    grid = fit_grid((-1.5, -1.5, -0.2), (1.5, 1.5, 0.25), 48, 4)
+    e = ref.engine()
+    albedo = np.full((len(tris), 3), 0.5, np.float32)
+    whole, band = (sdf.build_pyramid(e.queue, e.program('sdf'), tris, albedo, grid,
+                                     coarse=coarse) for coarse in (True, False))
+    full, level0 = whole.level_array(e.queue, 0), band.level_array(e.queue, 0)
+    assert len(band.levels) == 1 and len(whole.levels) > 1
+    edge = sdf.BAND * grid.h
+    expected = np.sign(full) * np.minimum(np.abs(full), edge)
+    ref.compare('band_only', level0 / grid.h, expected / grid.h, max_abs=1e-5)
+    assert (np.abs(level0[..., 3]) == np.float32(edge)).mean() > 0.5  # the far field, cut
+    assert (level0[..., 3] > 0).sum() > 500  # the box's inside
+
+
 def test_pyramid_levels_match_reference():
     tris = np.concatenate([primitives.box((-0.5, -0.4, 0), (0.1, 0.3, 0.6), 2),
                            primitives.plane((0, 0, 0), (2, 1.5), (2, 2))])

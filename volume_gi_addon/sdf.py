@@ -175,9 +175,11 @@ def build_pyramid(queue, program, tris, albedo, grid, bleed=0.0, timings=None, c
 
     tris: (T, 3, 3) float32 world corners; albedo: (T, 3) float32 in [0, 1]; bleed: metres
     of SDF taken off per unit albedo in each colour channel (0: no colour bleeding).
-    ``coarse``: build the blurred levels (the talk's cones read them); else level 0 alone,
-    all the traced sky reads. ``timings`` (a dict) receives 'voxelise', 'sdf' and 'pyramid'
-    seconds.
+    ``coarse``: the whole SDF and its blurred levels (the talk's cones read them); else
+    level 0 alone, exact within BAND voxels of a surface and +-BAND voxels (by its sign)
+    beyond, all the traced sky reads: its inside tests lie within a voxel or two of a
+    surface, so the sweeps that carry distances into the far field are skipped.
+    ``timings`` (a dict) receives 'voxelise', 'sdf' and 'pyramid' seconds.
     """
     timings = {} if timings is None else timings
     ctx = queue.context
@@ -187,7 +189,8 @@ def build_pyramid(queue, program, tris, albedo, grid, bleed=0.0, timings=None, c
     t1 = time.perf_counter()
     timings['voxelise'] = t1 - t0
 
-    sweep_closest(queue, program, seed, seed_tri, grid)
+    if coarse:
+        sweep_closest(queue, program, seed, seed_tri, grid)
     label = flood_outside(queue, program, seed, grid)
     levels = pyramid_levels(grid.dims)[:None if coarse else 1]
     total = int(levels[-1, 3] + levels[-1, :3].prod())
@@ -195,7 +198,8 @@ def build_pyramid(queue, program, tris, albedo, grid, bleed=0.0, timings=None, c
     albedo_buf = upload(ctx, albedo.astype(np.float32))
     program.finalize_sdf(queue, padded(grid.voxels), (LOCAL_SIZE,), seed, seed_tri, label,
                          tris_buf, albedo_buf, int4(*grid.dims), float4(*grid.origin, grid.h),
-                         np.float32(bleed), pyramid)
+                         np.float32(bleed), np.float32(np.inf if coarse else BAND * grid.h),
+                         pyramid)
     queue.finish()
     t2 = time.perf_counter()
     timings['sdf'] = t2 - t1

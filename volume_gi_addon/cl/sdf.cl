@@ -321,11 +321,11 @@ inline bool joins_enclosed(int3 v, __global const float4 *seed, __global const i
  * voxel (within the clearance of a surface) is inside when it joins an enclosed neighbour
  * (joins_enclosed): so open sheets and slabs thinner than a voxel, which enclose nothing,
  * stay unsigned (negative on both sides) instead of growing a false interior.
- * out = (SDF - bleed*albedo.rgb, SDF), in metres. */
+ * out = (SDF - bleed*albedo.rgb, SDF), in metres, its magnitude at most `far`. */
 __kernel void finalize_sdf(__global const float4 *seed, __global const int *seed_tri,
                            __global const uchar *label, __global const float *tris,
                            __global const float *albedo, int4 dims, float4 origin_h,
-                           float bleed, __global float4 *out)
+                           float bleed, float far, __global float4 *out)
 {
     int idx = get_global_id(0);
     if (idx >= dims.x * dims.y * dims.z) return;
@@ -336,7 +336,7 @@ __kernel void finalize_sdf(__global const float4 *seed, __global const int *seed
     bool inside = l == UNKNOWN;
     if (l == BLOCKED && t >= 0)
         inside = joins_enclosed(v, seed, seed_tri, label, tris, dims, origin_h);
-    float d = inside ? s.w : -s.w;
+    float d = inside ? fmin(s.w, far) : -fmin(s.w, far);
     float3 rgb = t >= 0 ? vload3(t, albedo) : (float3)(0.0f);
     out[idx] = (float4)(d - bleed * rgb, d);
 }
