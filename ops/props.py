@@ -5,7 +5,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ..volume_gi_addon import BakeSettings
-from ..volume_gi_addon.settings import LIMITS, MAX_SHADOW_FILTER
+from ..volume_gi_addon.settings import LIMITS, MAX_SHADOW_FILTER, MAX_SKY_FILTER
 
 # The engine's defaults are the one source: a property here only adds UI limits and text.
 DEFAULT = BakeSettings()
@@ -99,6 +99,13 @@ class VolumeGISceneSettings(bpy.types.PropertyGroup):
                     "cost in proportion (the talk's model: 1 traces along the skewed normal "
                     "only)",
         default=DEFAULT.cones, min=1, soft_max=16, max=64,
+    )
+    sky_filter: FloatProperty(
+        name="Filter",
+        description="The traced model: average each point's rays with its neighbours' on "
+                    "the same surface, over a width that shrinks near occluders (1: as "
+                    "chosen on the scene suite; 0: off, each point its own rays, noisier)",
+        default=DEFAULT.sky_filter, min=0.0, max=MAX_SKY_FILTER, subtype='FACTOR',
     )
     cone_angle: FloatProperty(
         name="Cone Angle",

@@ -97,6 +97,9 @@ class VIEW3D_PT_volume_gi_sky(_MethodPanel, bpy.types.Panel):
         row = layout.row()
         row.active = 'cones' not in auto
         row.prop(props, "cones")
+        row = layout.row()
+        row.active = props.sky_model == 'TRACED'
+        row.prop(props, "sky_filter")
         layout.prop(props, "normal_offset")
         col = layout.column()
         col.active = props.sky_model == 'CONES'  # the talk's knobs

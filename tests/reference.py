@@ -192,11 +192,25 @@ def cone_frame(n):
     return np.array([1 + sgn * x * x * a, sgn * b, -sgn * x]), np.array([b, sgn + y * y * a, -y])
 
 
-def cone_directions(n, cones):
-    """The traced model's (cones, 3) cone axes about unit n."""
+def receiver_hash(r):
+    """cl/sky.cl's receiver_hash of a receiver's index, as an int."""
+    mask = 0xFFFFFFFF
+    h = (int(r) * 0x9E3779B9) & mask
+    h ^= h >> 16
+    h = (h * 0x7FEB352D) & mask
+    h ^= h >> 15
+    h = (h * 0x846CA68B) & mask
+    return h ^ (h >> 16)
+
+
+def cone_directions(r, n, cones):
+    """The traced model's (cones, 3) cone axes about unit n of receiver r (its index): the
+    spiral turned and its strata shifted by receiver_hash(r)."""
     t_axis, b_axis = cone_frame(n)
     c = np.arange(cones)
-    u, phi = (c + 0.5) / cones, 2.39996322973 * c
+    h = receiver_hash(r)
+    turn = (h >> 8) * (6.28318531 / 16777216.0)
+    u, phi = (c + (h & 255) / 256.0) / cones, 2.39996322973 * c + turn
     return (np.sqrt(u)[:, None] * (np.cos(phi)[:, None] * t_axis + np.sin(phi)[:, None] * b_axis)
             + np.sqrt(1 - u)[:, None] * n)
 
@@ -226,13 +240,28 @@ def ray_hits(origin, d, tris, touch, reach=np.inf):
     return bool(np.any(inside & (s > touch) & (s < reach) & ~corner))
 
 
+def ray_nearest(origin, d, tris, touch):
+    """The distance along the ray origin + s d, s > touch, to the nearest triangle of
+    ``tris`` that origin is not a corner of (the one ray_hits finds), inf if none."""
+    t = np.asarray(tris, np.float64)
+    s, inside = line_hits(origin, d, t)
+    corner = (np.linalg.norm(t - origin, axis=2) ** 2).min(axis=1) <= touch * touch
+    hits = s[inside & (s > touch) & ~corner]
+    return float(hits.min()) if len(hits) else np.inf
+
+
 def sky_traced(tris, points, normals, sides, offset, cones, touch):
-    """The sky_traced kernel in numpy: (N, cones), 1 where ray c along its cone's axis,
-    from ``offset`` off each point along its normal and into its side c mod m (``sides``:
-    per point an (m, 3) array, as covered() gives them), meets no triangle."""
-    return np.array([[0.0 if ray_hits(ray_start(p, n, own, c, offset, offset), d, tris, touch) else 1.0
-                      for c, d in enumerate(cone_directions(n, cones))]
-                     for p, n, own in zip(points, normals, sides)])
+    """The sky_traced kernel in numpy, the receivers' indices 0 .. N - 1: (N, cones), 1 where
+    ray c along its cone's axis, from ``offset`` off each point along its normal and into its side c mod m (``sides``:
+    per point an (m, 3) array, as covered() gives them), meets no triangle; and (N,) the
+    harmonic mean over the rays of the distance to the nearest triangle each meets (an open
+    ray's infinite), inf where none meets one."""
+    nearest = np.array([[ray_nearest(ray_start(p, n, own, c, offset, offset), d, tris, touch)
+                         for c, d in enumerate(cone_directions(r, n, cones))]
+                        for r, (p, n, own) in enumerate(zip(points, normals, sides))])
+    inverse = (1.0 / nearest).sum(axis=1)
+    with np.errstate(divide='ignore'):
+        return np.isinf(nearest).astype(float), np.where(inverse > 0, cones / inverse, np.inf)
 
 
 def ray_start(p, n, sides, j, lift, into):
@@ -312,7 +341,7 @@ def sky_weigh(normals, visibility, env):
     cones = visibility.shape[1]
     out = np.zeros((len(normals), 4))
     for k, n in enumerate(normals):
-        radiance = np.array([world_radiance(env, d) for d in cone_directions(n, cones)])
+        radiance = np.array([world_radiance(env, d) for d in cone_directions(k, n, cones)])
         out[k, :3] = (visibility[k, :, None] * radiance).mean(axis=0)
         out[k, 3] = visibility[k].mean()
     return out

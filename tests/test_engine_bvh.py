@@ -126,9 +126,9 @@ def test_a_tree_too_deep_for_the_stack_is_built_balanced():
     starts = np.float32([[x, -0.2, 0.3 * x] for x in np.linspace(0.01, 1.2, 40)])
     toward = np.tile(np.float32([0.0, 1.0, 0.0]), (40, 1))
     trace = sky.trace_cones(e.queue, e.program('sky', sky.DEFINES), hierarchy, starts, toward,
-                            np.zeros((40, sky.FACES), np.float32), 0.0, 16, 1e-6)
+                            np.arange(40), np.zeros((40, sky.FACES), np.float32), 0.0, 16, 1e-6)
     hierarchy.release()
-    expected = ref.sky_traced(tris, starts, toward, [()] * 40, 0.0, 16, 1e-6)
+    expected, _ = ref.sky_traced(tris, starts, toward, [()] * 40, 0.0, 16, 1e-6)
     assert 0 < expected.mean() < 1 and (trace.visibility == expected).all()
 
 
@@ -148,11 +148,11 @@ def test_rays_agree_with_every_triangle():
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     no_sides = np.zeros((n, sky.FACES), np.float32)  # rays from the points themselves
     trace = sky.trace_cones(e.queue, e.program('sky', sky.DEFINES), hierarchy,
-                            starts.astype(np.float32), normals.astype(np.float32), no_sides,
-                            0.0, 16, 1e-5)
+                            starts.astype(np.float32), normals.astype(np.float32), np.arange(n),
+                            no_sides, 0.0, 16, 1e-5)
     hierarchy.release()
     got = trace.visibility
-    expected = ref.sky_traced(tris, starts.astype(np.float32), normals, [()] * n, 0.0, 16,
+    expected, _ = ref.sky_traced(tris, starts.astype(np.float32), normals, [()] * n, 0.0, 16,
                               1e-5)
     assert 0.2 < expected.mean() < 0.8  # blocked and free rays both
     assert (got == expected).all(), np.argwhere(got != expected)
@@ -203,8 +203,8 @@ def test_a_refit_hierarchy_holds_moved_triangles(count):
     normals = rng.normal(size=(60, 3)).astype(np.float32)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     trace = sky.trace_cones(e.queue, e.program('sky', sky.DEFINES), hierarchy, starts, normals,
-                            np.zeros((60, sky.FACES), np.float32), 0.0, 16, 1e-6)
-    expected = ref.sky_traced(moved, starts, normals, [()] * 60, 0.0, 16, 1e-6)
+                            np.arange(60), np.zeros((60, sky.FACES), np.float32), 0.0, 16, 1e-6)
+    expected, _ = ref.sky_traced(moved, starts, normals, [()] * 60, 0.0, 16, 1e-6)
     assert (trace.visibility == expected).all()
     fewer = moved[:-1]  # another count (for 2, one triangle: two leaves of it), built anew
     other = bvh.remade(e.queue, program, hierarchy, fewer)

@@ -74,12 +74,12 @@ def check_sky_model():
     # The far half of a 6 m room lit only through a 0.8 x 0.6 m window (Cycles: about 0.01):
     # the talk's cones reach a few voxels and find open air, so it glows; traced to the
     # bounds, it stays dark but where one of its 16 rays finds the window (1/16 of the sky;
-    # measured mean 0.0025).
+    # measured: none of these 25 points' rays does, one of their 1,600 at 64 cones).
     tris, pts = window_room()
     scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, np.tile([0, 0, 1.0], (25, 1)))
     talk, traced = (bake(scene, method='SKY', resolution=128, sky_model=model).colors[:, 1]
                     for model in ('CONES', 'TRACED'))
-    assert talk.mean() > 0.2 and 0 < traced.mean() < 0.02 and traced.max() <= 1 / 16 + 1e-6, (
+    assert talk.mean() > 0.2 and traced.mean() < 0.02 and traced.max() <= 1 / 16 + 1e-6, (
         talk.mean(), traced.mean(), traced.max())
 
 
@@ -122,6 +122,41 @@ def check_cones():
                                       SKY.receiver_normals[:9], SKY_BOXES, 2048)
     one, ring = sky(cones=1)[:9, 1], sky(cones=9)[:9, 1]
     assert np.abs(ring - truth).mean() < 0.8 * np.abs(one - truth).mean()
+
+
+def quad(a, b, c, d):
+    """Two triangles a b c, a c d."""
+    return np.array([[a, b, c], [a, c, d]], float)
+
+
+def check_sky_filter():
+    # A shelter of single-sided planes, open on its far side (x = 2): walls at x = 0 and
+    # y = +-1 under a roof 1 m up, on a ground; receivers 15 cm apart on the ground inside
+    # and outside its x = 0 wall and on its foot. Averaged with its neighbours, each point's
+    # 16 rays come nearer the visibility a path tracer measures (4,096 rays a point), and
+    # the points just inside the wall take no light from its other side or its foot, 15 cm
+    # away, where the open sky is seen (measured: 0.66 of the error unfiltered, 0.53 near
+    # the wall; parted only by the distances, 0.81 and 3.3).
+    walls = [quad((x0, y0, 0), (x1, y1, 0), (x1, y1, 1), (x0, y0, 1)) for (x0, y0), (x1, y1)
+             in (((0, -1), (0, 1)), ((0, 1), (2, 1)), ((2, -1), (0, -1)))]
+    roof = quad((0, -1, 1), (2, -1, 1), (2, 1, 1), (0, 1, 1))
+    tris = np.concatenate([primitives.plane((0, 0, 0), (6, 6), (12, 12)), roof] + walls)
+    g = np.arange(-0.9, 0.9001, 0.15)
+    x, y = np.meshgrid(g, g)
+    pts = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+    up = np.tile([0.0, 0, 1], (len(pts), 1))
+    scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, up)
+    plain, filtered = (bake(scene, method='SKY', resolution=64, sky_filter=f).colors[:, 1]
+                       for f in (0.0, 1.0))
+    thin = 1e-3  # the planes as boxes for the path tracer
+    truth = ref.hemisphere_visibility(pts + [0, 0, 1e-4], up, [
+        ((0, -1, 1), (2, 1, 1 + thin)), ((-thin, -1, 0), (0, 1, 1)),
+        ((0, 1, 0), (2, 1 + thin, 1)), ((0, -1 - thin, 0), (2, -1, 1))], 4096)
+    near = (pts[:, 0] > 0.01) & (pts[:, 0] < 0.2)
+    error = [np.abs(v - truth) for v in (plain, filtered)]
+    assert error[1].mean() < 0.75 * error[0].mean(), (error[0].mean(), error[1].mean())
+    assert error[1][near].mean() < 0.7 * error[0][near].mean(), (error[0][near].mean(),
+                                                                 error[1][near].mean())
 
 
 def check_cone_angle():

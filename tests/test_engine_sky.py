@@ -82,16 +82,22 @@ def test_traced_kernel_matches_numpy():
     faces = covered_by(tris, pts, nrm, pyr, 0.01, 1e-5)
     hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
     trace = sky.trace_cones(e.queue, e.program('sky', sky.DEFINES), hierarchy,
-                            pts.astype(np.float32), nrm.astype(np.float32), faces, 1e-3, 8, 1e-5)
+                            pts.astype(np.float32), nrm.astype(np.float32), np.arange(len(pts)),
+                            faces, 1e-3, 8, 1e-5)
     hierarchy.release()
     got = trace.visibility
     sides = sides_of(faces)
     assert sum(len(own) > 0 for own in sides) >= 8
-    expected = ref.sky_traced(tris, pts, nrm, sides, 1e-3, 8, 1e-5)
+    expected, distance = ref.sky_traced(tris, pts, nrm, sides, 1e-3, 8, 1e-5)
     # Binary per ray; float32 against float64 could flip a ray grazing an edge: none did.
     ref.compare('sky_traced', got, expected, max_abs=0.0)
     ref.compare('sky_seen', trace.seen, expected.mean(axis=1), max_abs=1e-6)
     assert 0.1 < expected.mean() < 0.9  # shade and open sky both
+    # The nearest blockers' harmonic mean distance (float32: measured within 4e-5).
+    blocked = np.isfinite(distance)
+    assert ((trace.distance >= sky.FAR_AWAY) == ~blocked).all() and blocked.mean() > 0.5
+    ref.compare('sky_traced_distance', trace.distance[blocked] / distance[blocked],
+                np.ones(blocked.sum()), max_abs=1e-4)
     # The weighing against a world brighter toward +Z and +X, 5 x 7 texels (wrapping in u).
     rows, columns = np.meshgrid(np.arange(5), np.arange(7), indexing='ij')
     env = np.stack([1.0 + rows, 0.5 + 0.2 * columns, 0.3 + rows * columns / 10], axis=-1)
@@ -113,7 +119,8 @@ def test_world_map_is_averaged_over_a_cone_and_lights_an_open_floor():
     got = ref.engine().bake(scene, BakeSettings(resolution=32, cones=16)).colors
     cosine = np.clip(dirs[:, 2], 0, None)
     exact = 2.0 * (world.reshape(-1, 3) * (cosine * area)[:, None]).sum(0) / np.pi
-    ref.compare('world_map_floor', got, np.tile(exact, (50, 1)), max_abs=0.02 * exact.max())  # measured 0.016
+    # measured 0.022 of the brightest: each point's spiral is turned by its own hash
+    ref.compare('world_map_floor', got, np.tile(exact, (50, 1)), max_abs=0.03 * exact.max())
     assert np.allclose(exact, 2.0 * (a + 2 * b / 3), rtol=2e-3)  # the integral itself
 
 

@@ -9,8 +9,8 @@ from volume_gi_addon import BakeSettings, Engine, SceneData, primitives
 def test_warm_up_builds_every_program_and_keeps_no_memory():
     engine = Engine()
     engine.warm_up()
-    assert {name for name, _ in engine._programs} == {'bvh', 'sdf', 'sky', 'slices',
-                                                      'viewvol', 'texels'}
+    assert {name for name, _ in engine._programs} == {'bvh', 'sdf', 'sky', 'neighbours',
+                                                      'slices', 'viewvol', 'texels'}
     assert engine.memory.held_bytes() == 0
     built = dict(engine._programs)
     tris = primitives.plane((0, 0, 0), (2, 2))

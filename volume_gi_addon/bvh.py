@@ -65,12 +65,15 @@ def _spread(v):
     return (v | (v << 2)) & 0x09249249
 
 
-def morton_order(centres):
+def morton_order(centres, shift=0.0):
     """The order that sorts ``centres`` by the 30-bit Morton code of each in their box, ties
-    by index."""
+    by index; with ``shift``, the cells offset by that share of the box along every axis
+    (their positions wrapped round it)."""
     lo, hi = bounds(centres)
-    cells = np.clip((centres - lo) / np.maximum(hi - lo, 1e-30) * (1 << MORTON_BITS), 0,
-                    (1 << MORTON_BITS) - 1).astype(np.uint64)
+    unit = (centres - lo) / np.maximum(hi - lo, 1e-30)
+    if shift:
+        unit = (unit + shift) % 1.0
+    cells = np.clip(unit * (1 << MORTON_BITS), 0, (1 << MORTON_BITS) - 1).astype(np.uint64)
     code = _spread(cells[:, 0]) << np.uint64(2) | _spread(cells[:, 1]) << np.uint64(1) | \
         _spread(cells[:, 2])
     return np.argsort(code, kind='stable')

@@ -12,6 +12,7 @@ RAY_PATTERNS = ('HAMMERSLEY', 'GRID')
 SLICE_REFRESH = {'ALL': 1, 'HALF': 2, 'QUARTER': 4}  # share of the slices each bake redoes
 VIEW_FILTERS = ('NONE', 'SPLAT')
 VIEW_OUTSIDE = ('EXACT', 'CLAMP')
+MAX_SKY_FILTER = 2.0  # beyond, the filter's support outgrows the neighbours kept
 MAX_SHADOW_FILTER = 14.0  # texels (cl/slices.cl SPAN: the texels a lookup's filter may touch)
 # Inclusive bounds of the integer settings that size a bake: validation, the memory check's
 # search for a size that fits, and the Blender properties all read them here.
@@ -42,6 +43,9 @@ class BakeSettings:
     sky_skew:       bends traces toward +Z: N' = normalize(N + skew Z) (1 tilts a wall's 45 deg)
     cones:          cones over the hemisphere (TRACED: a ray along each cone's axis;
                     CONES: 1 traces N' only, the rest on a ring)
+    sky_filter:     TRACED: width of the filter that averages each receiver's rays with
+                    its neighbours' on its surface, as a multiple of the suite's choice
+                    (docs/design.md, Filtered sky; 0: off, each receiver its own rays)
     cone_angle:     CONES: angle between N' and the outer cones, degrees
     normal_offset:  CONES: start each trace this far along N, voxels, against self-occlusion
     bleeding:       per-channel SDFs offset by albedo (fake bounce light)
@@ -86,6 +90,7 @@ class BakeSettings:
     steps: int = 7
     sky_skew: float = 0.3
     cones: int = 16
+    sky_filter: float = 1.0
     cone_angle: float = 45.0
     normal_offset: float = 0.5
     bleeding: bool = False
@@ -129,6 +134,8 @@ class BakeSettings:
                                 f"policy one of {VIEW_OUTSIDE}")
         if self.cones < 1:
             raise VolumeGIError("At least one cone is needed")
+        if not 0 <= self.sky_filter <= MAX_SKY_FILTER:
+            raise VolumeGIError(f"The sky filter must be 0 to {MAX_SKY_FILTER}")
         if not self.trace_budget_ms >= 0:
             raise VolumeGIError("The trace budget must not be negative")
         if self.d0 <= 0 or self.k < 0 or self.normal_offset < 0:

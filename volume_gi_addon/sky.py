@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
-from . import bvh, grid as gridmod, outline, sdf
+from . import bvh, grid as gridmod, neighbours, outline, sdf
 from .bvh import BVH_STACK, FACES, SIDES
 from .clctx import float4, int4, padded, per_receiver, upload, xyz0, LOCAL_SIZE
 from .refresh import Refresh
@@ -30,6 +30,11 @@ CONE_BYTES = 4  # the traced model's visibility on the device, per receiver and 
 ENV_ROWS, ENV_COLUMNS = 16, 32  # the world map the traced model reads, averaged per cone
 # A sun whose disc is wider than SUN_SOFT (radians) casts SUN_RAYS rays over it; others one.
 SUN_SOFT, SUN_RAYS = math.radians(1.0), 16
+# TRACED: the surface filter's width at sky_filter 1 (docs/design.md, Filtered sky): the lesser
+# of FILTER_REACH times the harmonic mean distance of a receiver's blockers and
+# FILTER_SPACING times its spacing (neighbours.SPACING_RANK); chosen on the suite.
+FILTER_REACH, FILTER_SPACING = 0.25, 1.0
+FAR_AWAY = 1e30  # cl/common.h's: a ConeTrace's distance where no ray was blocked
 
 
 def trace_reach(settings):
@@ -50,8 +55,8 @@ def estimate_bytes(scene, settings):
     receivers."""
     triangles = max(VOXELISE_BYTES, bvh.BYTES_PER_TRIANGLE) * len(scene.triangles)
     return gridmod.estimate_bytes(fit(scene, settings), triangles +
-                                  (RECEIVER_BYTES + CONE_BYTES * settings.cones) *
-                                  len(scene.receiver_points))
+                                  (RECEIVER_BYTES + CONE_BYTES * (settings.cones + 1) +
+                                   neighbours.BYTES_PER_RECEIVER) * len(scene.receiver_points))
 
 
 def _volume_key(engine, scene, grid, bleed):
@@ -106,7 +111,7 @@ def bake(scene, settings, engine, progress=silent):
     progress(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
     receivers = engine.digest(scene.receiver_points, scene.receiver_normals)
     seen = _seen(engine, kept, scene, settings, receivers, result)
-    hidden, rays = seen.values[:, 0] > 0.5, ConeTrace(seen.values[:, FACES:])
+    hidden = seen.values[:, 0] > 0.5
     result.info['pending'] = seen.pending
     t1 = time.perf_counter()
     talk_key = (receivers, settings.k, settings.d0, settings.steps, settings.sky_skew,
@@ -125,9 +130,12 @@ def bake(scene, settings, engine, progress=silent):
             result.warnings.append("The talk's sky model bakes a textured world as its mean "
                                    "colour (the traced model follows it per direction)")
     else:
-        env = world_env(scene, settings.cones)
+        rays = ConeTrace(seen.values[:, FACES:-1], seen.values[:, -1])
         weighed = weigh(engine.queue, engine.program('sky', DEFINES), rays,
-                        scene.receiver_normals, env)
+                        scene.receiver_normals, world_env(scene, settings.cones))
+        if settings.sky_filter > 0:
+            weighed = _filtered(engine, kept, scene, settings, receivers, rays, hidden, weighed,
+                                TOUCH * grid.h, result.timings)
         colors = weighed[:, :3]
         if talk_reads:  # bleeding: the talk's tint, its bled visibility over its plain one,
             # with the tinted visibility at most 1
@@ -188,16 +196,43 @@ def _sun_shadows(engine, kept, scene, receivers, faces, suns, timings):
     return kept.state['suns'][1]
 
 
+def _filtered(engine, kept, scene, settings, receivers, rays, hidden, weighed, touch, timings):
+    """``weighed`` (weigh()'s) averaged over each receiver's neighbours on its surface
+    (neighbours.surface_filter; docs/design.md, Filtered sky): as wide as the lesser of
+    FILTER_REACH times its blockers' harmonic mean distance (``rays``, a ConeTrace) and
+    FILTER_SPACING times its spacing, both times the sky filter setting; the covered
+    receivers (``hidden``) give nothing, nor those a triangle parts from it (beyond
+    ``touch`` metres). The neighbours are kept for the receivers (their digest
+    ``receivers``); 'neighbours' and 'filter' in ``timings``."""
+    t0 = time.perf_counter()
+    program = engine.program('neighbours', neighbours.DEFINES)
+    if kept.state.get('neighbours', (None,))[0] != receivers:
+        kept.state.pop('neighbours', None)
+        kept.state['neighbours'] = receivers, neighbours.nearest(engine.queue, program,
+                                                                 scene.receiver_points)
+        timings['neighbours'] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    scale = settings.sky_filter
+    out = neighbours.surface_filter(engine.queue, program, scene.receiver_points,
+                                    scene.receiver_normals, weighed, ~hidden,
+                                    kept.state['neighbours'][1],
+                                    scale * FILTER_REACH * rays.distance,
+                                    scale * FILTER_SPACING, kept.items['bvh'], touch)
+    timings['filter'] = time.perf_counter() - t1
+    return out
+
+
 def _seen(engine, kept, scene, settings, receivers, result):
     """What each receiver sees, kept in ``kept.state['seen']`` (a refresh.Refresh) for the
     triangles, the grid, the receivers (their digest ``receivers``) and the model: per
     receiver its covered() record (whether it is covered, the directions into its own
     faces), then with the traced model its rays' visibilities, one per cone (each ray from
-    TRACE_OFFSET voxels off its surface and into one of those faces). Kept through a new
+    TRACE_OFFSET voxels off its surface and into one of those faces), and their blockers'
+    harmonic mean distance (trace_cones). Kept through a new
     volume, so that with a trace budget only a share of the stale receivers is traced again
     ('covered' and 'trace' in the timings when any was)."""
     n, cones = len(scene.receiver_points), settings.cones
-    width = FACES + (cones if settings.sky_model == 'TRACED' else 0)
+    width = FACES + (cones + 1 if settings.sky_model == 'TRACED' else 0)
     seen = kept.state.get('seen')
     if seen is None or not seen.matches(n, width):
         seen = kept.state['seen'] = Refresh(n, width)
@@ -217,8 +252,9 @@ def _seen(engine, kept, scene, settings, receivers, result):
     t1 = time.perf_counter()
     result.timings['covered'] = t1 - t0
     if width > FACES:
-        values.append(trace_cones(engine.queue, program, kept.items['bvh'], points, normals,
-                                  faces, TRACE_OFFSET * h, cones, TOUCH * h).visibility)
+        trace = trace_cones(engine.queue, program, kept.items['bvh'], points, normals, due,
+                            faces, TRACE_OFFSET * h, cones, TOUCH * h)
+        values += [trace.visibility, trace.distance[:, None]]
         result.timings['trace'] = time.perf_counter() - t1
     seen.store(due, np.concatenate(values, axis=1), time.perf_counter() - t0)
     return seen
@@ -268,9 +304,12 @@ def cone_cos_half(cones):
 @dataclass
 class ConeTrace:
     """The traced model's trace: per receiver and cone its visibility (``visibility``,
-    (N, cones) float32, 0 or 1)."""
+    (N, cones) float32, 0 or 1), and per receiver the harmonic mean distance (metres) of its
+    rays' blockers, an open ray's infinite (``distance``, (N,) float32; FAR_AWAY where none
+    was blocked)."""
 
     visibility: np.ndarray
+    distance: np.ndarray
 
     @property
     def cones(self):
@@ -282,22 +321,29 @@ class ConeTrace:
         return self.visibility.mean(axis=1, dtype=np.float32)
 
 
-def trace_cones(queue, program, hierarchy, points, normals, faces, offset, cones, touch):
+def trace_cones(queue, program, hierarchy, points, normals, index, faces, offset, cones,
+                touch):
     """``cones`` rays per receiver about ``normals`` ((N, 3) float32), each started
     ``offset`` metres off its point and into one of its sides (``faces``, covered()'s
-    records) in turn and blocked by any triangle of ``hierarchy`` (a bvh.Hierarchy) it meets
-    beyond ``touch`` metres (kernel 'sky_traced'): a ConeTrace."""
-    faces_buf = upload(queue.context, np.ascontiguousarray(faces, np.float32))
+    records) in turn, to the nearest triangle of ``hierarchy`` (a bvh.Hierarchy) it meets
+    beyond ``touch`` metres (kernel 'sky_traced'): a ConeTrace. The directions are turned
+    by a hash of each receiver's index among all (``index``, (N,) ints)."""
+    ctx = queue.context
+    bufs = [upload(ctx, np.asarray(index, np.int32)),
+            upload(ctx, np.ascontiguousarray(faces, np.float32))]
     try:
-        return ConeTrace(per_receiver(queue, program.sky_traced, points, normals, faces_buf,
-                                      np.float32(offset), hierarchy.nodes, hierarchy.frames,
-                                      np.int32(cones), np.float32(touch), channels=cones))
+        out = per_receiver(queue, program.sky_traced, points, normals, *bufs,
+                           np.float32(offset), hierarchy.nodes, hierarchy.frames,
+                           np.int32(cones), np.float32(touch), channels=cones + 1)
     finally:
-        faces_buf.release()
+        for buf in bufs:
+            buf.release()
+    return ConeTrace(out[:, :cones], out[:, cones])
 
 
 def weigh(queue, program, trace, normals, env):
-    """(N, 4) float32: per receiver the sky from a ConeTrace of ``normals`` and ``env``, the
+    """(N, 4) float32: per receiver the sky from a ConeTrace of every receiver, of
+    ``normals``, and ``env``, the
     world's radiance as an equirectangular (H, W, 3) map averaged over a cone (world_env),
     in xyz, and the mean visibility in w (kernel 'sky_weigh'). A uniform world (1 x 1)
     needs only the trace's mean visibility."""
@@ -310,7 +356,7 @@ def weigh(queue, program, trace, normals, env):
     env4[..., :3] = env
     bufs = [upload(ctx, xyz0(normals)), upload(ctx, env4),
             cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1)),
-            upload(ctx, trace.visibility)]
+            upload(ctx, np.ascontiguousarray(trace.visibility))]
     try:
         program.sky_weigh(queue, padded(n), (LOCAL_SIZE,), bufs[0], np.int32(n),
                           bufs[3], bufs[1], int4(env.shape[1], env.shape[0]),

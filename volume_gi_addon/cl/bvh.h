@@ -36,25 +36,35 @@ inline float box_entry(float3 lo, float3 hi, float3 p, float3 inv)
     return enter <= leave ? enter : FAR_AWAY;
 }
 
-/* Does the ray p + s dir, touch < s < reach, meet triangle k (in leaf order) of `frames`,
- * which p is not a corner of? */
-inline bool triangle_blocks(float3 p, float3 dir, float touch, float reach,
-                            __global const float4 *frames, int k)
+/* Where the ray p + s dir, touch < s < reach, meets triangle k (in leaf order) of `frames`,
+ * which p is not a corner of: s, or FAR_AWAY. */
+inline float triangle_hit(float3 p, float3 dir, float touch, float reach,
+                          __global const float4 *frames, int k)
 {
     __global const float4 *f = frames + 4 * k;
     float3 tv = p - f[0].xyz, e1 = f[1].xyz, e2 = f[2].xyz;
     float s = line_hits(tv, dir, e1, e2);
-    return s > touch && s < reach && corner_distance2(tv, e1, e2) > touch * touch;
+    return s > touch && s < reach && corner_distance2(tv, e1, e2) > touch * touch ? s
+                                                                                 : FAR_AWAY;
+}
+
+inline bool triangle_blocks(float3 p, float3 dir, float touch, float reach,
+                            __global const float4 *frames, int k)
+{
+    return triangle_hit(p, dir, touch, reach, frames, k) < FAR_AWAY;
 }
 
 /* The first triangle found (its leaf-order index) that the ray p + s dir, touch < s < reach,
  * meets and p is not a corner of, or -1 (any hit, the nearer child first; reach FAR_AWAY:
  * to the scene's end). nodes: the BVH (4 float4 per internal node: left lo, hi, right lo,
  * hi, the child index in each lo's w); frames: per triangle in leaf order its corner, edges
- * and normal. */
-inline int bvh_ray_blocker(float3 p, float3 dir, float touch, float reach,
-                           __global const float4 *nodes, __global const float4 *frames)
+ * and normal. With `nearest` the walk goes on, each hit shortening the ray, to the nearest
+ * triangle, and *at is where the ray meets it (reach where it meets none). */
+inline int bvh_ray_walk(float3 p, float3 dir, float touch, float reach,
+                        __global const float4 *nodes, __global const float4 *frames,
+                        bool nearest, float *at)
 {
+    int found = -1;
     float3 safe = copysign(fmax(fabs(dir), 1e-12f), dir);
     float3 inv = 1.0f / safe;
     int stack[BVH_STACK];
@@ -67,8 +77,12 @@ inline int bvh_ray_blocker(float3 p, float3 dir, float touch, float reach,
             enter[side] = box_entry(nd[2 * side].xyz, nd[2 * side + 1].xyz, p, inv);
             if (enter[side] >= reach) enter[side] = FAR_AWAY;
             if (enter[side] < FAR_AWAY && child[side] < 0) {
-                if (triangle_blocks(p, dir, touch, reach, frames, ~child[side]))
-                    return ~child[side];
+                float hit = triangle_hit(p, dir, touch, reach, frames, ~child[side]);
+                if (hit < FAR_AWAY) {
+                    found = ~child[side];
+                    if (!nearest) return found;
+                    reach = hit;
+                }
                 enter[side] = FAR_AWAY;
             }
         }
@@ -80,10 +94,30 @@ inline int bvh_ray_blocker(float3 p, float3 dir, float touch, float reach,
         } else if (a || b) {
             node = child[a ? 0 : 1];
         } else {
-            if (top == 0) return -1;
+            if (top == 0) {
+                *at = reach;
+                return found;
+            }
             node = stack[--top];
         }
     }
+}
+
+inline int bvh_ray_blocker(float3 p, float3 dir, float touch, float reach,
+                           __global const float4 *nodes, __global const float4 *frames)
+{
+    float at;
+    return bvh_ray_walk(p, dir, touch, reach, nodes, frames, false, &at);
+}
+
+/* Where the ray p + s dir, touch < s < reach, first meets a triangle p is not a corner of;
+ * reach where it meets none. */
+inline float bvh_ray_nearest(float3 p, float3 dir, float touch, float reach,
+                             __global const float4 *nodes, __global const float4 *frames)
+{
+    float at;
+    bvh_ray_walk(p, dir, touch, reach, nodes, frames, true, &at);
+    return at;
 }
 
 inline bool bvh_ray_blocked(float3 p, float3 dir, float touch, float reach,

@@ -86,10 +86,23 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
     out[gid] = weight > 0.0f ? contact * total / weight : (float4)(0.0f);
 }
 
-/* A 32-bit hash of the receiver index r (a sun's rays turn by it). */
+/* A well-mixed 32-bit hash of receiver r's index: its rays' patterns turn by it, the same
+ * at any scale and whichever share of the receivers a bake traces (a multiply by the
+ * golden ratio, then two multiply-xorshift rounds). */
 inline uint receiver_hash(int r)
 {
-    return (uint)r * 73856093u;
+    uint h = (uint)r * 0x9e3779b9u;
+    h ^= h >> 16;
+    h *= 0x7feb352du;
+    h ^= h >> 15;
+    h *= 0x846ca68bu;
+    return h ^ (h >> 16);
+}
+
+/* The turn, radians, that a hash h gives a spiral of rays. */
+inline float hash_turn(uint h)
+{
+    return (float)(h >> 8) * (6.28318531f / 16777216.0f);
 }
 
 /* A receiver is covered when the segment P .. P + reach N meets a triangle beyond `touch`,
@@ -181,7 +194,7 @@ __kernel void sun_shadow(__global const float4 *points, __global const float4 *n
     __global const float4 *own = faces + r * (1 + SIDES);
     float3 T, B;
     frame_of(L, &T, &B);
-    float turn = (float)(receiver_hash(r) >> 8) * (6.28318531f / 16777216.0f);
+    float turn = hash_turn(receiver_hash(r));
     int clear = 0, count = max(rays, (int)own[0].y);
     for (int j = 0; j < count; ++j) {
         int i = j % rays;
@@ -195,11 +208,15 @@ __kernel void sun_shadow(__global const float4 *points, __global const float4 *n
     out[r] = (float4)((float)clear / (float)count, 0.0f, 0.0f, 0.0f);
 }
 
-/* Cone c of `cones` about N (frame T, B): the cosine-distributed spiral of sky_traced. */
-inline float3 cone_direction(float3 N, float3 T, float3 B, int c, int cones)
+/* Cone c of `cones` about N (frame T, B) of receiver r: the cosine-distributed spiral of
+ * sky_traced, turned about N and its rings shifted within their strata by the receiver's
+ * hash, so that neighbours sample different directions and their error is noise that
+ * surface_filter (cl/neighbours.cl) averages away, not a pattern they share. */
+inline float3 cone_direction(int receiver, float3 N, float3 T, float3 B, int c, int cones)
 {
-    float u = ((float)c + 0.5f) / (float)cones;
-    float phi = 2.39996322973f * (float)c;
+    uint h = receiver_hash(receiver);
+    float u = ((float)c + (float)(h & 255u) * (1.0f / 256.0f)) / (float)cones;
+    float phi = 2.39996322973f * (float)c + hash_turn(h);
     float r = sqrt(u);
     return r * cos(phi) * T + r * sin(phi) * B + sqrt(1.0f - u) * N;
 }
@@ -208,9 +225,13 @@ inline float3 cone_direction(float3 N, float3 T, float3 B, int c, int cones)
  * one along the axis of each cone of the spiral above, started `offset` metres off its
  * surface and as far into its sides in turn (ray_start of its covered() record `faces`),
  * each blocked by any triangle it meets (the BVH `nodes` over `frames`, cl/bvh.h) beyond
- * `touch` metres, to the scene's end. cone_vis[r * cones + c]: ray c's visibility, 0 or 1. */
+ * `touch` metres, to the scene's end. cone_vis[r * (cones + 1) + c]: ray c's visibility, 0
+ * or 1; [r * (cones + 1) + cones]: the harmonic mean over all the rays of the distance to
+ * the nearest blocker (what surface_filter's width reads: the nearest, not the first the
+ * walk finds, so that it does not hang on the tree), an open ray's infinite; FAR_AWAY when
+ * none is blocked. The spiral turns by the hash of each receiver's `index` among all. */
 __kernel void sky_traced(__global const float4 *points, __global const float4 *normals, int n,
-                         __global const float4 *faces, float offset,
+                         __global const int *index, __global const float4 *faces, float offset,
                          __global const float4 *nodes, __global const float4 *frames, int cones,
                          float touch, __global float *cone_vis)
 {
@@ -220,12 +241,16 @@ __kernel void sky_traced(__global const float4 *points, __global const float4 *n
     __global const float4 *own = faces + gid * (1 + SIDES);
     float3 T, B;
     frame_of(N, &T, &B);
+    __global float *vis = cone_vis + gid * (cones + 1);
+    float inverse_sum = 0.0f;
     for (int c = 0; c < cones; ++c) {
-        bool open = !bvh_ray_blocked(ray_start(P, N, own, c, offset, offset),
-                                     cone_direction(N, T, B, c, cones), touch, FAR_AWAY,
-                                     nodes, frames);
-        cone_vis[gid * cones + c] = open ? 1.0f : 0.0f;
+        float3 start = ray_start(P, N, own, c, offset, offset);
+        float3 dir = cone_direction(index[gid], N, T, B, c, cones);
+        float at = bvh_ray_nearest(start, dir, touch, FAR_AWAY, nodes, frames);
+        vis[c] = at < FAR_AWAY ? 0.0f : 1.0f;
+        inverse_sum += at < FAR_AWAY ? 1.0f / at : 0.0f;
     }
+    vis[cones] = inverse_sum > 0.0f ? (float)cones / inverse_sum : FAR_AWAY;
 }
 
 /* The world's radiance toward unit d from an equirectangular map (Blender's: u = 1/2 -
@@ -262,7 +287,7 @@ __kernel void sky_weigh(__global const float4 *normals, int n, __global const fl
     float seen = 0.0f;
     for (int c = 0; c < cones; ++c) {
         float v = cone_vis[gid * cones + c];
-        sum += v * world_radiance(env, env_dims, cone_direction(N, T, B, c, cones));
+        sum += v * world_radiance(env, env_dims, cone_direction(gid, N, T, B, c, cones));
         seen += v;
     }
     float k = 1.0f / (float)cones;
