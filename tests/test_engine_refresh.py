@@ -3,6 +3,7 @@ traces a share of the stale receivers, keeps the others' last values, and catche
 exactly what a full bake gives."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -131,6 +132,20 @@ def test_traced_sky_refreshes_a_share_after_an_object_moves_and_catches_up():
     caught, bakes = _catch_up(e, moved, budget, full)
     assert bakes > 100
     ref.compare('sky_traced_catch_up', caught, full, max_abs=1e-6)
+
+
+def test_the_sky_filter_keeps_its_neighbours_and_ways_through_a_new_world():
+    # A new world colour traces nothing again (the rays are kept), nor finds the
+    # neighbours or casts the free ways again: only the weighing and the filter's sums.
+    settings = BakeSettings(method='SKY', cones=8, resolution=32)
+    e = Engine()
+    first = e.bake(_scene([]), settings)
+    assert {'neighbours', 'free', 'filter', 'trace'} <= set(first.timings)
+    red = replace(_scene([]), world_color=(1.0, 0.2, 0.2))
+    again = e.bake(red, settings)
+    assert not {'neighbours', 'free', 'trace'} & set(again.timings) and 'filter' in again.timings
+    ref.compare('sky_filter_new_world', again.colors, first.colors * [1.0, 0.2, 0.2],
+                max_abs=1e-6)
 
 
 def test_traced_slices_refit_their_hierarchy_to_a_moved_object_and_catch_up():

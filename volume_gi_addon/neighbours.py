@@ -14,15 +14,17 @@ import numpy as np
 import pyopencl as cl
 
 from .bvh import BVH_STACK, morton_order
-from .clctx import padded, upload, xyz0, LOCAL_SIZE
+from .clctx import padded, per_receiver, upload, xyz0, LOCAL_SIZE
 
 NEIGHBOURS = 32  # the list's length: the filter's widest support holds about this many
 SPACING_RANK = 8  # a receiver's spacing: the distance to its 8th nearest neighbour
+SECTORS = 8  # cl/neighbours.cl's: the free ways round a receiver's normal
 WINDOW = 32  # receivers either side in each Morton order
 SHIFTS = (0.1234, 0.1234 + 1 / 3)  # of the points' box, the two orders' cells' offsets
-DEFINES = {'NEIGHBOURS': NEIGHBOURS, 'SPACING_RANK': SPACING_RANK,  # cl/neighbours.cl's
+DEFINES = {'NEIGHBOURS': NEIGHBOURS, 'SECTORS': SECTORS,  # cl/neighbours.cl's
            'BVH_STACK': BVH_STACK}
-BYTES_PER_RECEIVER = 8 * NEIGHBOURS + 48  # the lists, their distances, points, normals, values
+BYTES_PER_RECEIVER = 8 * NEIGHBOURS + 4 * SECTORS + 52  # the lists and distances, the free
+# ways, points, normals, values and widths
 
 
 def nearest(queue, program, points):
@@ -58,26 +60,45 @@ def nearest(queue, program, points):
     return lists, dist2
 
 
-def surface_filter(queue, program, points, normals, values, source, near, radius, spacing,
-                   hierarchy, touch):
+def widths(near, radius, spacing):
+    """(N,) float32: each receiver's filter width, the lesser of ``radius`` ((N,) metres) and
+    ``spacing`` times its distance to its SPACING_RANK-th neighbour in ``near``
+    (nearest()'s lists and squared distances); 0 where it has fewer neighbours."""
+    lists, dist2 = near
+    rank = SPACING_RANK - 1
+    spaced = np.where(lists[:, rank] >= 0, spacing * np.sqrt(dist2[:, rank]), 0.0)
+    return np.minimum(radius, spaced).astype(np.float32)
+
+
+def free_ways(queue, program, points, normals, width, hierarchy, touch):
+    """(N, SECTORS) float32: how far each receiver sees along its surface past the
+    triangles of ``hierarchy`` (a bvh.Hierarchy; surfaces within ``touch`` metres of a ray's
+    start do not block it), SECTORS ways round its normal, for a filter ``width`` ((N,)
+    metres) wide (kernel free_ways)."""
+    width_buf = upload(queue.context, np.ascontiguousarray(width, np.float32))
+    try:
+        return per_receiver(queue, program.free_ways, points, normals, width_buf,
+                            hierarchy.nodes, hierarchy.frames, np.float32(touch),
+                            channels=SECTORS)
+    finally:
+        width_buf.release()
+
+
+def surface_filter(queue, program, points, normals, values, source, near, width, free):
     """(N, 4) float32: ``values`` ((N, 4)) each averaged with those of its neighbours
-    ``near`` (nearest()'s lists and distances) on its own surface that it sees past the
-    triangles of ``hierarchy`` (a bvh.Hierarchy; surfaces within ``touch`` metres of a
-    segment's start do not block it), neighbours weighted by ``source`` ((N,), 0: not a
-    source); the filter's width per receiver is the lesser of ``radius`` ((N,) metres) and
-    ``spacing`` times its distance to its SPACING_RANK-th neighbour (kernel
-    surface_filter)."""
+    ``near`` (nearest()'s lists and distances) on its own surface, within its ``free`` ways
+    (free_ways()'s), neighbours weighted by ``source`` ((N,), 0: not a source), the
+    filter's ``width`` ((N,) metres) per receiver (kernel surface_filter)."""
     n = len(points)
     ctx = queue.context
     arrays = (xyz0(points), xyz0(normals), np.ascontiguousarray(values, np.float32),
-              np.ascontiguousarray(source, np.float32), near[0], near[1],
-              np.ascontiguousarray(radius, np.float32))
+              np.ascontiguousarray(source, np.float32), near[0],
+              np.ascontiguousarray(width, np.float32), np.ascontiguousarray(free, np.float32))
     bufs = [upload(ctx, a) for a in arrays]
     out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1))
     try:
         program.surface_filter(queue, padded(n), (LOCAL_SIZE,), bufs[0], bufs[1], np.int32(n),
-                               *bufs[2:], np.float32(spacing),
-                               hierarchy.nodes, hierarchy.frames, np.float32(touch), out_buf)
+                               *bufs[2:], out_buf)
         out = np.empty((n, 4), np.float32)
         cl.enqueue_copy(queue, out, out_buf)
     finally:

@@ -1,14 +1,12 @@
 /* Receivers' nearest neighbours and the surface filter over them (volume_gi_addon/
- * neighbours.py; docs/design.md, Filtered sky). NEIGHBOURS (the list's length),
- * SPACING_RANK (the neighbour whose distance is a receiver's spacing) and BVH_STACK come
- * from Python. */
+ * neighbours.py; docs/design.md, Filtered sky). NEIGHBOURS (the lists' length), SECTORS
+ * (the free ways round a receiver's normal) and BVH_STACK come from Python. */
 #include "common.h"
 #include "bvh.h"
 
 #define EDGE 0.13533528f  /* exp(-2), the distance weight's value at d = 2 s, taken off it:
                             * it falls to 0 there, so which of several equally near
                             * neighbours make the list does not matter */
-#define SECTORS 8  /* the turn about a receiver's normal, split for the free way it has */
 #define SECTOR_TURN 0.1234f  /* radians, the first ray off T: no grid's neighbours lie on a
                               * boundary between sectors, where rounding would choose */
 #define LIFT 0.25f  /* its rays run this share of their reach off its surface */
@@ -57,44 +55,52 @@ __kernel void nearest_in_window(__global const float4 *points, int n,
     }
 }
 
-/* Each receiver's `values` averaged with its neighbours' on its own surface: weights
- * exp(-d^2 / 2 s^2) - EDGE over the distance d, (N . N')^8 over the normals and exp(-z^2 / 2 (s/4)^2)
- * over the height z of the neighbour off the receiver's tangent plane, within d <= 2 s, of
- * the neighbours whose `source` weight is not 0 (the receiver itself weighs 1) and that it
- * sees along its surface: the receiver casts SECTORS rays along its tangent plane, LIFT of
- * their reach 2 s PAST off it, to the nearest triangle (the BVH `nodes` over `frames`,
- * cl/bvh.h) beyond `touch` metres; a neighbour counts while nearer, times PAST, than the
- * free way of both rays about its direction (a wall standing on a floor parts the floor's
- * two sides). The width s is the lesser of `radius` (per receiver) and `spacing` times the
- * distance to its SPACING_RANK-th nearest neighbour (none: 0); s = 0 keeps the receiver's
- * own value. */
+/* Each receiver's free way along its surface, for surface_filter: SECTORS rays along its
+ * tangent plane (the first SECTOR_TURN off its frame's T), lifted LIFT of their reach 2 s
+ * PAST off it (s: its filter's `width`), each to the nearest triangle (the BVH `nodes` over
+ * `frames`, cl/bvh.h) beyond `touch` metres, or the reach. out[r * SECTORS + k]: ray k's. */
+__kernel void free_ways(__global const float4 *points, __global const float4 *normals, int n,
+                        __global const float *width, __global const float4 *nodes,
+                        __global const float4 *frames, float touch, __global float *out)
+{
+    int r = get_global_id(0);
+    if (r >= n) return;
+    float3 p = points[r].xyz, N = normals[r].xyz, T, B;
+    frame_of(N, &T, &B);
+    float reach = 2.0f * width[r] * PAST;
+    float3 from = p + (LIFT * reach) * N;
+    for (int k = 0; k < SECTORS; ++k) {
+        float a = (float)k * (6.28318531f / (float)SECTORS) + SECTOR_TURN;
+        out[r * SECTORS + k] = reach > 0.0f ?
+            bvh_ray_nearest(from, cos(a) * T + sin(a) * B, touch, reach, nodes, frames) : 0.0f;
+    }
+}
+
+/* Each receiver's `values` averaged with its neighbours' (`lists`, nearest_in_window's) on
+ * its own surface: weights exp(-d^2 / 2 s^2) - EDGE over the distance d, (N . N')^8 over the
+ * normals and exp(-z^2 / 2 (s/4)^2) over the height z of the neighbour off the receiver's
+ * tangent plane, within d <= 2 s (s: its `width`; 0 keeps its own value), of the
+ * neighbours whose `source` weight is not 0 (the receiver itself weighs 1) and that it sees
+ * along its surface: nearer, times PAST, than both of its `free` ways (free_ways) about the
+ * neighbour's direction (a wall standing on a floor parts the floor's two sides). */
 __kernel void surface_filter(__global const float4 *points, __global const float4 *normals,
                              int n, __global const float4 *values,
                              __global const float *source, __global const int *lists,
-                             __global const float *dist2, __global const float *radius,
-                             float spacing, __global const float4 *nodes,
-                             __global const float4 *frames, float touch,
+                             __global const float *width, __global const float *free,
                              __global float4 *out)
 {
     int r = get_global_id(0);
     if (r >= n) return;
-    __global const int *list = lists + r * NEIGHBOURS;
-    float rank_d2 = dist2[r * NEIGHBOURS + SPACING_RANK - 1];
-    float s = list[SPACING_RANK - 1] >= 0 ? fmin(radius[r], spacing * sqrt(rank_d2)) : 0.0f;
+    float s = width[r];
     float4 own = values[r];
     if (!(s > 0.0f)) {
         out[r] = own;
         return;
     }
+    __global const int *list = lists + r * NEIGHBOURS;
+    __global const float *way = free + r * SECTORS;
     float3 p = points[r].xyz, N = normals[r].xyz, T, B;
     frame_of(N, &T, &B);
-    float reach = 2.0f * s * PAST, free[SECTORS];
-    float3 from = p + (LIFT * reach) * N;
-    for (int k = 0; k < SECTORS; ++k) {
-        float a = (float)k * (6.28318531f / (float)SECTORS) + SECTOR_TURN;
-        free[k] = bvh_ray_nearest(from, cos(a) * T + sin(a) * B, touch, reach, nodes,
-                                  frames);
-    }
     float inv_d = 0.5f / (s * s), inv_z = 8.0f / (s * s);
     float4 sum = own;
     float total = 1.0f;
@@ -107,7 +113,7 @@ __kernel void surface_filter(__global const float4 *points, __global const float
         float x = dot(e, T), y = dot(e, B);
         float sector = (atan2pi(y, x) - SECTOR_TURN / M_PI_F) * (0.5f * (float)SECTORS);
         int k0 = ((int)floor(sector) + SECTORS) % SECTORS;
-        if (PAST * sqrt(x * x + y * y) >= fmin(free[k0], free[(k0 + 1) % SECTORS])) continue;
+        if (PAST * sqrt(x * x + y * y) >= fmin(way[k0], way[(k0 + 1) % SECTORS])) continue;
         float f2 = facing * facing, f4 = f2 * f2;
         float w = source[j] * f4 * f4 * (exp(-d * inv_d) - EDGE) * exp(-z * z * inv_z);
         sum += w * values[j];
