@@ -129,6 +129,7 @@ def test_traced_sky_refreshes_a_share_after_an_object_moves_and_catches_up():
     assert e.memory.kept('SKY').items['bvh'] is hierarchy, "refit to the moved box, not built"
     assert lagging.info['pending'] == len(full) - least(len(full))
     assert np.abs(lagging.colors - full).max() > 0.1, "the old shadow stays a while"
+    assert 'filter' not in lagging.timings, "while receivers wait their own rays show"
     caught, bakes = _catch_up(e, moved, budget, full)
     assert bakes > 100
     ref.compare('sky_traced_catch_up', caught, full, max_abs=1e-6)

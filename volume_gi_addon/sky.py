@@ -110,7 +110,7 @@ def bake(scene, settings, engine, progress=silent):
         kept.key = key
     progress(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
     receivers = engine.digest(scene.receiver_points, scene.receiver_normals)
-    seen, due = _seen(engine, kept, scene, settings, receivers, result)
+    seen = _seen(engine, kept, scene, settings, receivers, result)
     hidden = seen.values[:, 0] > 0.5
     result.info['pending'] = seen.pending
     t1 = time.perf_counter()
@@ -134,7 +134,7 @@ def bake(scene, settings, engine, progress=silent):
         weighed = weigh(engine.queue, engine.program('sky', DEFINES), rays,
                         scene.receiver_normals, world_env(scene, settings.cones))
         if settings.sky_filter > 0:
-            weighed = _filtered(engine, kept, scene, settings, receivers, seen, due, hidden,
+            weighed = _filtered(engine, kept, scene, settings, receivers, seen, hidden,
                                 weighed, TOUCH * grid.h, result.timings)
         colors = weighed[:, :3]
         if talk_reads:  # bleeding: the talk's tint, its bled visibility over its plain one,
@@ -200,37 +200,32 @@ def _sun_shadows(engine, kept, scene, receivers, faces, suns, timings):
 class _Filter:
     """What the surface filter keeps (kept.state['filter']): the receivers' neighbours
     (``near``, neighbours.nearest's) and the digest of the receivers they were found for
-    (``receivers``), and their free ways (``free``, neighbours.free_ways's), cast for
-    ``key`` (the trace's key, the filter's scale and the cones), all of them for it where
-    ``exact``, else a share of them since (the live preview)."""
+    (``receivers``), and their free ways (``free``, neighbours.free_ways's) and what they
+    were cast for (``key``: the trace's key, the cones, the filter's scale)."""
 
     receivers: str
     near: tuple
     key: tuple = None
     free: np.ndarray = None
-    exact: bool = False
 
 
-def _filtered(engine, kept, scene, settings, receivers, seen, due, hidden, weighed, touch,
+def _filtered(engine, kept, scene, settings, receivers, seen, hidden, weighed, touch,
               timings):
     """``weighed`` (weigh()'s) averaged over each receiver's neighbours on its surface
     (neighbours.surface_filter; docs/design.md, Filtered sky): as wide as the lesser of
     FILTER_REACH times its blockers' harmonic mean distance (``seen``, _seen's) and
     FILTER_SPACING times its spacing, both times the sky filter setting; the covered
     receivers (``hidden``) give nothing, nor those a triangle parts from it (beyond
-    ``touch`` metres). Kept (a _Filter): the neighbours for the receivers (their digest
-    ``receivers``) and the free ways for the trace. With a trace budget, while receivers
-    are pending, the neighbours found for as many receivers before and the free ways of the
-    others serve, and only those just traced (``due``) cast theirs again; the bake that
-    leaves none pending finds and casts them all, as a full bake does. 'neighbours', 'free'
-    and 'filter' in ``timings``."""
+    ``touch`` metres). Kept (a _Filter), and through a new volume: the neighbours for the
+    receivers (their digest ``receivers``) and the free ways for the trace. While
+    receivers are pending (a trace budget: the live preview), ``weighed`` as it is: the
+    bake that catches up filters. 'neighbours', 'free' and 'filter' in ``timings``."""
+    if seen.pending:
+        return weighed
     program = engine.program('neighbours', neighbours.DEFINES)
     state = kept.state.get('filter')
-    partial = settings.trace_budget_ms > 0 and seen.pending > 0
     t0 = time.perf_counter()
-    n = len(scene.receiver_points)
-    if state is None or (state.receivers != receivers and
-                         not (partial and len(state.near[0]) == n)):
+    if state is None or state.receivers != receivers:
         kept.state.pop('filter', None)
         state = kept.state['filter'] = _Filter(receivers, neighbours.nearest(
             engine.queue, program, scene.receiver_points))
@@ -238,16 +233,13 @@ def _filtered(engine, kept, scene, settings, receivers, seen, due, hidden, weigh
     scale = settings.sky_filter
     width = neighbours.widths(state.near, scale * FILTER_REACH * seen.values[:, -1],
                               scale * FILTER_SPACING)
-    key = (seen.key, state.receivers, scale, settings.cones)
+    key = (seen.key, settings.cones, scale)
     t1 = time.perf_counter()
-    if not (state.exact and state.key == key):
-        cast = due if partial and state.free is not None else np.arange(n)
-        state.free = np.zeros((n, neighbours.SECTORS), np.float32) if state.free is None \
-            else state.free
-        state.free[cast] = neighbours.free_ways(
-            engine.queue, program, scene.receiver_points[cast], scene.receiver_normals[cast],
-            width[cast], kept.items['bvh'], touch)
-        state.key, state.exact = key, not partial and state.receivers == receivers
+    if state.key != key:
+        state.free = neighbours.free_ways(engine.queue, program, scene.receiver_points,
+                                          scene.receiver_normals, width, kept.items['bvh'],
+                                          touch)
+        state.key = key
         timings['free'] = time.perf_counter() - t1
     t2 = time.perf_counter()
     out = neighbours.surface_filter(engine.queue, program, scene.receiver_points,
@@ -265,8 +257,7 @@ def _seen(engine, kept, scene, settings, receivers, result):
     TRACE_OFFSET voxels off its surface and into one of those faces), and their blockers'
     harmonic mean distance (trace_cones). Kept through a new
     volume, so that with a trace budget only a share of the stale receivers is traced again
-    ('covered' and 'trace' in the timings when any was). Returns it and the receivers
-    traced now."""
+    ('covered' and 'trace' in the timings when any was)."""
     n, cones = len(scene.receiver_points), settings.cones
     width = FACES + (cones + 1 if settings.sky_model == 'TRACED' else 0)
     seen = kept.state.get('seen')
@@ -278,7 +269,7 @@ def _seen(engine, kept, scene, settings, receivers, result):
     due = seen.due((engine.digest(scene.triangles), kept.items['pyramid'].grid, receivers),
                    settings.trace_budget_ms / 1e3)
     if not len(due):
-        return seen, due
+        return seen
     h = kept.items['pyramid'].grid.h
     points, normals = scene.receiver_points[due], scene.receiver_normals[due]
     program = engine.program('sky', DEFINES)
@@ -293,7 +284,7 @@ def _seen(engine, kept, scene, settings, receivers, result):
         values += [trace.visibility, trace.distance[:, None]]
         result.timings['trace'] = time.perf_counter() - t1
     seen.store(due, np.concatenate(values, axis=1), time.perf_counter() - t0)
-    return seen, due
+    return seen
 
 
 def covered(queue, program, pyramid, hierarchy, points, normals, reach, touch):

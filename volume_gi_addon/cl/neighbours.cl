@@ -101,6 +101,9 @@ __kernel void surface_filter(__global const float4 *points, __global const float
     __global const float *way = free + r * SECTORS;
     float3 p = points[r].xyz, N = normals[r].xyz, T, B;
     frame_of(N, &T, &B);
+    float clear = way[0];  /* a neighbour nearer than the shortest way needs no sector */
+    for (int k = 1; k < SECTORS; ++k)
+        clear = fmin(clear, way[k]);
     float inv_d = 0.5f / (s * s), inv_z = 8.0f / (s * s);
     float4 sum = own;
     float total = 1.0f;
@@ -110,10 +113,12 @@ __kernel void surface_filter(__global const float4 *points, __global const float
         float3 e = points[j].xyz - p, Nj = normals[j].xyz;
         float d = dot(e, e), z = dot(e, N), facing = dot(N, Nj);
         if (d > 4.0f * s * s || facing <= 0.0f || source[j] == 0.0f) continue;
-        float x = dot(e, T), y = dot(e, B);
-        float sector = (atan2pi(y, x) - SECTOR_TURN / M_PI_F) * (0.5f * (float)SECTORS);
-        int k0 = ((int)floor(sector) + SECTORS) % SECTORS;
-        if (PAST * sqrt(x * x + y * y) >= fmin(way[k0], way[(k0 + 1) % SECTORS])) continue;
+        float x = dot(e, T), y = dot(e, B), along = PAST * sqrt(x * x + y * y);
+        if (along >= clear) {
+            float sector = (atan2pi(y, x) - SECTOR_TURN / M_PI_F) * (0.5f * (float)SECTORS);
+            int k0 = ((int)floor(sector) + SECTORS) % SECTORS;
+            if (along >= fmin(way[k0], way[(k0 + 1) % SECTORS])) continue;
+        }
         float f2 = facing * facing, f4 = f2 * f2;
         float w = source[j] * f4 * f4 * (exp(-d * inv_d) - EDGE) * exp(-z * z * inv_z);
         sum += w * values[j];
