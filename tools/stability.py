@@ -208,9 +208,9 @@ def scale_invariance(engine):
 def mirrored(engine):
     """Every method: the scene mirrored in x (its triangles' winding reversed with it, as
     the engine gets it before the capture rewinds it) bakes the same at the mirrored
-    receivers. The sky's cones are a fixed spiral in each receiver's frame, which a mirror
-    turns the other way round, so the sky differs by its cones' sampling error (a known
-    failure: 0.115 at 16 cones, 0.037 at 64, 0.009 at 256). The traced slices are exact.
+    receivers. The sky's rays are a spiral in each receiver's frame, which a mirror turns
+    the other way round, so the sky differs by its rays' sampling error (a known failure:
+    0.126 at 16 cones, filtered; 0.115 with one spiral for all and no filter). The traced slices are exact.
     The stack's light space turns over with the light (its rows run the other way); its
     rounding draws are the same for a row and its mirror image, flipped (cl/slices.cl
     propagate), so what is left is float rounding of where the rays land: 8e-4 of the peak
