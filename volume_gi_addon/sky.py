@@ -69,11 +69,13 @@ def bake(scene, settings, engine, progress=silent):
     where the talk's model reads them) and the BVH (the rays', the covered test's and the
     suns') are kept in ``engine.memory.kept('SKY')`` and reused while the triangles, grid
     and bleeding match, so changing only the cones or the talk's knobs re-traces without
-    voxelising (steps, d0 and the normal offset set the grid's margin); with them the covered receivers and the last trace are kept, so a new world
-    colour, or a knob the model does not read (the talk's in the traced model), re-bakes
-    without tracing. The traced model's rays are kept through a new volume too: with
-    ``trace_budget_ms`` a bake traces only that long's share of the stale receivers again
-    (the live preview; ``info['pending']`` says how many wait)."""
+    voxelising (steps, d0 and the normal offset set the grid's margin); with them the
+    covered receivers, the last trace and the filter's neighbours and ways are kept, so a
+    new world colour, or a knob the model does not read (the talk's in the traced model),
+    re-bakes without tracing. The traced model's rays are kept through a new volume too:
+    with ``trace_budget_ms`` a bake traces only that long's share of the stale receivers
+    again (the live preview; ``info['pending']`` says how many wait), unfiltered until
+    none does."""
     result = BakeResult(None)
     t0 = time.perf_counter()
     progress(0.05, 'Fitting the volume')
@@ -255,9 +257,9 @@ def _seen(engine, kept, scene, settings, receivers, result):
     receiver its covered() record (whether it is covered, the directions into its own
     faces), then with the traced model its rays' visibilities, one per cone (each ray from
     TRACE_OFFSET voxels off its surface and into one of those faces), and their blockers'
-    harmonic mean distance (trace_cones). Kept through a new
-    volume, so that with a trace budget only a share of the stale receivers is traced again
-    ('covered' and 'trace' in the timings when any was)."""
+    harmonic mean distance (trace_cones). Kept through a new volume, so that with a trace
+    budget only a share of the stale receivers is traced again ('covered' and 'trace' in
+    the timings when any was)."""
     n, cones = len(scene.receiver_points), settings.cones
     width = FACES + (cones + 1 if settings.sky_model == 'TRACED' else 0)
     seen = kept.state.get('seen')
@@ -369,11 +371,10 @@ def trace_cones(queue, program, hierarchy, points, normals, index, faces, offset
 
 
 def weigh(queue, program, trace, normals, env):
-    """(N, 4) float32: per receiver the sky from a ConeTrace of every receiver, of
-    ``normals``, and ``env``, the
-    world's radiance as an equirectangular (H, W, 3) map averaged over a cone (world_env),
-    in xyz, and the mean visibility in w (kernel 'sky_weigh'). A uniform world (1 x 1)
-    needs only the trace's mean visibility."""
+    """(N, 4) float32: per receiver the sky from a ConeTrace of all the receivers, their
+    ``normals`` and ``env``, the world's radiance as an equirectangular (H, W, 3) map
+    averaged over a cone (world_env), in xyz, and the mean visibility in w (kernel
+    'sky_weigh'). A uniform world (1 x 1) needs only the trace's mean visibility."""
     n = len(normals)
     if env.shape[:2] == (1, 1):
         seen = trace.seen[:, None]
@@ -383,7 +384,7 @@ def weigh(queue, program, trace, normals, env):
     env4[..., :3] = env
     bufs = [upload(ctx, xyz0(normals)), upload(ctx, env4),
             cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 16 * max(n, 1)),
-            upload(ctx, np.ascontiguousarray(trace.visibility))]
+            upload(ctx, trace.visibility)]
     try:
         program.sky_weigh(queue, padded(n), (LOCAL_SIZE,), bufs[0], np.int32(n),
                           bufs[3], bufs[1], int4(env.shape[1], env.shape[0]),
