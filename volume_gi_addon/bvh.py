@@ -217,14 +217,15 @@ def cluster(queue, program, lo, hi, n, pad, nodes):
             index = np.arange(m)
             mutual = chosen[chosen] == index
             stays, makes = ~(mutual & (chosen < index)), mutual & (index < chosen)
+            kept, made = int(np.count_nonzero(stays)), int(np.count_nonzero(makes))
             move = np.full((m, 2), -1, np.int32)
-            move[stays, 0] = np.arange(np.count_nonzero(stays))
-            move[makes, 1] = free - np.arange(np.count_nonzero(makes))
-            free -= np.count_nonzero(makes)
+            move[stays, 0] = np.arange(kept)
+            move[makes, 1] = free - np.arange(made)
+            free -= made
             cl.enqueue_copy(queue, moves, move)
             program.ploc_merge(queue, padded(m), (LOCAL_SIZE,), *now, nearest, moves,
                                np.int32(m), pad, *then, nodes)
-            now, then, m = then, now, int(np.count_nonzero(stays))
+            now, then, m = then, now, kept
         if m > 1:
             program.ploc_finish(queue, (LOCAL_SIZE,), (LOCAL_SIZE,), *now, *then, nearest,
                                 moves, np.int32(m), np.int32(PLOC_RADIUS), np.int32(free),
