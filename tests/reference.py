@@ -347,7 +347,7 @@ def sky_weigh(normals, visibility, env):
     return out
 
 
-SIDE_TURN = 0.1234  # cl/sky.cl's
+SIDE_TURN = 0.1234  # cl/bvh.h's
 
 
 def covered(points, normals, tris, reach, touch, level0, grid, sides=8, facing=-0.5,

@@ -7,6 +7,7 @@ import pytest
 
 from volume_gi_addon import (BakeSettings, Engine, Light, SceneData, VolumeGIError, bvh,
                              primitives, sdf, sky)
+from volume_gi_addon.clctx import FAR_AWAY
 from volume_gi_addon.grid import BYTES_PER_VOXEL, fit_grid
 from volume_gi_addon.scene import equirect_directions
 
@@ -95,7 +96,7 @@ def test_traced_kernel_matches_numpy():
     assert 0.1 < expected.mean() < 0.9  # shade and open sky both
     # The nearest blockers' harmonic mean distance (float32: measured within 4e-5).
     blocked = np.isfinite(distance)
-    assert ((trace.distance >= sky.FAR_AWAY) == ~blocked).all() and blocked.mean() > 0.5
+    assert ((trace.distance >= FAR_AWAY) == ~blocked).all() and blocked.mean() > 0.5
     ref.compare('sky_traced_distance', trace.distance[blocked] / distance[blocked],
                 np.ones(blocked.sum()), max_abs=1e-4)
     # The weighing against a world brighter toward +Z and +X, 5 x 7 texels (wrapping in u).

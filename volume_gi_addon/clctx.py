@@ -10,6 +10,8 @@ from .errors import VolumeGIError
 
 CL_DIR = Path(__file__).with_name('cl')
 LOCAL_SIZE = 64  # PoCL compiles one work-group function per local size: always use this one
+FAR_AWAY = 1e30  # cl/common.h's: a finite 'no such distance' (kernels build with
+# -cl-fast-relaxed-math, which may assume no infinities)
 NO_OPENCL = ("No OpenCL device found. Volume GI runs its kernels on PoCL's CPU device: "
              "install it into Blender's Python with "
              "'python -m pip install pyopencl pocl-binary-distribution'")

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
-from .clctx import float4, int4, padded, upload, LOCAL_SIZE
+from .clctx import float4, int4, padded, upload, FAR_AWAY, LOCAL_SIZE
 from .errors import VolumeGIError
 
 BAND = 1.5  # exact distances within this many voxels of a surface; swept beyond
@@ -198,7 +198,7 @@ def build_pyramid(queue, program, tris, albedo, grid, bleed=0.0, timings=None, c
     albedo_buf = upload(ctx, albedo.astype(np.float32))
     program.finalize_sdf(queue, padded(grid.voxels), (LOCAL_SIZE,), seed, seed_tri, label,
                          tris_buf, albedo_buf, int4(*grid.dims), float4(*grid.origin, grid.h),
-                         np.float32(bleed), np.float32(np.inf if coarse else BAND * grid.h),
+                         np.float32(bleed), np.float32(FAR_AWAY if coarse else BAND * grid.h),
                          pyramid)
     queue.finish()
     t2 = time.perf_counter()

@@ -34,7 +34,6 @@ SUN_SOFT, SUN_RAYS = math.radians(1.0), 16
 # of FILTER_REACH times the harmonic mean distance of a receiver's blockers and
 # FILTER_SPACING times its spacing (neighbours.SPACING_RANK); chosen on the suite.
 FILTER_REACH, FILTER_SPACING = 0.25, 1.0
-FAR_AWAY = 1e30  # cl/common.h's: a ConeTrace's distance where no ray was blocked
 
 
 def trace_reach(settings):
@@ -334,8 +333,8 @@ def cone_cos_half(cones):
 class ConeTrace:
     """The traced model's trace: per receiver and cone its visibility (``visibility``,
     (N, cones) float32, 0 or 1), and per receiver the harmonic mean distance (metres) of its
-    rays' blockers, an open ray's infinite (``distance``, (N,) float32; FAR_AWAY where none
-    was blocked)."""
+    rays' blockers, an open ray's infinite (``distance``, (N,) float32; clctx.FAR_AWAY where
+    none was blocked)."""
 
     visibility: np.ndarray
     distance: np.ndarray

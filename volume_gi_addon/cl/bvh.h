@@ -167,6 +167,11 @@ inline int bvh_next_overlap(BvhWalk *walk, float3 lo, float3 hi, __global const 
     return -1;
 }
 
+/* Radians off a receiver's frame axis T where turns about its normal are split (its sides
+ * below, the filter's free ways in cl/neighbours.cl): not along a grid's axes, where
+ * rounding would choose a grid's neighbours' turn. */
+#define SIDE_TURN 0.1234f
+
 #ifdef SIDES
 /* A receiver's sides (docs/design.md, Traced sky): the unit directions, along its tangent
  * plane, into its own faces (those it is a corner of that face its way), one per SIDES-th
@@ -174,7 +179,6 @@ inline int bvh_next_overlap(BvhWalk *walk, float3 lo, float3 hi, __global const 
  * centroids. A Cycles bake lights each face corner from a point inside that face; rays
  * that start into the sides in turn (ray_start) see, at a vertex a thin wall stands on,
  * from both of the wall's sides, as its corners do. */
-#define SIDE_TURN 0.1234f  /* the turns' first edge, radians off T: not along a grid's axes */
 #define OWN_FACING 0.5f  /* an own face faces the receiver's way: N . n above this */
 
 /* From receiver p (unit normal d) to the centroid of the triangle a, a + e1, a + e2, along

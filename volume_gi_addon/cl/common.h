@@ -14,6 +14,13 @@ inline void frame_of(float3 n, float3 *t, float3 *b)
     *b = (float3)(c, sgn + n.y * n.y * a, -n.y);
 }
 
+/* A well-mixed 32-bit hash (two multiply-xorshift rounds). */
+inline uint mix_bits(uint x)
+{
+    x ^= x >> 16; x *= 0x7feb352du; x ^= x >> 15; x *= 0x846ca68bu; x ^= x >> 16;
+    return x;
+}
+
 inline int voxel_index(int3 v, int4 dims) { return v.x + dims.x * (v.y + dims.y * v.z); }
 
 inline float3 voxel_centre(int3 v, float4 origin_h)

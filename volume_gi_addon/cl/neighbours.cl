@@ -7,8 +7,6 @@
 #define EDGE 0.13533528f  /* exp(-2), the distance weight's value at d = 2 s, taken off it:
                             * it falls to 0 there, so which of several equally near
                             * neighbours make the list does not matter */
-#define SECTOR_TURN 0.1234f  /* radians, the first ray off T: no grid's neighbours lie on a
-                              * boundary between sectors, where rounding would choose */
 #define LIFT 0.25f  /* its rays run this share of their reach off its surface */
 #define PAST 1.1f  /* a neighbour counts as seen while nearer than this share of the way's
                     * end: one on a wall's foot (a floor vertex the wall stands on) is not */
@@ -16,7 +14,7 @@
 /* Candidates for each receiver's NEIGHBOURS nearest: the `window` receivers either side of
  * it in `order` (a Morton order of the points; `rank` its inverse), merged into the sorted
  * list it has (`first`: none yet). lists[r * NEIGHBOURS + i]: the i-th nearest found, -1
- * where fewer were; dist2 the squared distances, ascending. */
+ * where fewer were; dist2 the squared distances, ascending (FAR_AWAY for none). */
 __kernel void nearest_in_window(__global const float4 *points, int n,
                                 __global const int *order, __global const int *rank,
                                 int window, int first, __global int *lists,
@@ -28,7 +26,7 @@ __kernel void nearest_in_window(__global const float4 *points, int n,
     float d2[NEIGHBOURS];
     for (int i = 0; i < NEIGHBOURS; ++i) {
         best[i] = first ? -1 : lists[r * NEIGHBOURS + i];
-        d2[i] = first ? INFINITY : dist2[r * NEIGHBOURS + i];
+        d2[i] = first ? FAR_AWAY : dist2[r * NEIGHBOURS + i];
     }
     float3 p = points[r].xyz;
     int at = rank[r];
@@ -56,7 +54,7 @@ __kernel void nearest_in_window(__global const float4 *points, int n,
 }
 
 /* Each receiver's free way along its surface, for surface_filter: SECTORS rays along its
- * tangent plane (the first SECTOR_TURN off its frame's T), lifted LIFT of their reach 2 s
+ * tangent plane (the first SIDE_TURN off its frame's T), lifted LIFT of their reach 2 s
  * PAST off it (s: its filter's `width`), each to the nearest triangle (the BVH `nodes` over
  * `frames`, cl/bvh.h) beyond `touch` metres, or the reach. out[r * SECTORS + k]: ray k's. */
 __kernel void free_ways(__global const float4 *points, __global const float4 *normals, int n,
@@ -70,7 +68,7 @@ __kernel void free_ways(__global const float4 *points, __global const float4 *no
     float reach = 2.0f * width[r] * PAST;
     float3 from = p + (LIFT * reach) * N;
     for (int k = 0; k < SECTORS; ++k) {
-        float a = (float)k * (6.28318531f / (float)SECTORS) + SECTOR_TURN;
+        float a = (float)k * (6.28318531f / (float)SECTORS) + SIDE_TURN;
         out[r * SECTORS + k] = reach > 0.0f ?
             bvh_ray_nearest(from, cos(a) * T + sin(a) * B, touch, reach, nodes, frames) : 0.0f;
     }
@@ -115,7 +113,7 @@ __kernel void surface_filter(__global const float4 *points, __global const float
         if (d > 4.0f * s * s || facing <= 0.0f || source[j] == 0.0f) continue;
         float x = dot(e, T), y = dot(e, B), along = PAST * sqrt(x * x + y * y);
         if (along >= clear) {
-            float sector = (atan2pi(y, x) - SECTOR_TURN / M_PI_F) * (0.5f * (float)SECTORS);
+            float sector = (atan2pi(y, x) - SIDE_TURN / M_PI_F) * (0.5f * (float)SECTORS);
             int k0 = ((int)floor(sector) + SECTORS) % SECTORS;
             if (along >= fmin(way[k0], way[(k0 + 1) % SECTORS])) continue;
         }

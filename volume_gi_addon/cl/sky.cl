@@ -88,15 +88,10 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
 
 /* A well-mixed 32-bit hash of receiver r's index: its rays' patterns turn by it, the same
  * at any scale and whichever share of the receivers a bake traces (a multiply by the
- * golden ratio, then two multiply-xorshift rounds). */
+ * golden ratio, then mix_bits). */
 inline uint receiver_hash(int r)
 {
-    uint h = (uint)r * 0x9e3779b9u;
-    h ^= h >> 16;
-    h *= 0x7feb352du;
-    h ^= h >> 15;
-    h *= 0x846ca68bu;
-    return h ^ (h >> 16);
+    return mix_bits((uint)r * 0x9e3779b9u);
 }
 
 /* The turn, radians, that a hash h gives a spiral of rays. */

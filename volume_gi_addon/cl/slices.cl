@@ -390,13 +390,6 @@ __kernel void raster_finish(__global float2 *zr, __global const int *cross_count
     if (slab_phase == 0) zr[col] = (float2)(EMPTY_Z, -EMPTY_Z);  /* slab 0 stays empty */
 }
 
-/* A well-mixed 32-bit hash (two multiply-xorshift rounds). */
-inline uint mix_bits(uint x)
-{
-    x ^= x >> 16; x *= 0x7feb352du; x ^= x >> 15; x *= 0x846ca68bu; x ^= x >> 16;
-    return x;
-}
-
 /* Lanes lo..hi (inclusive, clipped to 0..31) set. */
 inline uint lane_range(int lo, int hi)
 {
