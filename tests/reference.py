@@ -11,6 +11,7 @@ import numpy as np
 
 from volume_gi_addon import Engine
 from volume_gi_addon.scene import sun_irradiance
+from volume_gi_addon.slices.sampling import concentric
 from volume_gi_addon.viewvol.lights import pack_lights
 
 FAILURES = Path(__file__).resolve().parent.parent / 'out' / 'test-failures'
@@ -193,7 +194,7 @@ def cone_frame(n):
 
 
 def receiver_hash(r):
-    """cl/sky.cl's receiver_hash of a receiver's index, as an int."""
+    """cl/common.h's receiver_hash of a receiver's index, as an int."""
     mask = 0xFFFFFFFF
     h = (int(r) * 0x9E3779B9) & mask
     h ^= h >> 16
@@ -533,6 +534,46 @@ def traced_lookup(vis, stack, tris, points, normals, hop, near, touch, blur=0.0,
                                                 (g + off)[None])[0] for off in offsets])
             w = 1.0 / regions if weights is None else weights[i, r]
             out[i] += w * seen / len(keep)
+    return out
+
+
+def light_point(c, shift, cells, axes, disk):
+    """cl/slices.cl's light_point in float64: points ``c`` (K, 2) in cell units moved by
+    ``shift`` (2,) with wraparound within their cells, then onto the light (``axes`` (2, 2)
+    the axes' light-space (u, v), rows)."""
+    cell = np.floor(c)
+    w = c - cell + shift
+    p = 2 * (cell + (w - np.floor(w))) / cells - 1
+    return (concentric(p) if disk else p) @ axes
+
+
+def traced_visibility(frame, cells_uv, cells, starts, ids, tris, points, normals, touch,
+                      weights=None):
+    """The lookup kernel with no stack (the traced model) in numpy (float64): per receiver
+    its light points moved by the shift of receiver_hash(ids[i]), every way from the point
+    to them tested against every triangle of ``tris`` ((T, 3, 3)), a region's share the mean
+    over its points above the receiver's horizon. Returns (P,) visibility."""
+    axes = np.stack([frame.u, frame.v, frame.n])
+    uv_axes = np.stack([frame.axes @ frame.u, frame.axes @ frame.v], axis=1)
+    regions = len(starts) - 1
+    out = np.zeros(len(points))
+    for i, (P, N) in enumerate(zip(np.asarray(points, np.float64),
+                                   np.asarray(normals, np.float64))):
+        h = receiver_hash(ids[i])
+        shift = np.array([h & 0xFFFF, h >> 16]) / 65536.0
+        y = light_point(np.asarray(cells_uv, np.float64), shift, cells, uv_axes, frame.disk)
+        targets = frame.centre + y @ axes[:2]
+        above = (targets - P) @ N > 0
+        for r, (k0, k1) in enumerate(zip(starts[:-1], starts[1:])):
+            keep = np.arange(k0, k1) if k0 < k1 else np.arange(len(y))
+            if above[keep].any():
+                keep = keep[above[keep]]
+            seen = 0
+            for k in keep:
+                seg = targets[k] - P
+                length = np.linalg.norm(seg)
+                seen += not (length > touch and ray_hits(P, seg / length, tris, touch, length))
+            out[i] += (1.0 / regions if weights is None else weights[i, r]) * seen / len(keep)
     return out
 
 

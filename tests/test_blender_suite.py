@@ -11,20 +11,22 @@ from suite.harness import Harness, load_reference
 # (scene, method, settings changed from the defaults, bound on relative RMSE, bound on p95):
 # measured on this machine by the same harness at these settings, plus 3 %.
 CASES = [
-    # (sky rays traced against the triangles; with cones through the SDF these were 0.382,
-    # 0.032 and 0.151: binary rays through a window are coarser than cones)
-    ('open_box', 'SKY', dict(resolution=64), 0.2175 * 1.03, 0.4361 * 1.03),
-    ('window_room', 'SKY', dict(resolution=64), 0.0515 * 1.03, 0.1157 * 1.03),
+    # (sky rays traced against the triangles and filtered over the surface; with cones
+    # through the SDF these were 0.382, 0.032 and 0.151, and unfiltered 0.2175, 0.0515 and
+    # 0.0716)
+    ('open_box', 'SKY', dict(resolution=64), 0.1005 * 1.03, 0.2054 * 1.03),
+    ('window_room', 'SKY', dict(resolution=64), 0.0198 * 1.03, 0.0369 * 1.03),
     # (an environment image for a world: its colour per direction)
-    ('gradient_sky', 'SKY', dict(resolution=64), 0.0716 * 1.03, 0.1413 * 1.03),
+    ('gradient_sky', 'SKY', dict(resolution=64), 0.0329 * 1.03, 0.0543 * 1.03),
     # (area lights, rays traced to each light point, each from inside one of its vertex's
-    # faces; read through coarse slices these were 0.112, 0.059 and 0.083, and traced from
-    # the vertex itself 0.0555, 0.0142 and 0.1138: a vertex on a contact line saw the light
-    # on both sides of it)
-    ('resting_objects', 'SLICES', {}, 0.0142 * 1.03, 0.0280 * 1.03),
-    ('ceiling_light_box', 'SLICES', {}, 0.0142 * 1.03, 0.0296 * 1.03),
+    # faces, each vertex's points its own; read through coarse slices these were 0.112,
+    # 0.059 and 0.083, traced from the vertex itself 0.0555, 0.0142 and 0.1138 (a vertex on
+    # a contact line saw the light on both sides of it), and with the same points for every
+    # vertex 0.0142, 0.0142 and 0.0730, p95 0.0280, 0.0296 and 0.0371)
+    ('resting_objects', 'SLICES', {}, 0.0125 * 1.03, 0.0240 * 1.03),
+    ('ceiling_light_box', 'SLICES', {}, 0.0128 * 1.03, 0.0268 * 1.03),
     # (a wall through the light)
-    ('light_crossing_wall', 'SLICES', {}, 0.0730 * 1.03, 0.0371 * 1.03),
+    ('light_crossing_wall', 'SLICES', {}, 0.0731 * 1.03, 0.0402 * 1.03),
     # (the talk's stack, coarse; a wall through the light was at 0.82 at the default settings
     # while each texel kept a share of the light per region, which the wall cut again at
     # every slab; the ways started from the vertices themselves, 0.0989 and 0.0830)

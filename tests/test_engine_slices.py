@@ -550,6 +550,45 @@ def test_region_shares_match_numpy_and_the_regions_tile_the_light(shape):
 
 
 @pytest.mark.parametrize('shape', ['RECTANGLE', 'DISK'])
+def test_traced_lookup_matches_numpy_with_each_receivers_own_points(shape):
+    """The traced model's lookup (no stack) against numpy: every receiver aims at the light
+    points moved its own way within their cells, by a hash of its index, and each region's
+    share is the mean over its points above the horizon, weighted; 60 receivers under a
+    tilted light, 40 triangles between, some receivers facing partly away."""
+    light = area_light((1.2, 0.8), (0.1, 0.2, 2.0), 100.0, shape, rotation=rot_x(0.3))
+    frame = slices.light_frame(light)
+    rng = np.random.default_rng(7)
+    points = np.column_stack([rng.uniform(-1.5, 1.5, 60), rng.uniform(-1.5, 1.5, 60),
+                              rng.uniform(0.0, 0.3, 60)])
+    normals = rng.normal(size=(60, 3)) * [0.5, 0.5, 1.0] + [0, 0, 0.8]
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    centres = np.column_stack([rng.uniform(-1, 1, 40), rng.uniform(-1, 1, 40),
+                               rng.uniform(0.6, 1.6, 40)])
+    tris = centres[:, None] + rng.normal(scale=0.15, size=(40, 3, 3))
+    e = ref.engine()
+    hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
+    cells_uv, starts = slices.cell_points(32, 4, 'HAMMERSLEY')
+    ids = rng.permutation(10_000)[:60]  # whichever share of the receivers a bake traces
+    weights = rng.dirichlet(np.ones(16), 60).astype(np.float32)
+    got = slices.traced_visibility(e.queue, program(), frame, (cells_uv, 4, starts),
+                                   (points, normals), ids, hierarchy, 1e-4, weights=weights)
+    expected = ref.traced_visibility(frame, cells_uv, 4, starts, ids, tris, points, normals,
+                                     1e-4, weights)
+    # float32 against float64: a way within rounding of a triangle's edge may go the other
+    # way (one point of a region's two: a weight's half at most).
+    ref.compare(f'traced_lookup_{shape}', got, expected, max_abs=0.3, mean_abs=2e-3)
+    assert np.mean(np.abs(got - expected) < 1e-5) > 0.95
+    assert np.mean((expected > 0.01) & (expected < 0.99)) > 0.3  # penumbrae (measured 0.9)
+    # Each receiver's points are its own: the same receivers under other indices differ in
+    # the penumbrae, and a fixed set of points would not.
+    other = slices.traced_visibility(e.queue, program(), frame, (cells_uv, 4, starts),
+                                     (points, normals), ids + 1, hierarchy, 1e-4,
+                                     weights=weights)
+    assert np.mean(np.abs(other - got) > 1e-3) > 0.1
+    hierarchy.release()
+
+
+@pytest.mark.parametrize('shape', ['RECTANGLE', 'DISK'])
 def test_light_irradiance_kernel_matches_numpy(shape):
     # Receivers all round a tilted light: in front, behind its plane, and with normals that
     # put part of it below their horizon (the clipped polygon).

@@ -21,6 +21,14 @@ inline uint mix_bits(uint x)
     return x;
 }
 
+/* A well-mixed 32-bit hash of receiver r's index: the sky's rays and the traced slices'
+ * light points turn by it, the same at any scale and whichever share of the receivers a
+ * bake traces (a multiply by the golden ratio, then mix_bits). */
+inline uint receiver_hash(int r)
+{
+    return mix_bits((uint)r * 0x9e3779b9u);
+}
+
 inline int voxel_index(int3 v, int4 dims) { return v.x + dims.x * (v.y + dims.y * v.z); }
 
 inline float3 voxel_centre(int3 v, float4 origin_h)

@@ -86,14 +86,6 @@ __kernel void sky_trace(__global const float4 *points, __global const float4 *no
     out[gid] = weight > 0.0f ? contact * total / weight : (float4)(0.0f);
 }
 
-/* A well-mixed 32-bit hash of receiver r's index: its rays' patterns turn by it, the same
- * at any scale and whichever share of the receivers a bake traces (a multiply by the
- * golden ratio, then mix_bits). */
-inline uint receiver_hash(int r)
-{
-    return mix_bits((uint)r * 0x9e3779b9u);
-}
-
 /* The turn, radians, that a hash h gives a spiral of rays. */
 inline float hash_turn(uint h)
 {

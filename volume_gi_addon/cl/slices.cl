@@ -581,6 +581,34 @@ __kernel void receiver_sides(__global const float4 *points, __global const float
     sides_store(out + r * (1 + SIDES), side, 0.0f);
 }
 
+/* Shirley's concentric map of p in [-1, 1]^2 onto the unit disk (slices/sampling.py's
+ * concentric). */
+inline float2 concentric(float2 p)
+{
+    if (fabs(p.x) > fabs(p.y)) {
+        float phi = M_PI_4_F * p.y / p.x;
+        return p.x * (float2)(cos(phi), sin(phi));
+    }
+    float phi = p.y == 0.0f ? M_PI_2_F : M_PI_2_F - M_PI_4_F * p.x / p.y;
+    return p.y * (float2)(cos(phi), sin(phi));
+}
+
+/* A light point as one receiver aims at it (the traced model): c, the point in the units of
+ * a cells x cells split of the light's parameter square (its cell floor(c), which holds
+ * only its own region's points), moved by `shift` (fractions of a cell) with wraparound
+ * within that cell, so that each receiver's points are its own stratified set and every
+ * region keeps its count; then mapped onto the light as slices/sampling.py's light_points
+ * does: p = 2 u - 1 (disks through the concentric map), light-space (u, v) = p.x axes.xy +
+ * p.y axes.zw. Neighbouring receivers' shadow edges then step at different places, noise
+ * rather than the same K-step staircase on every receiver. */
+inline float2 light_point(float2 c, float2 shift, float cells, float4 axes, int disk)
+{
+    float2 cell = floor(c), w = c - cell + shift;
+    float2 p = 2.0f * (cell + (w - floor(w))) / cells - 1.0f;
+    if (disk) p = concentric(p);
+    return p.x * axes.xy + p.y * axes.zw;
+}
+
 /* Each receiver's visibility of the light (docs/design.md, Irradiance slices: the near
  * field): per light point k, the straight way from the receiver toward k is traced exactly
  * through the triangles (the BVH nodes/frames, cl/bvh.h) as far as the read slice, and the
@@ -606,7 +634,11 @@ __kernel void receiver_sides(__global const float4 *points, __global const float
  *
  * frame: the light's centre and axes u, v, n (world; light space (u, v, w) metres, w along
  * n); grid: (origin u, origin v, texel, depth of slice 0), all metres; delta: the slices'
- * spacing, metres. */
+ * spacing, metres.
+ *
+ * With cells > 0 (the traced model, no stack) samples[k] is point k in the units of a
+ * cells x cells split of the light's parameter square, and every receiver moves the points
+ * its own way within their cells (light_point): ids[gid] is the receiver's index. */
 __kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
                      __global const float4 *at, __global const float4 *up, int n,
                      __global const float *scale, __global const int *starts,
@@ -615,7 +647,9 @@ __kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
                      float near, float blur, __global const float4 *nodes,
                      __global const float4 *frames, float touch,
                      __global const float4 *faces, float into,
-                     __global const float *weights, int weighted, __global float *out)
+                     __global const float *weights, int weighted,
+                     __global const int *ids, int cells, float4 light_axes, int disk,
+                     __global float *out)
 {
     int gid = get_global_id(0);
     if (gid >= n) return;
@@ -636,17 +670,21 @@ __kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
     __global const uint *slice = vis + (size_t)max(s_r, 0) * points * plane;
     float total = 0.0f;
     int last = -1;  /* the triangle that blocked the last way (bvh_ray_blocked_after) */
+    uint h = cells > 0 ? receiver_hash(ids[gid]) : 0u;
+    float2 shift = (float2)((float)(h & 65535u), (float)(h >> 16)) * (1.0f / 65536.0f);
+#define POINT_K(k) (cells > 0 ? light_point(samples[k], shift, (float)cells, light_axes, disk) \
+                              : samples[k] * texel + grid.xy)
     for (int r = 0; r < regions; ++r) {
         int k0 = starts[r], k1 = starts[r + 1];
         if (k0 == k1) { k0 = 0; k1 = points; }
         int above = 0;
         for (int k = k0; k < k1; ++k) {
-            float2 y = samples[k] * texel + grid.xy;
+            float2 y = POINT_K(k);
             above += dot((float3)(y, 0.0f) - p, nl) > 0.0f;
         }
         float seen = 0.0f;
         for (int k = k0; k < k1; ++k) {
-            float2 y = samples[k] * texel + grid.xy;
+            float2 y = POINT_K(k);
             if (above && !(dot((float3)(y, 0.0f) - p, nl) > 0.0f)) continue;
             float3 b = q + ((float3)(y, 0.0f) - q) * f;  /* light space, on slice s_r */
             float3 Bw = C + b.x * U + b.y * V + b.z * W;
@@ -677,6 +715,7 @@ __kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
         float share = seen / (float)(above ? above : k1 - k0);
         total += (weighted ? weights[(size_t)gid * regions + r] : 1.0f / (float)regions) * share;
     }
+#undef POINT_K
     out[gid] = total * irradiance;
 }
 

@@ -25,16 +25,16 @@ from .area_light import LightFrame, light_frame, polygon_form_factor, rect_irrad
 from .lookup import lookup_points, stack_visibility, traced_visibility
 from .propagate import propagate
 from .raster import build_stack, rasterise_slabs
-from .sampling import light_points, light_samples, mirrored, region_corners, region_polygons
+from .sampling import cell_points, light_samples, mirrored, region_corners, region_polygons
 from .stack import BAND, DEFINES, EMPTY, MAX_CROSSINGS, SliceStack, fit_stack, slab_array, \
     stack_array
 
 __all__ = ['BAND', 'DEFINES', 'EMPTY', 'LightFrame', 'SliceStack', 'Tuning', 'bake',
-           'build_stack', 'estimate_bytes', 'fit_stack', 'light_frame', 'light_irradiance',
-           'light_samples',
+           'build_stack', 'cell_points', 'estimate_bytes', 'fit_stack', 'light_frame',
+           'light_irradiance', 'light_samples',
            'lookup_points', 'polygon_form_factor', 'propagate', 'rasterise_slabs',
            'rect_irradiance', 'region_polygons', 'region_shares', 'slab_array',
-           'stack_array', 'stack_visibility']
+           'stack_array', 'stack_visibility', 'traced_visibility']
 
 SIZE_SETTING, SIZE_LABEL = 'slice_resolution', 'Slice Resolution'
 
@@ -318,11 +318,12 @@ def _traced_visibility(queue, program, kept, index, light, frame, points, normal
     if len(traced):
         shares = region_shares(queue, program, frame, points[traced], normals[traced],
                                settings.light_regions)
-        uv, starts = light_points(frame, settings.rays, settings.light_regions,
-                                  settings.ray_pattern)
-        values[lit[due]] = traced_visibility(queue, program, frame, uv, starts,
-                                             (points[traced], normals[traced]), hierarchy,
-                                             touch, None, shares, (sides[0][traced], sides[1]))
+        cells_uv, starts = cell_points(settings.rays, settings.light_regions,
+                                       settings.ray_pattern)
+        values[lit[due]] = traced_visibility(
+            queue, program, frame, (cells_uv, settings.light_regions, starts),
+            (points[traced], normals[traced]), traced, hierarchy, touch, None, shares,
+            (sides[0][traced], sides[1]))
     trace.store(due, values, time.perf_counter() - t0)
     traced_lights.append(name)
     return trace.values[:, 0]

@@ -7,6 +7,7 @@ import pyopencl as cl
 
 from ..bvh import FACES
 from ..clctx import LOCAL_SIZE, float4, padded, upload, xyz0
+from .sampling import axes_uv
 
 
 def lookup_points(frame, points, normals, texel, normal_bias):
@@ -36,25 +37,31 @@ def stack_visibility(queue, program, stack, receivers, hierarchy, hop, near, tou
                    near, touch, scale, blur, weights, sides)
 
 
-def traced_visibility(queue, program, frame, points_uv, starts, receivers, hierarchy, touch,
+def traced_visibility(queue, program, frame, points, receivers, ids, hierarchy, touch,
                       scale=None, weights=None, sides=None):
-    """The traced model's visibility (the lookup with no stack): per light point
-    (``points_uv`` (K, 2) light-space metres, regions from ``starts``), the way from each
-    receiver to it traced exactly through ``hierarchy``; otherwise as stack_visibility."""
+    """The traced model's visibility (the lookup with no stack): per light point, the way
+    from each receiver to it traced exactly through ``hierarchy``, each receiver aiming at
+    the points moved its own way within their cells (kernel light_point, by a hash of its
+    index in ``ids`` (N,)); ``points``: (the points in cell units, (K, 2) float32, as
+    sampling.cell_points gives them, the cells a side, the start of each region's points).
+    Otherwise as stack_visibility."""
+    cells_uv, cells, starts = points
     stackless = (cl.Buffer(queue.context, cl.mem_flags.READ_ONLY, 4), (1, 1), 0)
+    light = (np.asarray(ids, np.int32), cells, axes_uv(frame), frame.disk)
     try:
         return _lookup(queue, program, frame, stackless, float4(0.0, 0.0, 1.0, 0.0), 1.0,
-                       points_uv, starts, receivers, hierarchy, 0.0, 0.0, touch, scale, 0.0,
-                       weights, sides)
+                       cells_uv, starts, receivers, hierarchy, 0.0, 0.0, touch, scale, 0.0,
+                       weights, sides, light)
     finally:
         stackless[0].release()
 
 
 def _lookup(queue, program, frame, stack, grid, delta, samples, starts, receivers, hierarchy,
-            hop, near, touch, scale, blur, weights, sides):
+            hop, near, touch, scale, blur, weights, sides, light=None):
     """Kernel 'lookup': stack = (visibility buffer, (nx, ny), slice count; 0: none), grid =
     (origin u, v, texel, depth of slice 0) and ``samples`` the light points in its texel
-    units."""
+    units, or with ``light`` = (receiver indices, cells, axes_uv, disk) in cell units, moved
+    per receiver (the traced model)."""
     ctx = queue.context
     vis, (nx, ny), count = stack
     points, normals = receivers
@@ -67,7 +74,9 @@ def _lookup(queue, program, frame, stack, grid, delta, samples, starts, receiver
         np.asarray(starts, np.int32), np.asarray(samples, np.float32),
         np.asarray(weights, np.float32) if weighted else np.zeros(1, np.float32),
         np.zeros((max(n, 1), FACES), np.float32) if sides is None or not n else
-        np.ascontiguousarray(sides[0], np.float32))]
+        np.ascontiguousarray(sides[0], np.float32),
+        np.zeros(1, np.int32) if light is None or not n else light[0])]
+    cells, axes, disk = (0, np.zeros((2, 2)), False) if light is None else light[1:]
     out_buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 4 * max(n, 1))
     try:
         program.lookup(queue, padded(n), (LOCAL_SIZE,), vis, np.int32(nx), np.int32(ny),
@@ -77,7 +86,8 @@ def _lookup(queue, program, frame, stack, grid, delta, samples, starts, receiver
                        np.float32(delta), np.float32(hop), np.float32(near), np.float32(blur),
                        hierarchy.nodes, hierarchy.frames, np.float32(touch), bufs[6],
                        np.float32(0.0 if sides is None else sides[1]), bufs[5],
-                       np.int32(weighted), out_buf)
+                       np.int32(weighted), bufs[7], np.int32(cells),
+                       float4(*np.asarray(axes, np.float64).reshape(-1)), np.int32(disk), out_buf)
         out = np.empty(n, np.float32)
         cl.enqueue_copy(queue, out, out_buf)
     finally:

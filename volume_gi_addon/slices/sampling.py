@@ -15,7 +15,32 @@ def light_samples(frame, stack, count, grid, pattern):
 def light_points(frame, count, grid, pattern):
     """The light's sample points: ((K, 2) float64 light-space (u, v), metres, (grid^2 + 1,)
     int32 start of each region's points), region-major over a grid x grid split of the
-    light's parameter square.
+    light's parameter square (unit_points, mapped onto the light)."""
+    unit, starts = unit_points(count, grid, pattern)
+    p = 2 * unit - 1
+    if frame.disk:
+        p = concentric(p)
+    return p @ axes_uv(frame), starts  # the centre is the light-space origin
+
+
+def cell_points(count, grid, pattern):
+    """unit_points in the units of the grid x grid split ((K, 2) float32, each point's cell
+    its floor, exactly in float32 too), as the traced lookup's light_point moves them."""
+    unit, starts = unit_points(count, grid, pattern)
+    cell = np.minimum((unit * grid).astype(int), grid - 1)
+    inside = np.clip(unit * grid - cell, 0.0, 1.0 - 2.0 ** -16)
+    return (cell + inside).astype(np.float32), starts
+
+
+def axes_uv(frame):
+    """(2, 2): the light-space (u, v) components of the light's two axes (rows)."""
+    return np.stack([frame.axes @ frame.u, frame.axes @ frame.v], axis=1)
+
+
+def unit_points(count, grid, pattern):
+    """The light's sample points on its parameter square: ((K, 2) float64 in [0, 1)^2,
+    (grid^2 + 1,) int32 start of each region's points), region-major over a grid x grid
+    split.
 
     'HAMMERSLEY': the K = ``count`` points of the 2-D Hammersley set ((k + 1/2)/K, radical
     inverse of k + 1/(2K)) over the whole light, each then sorted into its region: a (0, m, 2)
@@ -53,12 +78,7 @@ def light_points(frame, count, grid, pattern):
         order = np.argsort(region, kind='stable')
         unit = unit[order]
         starts = np.concatenate([[0], np.cumsum(np.bincount(region, minlength=grid * grid))])
-    p = 2 * unit - 1
-    if frame.disk:
-        p = concentric(p)
-    # Light space of centre + p0 * axis0 + p1 * axis1: the axes' (u, v) components.
-    axes_uv = np.stack([frame.axes @ frame.u, frame.axes @ frame.v], axis=1)  # (2, 2)
-    return p @ axes_uv, starts.astype(np.int32)  # the centre is the light-space origin
+    return unit, starts.astype(np.int32)
 
 
 def concentric(p):
