@@ -609,6 +609,70 @@ inline float2 light_point(float2 c, float2 shift, float cells, float4 axes, int 
     return p.x * axes.xy + p.y * axes.zw;
 }
 
+/* The traced lookup's shortcut (docs/design.md, Traced model): whether some triangle may
+ * block a way from receiver P to the light, tested once for all its ways. Every way runs
+ * inside the pyramid from P to the light's parallelogram `corners` (world, in order round
+ * it; a disk's circumscribed one), grown by `margin` (the ways start that close to P); a
+ * box or triangle wholly outside one of its planes by more than the margin, or wholly within
+ * `flat` above P's tangent plane (N), which every way leaves at once, blocks none. False
+ * when nothing may block: then every way is clear. Own faces are tested as any other (at a
+ * crease they may block). */
+inline bool outside_plane(float4 plane, float3 lo, float3 hi)
+{
+    return dot(plane.xyz, select(lo, hi, plane.xyz > 0.0f)) < plane.w;
+}
+
+inline bool pyramid_may_block(float3 P, float3 N, const float3 *corners, float margin,
+                              float flat, __global const float4 *nodes,
+                              __global const float4 *frames)
+{
+    /* Planes (n, w): the region lies where dot(n, x) >= w; a body with dot(n, x) < w at
+     * every point is outside. Four sides through P and each edge, the light's plane, P's
+     * tangent plane raised by `flat`. */
+    float4 plane[6];
+    float3 mid = 0.25f * (corners[0] + corners[1] + corners[2] + corners[3]);
+    for (int i = 0; i < 4; ++i) {
+        float3 n = cross(corners[i] - P, corners[(i + 1) & 3] - P);
+        float len = length(n);
+        if (!(len > 0.0f)) return true;
+        n = dot(n, mid - P) >= 0.0f ? n / len : -n / len;
+        plane[i] = (float4)(n, dot(n, P) - margin);
+    }
+    float3 cap = normalize(cross(corners[1] - corners[0], corners[3] - corners[0]));
+    cap = dot(cap, P - mid) >= 0.0f ? cap : -cap;
+    plane[4] = (float4)(cap, dot(cap, mid) - margin);
+    plane[5] = (float4)(N, dot(N, P) + flat);
+    int stack[BVH_STACK];
+    int top = 0, node = 0;
+    while (true) {
+        __global const float4 *nd = nodes + 4 * node;
+        int next[2], count = 0;
+        for (int side = 0; side < 2; ++side) {
+            int child = as_int(nd[2 * side].w);
+            bool out = false;
+            for (int j = 0; j < 6 && !out; ++j)
+                out = outside_plane(plane[j], nd[2 * side].xyz, nd[2 * side + 1].xyz);
+            if (out) continue;
+            if (child >= 0) { next[count++] = child; continue; }
+            __global const float4 *f = frames + 4 * ~child;
+            float3 a = f[0].xyz, b = a + f[1].xyz, c = a + f[2].xyz;
+            for (int j = 0; j < 6 && !out; ++j)
+                out = dot(plane[j].xyz, a) < plane[j].w && dot(plane[j].xyz, b) < plane[j].w &&
+                      dot(plane[j].xyz, c) < plane[j].w;
+            if (!out) return true;
+        }
+        if (count == 2) {
+            stack[top++] = next[1];
+            node = next[0];
+        } else if (count == 1) {
+            node = next[0];
+        } else {
+            if (top == 0) return false;
+            node = stack[--top];
+        }
+    }
+}
+
 /* Each receiver's visibility of the light (docs/design.md, Irradiance slices: the near
  * field): per light point k, the straight way from the receiver toward k is traced exactly
  * through the triangles (the BVH nodes/frames, cl/bvh.h) as far as the read slice, and the
@@ -669,6 +733,20 @@ __kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
     size_t plane = (size_t)words * ny;
     __global const uint *slice = vis + (size_t)max(s_r, 0) * points * plane;
     float total = 0.0f;
+    if (cells > 0) {  /* the traced model: with nothing in the way every way is clear */
+        float3 A0 = light_axes.x * U + light_axes.y * V, A1 = light_axes.z * U + light_axes.w * V;
+        float3 corner[4] = {C - A0 - A1, C + A0 - A1, C + A0 + A1, C - A0 + A1};
+        float margin = 2.0f * into + touch;  /* the ways' starts lie within 1.5 into of P */
+        bool above = true;
+        for (int i = 0; i < 4; ++i)
+            above = above && dot(corner[i] - P, N) > 2.0f * margin;
+        if (above && !pyramid_may_block(P, N, corner, margin, 0.5f * into, nodes, frames)) {
+            for (int r = 0; r < regions; ++r)
+                total += weighted ? weights[(size_t)gid * regions + r] : 1.0f / (float)regions;
+            out[gid] = total * irradiance;
+            return;
+        }
+    }
     int last = -1;  /* the triangle that blocked the last way (bvh_ray_blocked_after) */
     uint h = cells > 0 ? receiver_hash(ids[gid]) : 0u;
     float2 shift = (float2)((float)(h & 65535u), (float)(h >> 16)) * (1.0f / 65536.0f);
