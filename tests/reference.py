@@ -351,14 +351,14 @@ def sky_weigh(normals, visibility, env):
 SIDE_TURN = 0.1234  # cl/bvh.h's
 
 
-def covered(points, normals, tris, reach, touch, level0, grid, sides=8, facing=-0.5,
+def covered(points, normals, tris, reach, touch, solid, h, sides=8, facing=-0.5,
             bary_eps=1e-5):
     """The covered kernel in numpy, every receiver against every triangle (Moller-Trumbore):
     (covered (N,) bool, sides: per receiver an (m, 3) array). Covered where the segment
     P .. P + reach N meets a triangle beyond ``touch``, or touches one along its surface
-    (|N . n| > -``facing``) not its own with the SDF ``level0`` inside, from a voxel into
-    P's own faces (those it is a corner of that face its way), a voxel along N or -N for one
-    facing it, else ``reach`` along N. Its sides: the own faces' centroids - P along its
+    (|N . n| > -``facing``) not its own with a solid there (``solid`` (M, 3) -> (M,) bool),
+    from a voxel (``h``) into P's own faces (those it is a corner of that face its way), a
+    voxel along N or -N for one facing it, else ``reach`` along N. Its sides: the own faces' centroids - P along its
     tangent plane, summed in ``sides`` equal turns about N, each non-empty one's unit
     direction in turn order."""
     p, d = np.asarray(points, np.float64), np.asarray(normals, np.float64)
@@ -387,11 +387,25 @@ def covered(points, normals, tris, reach, touch, level0, grid, sides=8, facing=-
         hidden[i] = np.any(inside & (s > touch) & (s <= reach))
         facing_it, along = touching & (dn < facing), touching & ~own & (dn > -facing)
         if not hidden[i] and (facing_it.any() or along.any()):
-            q = p[i] + grid.h * inward
-            near = (q + grid.h * np.array([d[i], -d[i]]) if facing_it.any()
+            q = p[i] + h * inward
+            near = (q + h * np.array([d[i], -d[i]]) if facing_it.any()
                     else (q + reach * d[i])[None])
-            hidden[i] = (sample_level(level0, grid, 0, near)[:, 3] > 0).any()
+            hidden[i] = solid(near).any()
     return hidden, found
+
+
+def inside_solids(solids):
+    """``solid`` for covered(): a point is inside when, taken into the own space of any of
+    ``solids`` ((level 0 (nz, ny, nx, 4), its grid, (4, 4) own -> world matrix) each), that
+    level's sign there is positive (the kernel's inside_any)."""
+    def inside(x):
+        x = np.asarray(x, np.float64)
+        hit = np.zeros(len(x), bool)
+        for level0, grid, matrix in solids:
+            m = np.linalg.inv(np.asarray(matrix, np.float64))
+            hit |= sample_level(level0, grid, 0, x @ m[:3, :3].T + m[:3, 3])[:, 3] > 0
+        return hit
+    return inside
 
 
 def slice_bilinear(plane, g):

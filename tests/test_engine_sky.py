@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from volume_gi_addon import (BakeSettings, Engine, Light, SceneData, VolumeGIError, bvh,
-                             primitives, sdf, sky)
+                             primitives, sdf, sky, solids)
 from volume_gi_addon.clctx import FAR_AWAY
 from volume_gi_addon.grid import BYTES_PER_VOXEL, fit_grid
 from volume_gi_addon.scene import equirect_directions
@@ -79,8 +79,7 @@ def test_traced_kernel_matches_numpy():
     pts = np.concatenate([pts[pick], tris[:8, 0]])  # and floor vertices, with sides
     nrm = np.concatenate([nrm[pick] + rng.normal(0, 0.3, (60, 3)), np.tile([0, 0, 1.0], (8, 1))])
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    _, pyr = pyramid_over(tris, 32)
-    faces = covered_by(tris, pts, nrm, pyr, 0.01, 1e-5)
+    faces, _ = covered_by(tris, pts, nrm, 0.01, 1e-5, 32)
     hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
     trace = sky.trace_cones(e.queue, e.program('sky', sky.DEFINES), hierarchy,
                             pts.astype(np.float32), nrm.astype(np.float32), np.arange(len(pts)),
@@ -206,15 +205,28 @@ def covering_scene(wound='outward'):
     return tris, pts, nrm
 
 
-def covered_by(tris, pts, nrm, pyr, reach, touch):
-    """sky.covered's records over a BVH of ``tris`` made for the call."""
+def covered_by(tris, pts, nrm, reach, touch, resolution=64, objects=()):
+    """sky.covered's records over a BVH of ``tris`` and their solids (``objects``, or one of
+    them all) for a scene grid of ``resolution``, both made for the call; and the
+    reference's ``solid`` for those solids."""
     e = ref.engine()
-    hierarchy = bvh.build(e.queue, e.program('bvh'), tris)
+    scene = SceneData(tris, np.zeros((len(tris), 3)), pts, nrm, objects=objects).validated()
+    grid = fit_grid(tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), resolution, 3)
+    hierarchy = bvh.build(e.queue, e.program('bvh'), scene.triangles)
+    kept = solids.Solids()
     try:
-        return sky.covered(e.queue, e.program('sky', sky.DEFINES), pyr, hierarchy,
-                           pts.astype(np.float32), nrm.astype(np.float32), reach, touch)
+        packed = kept.update(e.queue, e.program('sdf'), scene, 'all', grid, {})
+        volumes = [kept.volumes[(o.key, solids.own_voxel(o.matrix, grid.h))
+                                if objects else ('all', grid)]
+                   for o in solids.objects_of(scene, 'all')]
+        solid = ref.inside_solids([(v.level_array(e.queue, 0), v.grid, o.matrix) for v, o in
+                                   zip(volumes, solids.objects_of(scene, 'all'))])
+        return sky.covered(e.queue, e.program('sky', sky.DEFINES), packed, hierarchy,
+                           pts.astype(np.float32), nrm.astype(np.float32), reach, touch,
+                           grid.h), (solid, grid.h)
     finally:
         hierarchy.release()
+        kept.release()
 
 
 def sides_of(faces):
@@ -228,14 +240,10 @@ def test_covered_kernel_matches_numpy(wound):
     tris, pts, nrm = covering_scene(wound)
     fp, fn = face_points(tris)  # and the triangles' first corners, which have sides
     pts, nrm = np.concatenate([pts, tris[::5, 0]]), np.concatenate([nrm, fn[::5]])
-    e = ref.engine()
-    grid, pyr = pyramid_over(tris, 64)
     reach, touch = 0.01, 1e-4
-    faces = covered_by(tris, pts, nrm, pyr, reach, touch)
+    faces, (solid, h) = covered_by(tris, pts, nrm, reach, touch)
     got = faces[:, 0] > 0.5
-    expected, expected_sides = ref.covered(pts, nrm, tris, reach, touch,
-                                           pyr.level_array(e.queue, 0).astype(np.float64), grid,
-                                           sky.SIDES)
+    expected, expected_sides = ref.covered(pts, nrm, tris, reach, touch, solid, h, sky.SIDES)
     assert list(got[:9]) == [True, True, True, True, False, False, False, False, False]
     assert expected[9:409].sum() > 100 and (~expected[9:409]).sum() > 100  # both kinds
     assert (got != expected).sum() == 0, np.flatnonzero(got != expected)
@@ -255,10 +263,9 @@ def test_sides_point_from_an_edge_into_its_own_faces_and_both_ways_under_a_wall(
     floor = primitives.plane((0, 0, 0), (2, 2), (2, 2))
     wall = primitives.plane((0, 0, 0), (2, 2), (2, 2))[:, :, [2, 1, 0]] + [-1.0, 0, 1.0]
     tris = np.concatenate([floor, wall])
-    _, pyr = pyramid_over(tris, 32)
     pts = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], np.float32)  # edge, middle
     nrm = np.array([[0, 0, 1.0], [0, 0, 1.0]], np.float32)
-    edge, middle = sides_of(covered_by(tris, pts, nrm, pyr, 0.01, 1e-4))
+    edge, middle = sides_of(covered_by(tris, pts, nrm, 0.01, 1e-4, 32)[0])
     assert len(edge) >= 2 and edge[:, 0].min() > 0.1 and np.abs(edge[:, 2]).max() < 1e-5
     assert len(middle) >= 4 and middle[:, 0].min() < -0.5 and middle[:, 0].max() > 0.5
 
@@ -283,16 +290,14 @@ def test_covered_finds_a_large_tilted_triangle_among_fine_ones():
     fine = primitives.plane((0, 0, 0), (2, 2), (256, 256))
     roof = np.array([[[-4.0, -4.0, 0.0], [4.0, -4.0, 4.0], [0.0, 4.0, 8.0]]])
     tris = np.concatenate([fine, roof])
-    e = ref.engine()
-    grid, pyr = pyramid_over(tris, 64)
     rng = np.random.default_rng(2)
     pts = np.column_stack([rng.uniform(-1, 1, (40, 2)), np.zeros(40)])
     pts[:5, 2] = 0.5 * pts[:5, 0] + 0.75 * pts[:5, 1] + 5.0 - 0.02  # 2 cm under the roof
     nrm = np.tile([0.0, 0, 1], (40, 1))
     reach = 0.04
-    got = covered_by(tris, pts, nrm, pyr, reach, 1e-4)[:, 0] > 0.5
-    expected, _ = ref.covered(pts, nrm, tris, reach, 1e-4,
-                              pyr.level_array(e.queue, 0).astype(np.float64), grid, sky.SIDES)
+    faces, (solid, h) = covered_by(tris, pts, nrm, reach, 1e-4)
+    got = faces[:, 0] > 0.5
+    expected, _ = ref.covered(pts, nrm, tris, reach, 1e-4, solid, h, sky.SIDES)
     assert expected[:5].all() and not expected[5:].any()
     assert (got == expected).all(), np.flatnonzero(got != expected)
 
@@ -347,7 +352,9 @@ def test_changing_trace_settings_reuses_the_volume():
     for change in (dict(k=0.3), dict(sky_skew=0.1), dict(steps=4), dict(cones=1),
                    dict(sky_model='TRACED'), dict(sky_model='TRACED', cones=4)):
         again = e.bake(scene, talk.replace(**change))
-        assert again.info['cached'] and 'voxelise' not in again.timings, change
+        # The traced model reads its solids (solids.py), voxelised once, not the pyramid.
+        made = change == dict(sky_model='TRACED')
+        assert again.info['cached'] != made and ('voxelise' in again.timings) == made, change
         assert not np.allclose(again.colors, first.colors), change
     moved = SceneData(tris + [0, 0, 0.01], scene.triangle_albedo, pts, nrm)
     assert not e.bake(moved, BakeSettings(resolution=40)).info['cached']
@@ -562,8 +569,11 @@ def test_the_traced_model_builds_level_0_alone_and_the_talks_gets_every_level():
     scene = SceneData(tris, np.full((len(tris), 3), 0.8), pts, nrm)
     e = Engine()
     e.bake(scene, BakeSettings(resolution=40))
-    grid = e.memory.kept('SKY').items['pyramid'].grid
-    assert len(e.memory.kept('SKY').items['pyramid'].levels) == 1, "the rays read level 0"
+    kept = e.memory.kept('SKY')
+    assert 'pyramid' not in kept.items, "the rays read the solids"
+    (volume,) = kept.items['solids'].volumes.values()  # the scene's, in its grid
+    grid = kept.state['grid']
+    assert volume.grid == grid and len(volume.levels) == 1, "the covered test reads level 0"
     talk = BakeSettings(resolution=40, sky_model='CONES')
     after = e.bake(scene, talk)
     assert not after.info['cached'], "the blurred levels are built for the talk's cones"

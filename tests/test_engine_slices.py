@@ -618,8 +618,8 @@ def test_receiver_sides_match_the_sky_covered_tests_sides():
     got = slices_per_receiver(e, 'receiver_sides', pts, nrm, hierarchy.nodes, hierarchy.frames,
                               np.float32(1e-4))
     hierarchy.release()
-    _, expected = ref.covered(pts, nrm, tris, 1e-6, 1e-4, np.zeros((1, 1, 1, 4)), None,
-                              bvh.SIDES)
+    _, expected = ref.covered(pts, nrm, tris, 1e-6, 1e-4, lambda x: np.zeros(len(x), bool),
+                              1.0, bvh.SIDES)
     counts = got[:, 1].astype(int)
     assert list(counts) == [len(s) for s in expected] and counts.sum() > 2 * len(pts)
     for record, own in zip(got, expected):

@@ -3,7 +3,7 @@
 from .engine import Engine
 from .result import BakeResult
 from .errors import VolumeGIError
-from .scene import Light, SceneData, ViewCamera
+from .scene import Light, SceneData, SceneObject, ViewCamera
 from .settings import METHODS, BakeSettings
 
-__all__ = ['BakeResult', 'BakeSettings', 'Engine', 'Light', 'METHODS', 'SceneData', 'ViewCamera', 'VolumeGIError']
+__all__ = ['BakeResult', 'BakeSettings', 'Engine', 'Light', 'METHODS', 'SceneData', 'SceneObject', 'ViewCamera', 'VolumeGIError']

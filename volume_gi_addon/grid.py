@@ -71,6 +71,15 @@ def fit_grid(lo, hi, resolution, margin):
     return Grid(tuple(float(o) for o in origin), float(h), tuple(int(n) for n in dims))
 
 
+def grid_at(lo, hi, h, margin=2):
+    """Grid of voxel edge ``h`` (metres) over the box [lo, hi] plus ``margin`` voxels on
+    every side (at least one voxel inside on each axis)."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    dims = np.maximum(np.ceil((hi - lo) / h - 1e-9).astype(int), 1) + 2 * margin
+    origin = (lo + hi) / 2 - dims * h / 2
+    return Grid(tuple(float(o) for o in origin), float(h), tuple(int(n) for n in dims))
+
+
 def estimate_bytes(grid, extra_bytes=0):
     """Device bytes of an SDF pyramid over ``grid`` plus ``extra_bytes`` (per-triangle data)."""
     return int(grid.voxels * BYTES_PER_VOXEL + extra_bytes)

@@ -160,6 +160,19 @@ class ViewCamera:
             return z, p[:, 0] / (z * tx), p[:, 1] / (z * ty)
 
 
+@dataclass(frozen=True, eq=False)
+class SceneObject:
+    """One object's triangles in SceneData.triangles, for what is kept in the object's own
+    space (the sky's solids: docs/design.md, Covered receivers): ``start`` and ``count``
+    index the triangles, ``matrix`` (4, 4) maps its own space to the world, and ``key``
+    names its geometry in its own space (equal keys: the same mesh, as instances share)."""
+
+    start: int
+    count: int
+    matrix: np.ndarray
+    key: str
+
+
 @dataclass(frozen=True)
 class SceneData:
     """Occluders, receivers, lights and world of one bake.
@@ -174,6 +187,9 @@ class SceneData:
                       float32 equirectangular map (equirect_directions' layout; validated()
                       shrinks it to at most MAP_COLUMNS wide)
     camera:           the ViewCamera a view-aligned volume follows, or None
+    objects:          SceneObjects that partition the triangles in order, or () for one
+                      object of them all in world space; what is kept per object follows
+                      a rigid object without being made again
     extra:            notes of the capture (e.g. 'camera_note': why there is no camera)
     """
 
@@ -186,6 +202,7 @@ class SceneData:
     world_strength: float = 1.0
     camera: ViewCamera = None
     world_map: np.ndarray = None
+    objects: tuple = ()
     extra: dict = field(default_factory=dict, compare=False)
 
     def validated(self):
@@ -216,6 +233,7 @@ class SceneData:
         # Zero-area faces occlude nothing and have no normal: drop them here, once.
         cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
         keep = np.einsum('ij,ij->i', cross, cross) > 0.0
+        objects = _kept_objects(self.objects, keep)
         tris, albedo = tris[keep], albedo[keep]
         if len(tris) == 0:
             raise VolumeGIError("The scene has no mesh faces with area to occlude light")
@@ -233,4 +251,29 @@ class SceneData:
             world_color = tuple(float(c) for c in equirect_mean(world_map))
         return SceneData(tris, np.clip(albedo, 0.0, 1.0), points, normals.astype(np.float32),
                          tuple(self.lights), world_color, float(self.world_strength),
-                         self.camera, world_map, dict(self.extra, dropped_faces=int((~keep).sum())))
+                         self.camera, world_map, objects,
+                         dict(self.extra, dropped_faces=int((~keep).sum())))
+
+
+def _kept_objects(objects, keep):
+    """``objects`` (SceneObjects over the triangles) once only the triangles ``keep`` (a
+    boolean mask) remain, those left with none dropped; raises VolumeGIError unless they
+    partition the triangles in order with invertible matrices."""
+    if not objects:
+        return ()
+    starts = np.array([o.start for o in objects])
+    counts = np.array([o.count for o in objects])
+    if (starts[0] != 0 or np.any(counts < 0) or np.any(starts[1:] != (starts + counts)[:-1])
+            or starts[-1] + counts[-1] != len(keep)):
+        raise VolumeGIError(f"The {len(objects)} objects do not cover the {len(keep)} "
+                            "triangles in order")
+    before = np.concatenate([[0], np.cumsum(keep)])
+    out = []
+    for o, start, count in zip(objects, starts, counts):
+        m = np.asarray(o.matrix, np.float64)
+        if m.shape != (4, 4) or not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-30:
+            raise VolumeGIError(f"An object's matrix is not an invertible 4 x 4 ({o.key})")
+        left = int(before[start + count] - before[start])
+        if left:
+            out.append(SceneObject(int(before[start]), left, m, str(o.key)))
+    return tuple(out)

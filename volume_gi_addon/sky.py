@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
-from . import bvh, grid as gridmod, neighbours, outline, sdf
+from . import bvh, grid as gridmod, neighbours, outline, sdf, solids as solidsmod
 from .bvh import BVH_STACK, FACES, SIDES
 from .clctx import float4, int4, padded, per_receiver, upload, xyz0, LOCAL_SIZE
 from .refresh import Refresh
@@ -50,17 +50,32 @@ def fit(scene, settings):
 
 
 def estimate_bytes(scene, settings):
-    """The pyramid and the voxeliser's scratch, the triangles (the BVH's) and the trace's
-    receivers."""
+    """The pyramid (the traced model without bleeding: the solids, twice for their packing)
+    and the voxeliser's scratch, the triangles (the BVH's) and the trace's receivers."""
     triangles = max(VOXELISE_BYTES, bvh.BYTES_PER_TRIANGLE) * len(scene.triangles)
-    return gridmod.estimate_bytes(fit(scene, settings), triangles +
-                                  (RECEIVER_BYTES + CONE_BYTES * (settings.cones + 1) +
-                                   neighbours.BYTES_PER_RECEIVER) * len(scene.receiver_points))
+    receivers = (RECEIVER_BYTES + CONE_BYTES * (settings.cones + 1) +
+                 neighbours.BYTES_PER_RECEIVER) * len(scene.receiver_points)
+    grid = fit(scene, settings)
+    if _talk_reads(settings, grid):
+        return gridmod.estimate_bytes(grid, triangles + receivers)
+    return 2 * solidsmod.estimate_bytes(scene, grid) + triangles + receivers
 
 
-def _volume_key(engine, scene, grid, bleed):
+def _talk_reads(settings, grid):
+    """Whether a bake reads the talk's pyramid (its blurred levels): its cone model, or
+    colour bleeding; else it reads only the solids (the covered test)."""
+    return settings.sky_model == 'CONES' or bool(_bleed(settings, grid))
+
+
+def _bleed(settings, grid):
+    return settings.bleed_strength * grid.h if settings.bleeding else 0.0
+
+
+def _volume_key(engine, scene, grid, bleed, talk_reads):
+    """What the kept pyramid (the talk's) and BVH were made for: the triangles (and with
+    bleeding their albedo), and for the pyramid its grid and bleeding."""
     arrays = (scene.triangles, scene.triangle_albedo) if bleed else (scene.triangles,)
-    return engine.digest(*arrays), grid, bleed
+    return (engine.digest(*arrays),) + ((grid, bleed) if talk_reads else ())
 
 
 def bake(scene, settings, engine, progress=silent):
@@ -79,27 +94,34 @@ def bake(scene, settings, engine, progress=silent):
     t0 = time.perf_counter()
     progress(0.05, 'Fitting the volume')
     grid = fit(scene, settings)
-    bleed = settings.bleed_strength * grid.h if settings.bleeding else 0.0
-    talk_reads = settings.sky_model == 'CONES' or bool(bleed)  # and so the blurred levels
-    key = _volume_key(engine, scene, grid, bleed)
+    bleed = _bleed(settings, grid)
+    talk_reads = _talk_reads(settings, grid)  # and so the blurred levels
+    key = _volume_key(engine, scene, grid, bleed, talk_reads)
     kept = engine.memory.kept('SKY')
     result.timings['prepare'] = time.perf_counter() - t0
     reuse = key == kept.key and (not talk_reads or len(kept.items['pyramid'].levels) ==
                                  len(sdf.pyramid_levels(grid.dims)))
     result.info.update(dims=grid.dims, voxel_size=grid.h, cached=reuse)
     if not reuse:
-        progress(0.15, f"Voxelising {len(scene.triangles)} triangles into "
-                       f"{'x'.join(map(str, grid.dims))}")
-        # The receivers' last rays and their filter's ways stay, for a partial refresh, and
-        # in the live preview the hierarchy, to refit to moved triangles (bvh.remade).
+        # The receivers' last rays and their filter's ways stay, for a partial refresh, the
+        # solids (each in its own space), and in the live preview the hierarchy, to refit
+        # to moved triangles (bvh.remade).
         stay = {name: kept.state[name] for name in ('seen', 'filter') if name in kept.state}
         old = kept.items.pop('bvh', None) if settings.trace_budget_ms > 0 else None
+        solids = kept.items.pop('solids', None)
         kept.release()
         kept.state.update(stay)
+        if solids is not None and not talk_reads:
+            kept.items['solids'] = solids
+        elif solids is not None:
+            solids.release()
         try:
-            kept.items['pyramid'] = sdf.build_pyramid(
-                engine.queue, engine.program('sdf'), scene.triangles, scene.triangle_albedo,
-                grid, bleed, result.timings, coarse=talk_reads)
+            if talk_reads:
+                progress(0.15, f"Voxelising {len(scene.triangles)} triangles into "
+                               f"{'x'.join(map(str, grid.dims))}")
+                kept.items['pyramid'] = sdf.build_pyramid(
+                    engine.queue, engine.program('sdf'), scene.triangles,
+                    scene.triangle_albedo, grid, bleed, result.timings)
         except BaseException:
             if old is not None:
                 old.release()
@@ -109,6 +131,12 @@ def bake(scene, settings, engine, progress=silent):
                                        scene.triangles)
         result.timings['bvh'] = time.perf_counter() - t1
         kept.key = key
+    kept.state['grid'] = grid
+    if not talk_reads:
+        progress(0.3, "Finding what is inside each object")
+        solids = kept.items.setdefault('solids', solidsmod.Solids())
+        kept.state['solids'] = solids.update(engine.queue, engine.program('sdf'), scene,
+                                             key[0], grid, result.timings)
     progress(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
     receivers = engine.digest(scene.receiver_points, scene.receiver_normals)
     seen = _seen(engine, kept, scene, settings, receivers, result)
@@ -177,7 +205,7 @@ def _sun_shadows(engine, kept, scene, receivers, faces, suns, timings):
     key = (receivers, tuple((tuple(sun.toward.round(9)), sun.angle) for sun in suns))
     if kept.state.get('suns', (None,))[0] != key:
         t0 = time.perf_counter()
-        hierarchy, h = kept.items['bvh'], kept.items['pyramid'].grid.h
+        hierarchy, h = kept.items['bvh'], kept.state['grid'].h
         shadows = []
         faces_buf = upload(engine.queue.context, np.ascontiguousarray(faces, np.float32))
         try:
@@ -267,15 +295,16 @@ def _seen(engine, kept, scene, settings, receivers, result):
     t0 = time.perf_counter()
     # What it is traced in: the triangles and the grid (the albedo that colours a bleeding
     # pyramid shapes none of it), and the receivers.
-    due = seen.due((engine.digest(scene.triangles), kept.items['pyramid'].grid, receivers),
+    grid = kept.state['grid']
+    due = seen.due((engine.digest(scene.triangles), grid, receivers),
                    settings.trace_budget_ms / 1e3)
     if not len(due):
         return seen
-    h = kept.items['pyramid'].grid.h
+    h = grid.h
     points, normals = scene.receiver_points[due], scene.receiver_normals[due]
     program = engine.program('sky', DEFINES)
-    faces = covered(engine.queue, program, kept.items['pyramid'], kept.items['bvh'], points,
-                    normals, COVER_REACH * h, TOUCH * h)
+    faces = covered(engine.queue, program, _solids_of(engine, kept, scene, grid),
+                    kept.items['bvh'], points, normals, COVER_REACH * h, TOUCH * h, h)
     values = [faces]
     t1 = time.perf_counter()
     result.timings['covered'] = t1 - t0
@@ -288,19 +317,37 @@ def _seen(engine, kept, scene, settings, receivers, result):
     return seen
 
 
-def covered(queue, program, pyramid, hierarchy, points, normals, reach, touch):
+def _solids_of(engine, kept, scene, grid):
+    """The covered test's solids: the kept solids' (solids.Solids.update), or for the
+    talk's pyramid its level 0 as the one solid of the whole scene in world space."""
+    if 'solids' in kept.state:
+        return kept.state['solids']
+    pyramid = kept.items['pyramid']
+    record = np.zeros((1, solidsmod.RECORD, 4), np.float32)
+    lo, hi = gridmod.bounds(scene.triangles)
+    record[0] = [(*grid.origin, grid.h), (*grid.upper, 0.0), (1, 0, 0, 0), (0, 1, 0, 0),
+                 (0, 0, 1, 0), (*(lo - 2 * grid.h), 0), (*(hi + 2 * grid.h), 0)]
+    return pyramid.buffer, pyramid.levels_buffer, record, 1
+
+
+def covered(queue, program, solids, hierarchy, points, normals, reach, touch, h):
     """The receivers a surface covers, which no sky reaches: one crossing the segment from
     the point ``reach`` metres along its normal, or pressed against it face to face within
-    ``touch`` metres with a solid beside the point in ``pyramid`` (a box's base on a floor:
-    the two surfaces' distances cannot tell them apart); ``hierarchy``: the triangles'
-    bvh.Hierarchy. Returns (N, FACES) float32 records (kernel 'covered'): column 0 is 1 where
-    covered, column 1 the count m of its sides, then SIDES float4s whose first m hold the
-    unit directions into its own faces (docs/design.md, Traced sky)."""
-    grid = pyramid.grid
-    return per_receiver(queue, program.covered, points, normals, pyramid.buffer,
-                        pyramid.levels_buffer, hierarchy.nodes, hierarchy.frames,
-                        np.float32(reach), np.float32(touch), float4(*grid.origin, grid.h),
-                        float4(*grid.upper), channels=FACES)
+    ``touch`` metres with a solid beside the point (a box's base on a floor: the two
+    surfaces' distances cannot tell them apart), looked for a voxel (``h`` metres) from
+    it in ``solids`` (solids.Solids.update's); ``hierarchy``: the triangles' bvh.Hierarchy.
+    Returns (N, FACES) float32 records (kernel 'covered'): column 0 is 1 where covered,
+    column 1 the count m of its sides, then SIDES float4s whose first m hold the unit
+    directions into its own faces (docs/design.md, Traced sky)."""
+    volumes, levels, records, count = solids
+    records_buf = upload(queue.context, np.ascontiguousarray(records, np.float32))
+    try:
+        return per_receiver(queue, program.covered, points, normals, volumes, levels,
+                            records_buf, np.int32(count), hierarchy.nodes, hierarchy.frames,
+                            np.float32(reach), np.float32(touch), np.float32(h),
+                            channels=FACES)
+    finally:
+        records_buf.release()
 
 
 def sky_visibility(queue, program, pyramid, points, normals, settings):

@@ -102,12 +102,36 @@ inline float hash_turn(uint h)
  * faces it with no solid on either side. The triangles read are the BVH's leaves whose
  * boxes overlap the segment's, grown by `touch` (`nodes`, `frames` in leaf order).
  * Per receiver its record of 1 + SIDES float4s (sides_store, cl/bvh.h): whether it is
- * covered, then its sides, the ways into its own faces the rays start along (ray_start). */
+ * covered, then its sides, the ways into its own faces the rays start along (ray_start).
+ * The solids (`volumes`, `levels`, `solids`, `count`: inside_any; h the scene's voxel)
+ * say what is inside. */
 #define CONTACT_FACING (-OWN_FACING)
+#define SOLID_RECORD 7  /* solids.RECORD */
+
+/* Whether world point x lies inside any of `count` solids (solids.py): each one's
+ * record (SOLID_RECORD float4s: its grid's origin and voxel, its upper corner with its slot
+ * in `levels` in w, the rows of its world -> own-space matrix, the world box it lies in)
+ * maps x into its own space, where its level 0's sign (sample_level, level records
+ * `levels`, volumes back to back in `volumes`) is positive inside. */
+inline bool inside_any(float3 x, __global const float4 *volumes, __global const int4 *levels,
+                       __global const float4 *solids, int count)
+{
+    for (int o = 0; o < count; ++o) {
+        __global const float4 *s = solids + SOLID_RECORD * o;
+        if (any(x < s[5].xyz) || any(x > s[6].xyz)) continue;
+        float4 xw = (float4)(x, 1.0f);
+        float3 own = (float3)(dot(s[2], xw), dot(s[3], xw), dot(s[4], xw));
+        if (sample_level(volumes, levels + (int)s[1].w, 0, s[0], s[1].xyz, own).w > 0.0f)
+            return true;
+    }
+    return false;
+}
+
 __kernel void covered(__global const float4 *points, __global const float4 *normals, int n,
-                      __global const float4 *pyramid, __global const int4 *levels,
+                      __global const float4 *volumes, __global const int4 *levels,
+                      __global const float4 *solids, int count,
                       __global const float4 *nodes, __global const float4 *frames, float reach,
-                      float touch, float4 origin_h, float4 grid_hi, __global float4 *out)
+                      float touch, float h, __global float4 *out)
 {
     int r = get_global_id(0);
     if (r >= n) return;
@@ -149,16 +173,15 @@ __kernel void covered(__global const float4 *points, __global const float4 *norm
      * its own surface (at an edge of a box's base the point itself lies on the side faces). */
     if (!hit && (contact || ahead)) {
         /* inward / spread: the unit direction into its surface times how one-sided it is */
-        float3 q = spread > 0.0f ? p + (origin_h.w / spread) * inward : p;
-        float3 ahead_of = origin_h.w * d;
+        float3 q = spread > 0.0f ? p + (h / spread) * inward : p;
+        float3 ahead_of = h * d;
         /* One lying along it may be its own face (a texel's): only a solid within `reach`
          * ahead, as a segment would meet, covers it. */
         if (contact)
-            hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q + ahead_of).w > 0.0f ||
-                  sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz, q - ahead_of).w > 0.0f;
+            hit = inside_any(q + ahead_of, volumes, levels, solids, count) ||
+                  inside_any(q - ahead_of, volumes, levels, solids, count);
         else
-            hit = sample_level(pyramid, levels, 0, origin_h, grid_hi.xyz,
-                               q + reach * d).w > 0.0f;
+            hit = inside_any(q + reach * d, volumes, levels, solids, count);
     }
     sides_store(out + r * (1 + SIDES), side, hit ? 1.0f : 0.0f);
 }
