@@ -1,11 +1,12 @@
 """Evaluated Blender scene -> volume_gi_addon.SceneData (plain numpy arrays, world space)."""
 
+import hashlib
 import math
 from typing import NamedTuple
 
 import numpy as np
 
-from ..volume_gi_addon import Light, SceneData, ViewCamera, VolumeGIError
+from ..volume_gi_addon import Light, SceneData, SceneObject, ViewCamera, VolumeGIError
 from ..volume_gi_addon.grid import bounds
 from ..volume_gi_addon.scene import coordinate_problem
 from ..volume_gi_addon.receivers import corner_receivers
@@ -215,12 +216,15 @@ def _receiver(original, mesh, co, normal, warnings):
 
 class _Local(NamedTuple):
     """What capture reads from one evaluated object, in its own space: its vertices (V, 3),
-    its triangles' corner vertices (T, 3) and material indices (T,), and when it receives,
-    the receivers' positions (R, 3) and CornerReceivers, and the warnings reading it gave."""
+    its triangles' corner vertices (T, 3) and material indices (T,), the digest of those
+    vertices and triangles (its SceneObject's key: instances of one mesh share it), and
+    when it receives, the receivers' positions (R, 3) and CornerReceivers, and the warnings
+    reading it gave."""
 
     co: np.ndarray
     triangles: np.ndarray
     material: np.ndarray
+    key: str
     points: np.ndarray = None
     corners: object = None
     warnings: tuple = ()
@@ -231,12 +235,13 @@ def _read_local(original, mesh, receives, surfaces):
     in world space, when ``surfaces`` is a matrix; else None)."""
     co, normal = _vertex_arrays(mesh)
     triangles, material = _triangle_arrays(mesh)
+    key = hashlib.blake2b(co.tobytes() + triangles.tobytes(), digest_size=16).hexdigest()
     if not receives:
-        return _Local(co, triangles, material), None
+        return _Local(co, triangles, material, key), None
     warnings = []
     source_co, corner_normal, source, corners = _receiver(original, mesh, co, normal, warnings)
     surface = None if surfaces is None else _surface(source, source_co, corner_normal, surfaces)
-    return _Local(co, triangles, material, source_co[corners.vertex], corners,
+    return _Local(co, triangles, material, key, source_co[corners.vertex], corners,
                   tuple(warnings)), surface
 
 
@@ -346,10 +351,10 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
     """
     view_layer = depsgraph.view_layer
     warnings = []
-    tris, albedo, lights, owners, read, vertices = [], [], [], [], [], []
+    tris, albedo, lights, owners, read, vertices, objects = [], [], [], [], [], [], []
     points, normals, receivers = [], [], []
     baked_meshes = {}
-    start = 0
+    start = first = 0  # the next receiver's and the next triangle's index
     hidden = set()
     for inst in depsgraph.object_instances:
         if not inst.show_self:
@@ -399,6 +404,8 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
         # A mirroring transform turns the winding round; put it back, as Blender's own
         # renderers do, so outward faces stay counter-clockwise (the SDF's sign reads it).
         tris.append(world[:, ::-1] if np.linalg.det(matrix[:3, :3]) < 0 else world)
+        objects.append(SceneObject(first, len(world), matrix, local.key))
+        first += len(world)
         owners.append(original.name)
         read.append(original.name_full)
         vertices.append(world_co)
@@ -439,6 +446,7 @@ def capture(depsgraph, only_selected=False, only_selected_lights=False, surfaces
         world_strength=world.strength,
         camera=camera,
         world_map=world.map,
+        objects=tuple(objects),
         extra=dict(camera_note=camera_note),
     )
     return Capture(scene, receivers, warnings)

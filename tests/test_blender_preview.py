@@ -224,6 +224,36 @@ def test_the_traced_preview_lags_then_catches_up_to_the_bake(preview, volume_gi)
     assert np.allclose(caught, full, rtol=0, atol=1e-6), "and caught up to the bake"
 
 
+def test_a_rigid_object_moved_under_the_sky_is_not_voxelised_again(preview, volume_gi):
+    """The sky keeps each object's inside in its own space (docs/design.md, Covered
+    receivers): moving the box builds no volume, and the preview catches up to a full bake
+    of the moved scene."""
+    bpy = preview
+    floor, _ = box_under_area_light(bpy)
+    uniform_world(bpy)
+    props = bpy.context.scene.volume_gi
+    props.method = 'SKY'
+    module = volume_gi.ops.preview
+    volume_gi.ops.bake.get_engine().clear_cache('SKY')  # (an earlier test's box is kept)
+    bpy.ops.volume_gi.preview()
+    assert 'voxelise' in volume_gi.ops.bake.last_bake(bpy.context.scene)['timings']
+    bpy.data.objects['Box'].location.x += 0.4
+    bpy.context.view_layer.update()
+    moved = volume_gi.ops.bake.last_bake(bpy.context.scene)['timings']
+    assert 'voxelise' not in moved and 'sdf' not in moved and 'trace' in moved
+    for _ in range(5000):
+        module.poll()
+        if not module.catching_up(bpy.context.scene):
+            break
+    caught = read_color(floor.data, 'VolumeGI')[:, 0].copy()
+    bpy.ops.volume_gi.preview()  # stop
+    volume_gi.ops.bake.get_engine().clear_cache('SKY')
+    bpy.ops.volume_gi.bake()
+    full = read_color(floor.data, 'VolumeGI')[:, 0]
+    assert np.allclose(caught, full, rtol=0, atol=1e-6)
+    assert full.min() < 0.05 and full.max() > 0.5  # the box's shadow, and open floor
+
+
 def test_a_new_frame_rebakes_with_the_animated_mesh(preview, volume_gi):
     # A keyframed modifier deforms the floor; frame_set sends no depsgraph update, and the
     # preview must not bake the deformed floor from the mesh it read on the first frame.

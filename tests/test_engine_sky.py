@@ -5,8 +5,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from volume_gi_addon import (BakeSettings, Engine, Light, SceneData, VolumeGIError, bvh,
-                             primitives, sdf, sky, solids)
+from volume_gi_addon import (BakeSettings, Engine, Light, SceneData, SceneObject,
+                             VolumeGIError, bvh, primitives, sdf, sky, solids)
 from volume_gi_addon.clctx import FAR_AWAY
 from volume_gi_addon.grid import BYTES_PER_VOXEL, fit_grid
 from volume_gi_addon.scene import equirect_directions
@@ -255,6 +255,90 @@ def test_covered_kernel_matches_numpy(wound):
     assert sum(len(expected_sides[i]) for i in open_) > 50
     for i in open_:
         ref.compare('covered_sides', sides[i], expected_sides[i], max_abs=1e-5)
+
+
+def placed(tris, matrix):
+    return tris @ np.asarray(matrix)[:3, :3].T + np.asarray(matrix)[:3, 3]
+
+
+def boxes_on_a_floor(matrix):
+    """A floor and two instances of one box (its own space (-0.5, -0.5, 0) .. (0.5, 0.5, 1)),
+    the first placed by ``matrix``, the second 1.6 m further along x: (triangles,
+    SceneObjects: the floor's and the two boxes', which share a key)."""
+    floor = primitives.plane((0, 0, 0), (4, 4), (8, 8))
+    box = primitives.box((-0.5, -0.5, 0), (0.5, 0.5, 1), 4)
+    second = np.array(matrix, np.float64)
+    second[0, 3] += 1.6
+    tris = np.concatenate([floor, placed(box, matrix), placed(box, second)])
+    n, m = len(floor), len(box)
+    return tris, (SceneObject(0, n, np.eye(4), 'floor'), SceneObject(n, m, matrix, 'box'),
+                  SceneObject(n + m, m, second, 'box'))
+
+
+def turned(angle, scale=(1.0, 1.0, 1.0), at=(0.0, 0.0, 0.0)):
+    """(4, 4): a stretch by ``scale``, a turn of ``angle`` about z, then a move to ``at``."""
+    c, s = np.cos(angle), np.sin(angle)
+    m = np.eye(4)
+    m[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ np.diag(scale)
+    m[:3, 3] = at
+    return m
+
+
+def test_covered_reads_each_objects_solid_in_its_own_space():
+    """Turned, stretched instances of a box on a floor, each object's solid kept in its own
+    space (the instances share one): the kernel against numpy through the same solids;
+    the boxes' bases and the floor under them are covered, the floor beside them is not."""
+    tris, objects = boxes_on_a_floor(turned(0.4, (0.7, 0.9, 1.3), (-0.8, 0.1, 0.0)))
+    rng = np.random.default_rng(3)
+    fp, fn = face_points(tris)
+    pick = rng.choice(len(fp), 400)
+    jitter = fn[pick] + rng.normal(0, 0.5, (400, 3))
+    pts = np.concatenate([[[-0.8, 0.1, 0.0], [0.8, 0.1, 0.0], [0.0, 1.5, 0.0]],
+                          fp[pick] + rng.normal(0, 0.01, (400, 3))])
+    nrm = np.concatenate([[[0, 0, 1.0], [0, 0, -1.0], [0, 0, 1.0]],
+                          jitter / np.linalg.norm(jitter, axis=1, keepdims=True)])
+    reach, touch = 0.01, 1e-4
+    faces, (solid, h) = covered_by(tris, pts, nrm, reach, touch, 64, objects)
+    got = faces[:, 0] > 0.5
+    expected, _ = ref.covered(pts, nrm, tris, reach, touch, solid, h, sky.SIDES)
+    assert list(got[:3]) == [True, True, False]
+    assert expected[3:].sum() > 50 and (~expected[3:]).sum() > 100
+    assert (got != expected).sum() == 0, np.flatnonzero(got != expected)
+    e = ref.engine()
+    kept = solids.Solids()
+    scene = SceneData(tris, np.zeros((len(tris), 3)), pts, nrm, objects=objects).validated()
+    kept.update(e.queue, e.program('sdf'), scene, 'all', fit_grid(
+        tris.min(axis=(0, 1)), tris.max(axis=(0, 1)), 64, 3), {})
+    assert sorted(key for key, _ in kept.volumes) == ['box', 'floor']  # one for both boxes
+    kept.release()
+
+
+def test_a_moved_object_is_not_voxelised_again_and_bakes_as_a_full_bake():
+    """A rigid box moved and turned on a floor: the next bake builds no volume (its solid is
+    kept in its own space) and gives what a new engine's bake of the moved scene gives; its
+    old place is open sky again and its new one covered."""
+    floor_points = np.column_stack([np.linspace(-1.8, 1.8, 400), np.full(400, 0.05),
+                                    np.zeros(400)])
+    up = np.tile([0.0, 0, 1], (400, 1))
+
+    def scene(matrix):
+        tris, objects = boxes_on_a_floor(matrix)
+        return SceneData(tris, np.full((len(tris), 3), 0.8), floor_points, up,
+                         objects=objects)
+
+    settings = BakeSettings(resolution=48, cones=32)
+    e = Engine()
+    first = e.bake(scene(turned(0.0, at=(-1.0, 0.0, 0.0))), settings)
+    assert 'voxelise' in first.timings
+    moved = scene(turned(0.5, at=(-0.4, 0.1, 0.0)))  # within the floor: the same grid
+    again = e.bake(moved, settings)
+    assert 'voxelise' not in again.timings and 'sdf' not in again.timings
+    fresh = Engine().bake(moved, settings)
+    ref.compare('moved_object', again.colors, fresh.colors, max_abs=1e-6)
+    x = floor_points[:, 0]
+    old, new = np.abs(x + 1.35) < 0.1, np.abs(x + 0.4) < 0.3
+    assert first.colors[old, 0].max() < 1e-6 and again.colors[old, 0].min() > 0.2
+    assert again.colors[new, 0].max() < 1e-6
 
 
 def test_sides_point_from_an_edge_into_its_own_faces_and_both_ways_under_a_wall():

@@ -257,8 +257,9 @@ class SceneData:
 
 def _kept_objects(objects, keep):
     """``objects`` (SceneObjects over the triangles) once only the triangles ``keep`` (a
-    boolean mask) remain, those left with none dropped; raises VolumeGIError unless they
-    partition the triangles in order with invertible matrices."""
+    boolean mask) remain, those left with none dropped; () when one of the others has no
+    inverse (a flattened object: then nothing is kept per object). Raises VolumeGIError
+    unless they partition the triangles in order."""
     if not objects:
         return ()
     starts = np.array([o.start for o in objects])
@@ -271,9 +272,12 @@ def _kept_objects(objects, keep):
     out = []
     for o, start, count in zip(objects, starts, counts):
         m = np.asarray(o.matrix, np.float64)
-        if m.shape != (4, 4) or not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-30:
-            raise VolumeGIError(f"An object's matrix is not an invertible 4 x 4 ({o.key})")
+        if m.shape != (4, 4):
+            raise VolumeGIError(f"An object's matrix is {m.shape}, not 4 x 4 ({o.key})")
         left = int(before[start + count] - before[start])
-        if left:
-            out.append(SceneObject(int(before[start]), left, m, str(o.key)))
+        if not left:
+            continue
+        if not np.isfinite(m).all() or not np.linalg.cond(m[:3, :3]) < 1e12:
+            return ()
+        out.append(SceneObject(int(before[start]), left, m, str(o.key)))
     return tuple(out)
