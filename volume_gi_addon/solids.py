@@ -14,7 +14,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import grid as gridmod, sdf
-from .clctx import float4, upload
+from .clctx import upload
 from .scene import SceneObject
 
 RECORD = 7  # float4s per solid: its grid's origin and voxel, its upper corner, the three
@@ -52,8 +52,8 @@ def estimate_bytes(scene, grid):
             continue
         seen.add(obj.key)
         lo, hi = gridmod.bounds(scene.triangles[obj.start:obj.start + obj.count])
-        grid = gridmod.grid_at(lo, hi, own_voxel(np.eye(4), h), MARGIN)
-        total += gridmod.estimate_bytes(grid)
+        total += gridmod.estimate_bytes(gridmod.grid_at(lo, hi, own_voxel(np.eye(4), h),
+                                                        MARGIN))
     return total
 
 
