@@ -9,15 +9,16 @@ from suite import SCENES, metrics
 from suite.harness import Harness, load_reference
 
 # (scene, method, settings changed from the defaults, bound on relative RMSE, bound on p95):
-# measured on this machine by the same harness at these settings, plus 3 %.
+# measured on this machine by the same harness at these settings, the larger of Blender 5.0
+# and the 4.2 / 4.5 LTS releases (their scenes differ a little), plus 3 %.
 CASES = [
     # (sky rays traced against the triangles and filtered over the surface; with cones
     # through the SDF these were 0.382, 0.032 and 0.151, and unfiltered 0.2175, 0.0515 and
     # 0.0716)
     ('open_box', 'SKY', dict(resolution=64), 0.1005 * 1.03, 0.2054 * 1.03),
-    ('window_room', 'SKY', dict(resolution=64), 0.0198 * 1.03, 0.0369 * 1.03),
+    ('window_room', 'SKY', dict(resolution=64), 0.0202 * 1.03, 0.0381 * 1.03),
     # (an environment image for a world: its colour per direction)
-    ('gradient_sky', 'SKY', dict(resolution=64), 0.0329 * 1.03, 0.0543 * 1.03),
+    ('gradient_sky', 'SKY', dict(resolution=64), 0.0336 * 1.03, 0.0552 * 1.03),
     # (area lights, rays traced to each light point, each from inside one of its vertex's
     # faces, each vertex's points its own; read through coarse slices these were 0.112,
     # 0.059 and 0.083, traced from the vertex itself 0.0555, 0.0142 and 0.1138 (a vertex on
