@@ -132,14 +132,17 @@ def bake(scene, settings, engine, progress=silent):
         result.timings['bvh'] = time.perf_counter() - t1
         kept.key = key
     kept.state['grid'] = grid
-    if not talk_reads:
+    if talk_reads:  # the talk's pyramid's level 0 is the one solid of the whole scene
+        pyramid = kept.items['pyramid']
+        solids = (pyramid.buffer, pyramid.levels_buffer,
+                  solidsmod.record(grid, 0, np.eye(4), scene.triangles, grid.h)[None], 1)
+    else:
         progress(0.3, "Finding what is inside each object")
-        solids = kept.items.setdefault('solids', solidsmod.Solids())
-        kept.state['solids'] = solids.update(engine.queue, engine.program('sdf'), scene,
-                                             key[0], grid, result.timings)
+        solids = kept.items.setdefault('solids', solidsmod.Solids()).update(
+            engine.queue, engine.program('sdf'), scene, key[0], grid, result.timings)
     progress(0.8, f"Tracing sky light at {len(scene.receiver_points)} points")
     receivers = engine.digest(scene.receiver_points, scene.receiver_normals)
-    seen = _seen(engine, kept, scene, settings, receivers, result)
+    seen = _seen(engine, kept, scene, settings, receivers, solids, result)
     hidden = seen.values[:, 0] > 0.5
     result.info['pending'] = seen.pending
     t1 = time.perf_counter()
@@ -278,7 +281,7 @@ def _filtered(engine, kept, scene, settings, receivers, seen, hidden, weighed, t
     return out
 
 
-def _seen(engine, kept, scene, settings, receivers, result):
+def _seen(engine, kept, scene, settings, receivers, solids, result):
     """What each receiver sees, kept in ``kept.state['seen']`` (a refresh.Refresh) for the
     triangles, the grid, the receivers (their digest ``receivers``) and the model: per
     receiver its covered() record (whether it is covered, the directions into its own
@@ -286,7 +289,8 @@ def _seen(engine, kept, scene, settings, receivers, result):
     TRACE_OFFSET voxels off its surface and into one of those faces), and their blockers'
     harmonic mean distance (trace_cones). Kept through a new volume, so that with a trace
     budget only a share of the stale receivers is traced again ('covered' and 'trace' in
-    the timings when any was)."""
+    the timings when any was). ``solids``: what the covered test reads as inside
+    (solids.Solids.update's, or the talk's pyramid as one)."""
     n, cones = len(scene.receiver_points), settings.cones
     width = FACES + (cones + 1 if settings.sky_model == 'TRACED' else 0)
     seen = kept.state.get('seen')
@@ -303,8 +307,8 @@ def _seen(engine, kept, scene, settings, receivers, result):
     h = grid.h
     points, normals = scene.receiver_points[due], scene.receiver_normals[due]
     program = engine.program('sky', DEFINES)
-    faces = covered(engine.queue, program, _solids_of(engine, kept, scene, grid),
-                    kept.items['bvh'], points, normals, COVER_REACH * h, TOUCH * h, h)
+    faces = covered(engine.queue, program, solids, kept.items['bvh'], points, normals,
+                    COVER_REACH * h, TOUCH * h, h)
     values = [faces]
     t1 = time.perf_counter()
     result.timings['covered'] = t1 - t0
@@ -315,19 +319,6 @@ def _seen(engine, kept, scene, settings, receivers, result):
         result.timings['trace'] = time.perf_counter() - t1
     seen.store(due, np.concatenate(values, axis=1), time.perf_counter() - t0)
     return seen
-
-
-def _solids_of(engine, kept, scene, grid):
-    """The covered test's solids: the kept solids' (solids.Solids.update), or for the
-    talk's pyramid its level 0 as the one solid of the whole scene in world space."""
-    if 'solids' in kept.state:
-        return kept.state['solids']
-    pyramid = kept.items['pyramid']
-    record = np.zeros((1, solidsmod.RECORD, 4), np.float32)
-    lo, hi = gridmod.bounds(scene.triangles)
-    record[0] = [(*grid.origin, grid.h), (*grid.upper, 0.0), (1, 0, 0, 0), (0, 1, 0, 0),
-                 (0, 0, 1, 0), (*(lo - 2 * grid.h), 0), (*(hi + 2 * grid.h), 0)]
-    return pyramid.buffer, pyramid.levels_buffer, record, 1
 
 
 def covered(queue, program, solids, hierarchy, points, normals, reach, touch, h):

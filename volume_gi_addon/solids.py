@@ -57,6 +57,16 @@ def estimate_bytes(scene, grid):
     return total
 
 
+def record(own, slot, matrix, triangles, h):
+    """(RECORD, 4) float32: the kernel's record of a solid whose level 0 over grid ``own``
+    is level record ``slot``, of an object that ``matrix`` maps into the world, its world
+    ``triangles`` boxed with two scene voxels ``h`` round them."""
+    m = np.linalg.inv(np.asarray(matrix, np.float64))
+    lo, hi = gridmod.bounds(triangles)
+    return np.array([(*own.origin, own.h), (*own.upper, slot), m[0], m[1], m[2],
+                     (*(lo - 2 * h), 0.0), (*(hi + 2 * h), 0.0)], np.float32)
+
+
 class Solids:
     """Kept between bakes (under the sky's memory): the level 0 of each solid by (key,
     voxel), and the last packing of those in use into one buffer."""
@@ -94,13 +104,9 @@ class Solids:
         if self.packed is None or self.packed[0] != order:
             self._pack(queue, order)
         slot = {key: i for i, key in enumerate(order)}
-        records = np.zeros((len(objects), RECORD, 4), np.float32)
-        for i, (obj, key) in enumerate(zip(objects, keys)):
-            m = np.linalg.inv(np.asarray(obj.matrix, np.float64))
-            lo, hi = gridmod.bounds(scene.triangles[obj.start:obj.start + obj.count])
-            own = self.volumes[key].grid
-            records[i] = [(*own.origin, own.h), (*own.upper, slot[key]), m[0], m[1], m[2],
-                          (*(lo - 2 * grid.h), 0.0), (*(hi + 2 * grid.h), 0.0)]
+        records = np.stack([record(self.volumes[key].grid, slot[key], obj.matrix,
+                                   scene.triangles[obj.start:obj.start + obj.count], grid.h)
+                            for obj, key in zip(objects, keys)])
         return self.packed[1], self.packed[2], records, len(objects)
 
     def _pack(self, queue, order):

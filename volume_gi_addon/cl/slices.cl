@@ -609,6 +609,13 @@ inline float2 light_point(float2 c, float2 shift, float cells, float4 axes, int 
     return p.x * axes.xy + p.y * axes.zw;
 }
 
+/* Receiver gid's share of the light from region r: its weight, or 1 / regions for all. */
+inline float region_weight(__global const float *weights, int weighted, int gid, int regions,
+                           int r)
+{
+    return weighted ? weights[(size_t)gid * regions + r] : 1.0f / (float)regions;
+}
+
 /* The traced lookup's shortcut (docs/design.md, Traced model): whether some triangle may
  * block a way from receiver P to the light, tested once for all its ways. Every way runs
  * inside the pyramid from P to the light's parallelogram `corners` (world, in order round
@@ -742,7 +749,7 @@ __kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
             above = above && dot(corner[i] - P, N) > 2.0f * margin;
         if (above && !pyramid_may_block(P, N, corner, margin, 0.5f * into, nodes, frames)) {
             for (int r = 0; r < regions; ++r)
-                total += weighted ? weights[(size_t)gid * regions + r] : 1.0f / (float)regions;
+                total += region_weight(weights, weighted, gid, regions, r);
             out[gid] = total * irradiance;
             return;
         }
@@ -791,7 +798,7 @@ __kernel void lookup(__global const uint *vis, int nx, int ny, int ns,
             seen += v;
         }
         float share = seen / (float)(above ? above : k1 - k0);
-        total += (weighted ? weights[(size_t)gid * regions + r] : 1.0f / (float)regions) * share;
+        total += region_weight(weights, weighted, gid, regions, r) * share;
     }
 #undef POINT_K
     out[gid] = total * irradiance;
